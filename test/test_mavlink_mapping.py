@@ -1,0 +1,260 @@
+"""shepf_ros.io.mavlink: per-field unit and frame conversions, time mapping, link monitor, .tlog."""
+from __future__ import annotations
+
+import math
+import struct
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mav2
+from scipy.spatial.transform import Rotation
+
+from shepf_ros.io import mavlink as mv
+from shepf_ros.io.samples import (
+    STATUS_FIX,
+    AltitudeSample,
+    FixSample,
+    VelocitySample,
+)
+
+G = 9.80665
+
+
+def _packed(msg, sysid=1):
+    """Pack and re-parse ``msg`` so that the mapper sees a real wire message (MAVLink 2)."""
+    sender = mav2.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    buf = msg.pack(sender)
+    parser = mav2.MAVLink(None)
+    (out,) = parser.parse_buffer(buf)
+    return out
+
+
+def _gps(t_us=5_000_000, fix_type=3, lat=123456789, lon=-987654321, alt=7200123, eph=150, epv=250,
+         vel=65535, cog=65535, alt_ellipsoid=0, h_acc=0, v_acc=0, sysid=1):
+    return _packed(mav2.MAVLink_gps_raw_int_message(
+        t_us, fix_type, lat, lon, alt, eph, epv, vel, cog, 10, alt_ellipsoid, h_acc, v_acc, 0, 0, 0), sysid)
+
+
+def _scaled_imu(t_ms, xacc_mg, yacc_mg, zacc_mg, xgyro_mrad=0):
+    msg = mav2.MAVLink_scaled_imu_message(t_ms, xacc_mg, yacc_mg, zacc_mg, xgyro_mrad, 0, 0, 0, 0, 0, 0)
+    return _packed(msg)
+
+
+def _attitude(t_ms, roll, pitch, yaw):
+    return _packed(mav2.MAVLink_attitude_message(t_ms, roll, pitch, yaw, 0.01, -0.02, 0.03))
+
+
+def test_gps_raw_int_units_and_dop_covariance():
+    m = mv.MavlinkMapper(uere_m=2.0)
+    (fix,) = m.map(_gps(), host_s=100.0)
+    assert isinstance(fix, FixSample)
+    assert fix.lat_deg == pytest.approx(12.3456789, abs=1e-12)
+    assert fix.lon_deg == pytest.approx(-98.7654321, abs=1e-12)
+    assert fix.alt_m == pytest.approx(7200.123, abs=1e-9)
+    assert fix.status == STATUS_FIX
+    # HDOP 1.5, VDOP 2.5, UERE 2 m: sigma 3 m horizontal, 5 m vertical.
+    np.testing.assert_allclose(fix.covariance_enu, np.diag([9.0, 9.0, 25.0]))
+    assert fix.stamp == pytest.approx(100.0)
+
+
+def test_gps_raw_int_accuracy_extension_and_ellipsoid_altitude():
+    m = mv.MavlinkMapper(fix_altitude="ellipsoid")
+    (fix,) = m.map(_gps(h_acc=1500, v_acc=2500, alt_ellipsoid=7230000), host_s=0.0)
+    np.testing.assert_allclose(fix.covariance_enu, np.diag([1.5**2, 1.5**2, 2.5**2]))
+    assert fix.alt_m == pytest.approx(7230.0)
+
+
+@pytest.mark.parametrize("fix_type, status", [(0, None), (1, None), (2, 0), (3, 0), (4, 1), (5, 2), (6, 2)])
+def test_fix_type_to_navsat_status(fix_type, status):
+    m = mv.MavlinkMapper()
+    out = m.map(_gps(fix_type=fix_type), host_s=0.0)
+    if status is None:
+        assert out == [] and m.counts["no fix"] == 1
+    else:
+        assert out[0].status == status
+        if fix_type == 2:  # 2D fix: the altitude row gets a huge variance
+            assert out[0].covariance_enu[2, 2] == mv.TWO_D_FIX_VERTICAL_VAR_M2
+
+
+def test_unknown_dop_gives_unknown_covariance():
+    (fix,) = mv.MavlinkMapper().map(_gps(eph=65535, epv=65535), host_s=0.0)
+    assert fix.covariance_enu is None
+
+
+def test_velocity_sources():
+    gpi = _packed(mav2.MAVLink_global_position_int_message(1000, 0, 0, 0, 0, -1500, 5025, 310, 0))
+    (v,) = mv.MavlinkMapper().map(gpi, host_s=0.0)
+    assert isinstance(v, VelocitySample)
+    np.testing.assert_allclose(v.v_ned, [-15.0, 50.25, 3.1])
+    # gps_raw: 20 m/s on course 135 deg (south-east), no vertical component.
+    m = mv.MavlinkMapper(velocity_source="gps_raw")
+    out = m.map(_gps(vel=2000, cog=13500), host_s=0.0)
+    assert m.map(gpi, host_s=0.0) == []
+    vel = [s for s in out if isinstance(s, VelocitySample)][0]
+    np.testing.assert_allclose(vel.v_ned, [-20 / math.sqrt(2), 20 / math.sqrt(2), 0.0], atol=1e-12)
+
+
+def test_euler_and_quaternion_attitude_match_scipy():
+    roll, pitch, yaw = 0.3, -0.2, 2.5
+    oracle = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_matrix()  # body FRD -> NED
+    np.testing.assert_allclose(mv.euler_to_matrix(roll, pitch, yaw), oracle, atol=1e-12)
+    q_xyzw = Rotation.from_matrix(oracle).as_quat()
+    q_wxyz = np.roll(q_xyzw, 1)
+    np.testing.assert_allclose(mv.quat_wxyz_to_matrix(q_wxyz), oracle, atol=1e-12)
+    back = mv.matrix_to_quat_wxyz(oracle)
+    assert abs(abs(back @ q_wxyz) - 1.0) < 1e-12
+    for r in Rotation.random(20, random_state=1):  # all branches of Shepperd's method
+        m = r.as_matrix()
+        np.testing.assert_allclose(mv.quat_wxyz_to_matrix(mv.matrix_to_quat_wxyz(m)), m, atol=1e-12)
+
+
+def test_imu_from_attitude_and_accelerometers():
+    """Level, heading east (yaw 90 deg): 100 mG forward is 0.98 m/s^2 east; 1 g up is gravity."""
+    m = mv.MavlinkMapper()
+    assert m.map(_scaled_imu(1000, 100, 0, -1000), 0.0) == []
+    assert m.counts["no attitude"] == 1
+    m.map(_attitude(1000, 0.0, 0.0, math.pi / 2), host_s=0.0)
+    (s,) = m.map(_scaled_imu(1010, 100, 0, -1000, 5), 0.0)
+    np.testing.assert_allclose(s.f_frd, [0.1 * G, 0.0, -G])
+    np.testing.assert_allclose(s.omega_frd, [0.005, 0.0, 0.0])
+    np.testing.assert_allclose(s.to_imu_sample().a_ned, [0.0, 0.1 * G, 0.0], atol=1e-6)  # float32 yaw
+    # HIGHRES_IMU in m/s^2, rolled 90 deg right: gravity then reads along body +y.
+    m.map(_attitude(2000, math.pi / 2, 0.0, 0.0), host_s=1.0)
+    hr = mav2.MAVLink_highres_imu_message(2_000_000, 0.0, -G, 0.0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+    (s2,) = m.map(_packed(hr), host_s=1.0)
+    np.testing.assert_allclose(s2.to_imu_sample().a_ned, [0.0, 0.0, 0.0], atol=1e-5)  # float32 fields
+    # Attitude older than the timeout is not combined.
+    stale = mav2.MAVLink_highres_imu_message(3_000_000, 0.0, -G, 0.0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+    assert m.map(_packed(stale), host_s=2.0) == []
+
+
+def test_quaternion_attitude_message_drives_imu():
+    q = Rotation.from_euler("ZYX", [0.7, 0.1, -0.1]).as_quat()  # x, y, z, w
+    m = mv.MavlinkMapper()
+    m.map(_packed(mav2.MAVLink_attitude_quaternion_message(500, q[3], q[0], q[1], q[2], 0, 0, 0,
+                                                           [0, 0, 0, 0])), host_s=0.0)
+    (s,) = m.map(_scaled_imu(500, 0, 0, -1000), 0.0)
+    np.testing.assert_allclose(s.r_ned_frd, Rotation.from_quat(q).as_matrix(), atol=1e-6)
+
+
+def test_altitude_and_pressure_sources():
+    hud = _packed(mav2.MAVLink_vfr_hud_message(70.0, 68.0, 107, 40, 6543.25, -5.0))
+    alt = _packed(mav2.MAVLink_altitude_message(3_000_000, 0, 6500.5, 0, 0, 0, 0))
+    m = mv.MavlinkMapper(altitude_var_m2=4.0)
+    (a,) = m.map(hud, host_s=42.0)
+    assert isinstance(a, AltitudeSample) and a.alt_m == 6543.25 and a.var_m2 == 4.0
+    assert a.stamp == 42.0  # VFR_HUD has no stamp: host time
+    assert m.map(alt, host_s=42.0) == []
+    m2 = mv.MavlinkMapper(altitude_source="altitude")
+    (b,) = m2.map(alt, host_s=42.0)
+    assert b.alt_m == 6500.5 and b.stamp == pytest.approx(42.0)
+    assert m2.map(hud, host_s=42.0) == []
+    (p,) = m.map(_packed(mav2.MAVLink_scaled_pressure_message(1000, 1013.25, 0.0, 1500, 0)), host_s=1.0)
+    assert p.pressure_pa == pytest.approx(101325.0, abs=0.01)
+
+
+def test_system_lock_ignores_ground_stations_and_other_vehicles():
+    m = mv.MavlinkMapper()
+    gcs = _packed(mav2.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3), sysid=255)
+    m.map(gcs, host_s=0.0)
+    assert m.system_id == 0
+    m.map(_packed(mav2.MAVLink_heartbeat_message(1, 3, 0, 0, 4, 3), sysid=7), host_s=0.0)
+    assert m.system_id == 7
+    assert m.map(_gps(sysid=8), host_s=0.0) == [] and m.counts["other system"] == 1
+    assert len(m.map(_gps(sysid=7), host_s=0.0)) == 1
+
+
+def test_invalid_values_are_counted_not_raised():
+    m = mv.MavlinkMapper()
+    assert m.map(_gps(lat=950000000), host_s=0.0) == []
+    assert m.counts["invalid GPS_RAW_INT"] == 1
+    bad_p = _packed(mav2.MAVLink_scaled_pressure_message(1000, -5.0, 0.0, 1500, 0))
+    assert m.map(bad_p, host_s=0.0) == [] and m.counts["invalid SCALED_PRESSURE"] == 1
+    with pytest.raises(ValueError, match="velocity_source"):
+        mv.MavlinkMapper(velocity_source="radar")
+
+
+def test_frame_conversions_to_ros():
+    np.testing.assert_array_equal(mv.ned_to_enu([1.0, 2.0, 3.0]), [2.0, 1.0, -3.0])
+    np.testing.assert_array_equal(mv.frd_to_flu([1.0, 2.0, 3.0]), [1.0, -2.0, -3.0])
+    # Facing north, level (NED yaw 0) is ENU yaw +90 deg about up; facing east is ENU yaw 0.
+    for yaw_ned, yaw_enu in ((0.0, 90.0), (90.0, 0.0), (-45.0, 135.0)):
+        r = mv.ned_frd_to_enu_flu(mv.euler_to_matrix(0.0, 0.0, math.radians(yaw_ned)))
+        np.testing.assert_allclose(r, Rotation.from_euler("z", yaw_enu, degrees=True).as_matrix(), atol=1e-12)
+    # Nose up (NED pitch +10 deg) is a negative rotation about FLU y (left) in ROS, i.e. pitch -10.
+    r = mv.ned_frd_to_enu_flu(mv.euler_to_matrix(0.0, math.radians(10.0), math.pi / 2))
+    assert r[2, 0] == pytest.approx(math.sin(math.radians(10.0)))  # forward axis points up
+
+
+def test_boot_clock_offset_reboot_wrap_and_skew():
+    c = mv.BootClock(reboot_threshold_s=1.0, max_skew_s=5.0)
+    assert c.to_ros(10.0, 1000.0) == 1000.0
+    assert c.to_ros(10.5, 1000.9) == pytest.approx(1000.5)  # autopilot clock spaces samples
+    assert c.to_ros(10.2, 1000.95) == pytest.approx(1000.2)  # small backward step: out of order
+    assert c.resyncs == 0
+    assert c.to_ros(0.3, 1010.0) == pytest.approx(1010.0)  # reboot: boot time went back 10 s
+    assert c.resyncs == 1
+    assert c.to_ros(0.4, 1010.1) == pytest.approx(1010.1)
+    assert c.to_ros(20.0, 1010.2) == pytest.approx(1010.2)  # 19.5 s jump forward: skew resync
+    assert c.resyncs == 2
+    w = mv.BootClock()
+    near = mv.BOOT_MS_WRAP_S - 0.5
+    t0 = w.to_ros(near, 5000.0)
+    t1 = w.to_ros(0.25, 5000.75, wraps_at=mv.BOOT_MS_WRAP_S)  # uint32 ms wrapped
+    assert t1 - t0 == pytest.approx(0.75, abs=1e-6) and w.wraps == 1 and w.resyncs == 0
+    with pytest.raises(ValueError, match="non-finite"):
+        w.to_ros(float("nan"), 1.0)
+
+
+def test_epoch_time_usec_is_used_directly():
+    m = mv.MavlinkMapper()
+    (fix,) = m.map(_gps(t_us=1_700_000_000_123_456), host_s=5.0)
+    assert fix.stamp == pytest.approx(1_700_000_000.123456, abs=1e-6)
+
+
+def test_link_monitor_loss_and_recovery():
+    lm = mv.LinkMonitor(timeout_s=2.0)
+    assert lm.state(0.0) == "waiting"
+    lm.heartbeat(0.0)
+    assert lm.state(1.9) == "ok"
+    assert lm.state(2.5) == "lost" and lm.losses == 1
+    assert lm.state(3.0) == "lost" and lm.losses == 1
+    lm.heartbeat(4.0)
+    assert lm.state(4.1) == "ok" and lm.recoveries == 1
+
+
+def _tlog(path, records):
+    sender = mav2.MAVLink(None, srcSystem=1, srcComponent=1)
+    with open(path, "wb") as f:
+        for t, msg in records:
+            f.write(struct.pack(">Q", int(t * 1e6)))
+            f.write(msg if isinstance(msg, bytes) else msg.pack(sender))
+
+
+def test_read_tlog_maps_with_log_time_and_skips_garbage(tmp_path):
+    t0 = 1_700_000_000.0
+    sender = mav2.MAVLink(None, srcSystem=1, srcComponent=1)
+    gps = [mav2.MAVLink_gps_raw_int_message(int((50 + k) * 1e6), 3, 0, 0, 1000, 100, 100, 65535, 65535,
+                                            8, 0, 0, 0, 0, 0, 0).pack(sender) for k in range(4)]
+    corrupt = bytearray(gps[1])
+    corrupt[12] ^= 0xFF  # a flipped payload byte: the CRC fails
+    path = tmp_path / "flight.tlog"
+    _tlog(path, [(t0 + 0.01, gps[0]), (t0 + 1.01, bytes(corrupt)), (t0 + 2.01, gps[2]),
+                 (t0 + 3.03, gps[3])])
+    m = mv.MavlinkMapper()
+    out = [s for _, samples in mv.read_tlog(path, m) for s in samples]
+    stamps = [s.stamp for s in out]
+    # The offset comes from the first message; the autopilot's 1 s spacing is kept (not the
+    # log's 1.02 s): the last stamp is t0 + 3.01.
+    np.testing.assert_allclose(stamps, [t0 + 0.01, t0 + 2.01, t0 + 3.01], atol=1e-6)
+    assert m.counts["bad data"] >= 1
+    assert out[0].covariance_enu[0, 0] == pytest.approx(1.0)  # HDOP 1.0 x UERE 1 m
+
+
+def test_read_tlog_errors(tmp_path):
+    with pytest.raises(mv.TlogError, match="no such file"):
+        list(mv.read_tlog(tmp_path / "none.tlog"))
+    junk = tmp_path / "junk.tlog"
+    junk.write_bytes(b"this is not telemetry" * 50)
+    with pytest.raises(mv.TlogError, match="holds no MAVLink messages"):
+        list(mv.read_tlog(junk))
