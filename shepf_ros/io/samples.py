@@ -22,7 +22,11 @@ COVARIANCE_TYPE_KNOWN = 3
 
 @dataclass(frozen=True)
 class FixSample:
-    """GNSS fix. ``covariance_enu`` (3, 3) [m^2] in ENU as in NavSatFix, or None when unknown."""
+    """GNSS fix. ``covariance_enu`` (3, 3) [m^2] in ENU as in NavSatFix, or None when unknown.
+
+    ``covariance_type`` is NavSatFix's ``position_covariance_type``; None means "KNOWN when a
+    covariance is given, else UNKNOWN".
+    """
 
     stamp: float
     lat_deg: float
@@ -30,6 +34,7 @@ class FixSample:
     alt_m: float
     status: int = STATUS_FIX
     covariance_enu: np.ndarray | None = None
+    covariance_type: int | None = None
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,1 @@
+../shepf_ros/data/estimator.yaml

@@ -1,0 +1,37 @@
+# Parameters of the shepf_ros estimator node (ROS 2 parameter-file format).
+#   ros2 run shepf_ros estimator --ros-args --params-file config/estimator.yaml
+# The values here are the built-in defaults (shepf_ros/io/params.py); units in brackets.
+# MAVROS remapping:
+#   -r fix:=/mavros/global_position/raw/fix -r velocity:=/mavros/global_position/raw/gps_vel
+#   -r imu:=/mavros/imu/data
+estimator:
+  ros__parameters:
+    # datum: [29.3, 90.9, 3567.5]  # [lat_deg, lon_deg, alt_m]; unset = model file's datum, else first fix
+    model_file: ""                 # empty = installed base_turn.yaml
+    method: asr_upf                # asr_upf | sr_ukf | asr_ukf | imm_ukf
+    particles: 300                 # per mode (asr_upf)
+    forgetting_factor: 0.9         # adaptive Q/R forgetting factor b, (0, 1)
+    resample_threshold: 0.5        # resample when N_eff < threshold * particles
+    resampling: systematic         # systematic | multinomial | stratified | residual
+    seed: 0
+    rate_hz: 10.0                  # [Hz] tick rate and time-update grid
+    latency_s: 0.2                 # [s] samples wait this long for late, out-of-order arrivals
+    input_timeout_s: 2.0           # [s] velocity older than this restarts the filter
+    future_tolerance_s: 1.0        # [s] stamps further ahead of the clock are rejected
+    max_measurement_rate_hz: 25.0  # [Hz] faster fixes / altitudes are dropped
+    buffer_limit: 10000            # buffered samples
+    frame_id: map_ned              # NED frame at the datum (REP 103/105)
+    child_frame_id: base_link      # odometry child frame: x along the track, z down
+    velocity_frame: enu            # enu (REP 103, MAVROS) | ned
+    imu_frame: enu                 # enu (ENU world, FLU body) | ned (NED world, FRD body)
+    use_imu: true                  # false = acceleration from velocity differences
+    altitude_source: altitude      # altitude (PointStamped z, MSL) | pressure (FluidPressure) | none
+    qnh_pa: 101325.0               # [Pa] QNH for the ISA pressure altitude
+    fix_sigma_horizontal_m: 3.0    # [m] used when NavSatFix covariance is UNKNOWN
+    fix_sigma_vertical_m: 5.0      # [m] idem
+    altitude_sigma_m: 2.0          # [m] altitude noise (PointStamped has no covariance)
+    fix_rejection_threshold: 16.27     # chi-square NIS gate, 3 dof 99.9 %; 0 = off
+    altitude_rejection_threshold: 10.83  # chi-square NIS gate, 1 dof 99.9 %; 0 = off
+    velocity_sigma_mps: 0.5        # [m/s] reported in odometry twist covariance
+    qos_depth: 20                  # best-effort sensor subscription depth
+    diagnostics_period_s: 1.0      # [s]

@@ -1,0 +1,357 @@
+"""ROS messages <-> input samples and output layouts, without importing rclpy.
+
+Message arguments are duck-typed: rclpy messages and rosbags-deserialised messages have the
+same field names, so both work. Builders (sample -> message) take a :class:`MessageTypes`
+namespace so that the same code builds rclpy messages (:meth:`MessageTypes.ros`) and rosbags
+typestore messages (:meth:`MessageTypes.rosbags`); every field is passed explicitly because
+rosbags message classes have no defaults.
+
+Frames (REP 103): ``"enu"`` means ENU world axes and a FLU body (x forward, y left, z up);
+``"ned"`` means NED world axes and an FRD body. Samples are always in local NED axes.
+Quaternions are ROS's (x, y, z, w), rotating body vectors into world axes.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .samples import (
+    COVARIANCE_TYPE_KNOWN,
+    COVARIANCE_TYPE_UNKNOWN,
+    AltitudeSample,
+    FixSample,
+    ImuSample,
+    VelocitySample,
+)
+
+STANDARD_GRAVITY = 9.80665  # [m/s^2]
+# ISA troposphere (ICAO Doc 7488): sea-level temperature [K], lapse rate [K/m], gas constant
+# of dry air [J/(kg K)]; valid below 11 km.
+ISA_T0 = 288.15
+ISA_LAPSE = 0.0065
+ISA_R = 287.05287
+ISA_EXPONENT = ISA_R * ISA_LAPSE / STANDARD_GRAVITY  # ~0.190263 [-]
+# Variance [rad^2] marking the unknown roll and pitch of the published pose.
+UNKNOWN_ANGLE_VARIANCE = 1.0e6
+# ENU <-> NED axis swap (its own inverse) and FLU <-> FRD body flip.
+_ENU_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+_FLU_FRD = np.diag([1.0, -1.0, -1.0])
+
+
+class ConversionError(ValueError):
+    """A message that cannot become a sample; ``reason`` is the counter name for diagnostics."""
+
+    def __init__(self, reason: str, message: str):
+        super().__init__(message)
+        self.reason = reason
+
+
+# ---------------------------------------------------------------------------------- stamps
+def stamp_to_sec(stamp) -> float:
+    """``builtin_interfaces/Time`` (``sec``, ``nanosec``) -> seconds (float)."""
+    return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
+
+
+def sec_to_sec_nanosec(t: float) -> tuple[int, int]:
+    """Seconds -> (sec, nanosec) with 0 <= nanosec < 1e9; raises ``ValueError`` if not finite."""
+    if not math.isfinite(t):
+        raise ValueError(f"stamp must be finite, got {t!r}")
+    sec = math.floor(t)
+    nanosec = int(round((t - sec) * 1e9))
+    if nanosec >= 1_000_000_000:
+        sec, nanosec = sec + 1, nanosec - 1_000_000_000
+    return int(sec), nanosec
+
+
+# ----------------------------------------------------------------------- rotation helpers
+def quaternion_to_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
+    """Unit quaternion (x, y, z, w) -> rotation matrix (3, 3); normalised first.
+
+    Raises :class:`ConversionError` for a zero or non-finite quaternion."""
+    q = np.array([w, x, y, z], dtype=float)
+    norm = float(np.linalg.norm(q))
+    if not math.isfinite(norm) or norm < 1e-9:
+        raise ConversionError("imu_bad_orientation", f"orientation quaternion is not usable: {q[1:]}, w={w}")
+    w, x, y, z = q / norm
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def matrix_to_quaternion(r: np.ndarray) -> tuple[float, float, float, float]:
+    """Rotation matrix (3, 3) -> unit quaternion (x, y, z, w) with w >= 0 (Shepperd's method)."""
+    r = np.asarray(r, dtype=float)
+    tr = r[0, 0] + r[1, 1] + r[2, 2]
+    if tr > 0:
+        s = 2.0 * math.sqrt(1.0 + tr)
+        q = (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, 0.25 * s
+    else:
+        i = int(np.argmax(np.diag(r)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * math.sqrt(max(1.0 + r[i, i] - r[j, j] - r[k, k], 1e-300))
+        v = [0.0, 0.0, 0.0]
+        v[i] = 0.25 * s
+        v[j] = (r[j, i] + r[i, j]) / s
+        v[k] = (r[k, i] + r[i, k]) / s
+        q = v[0], v[1], v[2], (r[k, j] - r[j, k]) / s
+    x, y, z, w = q
+    if w < 0:
+        x, y, z, w = -x, -y, -z, -w
+    return float(x), float(y), float(z), float(w)
+
+
+def rpy_to_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """Roll, pitch, yaw [rad] (Z-Y-X, aerospace) -> body-to-world rotation (3, 3)."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return np.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ])
+
+
+def _check_frame(frame: str) -> None:
+    if frame not in ("enu", "ned"):
+        raise ValueError(f"frame must be 'enu' or 'ned', got {frame!r}")
+
+
+def _vec(v) -> np.ndarray:
+    return np.array([float(v.x), float(v.y), float(v.z)])
+
+
+# ------------------------------------------------------------------- messages -> samples
+def navsatfix_to_sample(msg) -> FixSample:
+    """``sensor_msgs/NavSatFix`` -> :class:`FixSample` (validity is judged by the pipeline).
+
+    The covariance (ENU, m^2, row-major) is kept unless ``position_covariance_type`` is UNKNOWN.
+    """
+    cov_type = int(msg.position_covariance_type)
+    cov = None
+    if cov_type != COVARIANCE_TYPE_UNKNOWN:
+        cov = np.asarray(msg.position_covariance, dtype=float).reshape(3, 3)
+    return FixSample(
+        stamp=stamp_to_sec(msg.header.stamp),
+        lat_deg=float(msg.latitude),
+        lon_deg=float(msg.longitude),
+        alt_m=float(msg.altitude),
+        status=int(msg.status.status),
+        covariance_enu=cov,
+        covariance_type=cov_type,
+    )
+
+
+def point_altitude_to_sample(msg) -> AltitudeSample:
+    """``geometry_msgs/PointStamped`` with ``point.z`` = altitude MSL [m] -> :class:`AltitudeSample`."""
+    return AltitudeSample(stamp=stamp_to_sec(msg.header.stamp), alt_m=float(msg.point.z), var_m2=None)
+
+
+def isa_altitude(pressure_pa, qnh_pa: float = 101325.0):
+    """ISA pressure altitude [m] above the QNH reference (MSL) of static pressure [Pa]."""
+    p = np.asarray(pressure_pa, dtype=float)
+    return (ISA_T0 / ISA_LAPSE) * (1.0 - (p / qnh_pa) ** ISA_EXPONENT)
+
+
+def isa_pressure(altitude_m, qnh_pa: float = 101325.0):
+    """Inverse of :func:`isa_altitude`: static pressure [Pa] at altitude [m] MSL."""
+    h = np.asarray(altitude_m, dtype=float)
+    return qnh_pa * (1.0 - ISA_LAPSE * h / ISA_T0) ** (1.0 / ISA_EXPONENT)
+
+
+def fluid_pressure_to_sample(msg, qnh_pa: float) -> AltitudeSample:
+    """``sensor_msgs/FluidPressure`` (static pressure [Pa], variance [Pa^2], 0 = unknown) ->
+    :class:`AltitudeSample` by the ISA with ``qnh_pa`` [Pa]; the variance is propagated to m^2
+    with the local slope dh/dp."""
+    p = float(msg.fluid_pressure)
+    if not (math.isfinite(p) and p > 0.0):
+        raise ConversionError("pressure_invalid", f"static pressure must be positive [Pa], got {p!r}")
+    h = float(isa_altitude(p, qnh_pa))
+    var_p = float(msg.variance)
+    var_h = None
+    if math.isfinite(var_p) and var_p > 0.0:
+        dh_dp = -(ISA_T0 / ISA_LAPSE) * ISA_EXPONENT * (p / qnh_pa) ** (ISA_EXPONENT - 1.0) / qnh_pa  # [m/Pa]
+        var_h = var_p * dh_dp * dh_dp
+    return AltitudeSample(stamp=stamp_to_sec(msg.header.stamp), alt_m=h, var_m2=var_h)
+
+
+def imu_to_sample(msg, frame: str = "enu", gravity: float = STANDARD_GRAVITY) -> ImuSample:
+    """``sensor_msgs/Imu`` -> kinematic acceleration in local NED axes, gravity removed.
+
+    ``a_world = R(q) f_body + g_world`` with the specific force ``f_body`` (linear_acceleration)
+    and ``g_world`` = (0, 0, -g) in ENU or (0, 0, +g) in NED; then ENU -> NED if needed.
+    A message without orientation (``orientation_covariance[0] == -1``) raises
+    :class:`ConversionError`.
+    """
+    _check_frame(frame)
+    if float(msg.orientation_covariance[0]) == -1.0:
+        raise ConversionError("imu_no_orientation", "Imu message carries no orientation")
+    q = msg.orientation
+    rot = quaternion_to_matrix(q.x, q.y, q.z, q.w)
+    a_world = rot @ _vec(msg.linear_acceleration)
+    if frame == "enu":
+        a_world[2] -= gravity
+        a_ned = _ENU_NED @ a_world
+    else:
+        a_world[2] += gravity
+        a_ned = a_world
+    return ImuSample(stamp=stamp_to_sec(msg.header.stamp), a_ned=a_ned)
+
+
+def twist_to_sample(msg, frame: str = "enu") -> VelocitySample:
+    """``geometry_msgs/TwistStamped`` ground velocity [m/s] in local ENU (MAVROS) or NED axes
+    -> :class:`VelocitySample` in local NED axes."""
+    _check_frame(frame)
+    v = _vec(msg.twist.linear)
+    return VelocitySample(stamp=stamp_to_sec(msg.header.stamp), v_ned=_ENU_NED @ v if frame == "enu" else v)
+
+
+# -------------------------------------------------------------------- output layouts
+def yaw_quaternion(psi: float) -> tuple[float, float, float, float]:
+    """Quaternion (x, y, z, w) of a rotation by ``psi`` [rad] about the z axis (down in a
+    ``*_ned`` frame, so positive = clockwise from north seen from above)."""
+    return 0.0, 0.0, math.sin(0.5 * psi), math.cos(0.5 * psi)
+
+
+def pose_covariance(P: np.ndarray) -> np.ndarray:
+    """Fused (4, 4) covariance of (n, e, d, psi) -> the (36,) row-major 6x6 covariance of a
+    ``geometry_msgs/PoseWithCovariance`` in a NED frame (x, y, z = n, e, d; rotation about
+    z = psi); roll and pitch are unknown: variance :data:`UNKNOWN_ANGLE_VARIANCE`, no correlation."""
+    P = np.asarray(P, dtype=float)
+    idx = [0, 1, 2, 5]  # pose rows of n, e, d, psi
+    cov = np.zeros((6, 6))
+    cov[np.ix_(idx, idx)] = 0.5 * (P + P.T)
+    cov[3, 3] = cov[4, 4] = UNKNOWN_ANGLE_VARIANCE
+    return cov.reshape(36)
+
+
+def track_frame_velocity(v_ned: np.ndarray, psi: float) -> np.ndarray:
+    """Velocity (3,) in NED axes -> (3,) in the track-aligned frame (x along ``psi`` [rad],
+    y to the right, z down): the odometry twist in its child frame."""
+    c, s = math.cos(psi), math.sin(psi)
+    v = np.asarray(v_ned, dtype=float)
+    return np.array([c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2]])
+
+
+def twist_covariance(sigma_mps: float) -> np.ndarray:
+    """(36,) row-major twist covariance: linear ``sigma_mps^2`` [m^2/s^2], angular unknown."""
+    cov = np.diag([sigma_mps**2] * 3 + [UNKNOWN_ANGLE_VARIANCE] * 3)
+    return cov.reshape(36)
+
+
+# --------------------------------------------------------------- samples -> messages
+@dataclass(frozen=True)
+class MessageTypes:
+    """Message classes used by the builders, by short name."""
+
+    Time: type
+    Header: type
+    NavSatStatus: type
+    NavSatFix: type
+    Point: type
+    PointStamped: type
+    FluidPressure: type
+    Quaternion: type
+    Vector3: type
+    Imu: type
+    Twist: type
+    TwistStamped: type
+
+    @staticmethod
+    def ros() -> MessageTypes:
+        """The ROS 2 Python message classes (needs the ROS message packages, not rclpy)."""
+        from builtin_interfaces.msg import Time
+        from geometry_msgs.msg import Point, PointStamped, Quaternion, Twist, TwistStamped, Vector3
+        from sensor_msgs.msg import FluidPressure, Imu, NavSatFix, NavSatStatus
+        from std_msgs.msg import Header
+
+        return MessageTypes(Time, Header, NavSatStatus, NavSatFix, Point, PointStamped, FluidPressure,
+                            Quaternion, Vector3, Imu, Twist, TwistStamped)
+
+    @staticmethod
+    def rosbags(typestore) -> MessageTypes:
+        """The classes of a ``rosbags`` typestore (e.g. ``get_typestore(Stores.ROS2_JAZZY)``)."""
+        t = typestore.types
+        return MessageTypes(
+            t["builtin_interfaces/msg/Time"], t["std_msgs/msg/Header"], t["sensor_msgs/msg/NavSatStatus"],
+            t["sensor_msgs/msg/NavSatFix"], t["geometry_msgs/msg/Point"], t["geometry_msgs/msg/PointStamped"],
+            t["sensor_msgs/msg/FluidPressure"], t["geometry_msgs/msg/Quaternion"],
+            t["geometry_msgs/msg/Vector3"], t["sensor_msgs/msg/Imu"], t["geometry_msgs/msg/Twist"],
+            t["geometry_msgs/msg/TwistStamped"],
+        )
+
+
+def _header(types: MessageTypes, stamp: float, frame_id: str):
+    sec, nanosec = sec_to_sec_nanosec(stamp)
+    return types.Header(stamp=types.Time(sec=sec, nanosec=nanosec), frame_id=frame_id)
+
+
+def _vector3(types: MessageTypes, v) -> object:
+    return types.Vector3(x=float(v[0]), y=float(v[1]), z=float(v[2]))
+
+
+def fix_to_msg(sample: FixSample, types: MessageTypes, frame_id: str = "gps"):
+    """:class:`FixSample` -> ``sensor_msgs/NavSatFix`` (service GPS; covariance type KNOWN
+    when the sample has a covariance, unless the sample names a type)."""
+    cov_type = sample.covariance_type
+    if cov_type is None:
+        cov_type = COVARIANCE_TYPE_UNKNOWN if sample.covariance_enu is None else COVARIANCE_TYPE_KNOWN
+    cov = np.zeros(9)
+    if sample.covariance_enu is not None:
+        cov = np.asarray(sample.covariance_enu, float).reshape(9)
+    return types.NavSatFix(
+        header=_header(types, sample.stamp, frame_id),
+        status=types.NavSatStatus(status=int(sample.status), service=1),
+        latitude=float(sample.lat_deg), longitude=float(sample.lon_deg), altitude=float(sample.alt_m),
+        position_covariance=cov.astype(np.float64), position_covariance_type=int(cov_type),
+    )
+
+
+def altitude_to_msg(sample: AltitudeSample, types: MessageTypes, frame_id: str = "map_ned"):
+    """:class:`AltitudeSample` -> ``geometry_msgs/PointStamped`` (z = altitude MSL [m])."""
+    return types.PointStamped(header=_header(types, sample.stamp, frame_id),
+                              point=types.Point(x=0.0, y=0.0, z=float(sample.alt_m)))
+
+
+def altitude_to_pressure_msg(sample: AltitudeSample, types: MessageTypes, qnh_pa: float,
+                             frame_id: str = "baro"):
+    """:class:`AltitudeSample` -> ``sensor_msgs/FluidPressure`` by the inverse ISA (variance 0 = unknown)."""
+    return types.FluidPressure(header=_header(types, sample.stamp, frame_id),
+                               fluid_pressure=float(isa_pressure(sample.alt_m, qnh_pa)), variance=0.0)
+
+
+def velocity_to_msg(sample: VelocitySample, types: MessageTypes, frame: str = "enu", frame_id: str = "map"):
+    """:class:`VelocitySample` -> ``geometry_msgs/TwistStamped`` in ENU (default) or NED axes."""
+    _check_frame(frame)
+    v = np.asarray(sample.v_ned, float)
+    v = _ENU_NED @ v if frame == "enu" else v
+    twist = types.Twist(linear=_vector3(types, v), angular=_vector3(types, (0, 0, 0)))
+    return types.TwistStamped(header=_header(types, sample.stamp, frame_id), twist=twist)
+
+
+def imu_to_msg(sample: ImuSample, rpy_ned, types: MessageTypes, frame: str = "enu",
+               gravity: float = STANDARD_GRAVITY, frame_id: str = "imu_link"):
+    """:class:`ImuSample` and the attitude ``rpy_ned`` (roll, pitch, yaw [rad] of the FRD body
+    w.r.t. local NED) -> ``sensor_msgs/Imu``: orientation and specific force
+    ``f_body = R^T (a - g)``; angular velocity unknown (covariance[0] = -1)."""
+    _check_frame(frame)
+    r_nb = rpy_to_matrix(*[float(a) for a in rpy_ned])  # FRD body -> NED
+    f_frd = r_nb.T @ (np.asarray(sample.a_ned, float) - np.array([0.0, 0.0, gravity]))
+    if frame == "enu":
+        rot, f_body = _ENU_NED @ r_nb @ _FLU_FRD, _FLU_FRD @ f_frd  # FLU body -> ENU
+    else:
+        rot, f_body = r_nb, f_frd
+    x, y, z, w = matrix_to_quaternion(rot)
+    unknown = np.zeros(9)
+    unknown[0] = -1.0
+    return types.Imu(
+        header=_header(types, sample.stamp, frame_id),
+        orientation=types.Quaternion(x=x, y=y, z=z, w=w), orientation_covariance=np.zeros(9),
+        angular_velocity=_vector3(types, (0, 0, 0)), angular_velocity_covariance=unknown,
+        linear_acceleration=_vector3(types, f_body), linear_acceleration_covariance=np.zeros(9),
+    )
+
