@@ -29,25 +29,39 @@ class Measurement:
 
     ``values``  (3,) lat [deg], lon [deg], h [m]; entries where ``present`` is False are ignored.
     ``present`` (3,) bool, which rows are measured (lat and lon come together).
-    ``R``       optional (3, 3) noise covariance [m^2] in (north, east, up) metres, e.g. from a
-                NavSatFix ``position_covariance`` (ENU, reordered). ``None`` means "use the
-                model's / adaptive value".
+    ``R``       optional (3,) noise variances [m^2] in (north, east, up) metres, e.g. the
+                diagonal of a NavSatFix ``position_covariance`` (ENU, reordered). ``None``
+                means "use the model's value". The non-adaptive filters use it; the adaptive
+                ones estimate R themselves.
+    ``barometric`` True when the height row is a barometric altitude rather than the GNSS
+                height: the two have separate noise variances (and adaptive estimates).
     """
 
     values: np.ndarray
     present: np.ndarray
     R: np.ndarray | None = None
+    barometric: bool = False
 
     @staticmethod
     def fix(lat_deg: float, lon_deg: float, h_m: float, R: np.ndarray | None = None) -> Measurement:
-        """A full GNSS fix: all three rows present."""
+        """A full GNSS fix: all three rows present; R (3,) variances [m^2] N, E, U, optional."""
+        R = None if R is None else np.asarray(R, float)
         return Measurement(np.array([lat_deg, lon_deg, h_m], float), np.ones(3, bool), R)
 
     @staticmethod
     def height(h_m: float, var_m2: float | None = None) -> Measurement:
-        """A height-only measurement (barometric altitude), variance [m^2] optional."""
-        R = None if var_m2 is None else np.diag([1.0, 1.0, var_m2])
-        return Measurement(np.array([np.nan, np.nan, h_m]), np.array([False, False, True]), R)
+        """A barometric height-only measurement [m], variance [m^2] optional."""
+        R = None if var_m2 is None else np.array([np.nan, np.nan, var_m2])
+        return Measurement(np.array([np.nan, np.nan, h_m]), np.array([False, False, True]), R,
+                           barometric=True)
+
+    @property
+    def noise_rows(self) -> np.ndarray:
+        """Indices into the 4 noise variances (north, east, GNSS up, baro up) of present rows."""
+        rows = np.flatnonzero(self.present)
+        if self.barometric:
+            rows = np.where(rows == 2, 3, rows)
+        return rows
 
 
 @dataclass

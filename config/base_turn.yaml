@@ -1,0 +1,1 @@
+../shepf_ros/data/base_turn.yaml

@@ -1,0 +1,81 @@
+"""Pieces of the adaptive square-root unscented particle filter (paper eqs. 5-13, DESIGN.md 4).
+
+Pure functions on batched arrays with leading shape ``B`` (modes x particles). The adaptive
+noise estimates are kept diagonal (as the paper's ``diag(diag(.))``) and are computed on the
+variances directly: the diagonal of the Sage-Husa update, floored.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .process import wrap_pi
+
+LOG_2PI = float(np.log(2.0 * np.pi))
+
+
+def fading_weight(k: np.ndarray | int, b: float) -> np.ndarray:
+    """``d_k = (1 - b) / (1 - b^(k+1))`` (eq. 6); k >= 1 counts the adaptive updates."""
+    return (1.0 - b) / (1.0 - b ** (np.asarray(k, float) + 1.0))
+
+
+def adapt_R(R: np.ndarray, r: np.ndarray, spread: np.ndarray, d: np.ndarray, floor: np.ndarray) -> np.ndarray:
+    """Measurement noise variances (eq. 5, diagonal): ``(1-d) R + d (r^2 - sum Wc dy^2)``.
+
+    R, r (innovation ``y - yhat^-``), spread (sigma-point spread without R): (B, m);
+    d, floor: (m,). Returns (B, m), floored.
+    """
+    return np.maximum((1.0 - d) * R + d * (r * r - spread), floor)
+
+
+def adapt_Q(Q: np.ndarray, dx: np.ndarray, U: np.ndarray, d: float, floor: np.ndarray,
+            scale: float) -> np.ndarray:
+    """Process noise variances per nominal step (Sage-Husa, diagonal).
+
+    ``Q + d scale (dx^2 - diag(U U^T))`` with dx = x^+ - x^- (B, n), U (B, n, m) the SR-UKF's
+    ``K S_y``; ``scale = dt_nominal / (time since the previous measurement)`` turns the
+    correction accumulated over that interval into a per-step variance. Floored.
+
+    The paper's eq. 9 reads ``(1-d) Q + d (dx dx^T - U U^T)``. Since ``E[dx dx^T] = U U^T``
+    for a consistent filter, that form decays to the floor whatever the true noise (seen in
+    our runs: Q at its floor within ten fixes and the track drifting). The Sage-Husa estimator
+    it comes from has ``K r r^T K^T + P^+ - (P^- - Q)`` in the bracket, and ``P^+ - P^- = -U U^T``,
+    which gives the form above: Q grows when corrections exceed their prediction, shrinks when
+    they fall short, and is unchanged on average when it is right.
+    """
+    return np.maximum(Q + d * scale * (dx * dx - np.sum(U * U, axis=-1)), floor)
+
+
+def log_normal_diag(r: np.ndarray, var: np.ndarray) -> np.ndarray:
+    """log N(r; 0, diag(var)) summed over the last axis: (B, k) -> (B,)."""
+    return -0.5 * np.sum(r * r / var + np.log(var) + LOG_2PI, axis=-1)
+
+
+def draw_from_posterior(x: np.ndarray, S: np.ndarray, rng: np.random.Generator):
+    """Importance sampling from N(x, S S^T): x (B, n), S (B, n, n).
+
+    Returns ``(samples (B, n), log q (B,))`` with psi wrapped to [0, 2 pi).
+    """
+    eps = rng.standard_normal(x.shape)
+    xs = x + np.einsum("...ij,...j->...i", S, eps)
+    xs[..., 3] = np.mod(xs[..., 3], 2.0 * np.pi)
+    log_det = np.sum(np.log(np.abs(np.diagonal(S, axis1=-2, axis2=-1))), axis=-1)
+    log_q = -0.5 * np.sum(eps * eps, axis=-1) - log_det - 0.5 * x.shape[-1] * LOG_2PI
+    return xs, log_q
+
+
+def log_transition(xs: np.ndarray, x_prior: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """log N(xs; f(x_prev, u), diag(q)) with the azimuth residual wrapped: (B, n) -> (B,)."""
+    r = xs - x_prior
+    r[..., 3] = wrap_pi(r[..., 3])
+    return log_normal_diag(r, q)
+
+
+def normalise_log_weights(logw: np.ndarray) -> np.ndarray:
+    """Normalise log weights along the last axis (log-sum-exp)."""
+    m = logw.max(axis=-1, keepdims=True)
+    return logw - (m + np.log(np.sum(np.exp(logw - m), axis=-1, keepdims=True)))
+
+
+def effective_sample_size(logw: np.ndarray) -> np.ndarray:
+    """``N_eff = 1 / sum w^2`` (eq. 13) of normalised log weights (..., N) -> (...)."""
+    return 1.0 / np.sum(np.exp(2.0 * logw), axis=-1)

@@ -1,0 +1,304 @@
+"""Hybrid estimation step (paper eqs. 18-25, DESIGN.md section 4), batched over (modes, particles).
+
+One engine serves every method; the method only sets three switches:
+
+============  =========  ========  ==========  ===========
+method        particles  adaptive  sampling    transitions
+============  =========  ========  ==========  ===========
+``sr_ukf``    1          no        no          guards
+``asr_ukf``   1          yes       no          guards
+``asr_upf``   N          yes       yes         guards
+``imm_ukf``   1          no        no          constant rates
+============  =========  ========  ==========  ===========
+
+Choices where the paper and DESIGN.md are silent (stated once, here):
+
+* Inactive modes (predicted probability below ``mode_epsilon``) are skipped: not propagated,
+  not updated, left out of the fused output (whose weights are renormalised over the active
+  modes) and keep their prior probability. A mode that was inactive at k-1 does not mix in
+  its own stale state when it becomes active: it starts from the other modes' mixture.
+* Process noise Q is per ``dt_nominal`` step and scaled by ``dt / dt_nominal``; a step of
+  dt = 0 (two measurements at one stamp) does no time update.
+* The importance weight's transition term uses the particle's state propagated through the
+  mode's model since its last measurement, with the Q accumulated over that interval.
+* Non-adaptive methods use the measurement's own variances when it carries them (e.g. a
+  NavSatFix covariance), else the model's R0; adaptive ones use their own estimates.
+* GNSS height and barometric altitude have separate noise variances (and adaptive estimates).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import asr_upf
+from .linalg import chol_psd, tria
+from .measurement import MeasurementModel
+from .model_file import HybridModel
+from .process import propagate, state_residual, weighted_state_mean
+from .resampling import SCHEMES
+from .sigma_points import SigmaWeights
+from .sr_ukf import measurement_update, predict_measurement, time_update
+from .transitions import constant_rate_matrix, guard_matrix
+from .types import STATE_DIM, Measurement
+
+MIX_TOL = 1e-12  # mixing weights below this are treated as zero
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    particles: int = 1
+    adaptive: bool = False
+    sampling: bool = False
+    constant_transitions: bool = False
+    forgetting_factor: float = 0.9
+    resample_threshold: float = 0.5
+    resampling: str = "systematic"
+
+
+@dataclass
+class StepResult:
+    """Per-step outputs of the engine (the estimator wraps them in an ``Estimate``)."""
+
+    x: np.ndarray  # (4,)
+    P: np.ndarray  # (4, 4)
+    alpha: np.ndarray  # (M,)
+    nis: float | None
+    rejected: bool
+    n_eff: np.ndarray  # (M,)
+    resampled: tuple[int, ...]
+
+
+class HybridFilter:
+    """Bank of M modes x N particles, each an SR-UKF with its own noise estimates.
+
+    Arrays: x (M, N, 4), S (M, N, 4, 4), Qd (M, N, 4) process variances per nominal step,
+    Rd (M, N, 4) measurement variances (north, east, GNSS up, baro up) [m^2],
+    logw (M, N) normalised log weights; alpha (M,), xq (M, 4), Pq (M, 4, 4) per-mode estimates.
+    """
+
+    def __init__(self, model: HybridModel, meas: MeasurementModel, config: FilterConfig,
+                 rng: np.random.Generator, Q0: np.ndarray | None = None, R0: np.ndarray | None = None):
+        self.model = model
+        self.meas = meas
+        self.cfg = config
+        self.rng = rng
+        self.w = SigmaWeights(STATE_DIM, model.alpha, model.beta, model.kappa)
+        self.Q0 = model.Q0 if Q0 is None else np.asarray(Q0, float)
+        self.R0 = model.R0 if R0 is None else np.asarray(R0, float)
+        self.M = len(model.modes)
+        self.N = config.particles
+        self.n_fallback = 0
+        self._resample = SCHEMES[config.resampling]
+
+    # ------------------------------------------------------------------ state
+    def initialize(self, x0: np.ndarray, P0: np.ndarray) -> None:
+        """Start every mode at N(x0, P0); particles sampled from it (paper section 2.1)."""
+        M, N = self.M, self.N
+        S0 = chol_psd(P0)
+        if N > 1:
+            x, _ = asr_upf.draw_from_posterior(np.broadcast_to(x0, (M, N, 4)).copy(),
+                                               np.broadcast_to(S0, (M, N, 4, 4)), self.rng)
+        else:
+            x = np.broadcast_to(x0, (M, N, 4)).copy()
+        self.x = x
+        self.S = np.broadcast_to(S0, (M, N, 4, 4)).copy()
+        self.Qd = np.broadcast_to(self.Q0, (M, N, 4)).copy()
+        self.Rd = np.broadcast_to(self.R0, (M, N, 4)).copy()
+        self.logw = np.full((M, N), -np.log(N))
+        self.x_prior = self.x.copy()  # particle states propagated since their last measurement
+        self.q_acc = np.zeros((M, N, 4))
+        self.dt_since_meas = 0.0
+        self.k_R = np.zeros(4)  # adaptive updates done per noise row
+        self.k_Q = 0
+        self.alpha = np.zeros(M)
+        self.alpha[self.model.initial_mode] = 1.0
+        self.was_active = self.alpha > 0
+        self.xq = np.broadcast_to(x0, (M, 4)).copy()
+        self.Pq = np.broadcast_to(P0, (M, 4, 4)).copy()
+
+    # ------------------------------------------------------------------ step
+    def step(self, u: np.ndarray, dt: float, y: Measurement | None, gate: float | None) -> StepResult:
+        """One hybrid step: transitions, mixing, ASR-UPF per active mode, mode update, fusion.
+
+        u (6,) inputs in the datum's NED axes, dt [s] >= 0, y optional measurement,
+        gate optional chi-square threshold on the fused NIS.
+        """
+        gamma = (constant_rate_matrix(self.model.imm_rates, dt) if self.cfg.constant_transitions
+                 else guard_matrix(self.model, self.xq, self.Pq))
+        prior = np.maximum(gamma.T @ self.alpha, 0.0)  # (M,) eq. 22
+        active = prior > self.model.mode_epsilon
+        if not active.any():
+            active = prior == prior.max()
+        ia = np.flatnonzero(active)
+        self._mix(gamma, prior, ia)
+        if dt > 0:
+            self._time_update(u, dt, ia)
+        nis, rejected, log_lik, resampled = None, False, None, ()
+        if y is not None:
+            nis, rejected, log_lik, resampled = self._measurement_update(y, ia, prior, gate)
+        alpha = prior.copy()
+        if log_lik is not None:
+            lp = np.log(np.maximum(prior[ia], 1e-300)) + log_lik
+            lp = np.exp(lp - lp.max())
+            alpha[ia] = (1.0 - prior[~active].sum()) * lp / lp.sum()
+        self.alpha = alpha / alpha.sum()
+        self.was_active = active
+        self._mode_estimates(ia)
+        x, P = self._fuse(ia)
+        n_eff = asr_upf.effective_sample_size(self.logw)
+        return StepResult(x, P, self.alpha.copy(), nis, rejected, n_eff, resampled)
+
+    # ------------------------------------------------------------------ pieces
+    def _mix(self, gamma: np.ndarray, prior: np.ndarray, ia: np.ndarray) -> None:
+        """Eq. 19: particle p of mode q starts from the mixture of particle p of every mode j."""
+        mu = gamma * self.alpha[:, None]  # (M_j, M_q), unnormalised
+        for q in ia:
+            w = mu[:, q] * self.was_active  # modes inactive at k-1 hold stale states
+            total = w.sum()
+            if total <= 0:
+                continue
+            w /= total
+            if w[q] >= 1.0 - MIX_TOL:
+                continue
+            src = np.flatnonzero(w > MIX_TOL)
+            wj = w[src] / w[src].sum()  # (J,)
+            X = self.x[src]  # (J, N, 4)
+            ref = X[np.argmax(wj)]
+            x0 = ref + np.einsum("j,jnk->nk", wj, state_residual(X, ref[None]))
+            x0[..., 3] = np.mod(x0[..., 3], 2.0 * np.pi)
+            dev = state_residual(X, x0[None]) * np.sqrt(wj)[:, None, None]  # (J, N, 4)
+            Sw = self.S[src] * np.sqrt(wj)[:, None, None, None]  # (J, N, 4, 4)
+            A = np.concatenate([np.moveaxis(Sw, 0, -2).reshape(self.N, 4, -1),
+                                np.moveaxis(dev, 0, -1)], axis=-1)  # (N, 4, 5 J)
+            self.x[q] = x0
+            self.S[q] = tria(A)
+            xp = self.x_prior[src]
+            self.x_prior[q] = xp[np.argmax(wj)] + np.einsum(
+                "j,jnk->nk", wj, state_residual(xp, xp[np.argmax(wj)][None]))
+
+    def _time_update(self, u: np.ndarray, dt: float, ia: np.ndarray) -> None:
+        scale = dt / self.model.dt_nominal
+        turning, descending = self.model.turning[ia], self.model.descending[ia]
+        qd = self.Qd[ia] * scale  # (Ma, N, 4)
+        sqrtQ = np.sqrt(qd)[..., None] * np.eye(4)
+
+        def fx(X):  # (Ma, N, 9, 4)
+            return propagate(X, u, dt, turning, descending)
+
+        x, S, fb = time_update(self.x[ia], self.S[ia], sqrtQ, fx, self.w)
+        self.n_fallback += fb
+        self.x[ia], self.S[ia] = x, S
+        self.x_prior[ia] = propagate(self.x_prior[ia], u, dt, turning, descending)
+        self.q_acc[ia] += qd
+        self.dt_since_meas += dt
+
+    def _measurement_update(self, y: Measurement, ia: np.ndarray, prior: np.ndarray, gate: float | None):
+        rows = y.noise_rows  # (m,) into the 4 noise variances
+        yv = self.meas.metric_value(y)  # (m,)
+
+        def hx(X):
+            return self.meas.metric(X, y)
+
+        x_pr, S_pr = self.x[ia], self.S[ia]
+        pm = predict_measurement(x_pr, S_pr, hx, self.w)
+        if self.cfg.adaptive:
+            R = self.Rd[ia][..., rows]  # (Ma, N, m)
+        else:
+            R0 = self.R0[rows]
+            if y.R is not None:
+                given = np.asarray(y.R, float)[np.flatnonzero(y.present)]
+                R0 = np.where(np.isfinite(given) & (given > 0), given, R0)
+            R = np.broadcast_to(R0, pm.zm.shape)
+        wprev = np.exp(self.logw[ia])  # (Ma, N)
+        nis = self._fused_nis(yv, pm, R, wprev, prior[ia])
+        if gate is not None and nis > gate:
+            return nis, True, None, ()
+        r = yv - pm.zm  # (Ma, N, m)
+        if self.cfg.adaptive:
+            d = asr_upf.fading_weight(self.k_R[rows] + 1, self.cfg.forgetting_factor)
+            R = asr_upf.adapt_R(R, r, pm.spread_diag(self.w), d, self.model.r_min[rows])
+            Rd = self.Rd[ia]
+            Rd[..., rows] = R
+            self.Rd[ia] = Rd
+            self.k_R[rows] += 1
+        sqrtR = np.sqrt(R)[..., None] * np.eye(len(rows))
+        x_post, S_post, U, Sy, fb = measurement_update(x_pr, S_pr, pm, yv, sqrtR, self.w)
+        self.n_fallback += fb
+        log_lik = self._mode_log_likelihood(r, Sy, wprev)
+        if self.cfg.adaptive and self.dt_since_meas > 0:
+            self.k_Q += 1
+            d = float(asr_upf.fading_weight(self.k_Q, self.cfg.forgetting_factor))
+            dx = state_residual(x_post, x_pr)
+            self.Qd[ia] = asr_upf.adapt_Q(self.Qd[ia], dx, U, d, self.model.q_min,
+                                          self.model.dt_nominal / self.dt_since_meas)
+        resampled = ()
+        if self.cfg.sampling:
+            xs, log_q = asr_upf.draw_from_posterior(x_post, S_post, self.rng)
+            log_y = asr_upf.log_normal_diag(yv - hx(xs), R)
+            log_f = asr_upf.log_transition(xs, self.x_prior[ia], np.maximum(self.q_acc[ia], 1e-12))
+            self.logw[ia] = asr_upf.normalise_log_weights(self.logw[ia] + log_y + log_f - log_q)
+            x_post = xs
+        self.x[ia], self.S[ia] = x_post, S_post
+        self.x_prior[ia] = x_post
+        self.q_acc[ia] = 0.0
+        self.dt_since_meas = 0.0
+        if self.cfg.sampling:
+            resampled = self._maybe_resample(ia)
+        return nis, False, log_lik, resampled
+
+    def _fused_nis(self, yv, pm, R, wprev, prior_active) -> float:
+        """NIS of the measurement against the mixture of all particles' predictions.
+
+        Uses the noise before this step's adaptation, so an outlier cannot open its own gate.
+        """
+        wt = wprev * (prior_active / prior_active.sum())[:, None]  # (Ma, N), sums to 1
+        r = yv - pm.zm  # (Ma, N, m)
+        rbar = np.einsum("qn,qnm->m", wt, r)
+        dr = r - rbar
+        Pyy = np.einsum("qn,qnij->ij", wt, pm.innovation_cov(R, self.w) + dr[..., :, None] * dr[..., None, :])
+        return float(rbar @ np.linalg.solve(Pyy, rbar))
+
+    def _mode_log_likelihood(self, r: np.ndarray, Sy: np.ndarray, wprev: np.ndarray) -> np.ndarray:
+        """Eqs. 21-23: Lambda_q = N(rbar_q; 0, P_y,q) over the particles' prior weights: (Ma,)."""
+        rbar = np.einsum("qn,qnm->qm", wprev, r)
+        dr = r - rbar[:, None, :]
+        Pyy = np.einsum("qn,qnij->qij", wprev, Sy @ np.swapaxes(Sy, -1, -2)
+                        + dr[..., :, None] * dr[..., None, :])
+        sign, logdet = np.linalg.slogdet(Pyy)
+        maha = np.einsum("qi,qi->q", rbar, np.linalg.solve(Pyy, rbar[..., None])[..., 0])
+        return -0.5 * (maha + logdet + r.shape[-1] * asr_upf.LOG_2PI)
+
+    def _maybe_resample(self, ia: np.ndarray) -> tuple[int, ...]:
+        n_eff = asr_upf.effective_sample_size(self.logw[ia])
+        done = []
+        for q, ne in zip(ia, n_eff, strict=True):
+            if ne >= self.cfg.resample_threshold * self.N:
+                continue
+            idx = self._resample(np.exp(self.logw[q]), self.rng)
+            for arr in (self.x, self.S, self.Qd, self.Rd, self.x_prior, self.q_acc):
+                arr[q] = arr[q][idx]
+            self.logw[q] = -np.log(self.N)
+            done.append(int(q))
+        return tuple(done)
+
+    def _mode_estimates(self, ia: np.ndarray) -> None:
+        """Eq. 20: xhat_q = sum w x, P_q = sum w ((x - xhat)(x - xhat)^T + S S^T)."""
+        w = np.exp(self.logw[ia])  # (Ma, N)
+        x = self.x[ia]
+        xq = weighted_state_mean(x, w, axis=1)
+        dev = state_residual(x, xq[:, None, :])
+        SS = self.S[ia] @ np.swapaxes(self.S[ia], -1, -2)
+        self.xq[ia] = xq
+        self.Pq[ia] = np.einsum("qn,qnij->qij", w, SS + dev[..., :, None] * dev[..., None, :])
+
+    def _fuse(self, ia: np.ndarray):
+        """Eq. 25 over the active modes (weights renormalised)."""
+        a = self.alpha[ia] / self.alpha[ia].sum()
+        xq = self.xq[ia]
+        ref = xq[np.argmax(a)]
+        x = ref + a @ state_residual(xq, ref[None])
+        x[3] = np.mod(x[3], 2.0 * np.pi)
+        dev = state_residual(xq, x[None])
+        P = np.einsum("q,qij->ij", a, self.Pq[ia] + dev[:, :, None] * dev[:, None, :])
+        return x, 0.5 * (P + P.T)
