@@ -378,8 +378,13 @@ class MavlinkMapper:
             cov_type = COVARIANCE_TYPE_UNKNOWN
         if int(msg.fix_type) == 2:  # 2D fix: the altitude is not measured
             var_v = TWO_D_FIX_VERTICAL_VAR_M2
-        cov = None if cov_type == COVARIANCE_TYPE_UNKNOWN and var_v == 0.0 else np.diag([var_h, var_h, var_v])
-        return FixSample(stamp, lat, lon, alt, status=status, covariance_enu=cov)
+        if cov_type == COVARIANCE_TYPE_UNKNOWN and var_v == 0.0:
+            return FixSample(stamp, lat, lon, alt, status=status, covariance_enu=None,
+                             covariance_type=COVARIANCE_TYPE_UNKNOWN)
+        if cov_type == COVARIANCE_TYPE_UNKNOWN:  # 2D fix without any accuracy: a guess at best
+            cov_type = COVARIANCE_TYPE_APPROXIMATED
+        return FixSample(stamp, lat, lon, alt, status=status, covariance_enu=np.diag([var_h, var_h, var_v]),
+                         covariance_type=cov_type)
 
     def _global_position_int(self, msg, host_s: float) -> list:
         if self.velocity_source != "global_position":
