@@ -37,7 +37,7 @@ import numpy as np
 import yaml
 
 from shepf_ros.io import convert
-from shepf_ros.io.bag import BagError, BagWriter, jazzy_typestore, seconds_to_ns
+from shepf_ros.io.bag import BagError, BagWriter, jazzy_typestore, stamp_to_ns
 from shepf_ros.io.mavlink import GRAVITY, UINT16_UNKNOWN
 from shepf_ros.io.samples import AltitudeSample, FixSample, ImuSample, VelocitySample
 from shepf_ros.sim.simulator import SimConfig, SimulatedFlight, simulate_flight
@@ -91,7 +91,7 @@ def write_rosbag(flight: SimulatedFlight, out_dir: Path, storage: str = "sqlite3
             stamp = start_time + t
             if kind == 0:
                 topic, msg = _input_msg(flight, item, stamp, types)
-                bag.write(topic, seconds_to_ns(stamp), msg)
+                bag.write(topic, stamp_to_ns(msg.header.stamp), msg)  # record time = header stamp
             else:
                 x = flight.x_true[item]
                 qx, qy, qz, qw = convert.yaw_quaternion(float(x[3]))
@@ -100,9 +100,9 @@ def write_rosbag(flight: SimulatedFlight, out_dir: Path, storage: str = "sqlite3
                     header=types.Header(stamp=types.Time(sec=sec, nanosec=nanosec), frame_id=TRUTH_FRAME),
                     pose=pose_c(position=types.Point(x=float(x[0]), y=float(x[1]), z=float(x[2])),
                                 orientation=types.Quaternion(x=qx, y=qy, z=qz, w=qw)))
-                bag.write(TRUTH_POSE, seconds_to_ns(stamp), pose)
+                bag.write(TRUTH_POSE, stamp_to_ns(pose.header.stamp), pose)
                 mode = flight.mode_names[flight.mode_true[item]]
-                bag.write(TRUTH_MODE, seconds_to_ns(stamp), string_t(data=mode))
+                bag.write(TRUTH_MODE, stamp_to_ns(pose.header.stamp), string_t(data=mode))
             if progress is not None and i % 2000 == 0:
                 progress(i, len(events))
         return dict(bag.counts)
