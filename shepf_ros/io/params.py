@@ -40,7 +40,7 @@ class EstimatorParams:
                          "run time re-anchors the frame and restarts the filter.")
     model_file: str = _p("", "Hybrid model YAML (modes, guards, noise); empty = the installed base_turn.yaml")
     method: str = _p("asr_upf", "Estimator: asr_upf | sr_ukf | asr_ukf | imm_ukf")
-    particles: int = _p(300, "Particles per mode (asr_upf only), >= 1")
+    particles: int = _p(300, "Particles per mode (asr_upf only), >= 2")
     forgetting_factor: float = _p(0.9, "Forgetting factor b of the adaptive Q/R, in (0, 1)")
     resample_threshold: float = _p(0.5, "Resample when N_eff < threshold * particles, in [0, 1]")
     resampling: str = _p("systematic", "Resampling scheme: systematic | multinomial | stratified | residual")
@@ -151,7 +151,7 @@ class EstimatorParams:
         _choice(self, "altitude_source", ALTITUDE_SOURCES)
         if not isinstance(self.use_imu, bool):
             raise ValueError(f"parameter 'use_imu' must be true or false, got {self.use_imu!r}")
-        _integer(self, "particles", 1, 100000)
+        _integer(self, "particles", 2, 100000)
         _integer(self, "seed", 0, 2**63 - 1)
         _integer(self, "buffer_limit", 10, 10**7)
         _integer(self, "qos_depth", 1, 10000)

@@ -312,6 +312,20 @@ class EstimationPipeline:
             self.last_estimate = out[-1]
         return out
 
+    def run(self, samples) -> list[Estimate]:
+        """Offline: push ``samples`` in stamp order, ticking at each stamp (so the buffer stays
+        small), then flush. Gives the estimates a live run of the same samples gives."""
+        out: list[Estimate] = []
+        last = -math.inf
+        for sample in sorted(samples, key=lambda s: s.stamp):
+            if sample.stamp > last:
+                out.extend(self.tick(sample.stamp))
+                last = sample.stamp
+            self.push(sample)
+        if math.isfinite(last):
+            out.extend(self.tick(last + self.params.latency_s))
+        return out
+
     def _step(self, t: float, item: _Pending | None) -> Estimate | None:
         """One estimator step to ``t`` with the measurement ``item`` (or none)."""
         inputs = self._inputs(self._t, t)
@@ -325,7 +339,7 @@ class EstimationPipeline:
         y, gate = (None, None) if item is None else self._measurement(item)
         try:
             estimate = self._estimator.step(t, u, y, gate=gate)
-        except ValueError as exc:
+        except (ValueError, ArithmeticError) as exc:
             return self._fail("estimator_error", str(exc))
         if not (np.all(np.isfinite(estimate.x)) and np.all(np.isfinite(estimate.P))):
             return self._fail("non_finite_estimate", f"estimate at t={t:.3f} s is not finite")
@@ -364,7 +378,7 @@ class EstimationPipeline:
             )
             y, _ = self._measurement(item)
             estimator.initialize_from_fix(fix.stamp, y, inputs[0])
-        except ValueError as exc:
+        except (ValueError, ArithmeticError) as exc:
             self._fail("init_failed", str(exc))
             return
         self._estimator = estimator
