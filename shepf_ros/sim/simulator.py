@@ -52,7 +52,14 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 
 from shepf_ros.core import geodesy
-from shepf_ros.io.samples import AltitudeSample, FixSample, ImuSample, Sample, VelocitySample
+from shepf_ros.io.samples import (
+    COVARIANCE_TYPE_DIAGONAL_KNOWN,
+    AltitudeSample,
+    FixSample,
+    ImuSample,
+    Sample,
+    VelocitySample,
+)
 from shepf_ros.sim.trajectory import G0, ProfilePlan, kinematics, plan_profile
 
 MODE_NAMES = ("HH_CH", "TN_CH", "HH_DT", "TN_DT")  # model-file order (config/base_turn.yaml)
@@ -336,7 +343,8 @@ def simulate_flight(config: SimConfig | None = None, seed: int = 0) -> Simulated
     dlat, dlon = geodesy.metres_to_geodetic_residual(noise[:, 0], noise[:, 1], geo[:, 0], geo[:, 2])
     cov_enu = np.diag([cfg.fix_sigma_h_m**2, cfg.fix_sigma_h_m**2, cfg.fix_sigma_v_m**2])
     fixes = [
-        FixSample(float(s), float(la), float(lo), float(hh), covariance_enu=cov_enu.copy())
+        FixSample(float(s), float(la), float(lo), float(hh), covariance_enu=cov_enu.copy(),
+                  covariance_type=COVARIANCE_TYPE_DIAGONAL_KNOWN)
         for s, la, lo, hh in zip(ts, geo[:, 0] + dlat, geodesy.wrap_lon_deg(geo[:, 1] + dlon),
                                  geo[:, 2] + noise[:, 2], strict=True)
     ]

@@ -1,0 +1,369 @@
+"""``shepf-bench``: seeded Monte-Carlo benchmark of the estimators on the simulated base turn.
+
+Every run simulates one flight (seed ``S + run``) and runs every method on the same data: the
+raw fix conversion (no filter), the hybrid SR-UKF (the paper's baseline), the adaptive hybrid
+SR-UKF (adaptation without particles), the IMM-UKF (constant transition rates) and the hybrid
+ASR-UPF with each particle count. Both noise regimes use the same flights (see
+:mod:`shepf_ros.sim.regimes`). Metrics are defined in :mod:`shepf_ros.sim.metrics`; the RMSE
+of a method over the runs is the pooled ``sqrt(mean_runs(MSE))``.
+
+The paper's own Table 3 (its B737 flight-dynamics model, so compare ratios, not metres) is
+printed beside the result, with the ratio ASR-UPF-300 / SR-UKF for both.
+
+Frames. By default (``--earth curved``) the procedure is flown in altitude over the WGS-84
+earth, as an aircraft flies it; the estimators' errors are taken against the truth expressed
+in the model file's projection (``great_circle`` in the packaged base turn: ``d = h0 - h``, so
+the guards on ``d`` are guards on height). ``--earth flat`` flies the procedure in the datum's
+tangent plane instead (``d = -H`` there), the frame in which a ``tangent_plane`` model file is
+exact; a level aircraft 45 km out is then ~160 m above the aerodrome-level sphere.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+
+from shepf_ros.core.model_file import ModelFileError, load_model
+from shepf_ros.sim import runner
+from shepf_ros.sim.metrics import state_errors
+from shepf_ros.sim.regimes import REGIMES, filter_noise
+from shepf_ros.sim.simulator import SimConfig, simulate_flight
+
+# Paper Table 3 (RMSE of 50 simulations): n, e, d [m], psi [deg].
+PAPER_TABLE3 = {
+    "SR-UKF": (43.586, 29.594, 63.860, 4.862),
+    "ASR-UPF-100": (20.658, 21.395, 25.674, 4.206),
+    "ASR-UPF-300": (14.377, 12.593, 20.805, 3.551),
+    "ASR-UPF-500": (14.476, 12.203, 19.231, 3.704),
+}
+BASE_METHODS = (("raw fix", "raw", 0), ("SR-UKF", "sr_ukf", 1), ("ASR-UKF", "asr_ukf", 1),
+                ("IMM-UKF", "imm_ukf", 1))
+QUICK = {"runs": 2, "particles": [300]}
+
+
+def method_list(particles: list[int]) -> list[tuple[str, str, int]]:
+    """(label, method, particles) of every benchmarked method, table order."""
+    return [*BASE_METHODS, *((f"ASR-UPF-{n}", "asr_upf", n) for n in particles)]
+
+
+def _load(model_path: str | None, projection: str):
+    model = load_model(model_path)
+    if projection != "model":
+        model = dataclasses.replace(model, projection=projection)
+    return model
+
+
+def run_unit(job: dict) -> dict:
+    """One Monte-Carlo run of one regime: simulate, run every method, score (worker process)."""
+    model = _load(job["model_path"], job["projection"])
+    flight = simulate_flight(job["sim_config"], seed=job["seed"])
+    noise = filter_noise(job["regime"], flight.config, model.dt_nominal)
+    scores, example = {}, {}
+    for k, (label, method, n) in enumerate(method_list(job["particles"])):
+        est_seed = int(np.random.SeedSequence([job["seed"], k]).generate_state(1)[0])
+        try:
+            if method == "raw":
+                trace = runner.run_raw(flight, model.projection)
+            else:
+                trace = runner.run_estimator(flight, model, method, n, est_seed, noise)
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+            scores[label] = {"failed": f"{type(exc).__name__}: {exc}"}
+            continue
+        scores[label] = runner.score(trace, flight, model.projection, job["conv_threshold"], job["conv_hold"])
+        if job["keep_example"]:
+            x_true = flight.truth_at(trace.t, model.projection)
+            example[label] = {"t": trace.t, "x": trace.x, "err": state_errors(trace.x, x_true),
+                              "map_mode": trace.map_mode, "alpha": trace.alpha}
+    out = {"regime": job["regime"], "run": job["run"], "seed": job["seed"], "scores": scores,
+           "switch_times": flight.switch_times.tolist()}
+    if job["keep_example"]:
+        out["example"] = {"t_true": flight.t, "mode_true": flight.mode_true,
+                          "ne_true": flight.x_in(model.projection)[:, :2],
+                          "switch_times": flight.switch_times, "mode_names": flight.mode_names,
+                          "methods": example}
+    return out
+
+
+def _nanmean(values) -> float:
+    a = np.asarray([v for v in values if v is not None], float)
+    a = a[np.isfinite(a)]
+    return float(a.mean()) if a.size else math.nan
+
+
+def aggregate(runs: list[dict], labels: list[str]) -> dict:
+    """Per-method aggregate over the runs of one regime (see the module docstring)."""
+    agg = {}
+    for label in labels:
+        ok = [r["scores"][label] for r in runs if "failed" not in r["scores"][label]]
+        failed = len(runs) - len(ok)
+        if not ok:
+            agg[label] = {"failed": failed, "runs": 0}
+            continue
+        delays = np.array([s["delays_s"] for s in ok], float)  # (R, 3)
+        conv = np.array([s["convergence_s"] for s in ok], float)
+        agg[label] = {
+            "runs": len(ok),
+            "failed": failed,
+            "rmse": np.sqrt(np.mean([s["mse"] for s in ok], axis=0)).tolist(),
+            "mode_episodes": _nanmean(s["mode_episodes"] for s in ok),
+            "mode_wrong_fraction": _nanmean(s["mode_wrong_fraction"] for s in ok),
+            "delay_s": _nanmean(delays.ravel()),
+            "delay_per_switch_s": [_nanmean(delays[:, j]) for j in range(delays.shape[1])],
+            "missed_switches": int(np.isnan(delays).sum()) if label != "raw fix" else None,
+            "convergence_s": _nanmean(conv),
+            "converged": int(np.isfinite(conv).sum()),
+            "ms_per_step": _nanmean(s["ms_per_step"] for s in ok),
+            "fallbacks": _nanmean(s["fallbacks"] for s in ok),
+        }
+    return agg
+
+
+def _fmt(v, digits: int = 3) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return f"{v:.{digits}f}"
+
+
+def result_table(agg: dict, labels: list[str], runs: int) -> str:
+    """Markdown table: the paper's Table 3 columns plus the extra metrics."""
+    head = ("| method | n (m) | e (m) | d (m) | psi (deg) | wrong-mode episodes | wrong-mode time % "
+            "| mean delay (s) | missed switches | convergence (s) | converged | ms/step | failed |")
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for label in labels:
+        a = agg[label]
+        if not a.get("runs"):
+            lines.append(f"| {label} | - | - | - | - | - | - | - | - | - | - | - | {a['failed']}/{runs} |")
+            continue
+        pct = 100 * a["mode_wrong_fraction"]
+        lines.append(
+            f"| {label} | " + " | ".join(_fmt(v) for v in a["rmse"])
+            + f" | {_fmt(a['mode_episodes'], 2)} | {_fmt(pct, 1)}"
+            + f" | {_fmt(a['delay_s'], 2)} | {'-' if a['missed_switches'] is None else a['missed_switches']}"
+            + f" | {_fmt(a['convergence_s'], 1)} | {a['converged']}/{a['runs']} | {_fmt(a['ms_per_step'], 2)}"
+            + f" | {a['failed']}/{runs} |"
+        )
+    return "\n".join(lines)
+
+
+def ratio_label(particles: list[int]) -> str | None:
+    """The ASR-UPF column compared with the paper's ASR-UPF-300 (300 if run, else the nearest)."""
+    if not particles:
+        return None
+    return f"ASR-UPF-{min(particles, key=lambda n: abs(n - 300))}"
+
+
+def paper_table(agg_by_regime: dict, upf_label: str | None) -> str:
+    """The paper's Table 3 and the ratio ASR-UPF / SR-UKF, the paper's beside ours."""
+    lines = ["| paper Table 3 | n (m) | e (m) | d (m) | psi (deg) |", "|---|---|---|---|---|"]
+    for label, row in PAPER_TABLE3.items():
+        lines.append(f"| {label} | " + " | ".join(f"{v:.3f}" for v in row) + " |")
+    ref = np.array(PAPER_TABLE3["ASR-UPF-300"]) / np.array(PAPER_TABLE3["SR-UKF"])
+    lines += ["", f"| ratio {upf_label or 'ASR-UPF'} / SR-UKF | n | e | d | psi |", "|---|---|---|---|---|",
+              "| paper (ASR-UPF-300 / SR-UKF) | " + " | ".join(f"{v:.3f}" for v in ref) + " |"]
+    for regime, agg in agg_by_regime.items():
+        upf, ukf = agg.get(upf_label or "", {}), agg.get("SR-UKF", {})
+        if upf.get("runs") and ukf.get("runs"):
+            ratio = np.array(upf["rmse"]) / np.array(ukf["rmse"])
+            lines.append(f"| this benchmark, {regime} | " + " | ".join(f"{v:.3f}" for v in ratio) + " |")
+        else:
+            lines.append(f"| this benchmark, {regime} | - | - | - | - |")
+    return "\n".join(lines)
+
+
+def _versions() -> dict:
+    import matplotlib
+    import scipy
+
+    out = {"python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
+           "matplotlib": matplotlib.__version__}
+    try:
+        from importlib.metadata import version
+
+        out["shepf_ros"] = version("shepf_ros")
+    except Exception:  # not installed as a distribution (source tree)
+        out["shepf_ros"] = "source tree"
+    try:
+        out["git_commit"] = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent, capture_output=True,
+            text=True, timeout=5, check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        out["git_commit"] = None
+    return out
+
+
+def _jsonable(obj):
+    """Replace NaN/inf by None and numpy scalars by Python ones, recursively."""
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def _particles(text: str) -> list[int]:
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+    if not values or min(values) < 2:
+        raise argparse.ArgumentTypeError(f"particle counts must be integers >= 2, got {text!r}")
+    return values
+
+
+def _positive(kind):
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not v > 0:
+            raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
+        return v
+    return parse
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="shepf-bench",
+        description="Seeded Monte-Carlo benchmark of raw fixes, hybrid SR-UKF, adaptive SR-UKF, IMM-UKF and "
+                    "hybrid ASR-UPF on the simulated base-turn approach (paper Table 3 layout).",
+        epilog="Example: shepf-bench --quick --out bench_out   |   shepf-bench --runs 50 --out results/")
+    p.add_argument("--runs", type=_positive(int), default=50, help="Monte-Carlo runs per regime (default 50)")
+    p.add_argument("--particles", type=_particles, default=[100, 300, 500],
+                   help="ASR-UPF particle counts, comma-separated (default 100,300,500)")
+    p.add_argument("--regime", choices=[*REGIMES, "both"], default="both",
+                   help="noise regime: filters told the true noise, or the paper's Q0/R0 (default both)")
+    p.add_argument("--seed", type=int, default=0, help="seed of run 0; run r uses seed+r (default 0)")
+    p.add_argument("--out", type=Path, help="write results.json, table.md and PNG figures to this directory")
+    p.add_argument("--quick", action="store_true",
+                   help=f"preset: {QUICK['runs']} runs, ASR-UPF with {QUICK['particles'][0]} particles only")
+    p.add_argument("--workers", type=_positive(int), default=min(2, os.cpu_count() or 1),
+                   help="worker processes (default: 2 or the CPU count if smaller)")
+    p.add_argument("--duration-scale", type=_positive(float), default=1.0,
+                   help="shorten the flight by this factor in (0, 1] for previews/tests (default 1 = the "
+                        "paper's ~700 s flight); see SimConfig.scaled")
+    p.add_argument("--earth", choices=("curved", "flat"), default="curved",
+                   help="fly the procedure in altitude over the WGS-84 earth (default) or in the datum's "
+                        "tangent plane")
+    p.add_argument("--projection", choices=("model", "tangent_plane", "great_circle"), default="model",
+                   help="measurement projection of the estimators (default: the model file's)")
+    p.add_argument("--model", help="model file (default: the packaged base_turn.yaml)")
+    p.add_argument("--conv-threshold", type=_positive(float), default=15.0,
+                   help="convergence: 3-D position error threshold [m] (default 15)")
+    p.add_argument("--conv-hold", type=_positive(float), default=10.0,
+                   help="convergence: the error must stay below the threshold this long [s] (default 10)")
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.runs, args.particles = QUICK["runs"], list(QUICK["particles"])
+    if args.duration_scale > 1:
+        parser.error("--duration-scale must be in (0, 1]")
+    try:
+        model = _load(args.model, args.projection)
+    except ModelFileError as exc:
+        parser.error(str(exc))
+    sim_config = SimConfig(earth=args.earth)
+    if args.duration_scale < 1:
+        sim_config = sim_config.scaled(args.duration_scale)
+    if args.out is not None:
+        try:
+            args.out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            parser.error(f"--out {args.out}: {exc.strerror}")
+    regimes = list(REGIMES) if args.regime == "both" else [args.regime]
+    labels = [m[0] for m in method_list(args.particles)]
+    jobs = [{"regime": regime, "run": r, "seed": args.seed + r, "sim_config": sim_config,
+             "model_path": args.model, "projection": args.projection, "particles": args.particles,
+             "conv_threshold": args.conv_threshold, "conv_hold": args.conv_hold,
+             "keep_example": r == 0 and args.out is not None}
+            for regime in regimes for r in range(args.runs)]
+    print(f"shepf-bench: {args.runs} run(s) x {len(regimes)} regime(s), methods: {', '.join(labels)}; "
+          f"earth={args.earth}, projection={model.projection}, {args.workers} worker(s)", file=sys.stderr)
+    t0 = time.time()
+    try:
+        results = _run_jobs(jobs, args.workers)
+    except KeyboardInterrupt:
+        print("shepf-bench: interrupted", file=sys.stderr)
+        return 130
+    wall = time.time() - t0
+    by_regime = {regime: sorted((r for r in results if r["regime"] == regime), key=lambda r: r["run"])
+                 for regime in regimes}
+    aggs = {regime: aggregate(runs, labels) for regime, runs in by_regime.items()}
+    upf = ratio_label(args.particles)
+    text = [f"# shepf-bench: {args.runs} runs per regime, seeds {args.seed}..{args.seed + args.runs - 1}, "
+            f"earth={args.earth}, projection={model.projection}, "
+            f"wall time {wall:.0f} s on {args.workers} worker(s)"]
+    for regime in regimes:
+        text += ["", f"## regime: {regime}", "", result_table(aggs[regime], labels, args.runs)]
+    text += ["", "## paper Table 3 and ratios (compare ratios, not metres)", "", paper_table(aggs, upf)]
+    report = "\n".join(text)
+    print(report)
+    if args.out is not None:
+        _write_outputs(args, model, sim_config, by_regime, aggs, report, wall, upf)
+    return 0
+
+
+def _run_jobs(jobs: list[dict], workers: int) -> list[dict]:
+    from tqdm import tqdm
+
+    with tqdm(total=len(jobs), desc="runs", unit="run", file=sys.stderr) as bar:
+        if workers == 1:
+            out = []
+            for job in jobs:
+                out.append(run_unit(job))
+                bar.update()
+            return out
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = [pool.submit(run_unit, job) for job in jobs]
+            out = []
+            for fut in as_completed(futures):
+                out.append(fut.result())
+                bar.update()
+            return out
+
+
+def _write_outputs(args, model, sim_config, by_regime, aggs, report, wall, upf) -> None:
+    from shepf_ros.sim.figures import write_figures
+
+    figures = []
+    for regime, runs in by_regime.items():
+        if runs and "example" in runs[0]:
+            figures += [p.name for p in write_figures(runs[0].pop("example"), args.out, regime, upf)]
+    doc = {
+        "config": {"runs": args.runs, "particles": args.particles, "regimes": list(by_regime),
+                   "seed": args.seed, "earth": args.earth, "projection": model.projection,
+                   "model": args.model or "packaged base_turn.yaml", "workers": args.workers,
+                   "duration_scale": args.duration_scale, "conv_threshold_m": args.conv_threshold,
+                   "conv_hold_s": args.conv_hold, "sim_config": dataclasses.asdict(sim_config)},
+        "versions": _versions(),
+        "wall_time_s": wall,
+        "paper_table3": PAPER_TABLE3,
+        "aggregate": aggs,
+        "runs": by_regime,
+        "figures": figures,
+    }
+    (args.out / "results.json").write_text(json.dumps(_jsonable(doc), indent=1))
+    (args.out / "table.md").write_text(report + "\n")
+    print(f"shepf-bench: wrote {args.out}/results.json, table.md and {len(figures)} figures", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
