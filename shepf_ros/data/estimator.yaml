@@ -35,3 +35,4 @@ estimator:
     velocity_sigma_mps: 0.5        # [m/s] reported in odometry twist covariance
     qos_depth: 20                  # best-effort sensor subscription depth
     diagnostics_period_s: 1.0      # [s]
+    reset_keeps_datum: true        # ~/reset keeps the datum in use

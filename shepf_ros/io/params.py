@@ -77,6 +77,8 @@ class EstimatorParams:
                                         "twist covariance")
     qos_depth: int = _p(20, "History depth of the best-effort sensor subscriptions")
     diagnostics_period_s: float = _p(1.0, "Period [s] of /diagnostics (steady clock)")
+    reset_keeps_datum: bool = _p(True, "~/reset keeps the datum in use (false: back to the configured "
+                                       "datum, or the next fix)")
 
     # ----------------------------------------------------------------------------------------
     @classmethod
@@ -149,8 +151,9 @@ class EstimatorParams:
         _choice(self, "velocity_frame", FRAMES)
         _choice(self, "imu_frame", FRAMES)
         _choice(self, "altitude_source", ALTITUDE_SOURCES)
-        if not isinstance(self.use_imu, bool):
-            raise ValueError(f"parameter 'use_imu' must be true or false, got {self.use_imu!r}")
+        for name in ("use_imu", "reset_keeps_datum"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"parameter '{name}' must be true or false, got {getattr(self, name)!r}")
         _integer(self, "particles", 2, 100000)
         _integer(self, "seed", 0, 2**63 - 1)
         _integer(self, "buffer_limit", 10, 10**7)

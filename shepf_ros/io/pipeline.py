@@ -38,6 +38,8 @@ parameters and is counted. Outliers: the estimator's chi-square ``gate`` with th
 ``*_rejection_threshold`` parameters; a gated measurement is counted, not fused.
 
 Datum: the ``datum`` parameter, else the model file's datum, else the first valid fix.
+Each estimate's ``diagnostics`` gains ``source`` ("fix" | "altitude" | "predict") and
+``v_ned``: the ground velocity (3,) [m/s] at its time, rotated into the datum's NED axes.
 Every reason a sample is refused or dropped is a key of :attr:`stats` (a Counter).
 """
 from __future__ import annotations
@@ -49,7 +51,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.geodesy import Datum
+from ..core.geodesy import Datum, ned_to_geodetic, rotate_local_ned_to_datum
 from ..core.types import Estimate, Measurement
 from .params import EstimatorParams
 from .samples import (
@@ -349,8 +351,13 @@ class EstimationPipeline:
             if estimate.diagnostics.get("rejected"):
                 self.stats[f"{item.kind}_gated"] += 1
         estimate.diagnostics["source"] = "predict" if item is None else item.kind
-        estimate.diagnostics["v_ned"] = v_now
+        estimate.diagnostics["v_ned"] = self._to_datum_axes(v_now, estimate.x)
         return estimate
+
+    def _to_datum_axes(self, v_local: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """Velocity (3,) in the local NED axes at the estimated position -> the datum's axes."""
+        lat, lon, _ = ned_to_geodetic(x[0], x[1], x[2], self._datum)
+        return rotate_local_ned_to_datum(v_local, lat, lon, self._datum)
 
     def _fail(self, reason: str, message: str) -> None:
         self.stats[reason] += 1

@@ -1,0 +1,321 @@
+"""ROS 2 estimator node: asynchronous sensor topics in, NED pose and flight-mode probabilities out.
+
+A thin shell around :class:`shepf_ros.io.pipeline.EstimationPipeline` (the same buffer and
+scheduler the offline replay uses, so both give identical estimates for the same messages).
+
+Subscriptions (relative names, remappable; best-effort sensor-data QoS):
+  ``fix`` sensor_msgs/NavSatFix, ``altitude`` geometry_msgs/PointStamped (z = altitude MSL [m])
+  or ``pressure`` sensor_msgs/FluidPressure (by ``altitude_source``), ``imu`` sensor_msgs/Imu,
+  ``velocity`` geometry_msgs/TwistStamped (ground velocity, ENU by default as MAVROS).
+Publications:
+  ``pose`` geometry_msgs/PoseWithCovarianceStamped in ``frame_id`` (default ``map_ned``:
+  x, y, z = north, east, down [m] at the datum; orientation = yaw psi about down),
+  ``mode_probabilities`` std_msgs/Float64MultiArray (model-file order; the mode names,
+  comma-separated, in ``layout.dim[0].label``), ``mode`` std_msgs/String (MAP mode),
+  ``odometry`` nav_msgs/Odometry (twist in the track-aligned ``child_frame_id``),
+  ``/diagnostics`` diagnostic_msgs/DiagnosticArray every ``diagnostics_period_s`` (steady clock).
+Service ``~/reset`` (std_srvs/Trigger). Setting ``datum`` at run time re-anchors and restarts.
+The tick timer runs on the node clock, so ``use_sim_time`` (``ros2 bag play --clock``) works.
+
+MAVROS: ``--ros-args -r fix:=/mavros/global_position/raw/fix
+-r velocity:=/mavros/global_position/raw/gps_vel -r imu:=/mavros/imu/data``.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from collections import Counter
+from dataclasses import fields
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import (
+    PointStamped,
+    PoseWithCovariance,
+    PoseWithCovarianceStamped,
+    Twist,
+    TwistStamped,
+    TwistWithCovariance,
+    Vector3,
+)
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import FluidPressure, Imu, NavSatFix
+from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension, MultiArrayLayout, String
+from std_srvs.srv import Trigger
+
+from ..io import convert
+from ..io.params import NODE_NAME, EstimatorParams
+from ..io.pipeline import EstimationPipeline
+from .qos import sensor_qos
+
+HARDWARE_ID = "shepf_ros"
+
+
+class EstimatorNode(Node):
+    """The estimator node; ``ValueError`` from the constructor means a bad parameter or model file."""
+
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        self.params = self._declare_parameters()
+        self.pipeline = EstimationPipeline(self.params)
+        p = self.params
+        qos = sensor_qos(p.qos_depth)
+        self.create_subscription(NavSatFix, "fix", self._on_fix, qos)
+        self.create_subscription(TwistStamped, "velocity", self._on_velocity, qos)
+        if p.use_imu:
+            self.create_subscription(Imu, "imu", self._on_imu, qos)
+        if p.altitude_source == "altitude":
+            self.create_subscription(PointStamped, "altitude", self._on_altitude, qos)
+        elif p.altitude_source == "pressure":
+            self.create_subscription(FluidPressure, "pressure", self._on_pressure, qos)
+        self.pub_pose = self.create_publisher(PoseWithCovarianceStamped, "pose", 10)
+        self.pub_probs = self.create_publisher(Float64MultiArray, "mode_probabilities", 10)
+        self.pub_mode = self.create_publisher(String, "mode", 10)
+        self.pub_odom = self.create_publisher(Odometry, "odometry", 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._period = 1.0 / p.rate_hz
+        self.create_timer(self._period, self._on_tick)  # node clock: sim time when use_sim_time
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(p.diagnostics_period_s, self._on_diagnostics, clock=steady)
+        self._warned: set[str] = set()
+        self._published = 0
+        self._ticks = 0
+        self._overruns = 0
+        self._tick_ms_last = 0.0
+        self._tick_ms_max = 0.0
+        self._rate_window = (time.monotonic(), Counter())
+        self._was_initialized = False
+        self.get_logger().info(
+            f"{p.method} ({p.particles} particles) at {p.rate_hz:g} Hz, latency {p.latency_s:g} s, "
+            f"datum {self._datum_text()}; waiting for a valid fix and velocity: "
+            "nothing is published until then")
+
+    # ----------------------------------------------------------------- parameters
+    def _declare_parameters(self) -> EstimatorParams:
+        defaults = EstimatorParams()
+        values = {}
+        for f in fields(EstimatorParams):
+            descriptor = ParameterDescriptor(description=f.metadata["description"], dynamic_typing=True,
+                                             read_only=f.name != "datum")
+            values[f.name] = self.declare_parameter(f.name, getattr(defaults, f.name), descriptor).value
+        if isinstance(values["datum"], (bytes, bytearray)) or values["datum"] is None:
+            values["datum"] = []
+        values["datum"] = list(values["datum"])
+        return EstimatorParams.from_dict(values)
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        for param in params:
+            if param.name != "datum":
+                continue
+            value = param.value
+            value = [] if value is None or isinstance(value, (bytes, bytearray)) else list(value)
+            try:
+                candidate = EstimatorParams(**{**self.params.to_dict(), "datum": value})
+                candidate.validate()
+                self.pipeline.set_datum(candidate.datum)
+            except ValueError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            self.params = candidate
+            self._was_initialized = False
+            self.get_logger().info(f"datum set to {self._datum_text()}: filter restarted")
+        return SetParametersResult(successful=True)
+
+    def _datum_text(self) -> str:
+        d = self.pipeline.datum
+        if d is None:
+            return "unset (first valid fix)"
+        return f"[{d.lat_deg:.7f}, {d.lon_deg:.7f}, {d.h_m:.2f}]"
+
+    # ---------------------------------------------------------------------- inputs
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _push(self, convert_fn, msg, what: str) -> None:
+        try:
+            sample = convert_fn(msg)
+        except convert.ConversionError as exc:
+            self._note_rejection(self.pipeline.reject(exc.reason), what, str(exc))
+            return
+        reason = self.pipeline.push(sample, now=self._now())
+        if reason is not None:
+            self._note_rejection(reason, what, None)
+
+    def _note_rejection(self, reason: str, what: str, detail: str | None) -> None:
+        if reason not in self._warned:  # once per reason; all are counted in /diagnostics
+            self._warned.add(reason)
+            extra = f" ({detail})" if detail else ""
+            self.get_logger().warning(
+                f"{what} rejected: {reason}{extra}; further ones are counted in /diagnostics")
+
+    def _on_fix(self, msg) -> None:
+        self._push(convert.navsatfix_to_sample, msg, "fix")
+
+    def _on_velocity(self, msg) -> None:
+        self._push(lambda m: convert.twist_to_sample(m, self.params.velocity_frame), msg, "velocity")
+
+    def _on_imu(self, msg) -> None:
+        self._push(lambda m: convert.imu_to_sample(m, self.params.imu_frame), msg, "imu")
+
+    def _on_altitude(self, msg) -> None:
+        self._push(convert.point_altitude_to_sample, msg, "altitude")
+
+    def _on_pressure(self, msg) -> None:
+        self._push(lambda m: convert.fluid_pressure_to_sample(m, self.params.qnh_pa), msg, "pressure")
+
+    def _on_reset(self, request, response):
+        self.pipeline.reset(keep_datum=self.params.reset_keeps_datum)
+        self._was_initialized = False
+        response.success = True
+        response.message = f"filter restarts at the next valid fix; datum {self._datum_text()}"
+        self.get_logger().info(response.message)
+        return response
+
+    # ------------------------------------------------------------------------ tick
+    def _on_tick(self) -> None:
+        start = time.perf_counter()
+        estimates = self.pipeline.tick(self._now())
+        for est in estimates:
+            self._publish(est)
+        if self.pipeline.initialized and not self._was_initialized:
+            self.get_logger().info(f"filter started; datum {self._datum_text()}")
+        self._was_initialized = self.pipeline.initialized
+        if self.pipeline.last_error and "estimator_error" not in self._warned:
+            self._warned.add("estimator_error")
+            self.get_logger().error(f"estimator error, filter restarted: {self.pipeline.last_error}")
+        elapsed = time.perf_counter() - start
+        self._ticks += 1
+        self._tick_ms_last = 1e3 * elapsed
+        self._tick_ms_max = max(self._tick_ms_max, self._tick_ms_last)
+        if elapsed > self._period:
+            self._overruns += 1
+
+    def _publish(self, est) -> None:
+        p = self.params
+        sec, nanosec = convert.sec_to_sec_nanosec(est.t)
+        header = Header(stamp=Time(sec=sec, nanosec=nanosec), frame_id=p.frame_id)
+        pose = PoseWithCovariance()
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (float(v) for v in est.x[:3])
+        q = pose.pose.orientation
+        q.x, q.y, q.z, q.w = convert.yaw_quaternion(float(est.x[3]))
+        pose.covariance = convert.pose_covariance(est.P)
+        self.pub_pose.publish(PoseWithCovarianceStamped(header=header, pose=pose))
+        m = len(est.mode_names)
+        layout = MultiArrayLayout(dim=[MultiArrayDimension(label=",".join(est.mode_names), size=m, stride=m)])
+        probs = [float(a) for a in est.mode_probabilities]
+        self.pub_probs.publish(Float64MultiArray(layout=layout, data=probs))
+        self.pub_mode.publish(String(data=est.map_mode_name))
+        v = convert.track_frame_velocity(est.diagnostics.get("v_ned", np.zeros(3)), float(est.x[3]))
+        twist = TwistWithCovariance(twist=Twist(linear=Vector3(x=float(v[0]), y=float(v[1]), z=float(v[2]))),
+                                    covariance=convert.twist_covariance(p.velocity_sigma_mps))
+        odom = Odometry(header=header, child_frame_id=p.child_frame_id, pose=pose, twist=twist)
+        self.pub_odom.publish(odom)
+        self._published += 1
+
+    # ----------------------------------------------------------------- diagnostics
+    def _on_diagnostics(self) -> None:
+        pl, p = self.pipeline, self.params
+        now_wall = time.monotonic()
+        t0, counts0 = self._rate_window
+        elapsed = max(now_wall - t0, 1e-9)
+        rates = {k: (pl.accepted[k] - counts0[k]) / elapsed for k in ("fix", "altitude", "velocity", "imu")}
+        self._rate_window = (now_wall, Counter(pl.accepted))
+        fix_age = self._now() - pl.last_fix_stamp()
+        level, message = DiagnosticStatus.OK, "running"
+        if not pl.initialized:
+            level, message = DiagnosticStatus.WARN, "waiting for a valid fix and velocity"
+        elif fix_age > p.input_timeout_s:
+            level, message = DiagnosticStatus.WARN, f"no fix for {fix_age:.1f} s: prediction only"
+        values = {
+            "initialized": str(pl.initialized).lower(),
+            "method": p.method,
+            "particles": str(p.particles),
+            "datum": self._datum_text(),
+            "frame_id": p.frame_id,
+            "estimates_published": str(self._published),
+            "buffered_samples": str(pl.buffered),
+            "ticks": str(self._ticks),
+            "tick_duration_ms": f"{self._tick_ms_last:.3f}",
+            "tick_duration_max_ms": f"{self._tick_ms_max:.3f}",
+            "tick_overruns": str(self._overruns),
+            "fix_age_s": f"{fix_age:.2f}" if math.isfinite(fix_age) else "never",
+        }
+        values.update({f"rate_{k}_hz": f"{v:.2f}" for k, v in rates.items()})
+        values.update({f"accepted_{k}": str(v) for k, v in sorted(pl.accepted.items())})
+        values.update({f"count_{k}": str(v) for k, v in sorted(pl.stats.items())})
+        last = pl.last_estimate
+        if last is not None:
+            diag = last.diagnostics
+            if diag.get("n_eff") is not None:
+                n_eff = np.atleast_1d(np.asarray(diag["n_eff"], dtype=float))
+                values["n_eff"] = ",".join(f"{v:.1f}" for v in n_eff)
+            values["downdate_fallbacks"] = str(diag.get("downdate_fallbacks", 0))
+            values["map_mode"] = last.map_mode_name
+        if pl.last_error:
+            values["last_error"] = pl.last_error
+        status = DiagnosticStatus(level=level, name=f"{self.get_name()}: estimator", message=message,
+                                  hardware_id=HARDWARE_ID,
+                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(array)
+
+
+def _parser() -> argparse.ArgumentParser:
+    return argparse.ArgumentParser(
+        prog="estimator",
+        description="shepf_ros estimator node: hybrid ASR-UPF estimate of an aircraft's NED position, "
+                    "track azimuth and flight-mode probabilities from fix, altitude/pressure, IMU and "
+                    "velocity topics.",
+        epilog="ROS arguments follow --ros-args, e.g.\n"
+               "  estimator --ros-args --params-file config/estimator.yaml -p use_sim_time:=true\n"
+               "MAVROS remapping:\n"
+               "  -r fix:=/mavros/global_position/raw/fix -r velocity:=/mavros/global_position/raw/gps_vel\n"
+               "  -r imu:=/mavros/imu/data\n"
+               "Parameters and defaults: config/estimator.yaml (ros2 param describe /estimator <name>).",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the node until SIGINT / shutdown (exit 0); a bad parameter exits 2 with one line."""
+    from rclpy.utilities import remove_ros_args
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    _parser().parse_args(remove_ros_args(["estimator", *argv])[1:])
+    try:
+        rclpy.init(args=["estimator", *argv])
+    except Exception as exc:  # rcl reports bad ROS arguments / parameter files as RCLError
+        print(f"estimator: error: {str(exc).splitlines()[0]}", file=sys.stderr)
+        return 2
+    node = None
+    try:
+        node = EstimatorNode()
+        rclpy.spin(node)
+    except ValueError as exc:
+        print(f"estimator: error: {exc}", file=sys.stderr)
+        return 2
+    except ParameterException as exc:
+        print(f"estimator: error: {exc}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
