@@ -33,8 +33,9 @@ LAT, LON, ALT = 29.3, 90.9, 7000.0
 class Recorder:
     """Stands in for a core estimator: records every call, returns a finite estimate."""
 
-    def __init__(self, model, reject_above=None, fail_at=None, **kwargs):
+    def __init__(self, model, reject_above=None, fail_at=None, x=None, **kwargs):
         self.kwargs = kwargs
+        self.x = x  # fixed state to return (default: n = t)
         self.calls = []
         self.mode_names = model.mode_names
         self.reject_above = reject_above  # measurement altitudes above this are "gated"
@@ -49,7 +50,8 @@ class Recorder:
             raise ValueError("boom")
         rejected = y is not None and self.reject_above is not None and y.values[2] > self.reject_above
         m = len(self.mode_names)
-        return Estimate(t=t, x=np.array([t, 0.0, 0.0, 0.0]), P=np.eye(4), mode_probabilities=np.ones(m) / m,
+        x = np.array([t, 0.0, 0.0, 0.0]) if self.x is None else np.array(self.x, dtype=float)
+        return Estimate(t=t, x=x, P=np.eye(4), mode_probabilities=np.ones(m) / m,
                         map_mode=0, mode_names=self.mode_names, diagnostics={"rejected": rejected})
 
 
@@ -330,6 +332,23 @@ def test_datum_priority_parameter_model_first_fix(model):
     assert pl3.datum is None
     pl.reset(keep_datum=True)
     assert pl.datum == Datum(10.0, 20.0, 30.0) and pl.stats["resets"] == 1
+
+
+def test_velocity_reported_in_datum_axes(model):
+    from shepf_ros.core.geodesy import ned_to_geodetic, rotate_local_ned_to_datum
+
+    x = (1000.0, 60000.0, -3000.0, 0.0)  # 60 km east of the datum: convergence ~0.27 deg
+    pl, _ = make(model, Factory(x=x), latency_s=0.0)
+    v = np.array([100.0, 0.0, 2.0])
+    for t in np.arange(0.0, 2.0, 0.1):
+        pl.push(VelocitySample(t, v))
+    pl.push(fix(0.5))
+    out = pl.tick(1.5)
+    lat, lon, _ = ned_to_geodetic(*x[:3], model.datum)
+    expected = rotate_local_ned_to_datum(v, lat, lon, model.datum)
+    assert abs(expected[1]) > 0.3  # the rotation matters
+    for e in out:
+        np.testing.assert_allclose(e.diagnostics["v_ned"], expected, atol=1e-9)
 
 
 def test_factory_receives_the_parameters(model):

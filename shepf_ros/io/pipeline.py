@@ -66,6 +66,7 @@ from .samples import (
 )
 
 MERGE_EPS_S = 1e-6  # a grid point this close to a measurement stamp [s] is not a separate step
+ROTATION_REUSE_M = 200.0  # local -> datum axes rotation reused within this distance [m]
 CLOCK_JUMP_BACK_S = 1.0  # a clock going back by more than this [s] (bag loop) restarts everything
 _KIND_RANK = {"fix": 0, "altitude": 1}
 
@@ -171,6 +172,7 @@ class EstimationPipeline:
         self._estimator = None
         self._t = -math.inf  # time of the last estimator step [s]
         self._last_measurement = {"fix": -math.inf, "altitude": -math.inf}
+        self._rotation_cache = None  # ((n, e) [m], (3, 3)) of _to_datum_axes
 
     def _datum_from_config(self, datum) -> Datum | None:
         if datum:
@@ -206,6 +208,7 @@ class EstimationPipeline:
         ``keep_datum`` false the datum returns to its configured value (or the next fix)."""
         self._estimator = None
         self._t = -math.inf
+        self._rotation_cache = None
         if not keep_datum:
             self._datum = self._configured_datum
         self.stats["resets"] += 1
@@ -355,9 +358,16 @@ class EstimationPipeline:
         return estimate
 
     def _to_datum_axes(self, v_local: np.ndarray, x: np.ndarray) -> np.ndarray:
-        """Velocity (3,) in the local NED axes at the estimated position -> the datum's axes."""
-        lat, lon, _ = ned_to_geodetic(x[0], x[1], x[2], self._datum)
-        return rotate_local_ned_to_datum(v_local, lat, lon, self._datum)
+        """Velocity (3,) in the local NED axes at the estimated position -> the datum's axes.
+
+        The rotation (the meridian convergence, ~1e-5 rad per 100 m) is recomputed when the
+        estimate has moved more than ``ROTATION_REUSE_M`` from where it was last computed."""
+        cached = self._rotation_cache
+        if cached is None or math.hypot(x[0] - cached[0][0], x[1] - cached[0][1]) > ROTATION_REUSE_M:
+            lat, lon, _ = ned_to_geodetic(x[0], x[1], x[2], self._datum)
+            rot = rotate_local_ned_to_datum(np.eye(3), lat, lon, self._datum).T  # (3, 3) local -> datum
+            cached = self._rotation_cache = (np.array(x[:2], dtype=float), rot)
+        return cached[1] @ v_local
 
     def _fail(self, reason: str, message: str) -> None:
         self.stats[reason] += 1
