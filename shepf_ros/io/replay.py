@@ -172,6 +172,7 @@ class BagSource:
         self.duration_s = self.reader.duration_s
         self.rejected: Counter[str] = Counter()
         self.has_truth = TRUTH_POSE in self.reader.topics
+        self.truth_datum = _simulation_datum(path)
 
     def close(self) -> None:
         self.reader.close()
@@ -283,6 +284,40 @@ def _truth_pose(msg):
     p, q = msg.pose.position, msg.pose.orientation
     psi = 2.0 * math.atan2(q.z, q.w)  # yaw about down (map_ned), as the simulator writes it
     return ("pose", stamp_to_ns(msg.header.stamp) * 1e-9, (p.x, p.y, p.z, psi % (2 * math.pi)))
+
+
+def _simulation_datum(path: Path) -> geodesy.Datum | None:
+    """The datum of the truth in a ``shepf-sim`` recording (its ``simulation.yaml``), if any."""
+    import yaml
+
+    info = (path if path.is_dir() else path.parent) / "simulation.yaml"
+    try:
+        d = yaml.safe_load(info.read_text())["datum"]
+        return geodesy.Datum(d["lat_deg"], d["lon_deg"], d["h_m"])
+    except (OSError, KeyError, TypeError, ValueError, yaml.YAMLError):
+        return None
+
+
+def to_model_ned(lat_deg, lon_deg, h_m, datum: geodesy.Datum, projection: str):
+    """Geodetic -> (n, e, d) [m] in the model's projection at ``datum`` (the estimator's frame)."""
+    if projection == "great_circle":
+        return geodesy.great_circle_geodetic_to_ned(lat_deg, lon_deg, h_m, datum)
+    return geodesy.geodetic_to_ned(lat_deg, lon_deg, h_m, datum)
+
+
+def truth_in_model_frame(t: np.ndarray, x_tp: np.ndarray, truth_datum: geodesy.Datum,
+                         datum: geodesy.Datum, projection: str) -> np.ndarray:
+    """Truth (T, 4) recorded in the tangent plane at ``truth_datum`` (``/truth/pose``) -> the
+    estimator's frame (projection at ``datum``). psi becomes the track azimuth of the converted
+    track (finite differences), unless the frame is the recorded one."""
+    if projection == "tangent_plane" and truth_datum == datum:
+        return x_tp
+    lat, lon, h = geodesy.ned_to_geodetic(x_tp[:, 0], x_tp[:, 1], x_tp[:, 2], truth_datum)
+    n, e, d = to_model_ned(lat, lon, h, datum, projection)
+    if len(t) < 2:
+        return np.column_stack([n, e, d, x_tp[:, 3]])
+    psi = np.arctan2(np.gradient(e, t), np.gradient(n, t)) % (2 * math.pi)
+    return np.column_stack([n, e, d, psi])
 
 
 def open_source(path: Path, params: EstimatorParams, topic_map: dict[str, str]):
@@ -530,13 +565,16 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
     fixes_ned = np.empty((0, 4))
     if fixes and datum is not None:
         f = np.asarray(fixes)
-        n, e, d = geodesy.geodetic_to_ned(f[:, 1], f[:, 2], f[:, 3], datum)
+        n, e, d = to_model_ned(f[:, 1], f[:, 2], f[:, 3], datum, model.projection)
         fixes_ned = np.column_stack([f[:, 0], n, e, d])
         dist0 = math.hypot(float(n[0]), float(e[0]))
         if dist0 > FAR_DATUM_M:
             warnings.append(f"the first fix is {dist0 / 1e3:.0f} km from the datum: pass a datum "
                             f"(--params) or a model file without one (--model)")
     tx = np.asarray(truth_x, dtype=float).reshape(-1, 4)
+    truth_datum = getattr(source, "truth_datum", None) or datum
+    if len(tx) and datum is not None:
+        tx = truth_in_model_frame(np.asarray(truth_t), tx, truth_datum, datum, model.projection)
     metrics = truth_metrics(log.t, log.x, log.map_mode, pipeline.mode_names, truth_t, tx, mode_t, mode_v)
     if log.t and fixes_ned.size:
         est_x = np.asarray(log.x)

@@ -1,0 +1,165 @@
+"""shepf-replay on the embedded recording and on a .tlog: outputs, accuracy, equality with the
+offline pipeline, Ctrl-C."""
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+
+from shepf_ros.core.model_file import load_model
+from shepf_ros.io import convert, replay
+from shepf_ros.io.bag import BagReader, jazzy_typestore, stamp_to_ns
+from shepf_ros.io.params import EstimatorParams
+from shepf_ros.io.pipeline import EstimationPipeline
+from shepf_ros.sim import record
+from shepf_ros.sim.simulator import SimConfig, simulate_flight
+
+OUTPUT_TYPES = {"/shepf/pose": "geometry_msgs/msg/PoseWithCovarianceStamped",
+                "/shepf/mode_probabilities": "std_msgs/msg/Float64MultiArray",
+                "/shepf/mode": "std_msgs/msg/String", "/shepf/odometry": "nav_msgs/msg/Odometry"}
+
+
+def _csv(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def _bag_samples(path):
+    """The recording's input samples, decoded by the node's converters (default ENU frames)."""
+    conv = {"/fix": convert.navsatfix_to_sample, "/altitude": convert.point_altitude_to_sample,
+            "/velocity": convert.twist_to_sample, "/imu": convert.imu_to_sample}
+    with BagReader(path) as r:
+        return [conv[m.topic](m.msg) for m in r.messages(list(conv))]
+
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "out"
+    status = replay.main(["--out", str(out), "--method", "sr_ukf", "--no-progress"])
+    return status, out, json.loads((out / "summary.json").read_text())
+
+
+def test_embedded_recording_accuracy(demo_run):
+    """SR-UKF on the embedded flight (fixes 3 m / 5 m 1-sigma, baro 2 m): the fused estimate must
+    be no worse than twice the raw fix noise in every axis, psi within 6 deg, modes mostly right."""
+    status, out, s = demo_run
+    assert status == 0
+    m = s["truth"]
+    assert m["compared"] > 7000
+    assert m["rmse_n_m"] < 6.0 and m["rmse_e_m"] < 6.0 and m["rmse_d_m"] < 10.0
+    assert m["rmse_psi_deg"] < 6.0
+    assert m["mode_accuracy"] > 0.9
+    assert s["rejected"].get("fix_no_fix", 0) == 0 and s["initializations"] == 1
+    assert s["speedup"] > 1.0
+    assert (out / "track.png").stat().st_size > 10_000
+
+
+def test_replay_equals_offline_pipeline(demo_run):
+    """Same parameters, same samples: replay's estimates equal EstimationPipeline.run's."""
+    _, out, _ = demo_run
+    params = EstimatorParams.from_yaml(EstimatorParams.default_yaml_path())
+    params.method = "sr_ukf"
+    estimates = EstimationPipeline(params).run(_bag_samples(replay.embedded_recording()))
+    rows = _csv(out / "estimates.csv")
+    assert len(rows) == len(estimates)
+    got = np.array([[float(r["t_s"]), float(r["n_m"]), float(r["e_m"]), float(r["d_m"])] for r in rows])
+    want = np.array([[e.t, *e.x[:3]] for e in estimates])
+    np.testing.assert_allclose(got, want, atol=1e-3)  # the CSV has 4 decimals
+    assert [r["map_mode"] for r in rows] == [e.map_mode_name for e in estimates]
+
+
+def test_output_bag_topics_types_counts_stamps(demo_run):
+    _, out, s = demo_run
+    with AnyReader([out / "bag"], default_typestore=jazzy_typestore()) as r:
+        info = {c.topic: (c.msgtype, c.msgcount) for c in r.connections}
+        stamps = {t: [] for t in OUTPUT_TYPES}
+        labels = set()
+        for c, _, raw in r.messages(connections=[c for c in r.connections if c.topic in OUTPUT_TYPES]):
+            msg = r.deserialize(raw, c.msgtype)
+            if c.topic == "/shepf/mode_probabilities":
+                labels.add(msg.layout.dim[0].label)
+                assert math.isclose(float(np.sum(msg.data)), 1.0, abs_tol=1e-9)
+                stamps[c.topic].append(len(stamps[c.topic]))
+            elif c.topic == "/shepf/mode":
+                stamps[c.topic].append(len(stamps[c.topic]))
+            else:
+                assert msg.header.frame_id == "map_ned"
+                stamps[c.topic].append(stamp_to_ns(msg.header.stamp))
+    for topic, msgtype in OUTPUT_TYPES.items():
+        assert info[topic] == (msgtype, s["estimates"])
+    for topic in ("/shepf/pose", "/shepf/odometry"):
+        assert np.all(np.diff(stamps[topic]) >= 0)  # a fix and an altitude may share a stamp
+        assert np.mean(np.diff(stamps[topic]) > 0) > 0.9
+    assert labels == {"HH_CH,TN_CH,HH_DT,TN_DT"}
+    with BagReader(replay.embedded_recording()) as r:
+        for topic, t in r.topics.items():  # every input topic copied, type and count kept
+            assert info[topic] == (t.msgtype, t.count)
+
+
+def test_asr_upf_replay_matches_offline_run(tmp_path):
+    """The particle filter through the replay gives the offline pipeline's numbers exactly
+    (same seed, same samples), on a short simulated flight."""
+    flight = simulate_flight(SimConfig().scaled(0.2), seed=5)
+    bag = tmp_path / "sim"
+    record.write_rosbag(flight, bag, truth_rate_hz=10.0)
+    out = tmp_path / "out"
+    assert replay.main([str(bag), "--out", str(out), "--particles", "40", "--seed", "7",
+                        "--no-progress", "--no-plot"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    params = EstimatorParams.from_yaml(EstimatorParams.default_yaml_path())
+    params.particles, params.seed = 40, 7
+    estimates = EstimationPipeline(params).run(_bag_samples(bag))
+    truth = flight.x_in(load_model().projection)  # the estimator's frame
+    ref = replay.truth_metrics([e.t for e in estimates], [e.x for e in estimates],
+                               [e.map_mode for e in estimates], estimates[0].mode_names,
+                               record.DEFAULT_START_TIME + flight.t, truth, [], [])
+    for key in ("rmse_n_m", "rmse_e_m", "rmse_d_m", "rmse_psi_deg"):
+        assert s["truth"][key] == pytest.approx(ref[key], abs=1e-4)
+    assert s["particles"] == 40 and s["method"] == "asr_upf"
+
+
+def test_tlog_replay_tracks_truth(tmp_path, capsys):
+    """A pymavlink-written .tlog of a simulated flight through shepf-replay (MAVLink mapping,
+    boot time -> log time) tracks the truth as well as the bag does (same 2x-fix-noise bound)."""
+    flight = simulate_flight(SimConfig().scaled(0.2), seed=6)
+    tlog = tmp_path / "flight.tlog"
+    record.write_tlog(flight, tlog)
+    out = tmp_path / "out"
+    argv = [str(tlog), "--out", str(out), "--method", "sr_ukf", "--no-progress", "--no-plot"]
+    assert replay.main(argv) == 0
+    assert "MAVLink telemetry log" in capsys.readouterr().out
+    rows = _csv(out / "estimates.csv")
+    t = np.array([float(r["t_s"]) for r in rows]) - record.DEFAULT_START_TIME
+    x = np.array([[float(r["n_m"]), float(r["e_m"]), float(r["d_m"])] for r in rows])
+    truth = flight.truth_at(t, projection=load_model().projection)
+    rmse = np.sqrt(np.mean((x - truth[:, :3]) ** 2, axis=0))
+    assert rmse[0] < 6.0 and rmse[1] < 6.0 and rmse[2] < 10.0
+    with BagReader(out / "bag") as r:  # the mapped inputs are in the output bag as node inputs
+        assert r.topics["/fix"].count == len(flight.fixes)
+        assert r.topics["/imu"].msgtype == "sensor_msgs/msg/Imu"
+
+
+def test_ctrl_c_leaves_closed_valid_outputs(tmp_path, monkeypatch, capsys):
+    original = replay.BagSource.events
+
+    def interrupted(self):
+        for k, ev in enumerate(original(self)):
+            if k == 6000:
+                raise KeyboardInterrupt
+            yield ev
+
+    monkeypatch.setattr(replay.BagSource, "events", interrupted)
+    out = tmp_path / "out"
+    assert replay.main(["--out", str(out), "--method", "sr_ukf", "--no-progress"]) == 130
+    assert "interrupted" in capsys.readouterr().out
+    rows = _csv(out / "estimates.csv")
+    with AnyReader([out / "bag"], default_typestore=jazzy_typestore()) as r:
+        counts = {c.topic: c.msgcount for c in r.connections}
+        n = sum(1 for _ in r.messages())
+    assert 0 < len(rows) == counts["/shepf/pose"]
+    assert n == sum(counts.values())
+    assert json.loads((out / "summary.json").read_text())["interrupted"] is True
