@@ -18,22 +18,25 @@ def fading_weight(k: np.ndarray | int, b: float) -> np.ndarray:
     return (1.0 - b) / (1.0 - b ** (np.asarray(k, float) + 1.0))
 
 
-def adapt_R(R: np.ndarray, r: np.ndarray, spread: np.ndarray, d: np.ndarray, floor: np.ndarray) -> np.ndarray:
+def adapt_R(R: np.ndarray, r: np.ndarray, spread: np.ndarray, d: np.ndarray, floor: np.ndarray,
+            ceiling: np.ndarray) -> np.ndarray:
     """Measurement noise variances (eq. 5, diagonal): ``(1-d) R + d (r^2 - sum Wc dy^2)``.
 
     R, r (innovation ``y - yhat^-``), spread (sigma-point spread without R): (B, m);
-    d, floor: (m,). Returns (B, m), floored.
+    d, floor, ceiling: (m,). Returns (B, m), clipped to [floor, ceiling]. The ceiling stops the
+    known run-away of joint Q/R adaptation: a slow drift (e.g. a velocity bias) inflates the
+    innovations, a larger R shrinks the corrections, the drift grows (seen: baro R to 1e4 m^2).
     """
-    return np.maximum((1.0 - d) * R + d * (r * r - spread), floor)
+    return np.clip((1.0 - d) * R + d * (r * r - spread), floor, ceiling)
 
 
 def adapt_Q(Q: np.ndarray, dx: np.ndarray, U: np.ndarray, d: float, floor: np.ndarray,
-            scale: float) -> np.ndarray:
+            scale: float | np.ndarray) -> np.ndarray:
     """Process noise variances per nominal step (Sage-Husa, diagonal).
 
     ``Q + d scale (dx^2 - diag(U U^T))`` with dx = x^+ - x^- (B, n), U (B, n, m) the SR-UKF's
     ``K S_y``; ``scale = dt_nominal / (time since the previous measurement)`` turns the
-    correction accumulated over that interval into a per-step variance. Floored.
+    correction accumulated over that interval into a per-step variance (scalar or (n,)). Floored.
 
     The paper's eq. 9 reads ``(1-d) Q + d (dx dx^T - U U^T)``. Since ``E[dx dx^T] = U U^T``
     for a consistent filter, that form decays to the floor whatever the true noise (seen in
@@ -68,6 +71,18 @@ def log_transition(xs: np.ndarray, x_prior: np.ndarray, q: np.ndarray) -> np.nda
     r = xs - x_prior
     r[..., 3] = wrap_pi(r[..., 3])
     return log_normal_diag(r, q)
+
+
+def log_predictive(xs: np.ndarray, x_pred: np.ndarray, S_pred: np.ndarray) -> np.ndarray:
+    """log N(xs; x^-, S^- S^-^T), azimuth residual wrapped.
+
+    xs, x_pred: (B, n), S_pred: (B, n, n) -> (B,).
+    """
+    r = xs - x_pred
+    r[..., 3] = wrap_pi(r[..., 3])
+    z = np.linalg.solve(S_pred, r[..., None])[..., 0]
+    log_det = np.sum(np.log(np.abs(np.diagonal(S_pred, axis1=-2, axis2=-1))), axis=-1)
+    return -0.5 * np.sum(z * z, axis=-1) - log_det - 0.5 * xs.shape[-1] * LOG_2PI
 
 
 def normalise_log_weights(logw: np.ndarray) -> np.ndarray:

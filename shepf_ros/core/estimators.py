@@ -17,7 +17,7 @@ import numpy as np
 from .geodesy import Datum, geodetic_to_ned, great_circle_geodetic_to_ned, rotate_local_ned_to_datum
 from .hybrid import FilterConfig, HybridFilter
 from .measurement import MeasurementModel
-from .model_file import RESAMPLING, HybridModel
+from .model_file import IMPORTANCE_PRIORS, RESAMPLING, HybridModel
 from .types import INPUT_DIM, STATE_DIM, Estimate, Measurement
 
 METHODS = ("asr_upf", "sr_ukf", "asr_ukf", "imm_ukf")
@@ -111,13 +111,15 @@ class HybridEstimator:
 def make_estimator(model: HybridModel, method: str = "asr_upf", particles: int = 300,
                    seed: int | np.random.Generator | None = 0, datum: Datum | None = None,
                    forgetting_factor: float | None = None, resample_threshold: float | None = None,
-                   resampling: str | None = None, Q0=None, R0=None) -> HybridEstimator:
+                   resampling: str | None = None, Q0=None, R0=None,
+                   importance_prior: str | None = None) -> HybridEstimator:
     """Build an estimator.
 
     method: one of ``METHODS``; particles: N for ``asr_upf`` (ignored by the others);
     seed: int or ``numpy.random.Generator``; datum: overrides the model file's datum;
     Q0 (4,) / R0 (3,) or (4,) variances override the model's (e.g. the "matched" regime);
-    forgetting_factor, resample_threshold, resampling override the model file's filter section.
+    forgetting_factor, resample_threshold, resampling, importance_prior override the model
+    file's filter section.
     """
     if method not in METHODS:
         raise ValueError(f"method: {method!r} is not one of {METHODS}")
@@ -133,6 +135,9 @@ def make_estimator(model: HybridModel, method: str = "asr_upf", particles: int =
     scheme = model.resampling if resampling is None else resampling
     if scheme not in RESAMPLING:
         raise ValueError(f"resampling: {scheme!r} is not one of {RESAMPLING}")
+    prior = model.importance_prior if importance_prior is None else importance_prior
+    if prior not in IMPORTANCE_PRIORS:
+        raise ValueError(f"importance_prior: {prior!r} is not one of {IMPORTANCE_PRIORS}")
     n = 1
     if method == "asr_upf":
         if int(particles) != particles or particles < 2:
@@ -149,7 +154,8 @@ def make_estimator(model: HybridModel, method: str = "asr_upf", particles: int =
         R0 = _positive_array(R0, (4,), "R0")
     config = FilterConfig(particles=n, adaptive=method in ("asr_upf", "asr_ukf"),
                           sampling=method == "asr_upf", constant_transitions=method == "imm_ukf",
-                          forgetting_factor=b, resample_threshold=thr, resampling=scheme)
+                          forgetting_factor=b, resample_threshold=thr, resampling=scheme,
+                          importance_prior=prior)
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     return HybridEstimator(model, method, config, rng, datum, Q0=Q0, R0=R0)
 

@@ -19,11 +19,30 @@ Choices where the paper and DESIGN.md are silent (stated once, here):
   its own stale state when it becomes active: it starts from the other modes' mixture.
 * Process noise Q is per ``dt_nominal`` step and scaled by ``dt / dt_nominal``; a step of
   dt = 0 (two measurements at one stamp) does no time update.
-* The importance weight's transition term uses the particle's state propagated through the
-  mode's model since its last measurement, with the Q accumulated over that interval.
+* The prior density in the importance weight (eq. 12), ``importance_prior`` in the model file:
+  ``predictive`` (default) is the particle's own SR-UKF prediction ``N(x; x^-, S^- S^-^T)``;
+  ``transition`` is eq. 12 as printed, ``N(x; f(x_prev, u), Q)``, with the particle's state
+  propagated since its last measurement and the Q accumulated over that interval. Each
+  particle carries a covariance S (the mode estimate of eq. 20 adds ``S S^T``), so its prior
+  is N(x^-, P^-), not a point moved by f: with ``transition`` the proposal N(x^+, P^+) is far
+  wider than a prior of spread Q whenever Q << P, the weights collapse onto one particle at
+  every fix and the track degrades (base turn, matched noise: north RMSE 10.6 m against 2.1 m
+  for the SR-UKF over the first 60 s, 3.6 m with ``predictive``). On a linear-Gaussian model
+  ``predictive`` makes the weight exactly the particle's marginal likelihood N(y; y^-, P_yy)
+  (a Gaussian-sum particle filter); ``transition`` is kept for the ablation.
 * Non-adaptive methods use the measurement's own variances when it carries them (e.g. a
   NavSatFix covariance), else the model's R0; adaptive ones use their own estimates.
 * GNSS height and barometric altitude have separate noise variances (and adaptive estimates).
+* The adaptive Q and R are estimated per mode, from the mode's mixture (the prior-weighted
+  innovation against the spread of all its particles' predictions; the weighted mean
+  correction), and shared by its particles. DESIGN.md gives each particle its own: we ran that
+  and it diverged on the base turn (R of one axis to 1e6 m^2 within 100 s), because a
+  particle's own innovation also contains its offset within the cloud, so its R estimate grows
+  with the cloud's spread, a larger R spreads the cloud further, and the importance weights
+  favour the particles whose large R explains their errors away. With one particle per mode
+  the two forms are the same.
+* Q adapts on the state components a measurement corrects (a fix: all; a height: d), scaled
+  by the time since each was last corrected.
 """
 from __future__ import annotations
 
@@ -54,6 +73,7 @@ class FilterConfig:
     forgetting_factor: float = 0.9
     resample_threshold: float = 0.5
     resampling: str = "systematic"
+    importance_prior: str = "predictive"  # or "transition" (the paper's eq. 12 as printed)
 
 
 @dataclass
@@ -72,9 +92,10 @@ class StepResult:
 class HybridFilter:
     """Bank of M modes x N particles, each an SR-UKF with its own noise estimates.
 
-    Arrays: x (M, N, 4), S (M, N, 4, 4), Qd (M, N, 4) process variances per nominal step,
-    Rd (M, N, 4) measurement variances (north, east, GNSS up, baro up) [m^2],
-    logw (M, N) normalised log weights; alpha (M,), xq (M, 4), Pq (M, 4, 4) per-mode estimates.
+    Arrays: x (M, N, 4), S (M, N, 4, 4), logw (M, N) normalised log weights;
+    Qm (M, 4) process variances per nominal step, Rm (M, 4) measurement variances (north,
+    east, GNSS up, baro up) [m^2], shared by a mode's particles;
+    alpha (M,), xq (M, 4), Pq (M, 4, 4) per-mode estimates.
     """
 
     def __init__(self, model: HybridModel, meas: MeasurementModel, config: FilterConfig,
@@ -103,12 +124,12 @@ class HybridFilter:
             x = np.broadcast_to(x0, (M, N, 4)).copy()
         self.x = x
         self.S = np.broadcast_to(S0, (M, N, 4, 4)).copy()
-        self.Qd = np.broadcast_to(self.Q0, (M, N, 4)).copy()
-        self.Rd = np.broadcast_to(self.R0, (M, N, 4)).copy()
+        self.Qm = np.broadcast_to(self.Q0, (M, 4)).copy()
+        self.Rm = np.broadcast_to(self.R0, (M, 4)).copy()
         self.logw = np.full((M, N), -np.log(N))
         self.x_prior = self.x.copy()  # particle states propagated since their last measurement
         self.q_acc = np.zeros((M, N, 4))
-        self.dt_since_meas = 0.0
+        self.t_unobserved = np.zeros(4)  # s since each state component was last corrected
         self.k_R = np.zeros(4)  # adaptive updates done per noise row
         self.k_Q = 0
         self.alpha = np.zeros(M)
@@ -180,7 +201,7 @@ class HybridFilter:
     def _time_update(self, u: np.ndarray, dt: float, ia: np.ndarray) -> None:
         scale = dt / self.model.dt_nominal
         turning, descending = self.model.turning[ia], self.model.descending[ia]
-        qd = self.Qd[ia] * scale  # (Ma, N, 4)
+        qd = np.broadcast_to((self.Qm[ia] * scale)[:, None, :], self.x[ia].shape)  # (Ma, N, 4)
         sqrtQ = np.sqrt(qd)[..., None] * np.eye(4)
 
         def fx(X):  # (Ma, N, 9, 4)
@@ -191,7 +212,7 @@ class HybridFilter:
         self.x[ia], self.S[ia] = x, S
         self.x_prior[ia] = propagate(self.x_prior[ia], u, dt, turning, descending)
         self.q_acc[ia] += qd
-        self.dt_since_meas += dt
+        self.t_unobserved += dt
 
     def _measurement_update(self, y: Measurement, ia: np.ndarray, prior: np.ndarray, gate: float | None):
         rows = y.noise_rows  # (m,) into the 4 noise variances
@@ -203,7 +224,7 @@ class HybridFilter:
         x_pr, S_pr = self.x[ia], self.S[ia]
         pm = predict_measurement(x_pr, S_pr, hx, self.w)
         if self.cfg.adaptive:
-            R = self.Rd[ia][..., rows]  # (Ma, N, m)
+            R = np.broadcast_to(self.Rm[ia][:, None, rows], pm.zm.shape)  # (Ma, N, m)
         else:
             R0 = self.R0[rows]
             if y.R is not None:
@@ -216,33 +237,50 @@ class HybridFilter:
             return nis, True, None, ()
         r = yv - pm.zm  # (Ma, N, m)
         if self.cfg.adaptive:
+            # eq. 5 on the mode's mixture prediction: innovation of the weighted mean and the
+            # spread of all particles' predictions (their own and the cloud's)
+            zbar = np.einsum("qn,qnm->qm", wprev, pm.zm)
+            spread = np.einsum("qn,qnm->qm", wprev, pm.spread_diag(self.w) + (pm.zm - zbar[:, None]) ** 2)
             d = asr_upf.fading_weight(self.k_R[rows] + 1, self.cfg.forgetting_factor)
-            R = asr_upf.adapt_R(R, r, pm.spread_diag(self.w), d, self.model.r_min[rows])
-            Rd = self.Rd[ia]
-            Rd[..., rows] = R
-            self.Rd[ia] = Rd
+            Rm = self.Rm[ia]
+            Rm[:, rows] = asr_upf.adapt_R(Rm[:, rows], yv - zbar, spread, d, self.model.r_min[rows],
+                                            self.model.r_max[rows])
+            self.Rm[ia] = Rm
             self.k_R[rows] += 1
+            R = np.broadcast_to(Rm[:, None, rows], pm.zm.shape)
         sqrtR = np.sqrt(R)[..., None] * np.eye(len(rows))
         x_post, S_post, U, Sy, fb = measurement_update(x_pr, S_pr, pm, yv, sqrtR, self.w)
         self.n_fallback += fb
         log_lik = self._mode_log_likelihood(r, Sy, wprev)
-        if self.cfg.adaptive and self.dt_since_meas > 0:
+        # A fix corrects every component (psi through its correlation with position), a height
+        # only d; Q adapts on the components corrected, scaled by the time since their last fix.
+        observed = np.ones(4, bool) if y.present[0] else np.array([False, False, True, False])
+        observed &= self.t_unobserved > 0
+        if self.cfg.adaptive and observed.any():
             self.k_Q += 1
             d = float(asr_upf.fading_weight(self.k_Q, self.cfg.forgetting_factor))
-            dx = state_residual(x_post, x_pr)
-            self.Qd[ia] = asr_upf.adapt_Q(self.Qd[ia], dx, U, d, self.model.q_min,
-                                          self.model.dt_nominal / self.dt_since_meas)
+            # eq. 9 on the mode's weighted mean correction and mean gain term
+            dx = np.einsum("qn,qnk->qk", wprev, state_residual(x_post, x_pr))  # (Ma, 4)
+            UU = np.einsum("qn,qnk->qk", wprev, np.sum(U * U, axis=-1))  # (Ma, 4)
+            scale = self.model.dt_nominal / np.where(observed, self.t_unobserved, 1.0)
+            Qm = self.Qm[ia]
+            Q_new = asr_upf.adapt_Q(Qm, dx, np.sqrt(UU)[..., None], d, self.model.q_min, scale)
+            Qm[:, observed] = Q_new[:, observed]
+            self.Qm[ia] = Qm
+        self.t_unobserved[observed] = 0.0
         resampled = ()
         if self.cfg.sampling:
             xs, log_q = asr_upf.draw_from_posterior(x_post, S_post, self.rng)
             log_y = asr_upf.log_normal_diag(yv - hx(xs), R)
-            log_f = asr_upf.log_transition(xs, self.x_prior[ia], np.maximum(self.q_acc[ia], 1e-12))
+            if self.cfg.importance_prior == "transition":
+                log_f = asr_upf.log_transition(xs, self.x_prior[ia], np.maximum(self.q_acc[ia], 1e-12))
+            else:
+                log_f = asr_upf.log_predictive(xs, x_pr, S_pr)
             self.logw[ia] = asr_upf.normalise_log_weights(self.logw[ia] + log_y + log_f - log_q)
             x_post = xs
         self.x[ia], self.S[ia] = x_post, S_post
         self.x_prior[ia] = x_post
         self.q_acc[ia] = 0.0
-        self.dt_since_meas = 0.0
         if self.cfg.sampling:
             resampled = self._maybe_resample(ia)
         return nis, False, log_lik, resampled
@@ -276,7 +314,7 @@ class HybridFilter:
             if ne >= self.cfg.resample_threshold * self.N:
                 continue
             idx = self._resample(np.exp(self.logw[q]), self.rng)
-            for arr in (self.x, self.S, self.Qd, self.Rd, self.x_prior, self.q_acc):
+            for arr in (self.x, self.S, self.x_prior, self.q_acc):
                 arr[q] = arr[q][idx]
             self.logw[q] = -np.log(self.N)
             done.append(int(q))

@@ -19,8 +19,10 @@ A new procedure is a new file, not new code. Format (see ``data/base_turn.yaml``
       R0_baro: ...   # barometric altitude noise variance, m^2 (default: R0's up entry)
       q_min: [...]   # floors of the adaptive Q and R diagonals
       r_min: [...]   # (north, east, up), also used for the barometric row
+      r_max: [...]   # ceilings of the adaptive R: north, east, GNSS up, baro up (optional)
     filter: {alpha: 1.0, beta: 2.0, kappa: 0.0, forgetting_factor: 0.9,
-             resample_threshold: 0.5, resampling: systematic, mode_epsilon: 1.0e-6}
+             resample_threshold: 0.5, resampling: systematic, mode_epsilon: 1.0e-6,
+             importance_prior: predictive}   # or transition (eq. 12 as printed)
 
 Guard units: rows of ``L`` act on ``(n, e, d [m], psi [deg])``; an angle row (nonzero psi
 coefficient) has its ``L x - mu`` wrapped to (-180, 180] deg.
@@ -41,6 +43,7 @@ LATERAL = ("heading_hold", "turning")
 VERTICAL = ("constant_height", "descent")
 PROJECTIONS = ("tangent_plane", "great_circle")
 RESAMPLING = ("systematic", "multinomial", "stratified", "residual")
+IMPORTANCE_PRIORS = ("predictive", "transition")
 
 
 class ModelFileError(ValueError):
@@ -91,6 +94,7 @@ class HybridModel:
     R0: np.ndarray  # (4,) north, east, GNSS up, baro up [m^2]
     q_min: np.ndarray  # (4,)
     r_min: np.ndarray  # (4,) same rows as R0
+    r_max: np.ndarray  # (4,) same rows as R0, may be inf
     alpha: float = 1.0
     beta: float = 2.0
     kappa: float = 0.0
@@ -98,6 +102,7 @@ class HybridModel:
     resample_threshold: float = 0.5
     resampling: str = "systematic"
     mode_epsilon: float = 1e-6
+    importance_prior: str = "predictive"
 
     @property
     def mode_names(self) -> tuple[str, ...]:
@@ -153,9 +158,13 @@ def parse_model(doc: dict) -> HybridModel:
     filt = doc.get("filter") or {}
     if not isinstance(filt, dict):
         raise ModelFileError("filter: must be a mapping")
-    _no_unknown(noise, {"P0", "Q0", "R0", "R0_baro", "q_min", "r_min"}, "noise")
+    _no_unknown(noise, {"P0", "Q0", "R0", "R0_baro", "q_min", "r_min", "r_max"}, "noise")
     _no_unknown(filt, {"alpha", "beta", "kappa", "forgetting_factor", "resample_threshold",
-                       "resampling", "mode_epsilon"}, "filter")
+                       "resampling", "mode_epsilon", "importance_prior"}, "filter")
+    importance_prior = filt.get("importance_prior", "predictive")
+    if importance_prior not in IMPORTANCE_PRIORS:
+        raise ModelFileError(f"filter.importance_prior: {importance_prior!r} is not one of "
+                             f"{IMPORTANCE_PRIORS}")
     resampling = filt.get("resampling", "systematic")
     if resampling not in RESAMPLING:
         raise ModelFileError(f"filter.resampling: {resampling!r} is not one of {RESAMPLING}")
@@ -181,6 +190,7 @@ def parse_model(doc: dict) -> HybridModel:
         q_min=_variances(noise.get("q_min", [1e-6] * STATE_DIM), STATE_DIM, "noise.q_min"),
         r_min=_with_baro(_variances(noise.get("r_min", [1e-4] * MEAS_DIM), MEAS_DIM, "noise.r_min"),
                          None, "noise.r_min"),
+        r_max=_r_max(noise.get("r_max")),
         alpha=_positive(filt.get("alpha", 1.0), "filter.alpha"),
         beta=float(filt.get("beta", 2.0)),
         kappa=float(filt.get("kappa", 0.0)),
@@ -188,7 +198,11 @@ def parse_model(doc: dict) -> HybridModel:
         resample_threshold=thr,
         resampling=resampling,
         mode_epsilon=_positive(filt.get("mode_epsilon", 1e-6), "filter.mode_epsilon"),
+        importance_prior=importance_prior,
     )
+    if (model.r_max < model.r_min).any():
+        raise ModelFileError(f"noise.r_max {model.r_max.tolist()} is below noise.r_min "
+                             f"{model.r_min.tolist()}")
     _check_rows(model)
     return model
 
@@ -227,6 +241,15 @@ def _variances(value, n: int, field: str) -> np.ndarray:
     a = _array(value, (n,), field)
     if (a <= 0).any():
         raise ModelFileError(f"{field}: variances must be > 0, got {a.tolist()}")
+    return a
+
+
+def _r_max(value) -> np.ndarray:
+    if value is None:
+        return np.full(4, np.inf)
+    a = _array(value, (4,), "noise.r_max")
+    if (a <= 0).any():
+        raise ModelFileError(f"noise.r_max: ceilings must be > 0, got {a.tolist()}")
     return a
 
 

@@ -4,7 +4,11 @@
 # The datum's latitude/longitude are illustrative (the paper does not give them).
 name: base_turn
 datum: {lat_deg: 29.3, lon_deg: 90.9, h_m: 3567.5}
-projection: tangent_plane
+# The paper's great-circle projection (eqs. 27-31): its d is exactly h0 - h, so the guards'
+# heights and the constant-height / descent sub-models mean what they say 40 km out. In the
+# tangent plane a level aircraft 40 km from the datum has d changing by ~0.75 m/s at 120 m/s
+# and sits ~125 m "below" its height, which would move every height guard.
+projection: great_circle
 dt_nominal: 0.1
 modes:
   - {name: HH_CH, lateral: heading_hold, vertical: constant_height}   # m1
@@ -40,11 +44,12 @@ imm_rates:
   HH_DT: {TN_DT: 0.005, HH_CH: 0.005}
   TN_DT: {HH_DT: 0.005}
 noise:
-  P0: [25.0, 25.0, 25.0, 0.03]        # m^2, m^2, m^2, rad^2
+  P0: [25.0, 25.0, 25.0, 0.001]       # m^2, m^2, m^2, rad^2 (psi starts from the velocity track)
   Q0: [1.0, 1.0, 1.0, 0.005]          # paper section 3.2, per 0.1 s step
   R0: [0.005, 0.005, 1.0]             # paper section 3.2, m^2 (north, east, up)
   q_min: [1.0e-3, 1.0e-3, 1.0e-3, 1.0e-7]    # floors of the adaptive Q (per step)
-  r_min: [0.25, 0.25, 0.25]               # m^2: no GNSS or baro is better than 0.5 m
+  r_min: [0.25, 0.25, 0.25]               # m^2: no GNSS or baro is better than 0.5 m (1 sigma)
+  r_max: [100.0, 100.0, 225.0, 100.0]     # m^2: a fix worse than 10 m / 15 m up, or a baro worse than 10 m, is not usable
 filter:
   alpha: 1.0
   beta: 2.0
@@ -53,3 +58,4 @@ filter:
   resample_threshold: 0.5             # resample when N_eff < 0.5 N
   resampling: systematic
   mode_epsilon: 1.0e-6                # modes with a smaller predicted probability are skipped
+  importance_prior: predictive        # prior density of the weights (hybrid.py docstring)
