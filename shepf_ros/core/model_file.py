@@ -143,6 +143,8 @@ def parse_model(doc: dict) -> HybridModel:
     """Validate a model document (the parsed YAML mapping) and build the model."""
     if not isinstance(doc, dict):
         raise ModelFileError("top level must be a mapping")
+    _no_unknown(doc, {"name", "datum", "projection", "dt_nominal", "modes", "initial_mode",
+                      "transitions", "imm_rates", "noise", "filter"}, "top level")
     modes = _modes(doc.get("modes"))
     index = {m.name: i for i, m in enumerate(modes)}
     initial = doc.get("initial_mode", modes[0].name)

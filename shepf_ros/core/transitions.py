@@ -49,7 +49,8 @@ def normal_cdf(z: np.ndarray, C: np.ndarray) -> float:
         return float(np.prod(ndtr(u)))
     if z.size == 2:
         return bivariate_normal_cdf(u[0], u[1], corr[0, 1])
-    return float(multivariate_normal(mean=np.zeros(z.size), cov=C).cdf(z))
+    # scipy integrates by randomised quasi-Monte Carlo: a fixed generator keeps it repeatable
+    return float(multivariate_normal(mean=np.zeros(z.size), cov=C).cdf(z, rng=np.random.default_rng(0)))
 
 
 def guard_matrix(model: HybridModel, x_modes: np.ndarray, P_modes: np.ndarray) -> np.ndarray:
