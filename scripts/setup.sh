@@ -1,0 +1,58 @@
+#!/usr/bin/env bash
+# Set up shepf_ros in a virtual environment inside the repository (.venv).
+#
+#   bash scripts/setup.sh          # runtime: the package + its dependencies
+#   bash scripts/setup.sh --test   # also the test tools and oracles (pytest, filterpy, pymap3d, ruff)
+#
+# rclpy and the ROS message packages: when a ROS 2 install is sourced (rclpy importable by the
+# system python), the venv sees it (--system-site-packages) and no second rclpy is installed;
+# otherwise the PyPI wheels ros-jazzy-rclpy / ros-jazzy-common-interfaces are installed
+# (the package's "ros" extra; they exist for Python 3.11).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+extras=""
+[ "${1:-}" = "--test" ] && extras="test"
+
+py=""
+for cand in python3.11 python3; do
+  if command -v "$cand" >/dev/null 2>&1 && "$cand" -c 'import sys; sys.exit(sys.version_info < (3, 10))'; then
+    py="$cand"; break
+  fi
+done
+if [ -z "$py" ]; then
+  echo "setup: need Python >= 3.10 (python3.11 preferred); none found" >&2
+  exit 1
+fi
+
+if ! "$py" -m venv --help >/dev/null 2>&1 || ! "$py" -c 'import ensurepip' >/dev/null 2>&1; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+    echo "setup: installing python3-venv with apt-get" >&2
+    apt-get update -qq && apt-get install -y -qq python3-venv >/dev/null
+  else
+    echo "setup: $py has no working venv module; install python3-venv (Debian/Ubuntu)" >&2
+    exit 1
+  fi
+fi
+
+venv_args=()
+if "$py" -c 'import rclpy' >/dev/null 2>&1; then
+  echo "setup: using the sourced ROS 2 install's rclpy" >&2
+  venv_args+=(--system-site-packages)
+else
+  extras="${extras:+$extras,}ros"
+fi
+
+if [ ! -x .venv/bin/python ]; then
+  "$py" -m venv "${venv_args[@]}" .venv
+fi
+.venv/bin/python -m pip install -q --disable-pip-version-check --upgrade pip >/dev/null
+spec="."
+[ -n "$extras" ] && spec=".[$extras]"
+echo "setup: pip install -e '$spec' into .venv" >&2
+if ! .venv/bin/python -m pip install --disable-pip-version-check -e "$spec" >.venv/pip.log 2>&1; then
+  grep -v -e "is ignored: it is neither" .venv/pip.log | tail -20 >&2
+  echo "setup: pip install failed (full log: .venv/pip.log)" >&2
+  exit 1
+fi
+echo "setup: done (.venv)" >&2
