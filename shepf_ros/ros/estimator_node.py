@@ -89,6 +89,7 @@ class EstimatorNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(p.diagnostics_period_s, self._on_diagnostics, clock=steady)
         self._warned: set[str] = set()
+        self.received: Counter = Counter()  # messages received, by input
         self._published = 0
         self._ticks = 0
         self._overruns = 0
@@ -142,6 +143,7 @@ class EstimatorNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _push(self, convert_fn, msg, what: str) -> None:
+        self.received[what] += 1
         try:
             sample = convert_fn(msg)
         except convert.ConversionError as exc:
@@ -251,6 +253,7 @@ class EstimatorNode(Node):
             "fix_age_s": f"{fix_age:.2f}" if math.isfinite(fix_age) else "never",
         }
         values.update({f"rate_{k}_hz": f"{v:.2f}" for k, v in rates.items()})
+        values.update({f"received_{k}": str(v) for k, v in sorted(self.received.items())})
         values.update({f"accepted_{k}": str(v) for k, v in sorted(pl.accepted.items())})
         values.update({f"count_{k}": str(v) for k, v in sorted(pl.stats.items())})
         last = pl.last_estimate

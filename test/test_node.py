@@ -1,0 +1,203 @@
+"""The estimator node in-process with real rclpy and DDS: a simulated base turn on four topics
+(different rates, jitter, out-of-order arrivals) under a simulated /clock; the published
+estimates equal the offline pipeline's for the same messages; services and parameters."""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from rcl_interfaces.srv import SetParameters  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from ros_msgs import (  # noqa: E402
+    Peer,
+    Spinner,
+    diag_values,
+    flight_messages,
+    play,
+    pose_row,
+    samples_from_messages,
+    wait_for,
+)
+from std_srvs.srv import Trigger  # noqa: E402
+
+from shepf_ros.core.geodesy import Datum, geodetic_to_ned  # noqa: E402
+from shepf_ros.io.convert import sec_to_sec_nanosec  # noqa: E402
+from shepf_ros.io.params import EstimatorParams  # noqa: E402
+from shepf_ros.io.pipeline import EstimationPipeline  # noqa: E402
+from shepf_ros.io.samples import FixSample, VelocitySample  # noqa: E402
+from shepf_ros.ros.estimator_node import EstimatorNode  # noqa: E402
+from shepf_ros.sim.simulator import SimConfig, simulate_flight  # noqa: E402
+
+T0 = 1000.0  # sim-time origin of the played flight [s] (ROS time 0 means "no clock yet")
+
+
+@pytest.fixture
+def ros():
+    """A private rclpy Context with a background spinner; shut down after the test."""
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    spinner = Spinner(context)
+    try:
+        yield context, spinner
+    finally:
+        spinner.stop()
+        rclpy.try_shutdown(context=context)
+
+
+def start(context, spinner, **params):
+    overrides = [Parameter(k, value=v) for k, v in params.items()]
+    node = EstimatorNode(context=context, parameter_overrides=overrides)
+    peer = Peer(context)
+    spinner.add(node)
+    spinner.add(peer.node)
+    return node, peer
+
+
+def _as_stamp(t: float) -> float:
+    """t [s] as it reads back from a header stamp (sec, nanosec)."""
+    sec, nanosec = sec_to_sec_nanosec(t)
+    return sec + 1e-9 * nanosec
+
+
+def _collapse(seq):
+    return [s for i, s in enumerate(seq) if i == 0 or s != seq[i - 1]]
+
+
+def test_simulated_flight_live_equals_offline_and_tracks_truth(ros):
+    context, spinner = ros
+    flight = simulate_flight(replace(SimConfig().scaled(0.3), stamp_jitter_s=0.03), seed=3)
+    node, peer = start(context, spinner, use_sim_time=True, particles=50, seed=7, latency_s=3.0,
+                       qos_depth=1000, diagnostics_period_s=0.5)
+    peer.wait_for_estimator()
+    messages = flight_messages(flight, T0, peer, seed=1)
+    arrival = np.array([m[0] for m in messages])
+    stamps = np.array([m[2].header.stamp.sec + 1e-9 * m[2].header.stamp.nanosec for m in messages])
+    assert np.any(np.diff(stamps) < 0)  # some stamps do arrive out of order
+    offline = EstimationPipeline(node.params).run(samples_from_messages(messages))
+    play(peer, messages, speed=12.0, t_end=arrival[-1] + 4.0, received=lambda: sum(node.received.values()))
+    wait_for(lambda: len(peer.poses) >= len(offline), 60.0, f"{len(offline)} poses")
+
+    # every message reached the node (best effort could drop some) and none was late
+    sent = Counter(topic for _, topic, _ in messages)
+    assert dict(node.pipeline.accepted) == dict(sent), node.pipeline.stats
+    assert node.pipeline.stats["late"] == 0
+
+    with peer.lock:
+        live = np.array([pose_row(m) for m in peer.poses[:len(offline)]])
+        live_probs = np.array([m.data for m in peer.probs[:len(offline)]])
+        live_modes = [m.data for m in peer.modes[:len(offline)]]
+        label = peer.probs[0].layout.dim[0].label
+    ref = np.array([[_as_stamp(e.t), *e.x[:3], np.sin(e.x[3] / 2), np.cos(e.x[3] / 2)] for e in offline])
+    np.testing.assert_array_equal(live, ref)  # live == offline, bit for bit
+    np.testing.assert_array_equal(live_probs, [e.mode_probabilities for e in offline])
+    assert live_modes == [e.map_mode_name for e in offline]
+    assert label.split(",") == list(flight.mode_names)
+    assert peer.poses[0].header.frame_id == "map_ned"
+
+    # against truth: the RMSE bound is the offline run's (equal here), and the mode sequence
+    t = live[:, 0] - T0
+    truth = np.column_stack([np.interp(t, flight.t, flight.x_true[:, i]) for i in range(3)])
+    rmse = np.sqrt(np.mean((live[:, 1:4] - truth) ** 2, axis=0))
+    ref_rmse = np.sqrt(np.mean((ref[:, 1:4] - truth) ** 2, axis=0))
+    assert np.all(rmse <= ref_rmse + 1e-9) and np.all(rmse < 30.0), rmse
+    k = np.clip(np.searchsorted(flight.t, t, side="right") - 1, 0, len(flight.t) - 1)
+    true_modes = [flight.mode_names[i] for i in flight.mode_true[k]]
+    assert _collapse(true_modes) == ["HH_DT", "TN_DT", "HH_DT", "HH_CH"]
+    seen = _collapse(live_modes)
+    assert seen[0] == "HH_DT" and seen[-1] == "HH_CH", seen
+    # every true switch is detected: the MAP mode takes the new mode before the next switch
+    switches = [i for i in range(1, len(true_modes)) if true_modes[i] != true_modes[i - 1]] + [len(t)]
+    for first, end in zip(switches[:-1], switches[1:], strict=True):
+        assert true_modes[first] in live_modes[first:end], (t[first], true_modes[first])
+
+    wait_for(lambda: len(peer.diags) > 0, 10.0, "/diagnostics")
+    values = diag_values(peer.diags[-1])
+    assert values["initialized"] == "true" and int(values["accepted_fix"]) == sent["fix"]
+    assert float(values["tick_duration_max_ms"]) > 0
+
+
+def _straight_flight(t0: float, duration: float, datum: Datum, speed=(100.0, 0.0, 0.0)):
+    """Samples of a straight, level flight north of the datum: velocity 10 Hz, fix 1 Hz."""
+    from shepf_ros.core.geodesy import ned_to_geodetic
+
+    v = np.array(speed, dtype=float)
+    out = []
+    for k in range(int(duration * 10) + 1):
+        t = t0 + 0.1 * k
+        out.append(VelocitySample(t, v))
+        if k % 10 == 0:
+            n, e, d = v * (t - t0) + np.array([0.0, 0.0, -2000.0])
+            lat, lon, h = ned_to_geodetic(n, e, d, datum)
+            cov = np.diag([9.0, 9.0, 25.0])
+            out.append(FixSample(t, float(lat), float(lon), float(h), covariance_enu=cov))
+    return out
+
+
+def _play_samples(peer, samples, speed=10.0, extra=1.0):
+    messages = [(s.stamp, *peer.message(s)) for s in samples]
+    play(peer, messages, speed=speed, t_end=messages[-1][0] + extra)
+
+
+def test_reset_service_and_run_time_datum(ros):
+    context, spinner = ros
+    datum = Datum(29.3, 90.9, 3567.5)
+    node, peer = start(context, spinner, use_sim_time=True, method="sr_ukf", latency_s=0.3)
+    peer.wait_for_estimator(topics=("fix", "velocity"))
+    _play_samples(peer, _straight_flight(T0, 3.0, datum))
+    wait_for(lambda: node.pipeline.initialized, 10.0, "the filter to start")
+
+    reset = peer.node.create_client(Trigger, "/estimator/reset")
+    assert reset.wait_for_service(timeout_sec=10.0)
+    future = reset.call_async(Trigger.Request())
+    wait_for(future.done, 10.0, "the reset response")
+    assert future.result().success and not node.pipeline.initialized
+    assert node.pipeline.datum == datum  # kept
+
+    set_params = peer.node.create_client(SetParameters, "/estimator/set_parameters")
+    assert set_params.wait_for_service(timeout_sec=10.0)
+
+    def set_datum(value):
+        request = SetParameters.Request(parameters=[Parameter("datum", value=value).to_parameter_msg()])
+        fut = set_params.call_async(request)
+        wait_for(fut.done, 10.0, "set_parameters")
+        return fut.result().results[0]
+
+    bad = set_datum([95.0, 0.0, 0.0])
+    assert not bad.successful and "datum" in bad.reason
+    new = Datum(29.31, 90.9, 3567.5)  # 1.1 km further north
+    assert set_datum([new.lat_deg, new.lon_deg, new.h_m]).successful
+    assert node.pipeline.datum == new
+    n_before = len(peer.poses)
+    _play_samples(peer, _straight_flight(T0 + 4.0, 3.0, datum))
+    wait_for(lambda: len(peer.poses) > n_before + 10, 10.0, "poses after the re-anchor")
+    with peer.lock:
+        last = peer.poses[-1]
+    n, e, d = geodetic_to_ned(datum.lat_deg, datum.lon_deg, datum.h_m, new)  # old origin in the new frame
+    t = pose_row(last)[0] - (T0 + 4.0)
+    expected_n = float(n) + 100.0 * t
+    assert abs(last.pose.pose.position.x - expected_n) < 15.0, (last.pose.pose.position.x, expected_n)
+    assert node.pipeline.stats["initializations"] == 2
+
+
+def test_parameters_are_declared_with_descriptions(ros):
+    context, spinner = ros
+    node, _ = start(context, spinner)
+    names = [f for f in EstimatorParams.__dataclass_fields__]
+    for name in names:
+        assert node.has_parameter(name)
+        assert node.describe_parameter(name).description
+    assert node.get_parameter("frame_id").value == "map_ned"
+
+
+@pytest.mark.parametrize("name, value", [("particles", 1), ("method", "ekf"), ("rate_hz", 0.0),
+                                         ("datum", [1.0, 2.0]), ("velocity_frame", "nwu"),
+                                         ("model_file", "/nonexistent.yaml")])
+def test_invalid_parameter_refused_naming_it(ros, name, value):
+    context, _ = ros
+    with pytest.raises(ValueError, match=name):
+        EstimatorNode(context=context, parameter_overrides=[Parameter(name, value=value)])
