@@ -294,15 +294,19 @@ def main(argv=None) -> int:
              "model_path": args.model, "projection": args.projection, "particles": args.particles,
              "conv_threshold": args.conv_threshold, "conv_hold": args.conv_hold,
              "keep_example": r == 0 and args.out is not None}
-            for regime in regimes for r in range(args.runs)]
+            for r in range(args.runs) for regime in regimes]  # interleaved: a partial run covers both
     print(f"shepf-bench: {args.runs} run(s) x {len(regimes)} regime(s), methods: {', '.join(labels)}; "
           f"earth={args.earth}, projection={model.projection}, {args.workers} worker(s)", file=sys.stderr)
     t0 = time.time()
+    sink = None if args.out is None else (args.out / "runs.jsonl").open("w")
     try:
-        results = _run_jobs(jobs, args.workers)
+        results = _run_jobs(jobs, args.workers, sink)
     except KeyboardInterrupt:
-        print("shepf-bench: interrupted", file=sys.stderr)
+        print("shepf-bench: interrupted (finished runs are in DIR/runs.jsonl with --out)", file=sys.stderr)
         return 130
+    finally:
+        if sink is not None:
+            sink.close()
     wall = time.time() - t0
     by_regime = {regime: sorted((r for r in results if r["regime"] == regime), key=lambda r: r["run"])
                  for regime in regimes}
@@ -321,23 +325,31 @@ def main(argv=None) -> int:
     return 0
 
 
-def _run_jobs(jobs: list[dict], workers: int) -> list[dict]:
+def _run_jobs(jobs: list[dict], workers: int, sink=None) -> list[dict]:
+    """Run the jobs (in ``workers`` processes); each finished run's scores go to ``sink`` (a text
+    file, one JSON line per run) as they arrive, so that an interrupted benchmark keeps them."""
     from tqdm import tqdm
+
+    out = []
+
+    def done(result: dict) -> None:
+        out.append(result)
+        if sink is not None:
+            line = {k: v for k, v in result.items() if k != "example"}
+            sink.write(json.dumps(_jsonable(line)) + "\n")
+            sink.flush()
+        bar.update()
 
     with tqdm(total=len(jobs), desc="runs", unit="run", file=sys.stderr) as bar:
         if workers == 1:
-            out = []
             for job in jobs:
-                out.append(run_unit(job))
-                bar.update()
+                done(run_unit(job))
             return out
         with ProcessPoolExecutor(max_workers=workers) as pool:
             futures = [pool.submit(run_unit, job) for job in jobs]
-            out = []
             for fut in as_completed(futures):
-                out.append(fut.result())
-                bar.update()
-            return out
+                done(fut.result())
+    return out
 
 
 def _write_outputs(args, model, sim_config, by_regime, aggs, report, wall, upf) -> None:
@@ -362,7 +374,8 @@ def _write_outputs(args, model, sim_config, by_regime, aggs, report, wall, upf) 
     }
     (args.out / "results.json").write_text(json.dumps(_jsonable(doc), indent=1))
     (args.out / "table.md").write_text(report + "\n")
-    print(f"shepf-bench: wrote {args.out}/results.json, table.md and {len(figures)} figures", file=sys.stderr)
+    print(f"shepf-bench: wrote {args.out}/results.json, runs.jsonl, table.md and {len(figures)} figures",
+          file=sys.stderr)
 
 
 if __name__ == "__main__":
