@@ -10,7 +10,11 @@ from pymavlink.dialects.v20 import common as mav2
 from scipy.spatial.transform import Rotation
 
 from shepf_ros.io import mavlink as mv
+from shepf_ros.io.convert import rpy_to_matrix
 from shepf_ros.io.samples import (
+    COVARIANCE_TYPE_APPROXIMATED,
+    COVARIANCE_TYPE_DIAGONAL_KNOWN,
+    COVARIANCE_TYPE_UNKNOWN,
     STATUS_FIX,
     AltitudeSample,
     FixSample,
@@ -54,6 +58,7 @@ def test_gps_raw_int_units_and_dop_covariance():
     assert fix.status == STATUS_FIX
     # HDOP 1.5, VDOP 2.5, UERE 2 m: sigma 3 m horizontal, 5 m vertical.
     np.testing.assert_allclose(fix.covariance_enu, np.diag([9.0, 9.0, 25.0]))
+    assert fix.covariance_type == COVARIANCE_TYPE_APPROXIMATED
     assert fix.stamp == pytest.approx(100.0)
 
 
@@ -61,6 +66,7 @@ def test_gps_raw_int_accuracy_extension_and_ellipsoid_altitude():
     m = mv.MavlinkMapper(fix_altitude="ellipsoid")
     (fix,) = m.map(_gps(h_acc=1500, v_acc=2500, alt_ellipsoid=7230000), host_s=0.0)
     np.testing.assert_allclose(fix.covariance_enu, np.diag([1.5**2, 1.5**2, 2.5**2]))
+    assert fix.covariance_type == COVARIANCE_TYPE_DIAGONAL_KNOWN
     assert fix.alt_m == pytest.approx(7230.0)
 
 
@@ -78,7 +84,7 @@ def test_fix_type_to_navsat_status(fix_type, status):
 
 def test_unknown_dop_gives_unknown_covariance():
     (fix,) = mv.MavlinkMapper().map(_gps(eph=65535, epv=65535), host_s=0.0)
-    assert fix.covariance_enu is None
+    assert fix.covariance_enu is None and fix.covariance_type == COVARIANCE_TYPE_UNKNOWN
 
 
 def test_velocity_sources():
@@ -92,20 +98,6 @@ def test_velocity_sources():
     assert m.map(gpi, host_s=0.0) == []
     vel = [s for s in out if isinstance(s, VelocitySample)][0]
     np.testing.assert_allclose(vel.v_ned, [-20 / math.sqrt(2), 20 / math.sqrt(2), 0.0], atol=1e-12)
-
-
-def test_euler_and_quaternion_attitude_match_scipy():
-    roll, pitch, yaw = 0.3, -0.2, 2.5
-    oracle = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_matrix()  # body FRD -> NED
-    np.testing.assert_allclose(mv.euler_to_matrix(roll, pitch, yaw), oracle, atol=1e-12)
-    q_xyzw = Rotation.from_matrix(oracle).as_quat()
-    q_wxyz = np.roll(q_xyzw, 1)
-    np.testing.assert_allclose(mv.quat_wxyz_to_matrix(q_wxyz), oracle, atol=1e-12)
-    back = mv.matrix_to_quat_wxyz(oracle)
-    assert abs(abs(back @ q_wxyz) - 1.0) < 1e-12
-    for r in Rotation.random(20, random_state=1):  # all branches of Shepperd's method
-        m = r.as_matrix()
-        np.testing.assert_allclose(mv.quat_wxyz_to_matrix(mv.matrix_to_quat_wxyz(m)), m, atol=1e-12)
 
 
 def test_imu_from_attitude_and_accelerometers():
@@ -179,10 +171,10 @@ def test_frame_conversions_to_ros():
     np.testing.assert_array_equal(mv.frd_to_flu([1.0, 2.0, 3.0]), [1.0, -2.0, -3.0])
     # Facing north, level (NED yaw 0) is ENU yaw +90 deg about up; facing east is ENU yaw 0.
     for yaw_ned, yaw_enu in ((0.0, 90.0), (90.0, 0.0), (-45.0, 135.0)):
-        r = mv.ned_frd_to_enu_flu(mv.euler_to_matrix(0.0, 0.0, math.radians(yaw_ned)))
+        r = mv.ned_frd_to_enu_flu(rpy_to_matrix(0.0, 0.0, math.radians(yaw_ned)))
         np.testing.assert_allclose(r, Rotation.from_euler("z", yaw_enu, degrees=True).as_matrix(), atol=1e-12)
     # Nose up (NED pitch +10 deg) is a negative rotation about FLU y (left) in ROS, i.e. pitch -10.
-    r = mv.ned_frd_to_enu_flu(mv.euler_to_matrix(0.0, math.radians(10.0), math.pi / 2))
+    r = mv.ned_frd_to_enu_flu(rpy_to_matrix(0.0, math.radians(10.0), math.pi / 2))
     assert r[2, 0] == pytest.approx(math.sin(math.radians(10.0)))  # forward axis points up
 
 

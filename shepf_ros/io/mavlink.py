@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from shepf_ros.io.convert import quaternion_to_matrix, rpy_to_matrix
 from shepf_ros.io.samples import (
     COVARIANCE_TYPE_APPROXIMATED,
     COVARIANCE_TYPE_DIAGONAL_KNOWN,
@@ -61,7 +62,8 @@ _FIX_STATUS = {0: STATUS_NO_FIX, 1: STATUS_NO_FIX, 2: STATUS_FIX, 3: STATUS_FIX,
                5: STATUS_GBAS_FIX, 6: STATUS_GBAS_FIX, 7: STATUS_FIX, 8: STATUS_FIX}
 
 # ---------------------------------------------------------------------------------------------
-# Frames: aerospace (NED world, FRD body) <-> ROS REP 103 / 147 (ENU world, FLU body)
+# Frames: aerospace (NED world, FRD body) <-> ROS REP 103 / 147 (ENU world, FLU body); Euler
+# angles and quaternions are io.convert's (rpy_to_matrix: z-y-x, body -> world).
 # ---------------------------------------------------------------------------------------------
 T_ENU_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # also NED <- ENU
 T_FRD_FLU = np.diag([1.0, -1.0, -1.0])  # also FLU <- FRD
@@ -77,48 +79,6 @@ def frd_to_flu(v_frd) -> np.ndarray:
     """Body vector(s) (..., 3) in FRD axes -> FLU axes (REP 103 base_link): (x, -y, -z)."""
     v = np.asarray(v_frd, dtype=float)
     return np.stack([v[..., 0], -v[..., 1], -v[..., 2]], axis=-1)
-
-
-def euler_to_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """Rotation (3, 3) body FRD -> NED for aerospace z-y-x Euler angles [rad] (R = Rz Ry Rx)."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ])
-
-
-def quat_wxyz_to_matrix(q) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) -> rotation matrix (3, 3); normalised first."""
-    w, x, y, z = np.asarray(q, dtype=float) / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
-
-
-def matrix_to_quat_wxyz(r) -> np.ndarray:
-    """Rotation matrix (3, 3) -> unit quaternion (w, x, y, z) with w >= 0 (Shepperd's method)."""
-    r = np.asarray(r, dtype=float)
-    tr = np.trace(r)
-    if tr > 0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        q = [0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s]
-    else:
-        i = int(np.argmax(np.diag(r)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * math.sqrt(1.0 + r[i, i] - r[j, j] - r[k, k])
-        q = [0.0, 0.0, 0.0, 0.0]
-        q[0] = (r[k, j] - r[j, k]) / s
-        q[1 + i] = 0.25 * s
-        q[1 + j] = (r[j, i] + r[i, j]) / s
-        q[1 + k] = (r[k, i] + r[i, k]) / s
-    q = np.array(q)
-    return (q if q[0] >= 0 else -q) / np.linalg.norm(q)
 
 
 def ned_frd_to_enu_flu(r_ned_frd) -> np.ndarray:
@@ -393,14 +353,14 @@ class MavlinkMapper:
         return [VelocitySample(stamp, np.array([msg.vx, msg.vy, msg.vz], dtype=float) * 0.01)]
 
     def _attitude_euler(self, msg, host_s: float) -> list:
-        r = euler_to_matrix(msg.roll, msg.pitch, msg.yaw)
+        r = rpy_to_matrix(msg.roll, msg.pitch, msg.yaw)
         return self._set_attitude(msg, host_s, r)
 
     def _attitude_quaternion(self, msg, host_s: float) -> list:
         q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
         if not np.all(np.isfinite(q)) or np.linalg.norm(q) < 1e-6:
             raise ValueError("attitude quaternion is not a rotation")
-        return self._set_attitude(msg, host_s, quat_wxyz_to_matrix(q))
+        return self._set_attitude(msg, host_s, quaternion_to_matrix(q[1], q[2], q[3], q[0]))
 
     def _set_attitude(self, msg, host_s: float, r: np.ndarray) -> list:
         omega = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)

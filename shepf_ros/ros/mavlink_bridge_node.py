@@ -46,7 +46,6 @@ from ..io.mavlink import (
     MavlinkMapper,
     PressureSample,
     frd_to_flu,
-    matrix_to_quat_wxyz,
     ned_frd_to_enu_flu,
 )
 from ..io.samples import AltitudeSample, FixSample, VelocitySample
@@ -172,7 +171,7 @@ class MavlinkBridgeNode(Node):
 
     def _imu_msg(self, s: AttitudeImuSample) -> Imu:
         """REP 103 Imu: FLU body orientation in ENU, specific force and body rates in FLU."""
-        w, x, y, z = matrix_to_quat_wxyz(ned_frd_to_enu_flu(s.r_ned_frd))
+        x, y, z, w = convert.matrix_to_quaternion(ned_frd_to_enu_flu(s.r_ned_frd))
         f, omega = frd_to_flu(s.f_frd), frd_to_flu(s.omega_frd)
         msg = Imu(header=self._header(s.stamp, self.p["imu_frame_id"]))
         msg.orientation = Quaternion(x=float(x), y=float(y), z=float(z), w=float(w))
