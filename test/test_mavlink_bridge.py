@@ -188,3 +188,30 @@ def test_bridge_rejects_bad_parameters(context):
         with pytest.raises(ValueError, match=match):
             MavlinkBridgeNode(context=context, parameter_overrides=[
                 Parameter("url", value=f"udpin:127.0.0.1:{_free_udp_port()}"), Parameter(name, value=value)])
+
+
+def test_bridge_console_script_starts_and_exits_cleanly_on_sigint():
+    """``mavlink_bridge`` as a process: logs that it listens, SIGINT ends it with status 0."""
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    exe = Path(sys.executable).with_name("mavlink_bridge")
+    proc = subprocess.Popen([str(exe), "--ros-args", "-p", f"url:=udpin:127.0.0.1:{_free_udp_port()}"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        lines = []
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            lines.append(line)
+            if "listening on udpin:127.0.0.1" in line or not line:
+                break
+        assert any("listening on" in ln for ln in lines), lines
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=10.0) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()

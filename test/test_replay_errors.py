@@ -145,3 +145,17 @@ def test_help_exits_zero(capsys):
     with pytest.raises(SystemExit) as info:
         replay.main(["--help"])
     assert info.value.code == 0 and "--topic-map" in capsys.readouterr().out
+
+
+def test_console_script_error_is_one_line(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    exe = Path(sys.executable).with_name("shepf-replay")
+    res = subprocess.run([str(exe), str(tmp_path / "missing.mcap"), "--out", str(tmp_path / "o")],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2
+    assert res.stderr.strip().startswith("shepf-replay: error: no such file")
+    assert "Traceback" not in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
