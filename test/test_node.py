@@ -201,3 +201,43 @@ def test_invalid_parameter_refused_naming_it(ros, name, value):
     context, _ = ros
     with pytest.raises(ValueError, match=name):
         EstimatorNode(context=context, parameter_overrides=[Parameter(name, value=value)])
+
+
+def test_nothing_published_before_fix_and_velocity_then_ned_frames_and_pressure(ros):
+    """Fixes alone publish nothing (diagnostics say why); then velocity and IMU in NED axes and
+    the height from FluidPressure (ISA, QNH parameter) give a pose that follows the truth."""
+    from shepf_ros.io import convert as conv
+    from shepf_ros.io.samples import AltitudeSample, ImuSample
+
+    types = conv.MessageTypes.ros()
+    context, spinner = ros
+    datum = Datum(29.3, 90.9, 3567.5)
+    qnh = 102000.0
+    node, peer = start(context, spinner, use_sim_time=True, method="sr_ukf", latency_s=0.3,
+                       velocity_frame="ned", imu_frame="ned", altitude_source="pressure", qnh_pa=qnh,
+                       diagnostics_period_s=0.1)
+    peer.velocity_frame = peer.imu_frame = "ned"
+    peer.wait_for_estimator(topics=("fix", "velocity", "imu", "pressure"))
+    fixes_only = [s for s in _straight_flight(T0, 2.0, datum) if isinstance(s, FixSample)]
+    _play_samples(peer, fixes_only, extra=1.0)
+    wait_for(lambda: node.pipeline.stats["fix_waiting_for_velocity"] == len(fixes_only), 10.0, "the fixes")
+    n_diag = len(peer.diags)
+    wait_for(lambda: len(peer.diags) > n_diag, 10.0, "diagnostics")
+    assert peer.poses == [] and peer.diags[-1].status[0].message.startswith("waiting for a valid fix")
+
+    samples = _straight_flight(T0 + 3.0, 4.0, datum)
+    messages = [(s.stamp, *peer.message(s)) for s in samples]
+    for s in samples:
+        if isinstance(s, VelocitySample):  # level flight at d = -2000 m: pressure of h0 + 2000 m
+            alt = AltitudeSample(s.stamp + 0.05, datum.h_m + 2000.0)
+            messages.append((alt.stamp, "pressure", conv.altitude_to_pressure_msg(alt, types, qnh)))
+            imu = ImuSample(s.stamp + 0.02, np.zeros(3))
+            messages.append((imu.stamp, *peer.message(imu, rpy=(0.05, 0.02, 0.0))))
+    messages.sort(key=lambda m: m[0])
+    play(peer, messages, speed=10.0, t_end=messages[-1][0] + 1.0)
+    wait_for(lambda: len(peer.poses) > 20, 10.0, "poses")
+    assert node.pipeline.accepted["altitude"] > 30 and node.pipeline.accepted["imu"] > 30
+    with peer.lock:
+        row = pose_row(peer.poses[-1])
+    t = row[0] - (T0 + 3.0)
+    np.testing.assert_allclose(row[1:4], [100.0 * t, 0.0, -2000.0], atol=15.0)
