@@ -61,12 +61,12 @@ def run(model, method, seed, flight, bad=None):
     out = []
     for k, (t, u, y) in enumerate(steps):
         if bad is not None and k == 10:
-            before = (est.t, est.last.x.copy())
+            t_before, x_before = est.t, est.last.x.copy()
             with pytest.raises(ValueError) as info:
                 bad(est, t, u, y)
             assert "\n" not in str(info.value) and str(info.value)
-            assert (est.t, ) == before[:1]
-            np.testing.assert_array_equal(est.last.x, before[1])
+            assert est.t == t_before
+            np.testing.assert_array_equal(est.last.x, x_before)
         e = est.step(t, u, y)
         out.append(np.concatenate([e.x, e.P.ravel(), e.mode_probabilities]))
     return np.array(out)
