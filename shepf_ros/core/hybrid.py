@@ -172,8 +172,14 @@ class HybridFilter:
 
     # ------------------------------------------------------------------ pieces
     def _mix(self, gamma: np.ndarray, prior: np.ndarray, ia: np.ndarray) -> None:
-        """Eq. 19: particle p of mode q starts from the mixture of particle p of every mode j."""
+        """Eq. 19: particle p of mode q starts from the mixture of particle p of every mode j.
+
+        Every mode mixes the posteriors at k-1: the loop reads a snapshot, never a mode it has
+        already mixed.
+        """
         mu = gamma * self.alpha[:, None]  # (M_j, M_q), unnormalised
+        x_prev, S_prev, xp_prev = self.x, self.S, self.x_prior
+        snapshot = False
         for q in ia:
             w = mu[:, q] * self.was_active  # modes inactive at k-1 hold stale states
             total = w.sum()
@@ -182,21 +188,24 @@ class HybridFilter:
             w /= total
             if w[q] >= 1.0 - MIX_TOL:
                 continue
+            if not snapshot:
+                x_prev, S_prev, xp_prev = self.x.copy(), self.S.copy(), self.x_prior.copy()
+                snapshot = True
             src = np.flatnonzero(w > MIX_TOL)
             wj = w[src] / w[src].sum()  # (J,)
-            X = self.x[src]  # (J, N, 4)
+            X = x_prev[src]  # (J, N, 4)
             ref = X[np.argmax(wj)]
             x0 = ref + np.einsum("j,jnk->nk", wj, state_residual(X, ref[None]))
             x0[..., 3] = np.mod(x0[..., 3], 2.0 * np.pi)
             dev = state_residual(X, x0[None]) * np.sqrt(wj)[:, None, None]  # (J, N, 4)
-            Sw = self.S[src] * np.sqrt(wj)[:, None, None, None]  # (J, N, 4, 4)
+            Sw = S_prev[src] * np.sqrt(wj)[:, None, None, None]  # (J, N, 4, 4)
             A = np.concatenate([np.moveaxis(Sw, 0, -2).reshape(self.N, 4, -1),
                                 np.moveaxis(dev, 0, -1)], axis=-1)  # (N, 4, 5 J)
             self.x[q] = x0
             self.S[q] = tria(A)
-            xp = self.x_prior[src]
-            self.x_prior[q] = xp[np.argmax(wj)] + np.einsum(
-                "j,jnk->nk", wj, state_residual(xp, xp[np.argmax(wj)][None]))
+            xp = xp_prev[src]
+            ref_p = xp[np.argmax(wj)]
+            self.x_prior[q] = ref_p + np.einsum("j,jnk->nk", wj, state_residual(xp, ref_p[None]))
 
     def _time_update(self, u: np.ndarray, dt: float, ia: np.ndarray) -> None:
         scale = dt / self.model.dt_nominal
