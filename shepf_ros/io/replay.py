@@ -171,7 +171,6 @@ class BagSource:
         self.total = self.reader.message_count
         self.duration_s = self.reader.duration_s
         self.rejected: Counter[str] = Counter()
-        self.has_truth = TRUTH_POSE in self.reader.topics
         self.truth_datum = _simulation_datum(path)
 
     def close(self) -> None:
@@ -230,7 +229,6 @@ class TlogSource:
         self.total = max(1, path.stat().st_size // 60)  # rough packet count for the progress bar
         self.duration_s = 0.0
         self.rejected: Counter[str] = Counter()
-        self.has_truth = False
         self._types = convert.MessageTypes.rosbags(jazzy_typestore())
 
     def close(self) -> None:
@@ -453,7 +451,9 @@ def plot_track(path: Path, log: EstimateLog, fixes_ned: np.ndarray, truth_t, tru
     t = np.asarray(log.t) - t0  # plotted from the first estimate [s]
     x = np.asarray(log.x).reshape(-1, 4)
     truth_t = np.asarray(truth_t) - t0
-    fig, axes = plt.subplots(3, 1, figsize=(9, 12), gridspec_kw={"height_ratios": [3, 1.3, 1.3]})
+    fig = plt.figure(figsize=(15, 7.5))
+    grid = fig.add_gridspec(2, 2, width_ratios=[1.1, 1.0])
+    axes = [fig.add_subplot(grid[:, 0]), fig.add_subplot(grid[0, 1]), fig.add_subplot(grid[1, 1])]
     ax = axes[0]
     if len(fixes_ned):
         ax.plot(fixes_ned[:, 2], fixes_ned[:, 1], ".", ms=3, color="0.6", label="fixes")
