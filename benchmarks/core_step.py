@@ -17,7 +17,7 @@ The naive reference is what the batching replaces: one FilterPy ``UnscentedKalma
 particle per mode (M x N of them), each doing predict + update with a per-point process model
 and the core's measurement model; it does not even include mixing, weights or resampling, so
 the ratio is a lower bound. Everything runs in one process pinned to one core with one BLAS
-thread (set before numpy is imported). Times are wall-clock medians over the timed steps.
+thread (set before numpy is imported). Times are wall-clock medians (and minima) over the timed steps.
 """
 from __future__ import annotations
 
@@ -134,7 +134,7 @@ def time_core(model, N, data, warmup, constant, reset_uniform):
             times.append(dt)
             all_active += bool(hf.was_active.all())
     times = np.array(times) * 1e3
-    return float(np.median(times)), float(np.mean(times)), all_active / len(times)
+    return float(np.median(times)), float(times.min()), all_active / len(times)
 
 
 def profile_core(model, N, data, top):
@@ -211,7 +211,7 @@ def time_naive(model, N, data, steps):
             times.append(dt)
             print(f"  naive step {k}/{steps}: {dt * 1e3:.0f} ms", file=sys.stderr, flush=True)
     times = np.array(times) * 1e3
-    return float(np.median(times)), float(np.mean(times))
+    return float(np.median(times)), float(times.min())
 
 
 def main(argv=None) -> int:
@@ -224,22 +224,24 @@ def main(argv=None) -> int:
     print(f"numpy {np.__version__}, BLAS threads = 1, {pinned}, python {sys.version.split()[0]}")
     print("timing the batched core ...", file=sys.stderr, flush=True)
     rows = []
-    med, mean, act = time_core(full, N, data, args.warmup, constant=True, reset_uniform=False)
-    rows.append((f"batched HybridFilter, const rates ({act:.0%} steps all {M} active)", med, mean))
-    med, mean, act = time_core(base, N, data, args.warmup, constant=False, reset_uniform=True)
-    rows.append((f"batched HybridFilter, guards ({act:.0%} steps all {M} active)", med, mean))
+    med, best, act = time_core(full, N, data, args.warmup, constant=True, reset_uniform=False)
+    rows.append((f"batched HybridFilter, const rates ({act:.0%} steps all {M} active)", med, best))
+    med, best, act = time_core(base, N, data, args.warmup, constant=False, reset_uniform=True)
+    rows.append((f"batched HybridFilter, guards ({act:.0%} steps all {M} active)", med, best))
     if not args.no_naive:
         print(f"timing the naive loop ({M * N} FilterPy UKFs) ...", file=sys.stderr, flush=True)
-        med, mean = time_naive(full, N, data, args.naive_steps)
-        rows.append((f"naive loop: {M * N} FilterPy UKFs, predict+update", med, mean))
-    ref = rows[0][1]
+        med, best = time_naive(full, N, data, args.naive_steps)
+        rows.append((f"naive loop: {M * N} FilterPy UKFs, predict+update", med, best))
+    ref_med, ref = rows[0][1], rows[0][2]
     width = max(len(r[0]) for r in rows) + 2
+    print(f"load average (1 min) {os.getloadavg()[0]:.1f}: the minimum is the least disturbed step")
     print()
-    print(f"{'implementation':<{width}}{'median ms/step':>16}{'mean ms/step':>14}{'x batched':>11}")
-    for name, med, mean in rows:
-        print(f"{name:<{width}}{med:>16.2f}{mean:>14.2f}{med / ref:>11.1f}")
-    print(f"{'target (product)':<{width}}{TARGET_MS:>16.2f}{'':>14}{TARGET_MS / ref:>11.2f}")
-    print(f"\nbatched core vs target: {ref / TARGET_MS:.1f}x the {TARGET_MS} ms budget")
+    print(f"{'implementation':<{width}}{'median ms/step':>16}{'min ms/step':>13}{'ratio (min)':>13}")
+    for name, med, best in rows:
+        print(f"{name:<{width}}{med:>16.2f}{best:>13.2f}{best / ref:>13.1f}")
+    print(f"{'target (product)':<{width}}{TARGET_MS:>16.2f}{TARGET_MS:>13.2f}{TARGET_MS / ref:>13.2f}")
+    print(f"\nbatched core (const rates) vs target: {ref_med / TARGET_MS:.1f}x (median), "
+          f"{ref / TARGET_MS:.1f}x (min) the {TARGET_MS} ms budget")
 
     print(f"\nprofile of {len(data) - 5} batched steps (const rates), top {args.profile_top} by own time:")
     n_prof = len(data) - 5
