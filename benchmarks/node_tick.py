@@ -5,10 +5,13 @@
 
 Replays a simulated base-turn flight (``shepf_ros.sim``; fix 1 Hz, baro 5 Hz, velocity and IMU
 10 Hz, all transitions) through :class:`EstimationPipeline`, calling ``tick`` at ``rate`` Hz
-in stamp time exactly as the node's timer does, and times every tick (``time.perf_counter``;
-BLAS limited to one thread and the process pinned to one CPU). A tick *overruns* when it takes
-longer than the tick period. ``--search`` bisects the highest ASR-UPF particle count with no
-overrun. The node adds message conversion and publishing (about 0.1-0.3 ms per estimate) on top.
+in stamp time exactly as the node's timer does, and times every tick, BLAS limited to one
+thread and the process pinned to one CPU: CPU time (``time.process_time``, what the tick costs)
+and wall time (``time.perf_counter``, what it took on this machine, including preemption by
+other processes). A tick *overruns* when its CPU time exceeds the tick period (the wall-time
+maximum is shown too; on a loaded machine it is noisy). ``--search`` bisects the highest
+ASR-UPF particle count with no overrun. The node adds message conversion and publishing
+(a fraction of a millisecond per estimate) on top.
 """
 from __future__ import annotations
 
@@ -34,19 +37,24 @@ def run(samples, method: str, particles: int, rate_hz: float) -> dict:
     pipeline = EstimationPipeline(params)
     period = 1.0 / rate_hz
     samples = sorted(samples, key=lambda s: s.stamp)
-    durations, steps = [], []
+    durations, walls, steps = [], [], []
+    warm_up = None  # ticks before the filter has run 10 ticks (first-call costs) are not timed
     i, now = 0, samples[0].stamp
     while i < len(samples) or now < samples[-1].stamp + 2 * params.latency_s:
         while i < len(samples) and samples[i].stamp <= now:
             pipeline.push(samples[i], now=now)
             i += 1
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         out = pipeline.tick(now)
-        durations.append(1e3 * (time.perf_counter() - start))
+        durations.append(1e3 * (time.process_time() - cpu))
+        walls.append(1e3 * (time.perf_counter() - start))
         steps.append(len(out))
+        if warm_up is None and pipeline.initialized:
+            warm_up = len(durations) + 10
         now += period
-    d = np.array(durations[5:])  # skip start-up
-    return {"mean": d.mean(), "p99": np.percentile(d, 99), "max": d.max(),
+    d = np.array(durations[warm_up:])
+    return {"mean": d.mean(), "p99": np.percentile(d, 99), "max": d.max(), "wall_max": max(walls[warm_up:]),
+            "argmax_s": float(np.argmax(d) * period),
             "overruns": int(np.sum(d > 1e3 * period)), "ticks": len(d), "steps_per_tick": np.mean(steps)}
 
 
@@ -70,15 +78,16 @@ def main(argv=None) -> int:
     samples = flight.samples()
     print(f"flight {flight.t[-1]:.0f} s (scale {args.scale:g}), {len(samples)} samples, "
           f"tick {args.rate:g} Hz, one core", flush=True)
-    header = ("method", "N", "mean ms", "p99 ms", "max ms", "overruns", "steps/tick")
-    print("{:>8} {:>6} {:>8} {:>8} {:>8} {:>9} {:>10}".format(*header))
+    header = ("method", "N", "cpu mean ms", "cpu p99 ms", "cpu max ms", "wall max ms", "overruns",
+              "steps/tick")
+    print("{:>8} {:>6} {:>11} {:>10} {:>10} {:>11} {:>9} {:>10}".format(*header))
     rows = [("sr_ukf", 2), ("asr_ukf", 2), ("imm_ukf", 2)] + [("asr_upf", n) for n in counts]
     best = None
     for method, n in rows:
         r = run(samples, method, n, args.rate)
         label = str(n) if method == "asr_upf" else "-"
-        print(f"{method:>8} {label:>6} {r['mean']:8.2f} {r['p99']:8.2f} {r['max']:8.2f} {r['overruns']:9d} "
-              f"{r['steps_per_tick']:10.2f}", flush=True)
+        print(f"{method:>8} {label:>6} {r['mean']:11.2f} {r['p99']:10.2f} {r['max']:10.2f} "
+              f"{r['wall_max']:11.2f} {r['overruns']:9d} {r['steps_per_tick']:10.2f}", flush=True)
         if method == "asr_upf" and r["overruns"] == 0:
             best = n if best is None else max(best, n)
     if args.search:
@@ -87,7 +96,7 @@ def main(argv=None) -> int:
         while bad - ok > max(10, ok // 20):
             mid = (ok + bad) // 2
             r = run(samples, "asr_upf", mid, args.rate)
-            print(f"  search N={mid}: max {r['max']:.1f} ms, overruns {r['overruns']}", flush=True)
+            print(f"  search N={mid}: cpu max {r['max']:.1f} ms, overruns {r['overruns']}", flush=True)
             ok, bad = (mid, bad) if r["overruns"] == 0 else (ok, mid)
         best = ok
     print(f"highest ASR-UPF particle count without overrun at {args.rate:g} Hz: {best}")
