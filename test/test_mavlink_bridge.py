@@ -215,3 +215,56 @@ def test_bridge_console_script_starts_and_exits_cleanly_on_sigint():
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def _wire(msg, sysid=1):
+    """Pack and parse ``msg`` as a MAVLink 2 packet (what the bridge receives)."""
+    buf = msg.pack(mav2.MAVLink(None, srcSystem=sysid, srcComponent=1))
+    (out,) = mav2.MAVLink(None).parse_buffer(buf)
+    return out
+
+
+def test_bridge_ros_messages_field_by_field(context):
+    """Each MAVLink field lands in the right ROS field, unit and axis (REP 103 ENU / FLU)."""
+    import math
+
+    bridge = MavlinkBridgeNode(context=context, parameter_overrides=[
+        Parameter("url", value=f"udpin:127.0.0.1:{_free_udp_port()}"), Parameter("uere_m", value=2.0)])
+    sent = []
+    for key, pub in bridge.pub.items():
+        pub.publish = lambda msg, key=key: sent.append((key, msg))
+    try:
+        h = 1000.0  # host time [s]
+        bridge.handle_message(_wire(mav2.MAVLink_heartbeat_message(1, 3, 0, 0, 4, 3)), h)
+        bridge.handle_message(_wire(mav2.MAVLink_gps_raw_int_message(
+            2_000_000, 3, 293000000, 909000000, 7200500, 150, 200, 65535, 65535, 12, 0, 0, 0, 0, 0, 0)), h)
+        bridge.handle_message(_wire(mav2.MAVLink_global_position_int_message(
+            2000, 0, 0, 0, 0, 1000, -500, 250, 0)), h)
+        # Heading east, level; the gyros read a roll rate 0.1 rad/s (right) and pitch rate 0.2 (up).
+        attitude = mav2.MAVLink_attitude_message(2000, 0.0, 0.0, math.pi / 2, 0.1, 0.2, 0.0)
+        bridge.handle_message(_wire(attitude), h)
+        bridge.handle_message(_wire(mav2.MAVLink_scaled_imu_message(
+            2000, 50, 0, -1000, 100, 200, 0, 0, 0, 0, 0)), h)
+        bridge.handle_message(_wire(mav2.MAVLink_vfr_hud_message(60.0, 60.0, 90, 50, 7190.5, -3.0)), h + 0.05)
+        bridge.handle_message(_wire(mav2.MAVLink_scaled_pressure_message(2000, 420.5, 0.0, 1500, 0)), h)
+    finally:
+        bridge.destroy_node()
+    got = {key: msg for key, msg in sent}
+    assert set(got) == {"fix", "velocity", "imu", "altitude", "pressure"}
+    fix = got["fix"]
+    assert (fix.latitude, fix.longitude, fix.altitude) == pytest.approx((29.3, 90.9, 7200.5), abs=1e-9)
+    assert fix.status.status == 0 and fix.position_covariance_type == 1  # APPROXIMATED from DOPs
+    np.testing.assert_allclose(np.reshape(fix.position_covariance, (3, 3)), np.diag([9.0, 9.0, 16.0]))
+    assert fix.header.stamp.sec == 1000 and fix.header.stamp.nanosec == 0  # first stamp = host time
+    lin = got["velocity"].twist.linear  # NED (10, -5, 2.5) m/s -> ENU (-5, 10, -2.5)
+    assert (lin.x, lin.y, lin.z) == pytest.approx((-5.0, 10.0, -2.5))
+    imu = got["imu"]
+    q = imu.orientation  # FLU body facing east in ENU: the identity rotation
+    assert abs(abs(q.w) - 1.0) < 1e-6 and max(abs(q.x), abs(q.y), abs(q.z)) < 1e-6
+    a = imu.linear_acceleration  # 50 mG forward, 1 g reaction up
+    assert (a.x, a.y, a.z) == pytest.approx((0.05 * 9.80665, 0.0, 9.80665), abs=1e-9)
+    w = imu.angular_velocity  # FRD (0.1, 0.2, 0) rad/s -> FLU (0.1, -0.2, 0)
+    assert (w.x, w.y, w.z) == pytest.approx((0.1, -0.2, 0.0), abs=1e-9)
+    assert got["altitude"].point.z == pytest.approx(7190.5)
+    assert got["altitude"].header.stamp.nanosec == pytest.approx(50_000_000, abs=1000)  # VFR_HUD: host time
+    assert got["pressure"].fluid_pressure == pytest.approx(42050.0, abs=0.01)

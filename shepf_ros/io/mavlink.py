@@ -252,7 +252,7 @@ class MavlinkMapper:
         self.clock = clock or BootClock()
         self.counts: Counter[str] = Counter()
         self.last_error = ""
-        self._attitude: tuple[float, np.ndarray, np.ndarray] | None = None  # (stamp, R, omega)
+        self._attitude: tuple[float, np.ndarray] | None = None  # (stamp, R (3, 3)) of the last attitude
         self._handlers = {
             "GPS_RAW_INT": self._gps_raw_int,
             "GLOBAL_POSITION_INT": self._global_position_int,
@@ -363,10 +363,9 @@ class MavlinkMapper:
         return self._set_attitude(msg, host_s, quaternion_to_matrix(q[1], q[2], q[3], q[0]))
 
     def _set_attitude(self, msg, host_s: float, r: np.ndarray) -> list:
-        omega = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
-        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(omega))):
+        if not np.all(np.isfinite(r)):
             raise ValueError("non-finite attitude")
-        self._attitude = (self._stamp_ms(msg, host_s), r, omega)
+        self._attitude = (self._stamp_ms(msg, host_s), r)
         self.counts["attitude"] += 1
         return []
 
