@@ -152,3 +152,13 @@ def test_cli_rejects_bad_arguments_with_one_line(tmp_path, capsys, argv, match):
 def test_cli_refuses_existing_output(tmp_path, capsys):
     assert record.main(["--out", str(tmp_path)]) == 2
     assert "already exists" in capsys.readouterr().err
+
+
+def test_cli_writes_tlog(tmp_path, capsys):
+    out = tmp_path / "f.tlog"
+    assert record.main(["--out", str(out), "--format", "tlog", "--scale", "0.2", "--duration", "10"]) == 0
+    assert "MAVLink packets" in capsys.readouterr().out
+    mapper = MavlinkMapper()
+    kinds = {type(s).__name__ for _, samples in read_tlog(out, mapper) for s in samples}
+    assert kinds == {"FixSample", "VelocitySample", "AttitudeImuSample", "AltitudeSample"}
+    assert mapper.counts["bad data"] == 0

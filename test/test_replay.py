@@ -150,8 +150,10 @@ def test_tlog_replay_tracks_truth(tmp_path, capsys):
     tlog = tmp_path / "flight.tlog"
     record.write_tlog(flight, tlog)
     out = tmp_path / "out"
-    argv = [str(tlog), "--out", str(out), "--method", "sr_ukf", "--no-progress", "--no-plot"]
+    argv = [str(tlog), "--out", str(out), "--method", "sr_ukf", "--no-progress", "--no-plot",
+            "--format", "mcap"]
     assert replay.main(argv) == 0
+    assert len(list((out / "bag").glob("*.mcap"))) == 1
     assert "MAVLink telemetry log" in capsys.readouterr().out
     rows = _csv(out / "estimates.csv")
     t = np.array([float(r["t_s"]) for r in rows]) - record.DEFAULT_START_TIME
@@ -184,3 +186,20 @@ def test_ctrl_c_leaves_closed_valid_outputs(tmp_path, monkeypatch, capsys):
     assert 0 < len(rows) == counts["/shepf/pose"]
     assert n == sum(counts.values())
     assert json.loads((out / "summary.json").read_text())["interrupted"] is True
+
+
+def test_replaying_a_replay_regenerates_the_estimates(tmp_path, capsys):
+    """A replay's output bag is a valid input; its old /shepf/* topics are not mixed in."""
+    flight = simulate_flight(SimConfig().scaled(0.2), seed=8)
+    bag = tmp_path / "sim"
+    record.write_rosbag(flight, bag, duration_s=30.0)
+    first, second = tmp_path / "r1", tmp_path / "r2"
+    argv = ["--method", "sr_ukf", "--no-progress", "--no-plot"]
+    assert replay.main([str(bag), "--out", str(first), *argv]) == 0
+    assert replay.main([str(first / "bag"), "--out", str(second), *argv]) == 0
+    assert "/shepf/pose of the input not copied" in capsys.readouterr().out
+    a = _csv(first / "estimates.csv")
+    b = _csv(second / "estimates.csv")
+    assert a == b
+    with BagReader(second / "bag") as r:
+        assert r.topics["/shepf/pose"].count == len(b)

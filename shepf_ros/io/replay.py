@@ -55,6 +55,7 @@ DEFAULT_TOPICS = {role: "/" + role for role in ROLE_TYPES}
 TRUTH_POSE, TRUTH_MODE = "/truth/pose", "/truth/mode"
 OUT_POSE, OUT_PROBS = "/shepf/pose", "/shepf/mode_probabilities"
 OUT_MODE, OUT_ODOM = "/shepf/mode", "/shepf/odometry"
+OUTPUT_TOPICS = (OUT_POSE, OUT_PROBS, OUT_MODE, OUT_ODOM)
 FAR_DATUM_M = 200e3  # a first fix farther than this from the datum gets a warning
 
 
@@ -526,7 +527,12 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
                 for ev in source.events():
                     bar.update(1)
                     if ev.copy is not None and ev.copy[0] not in uncopied:
-                        _copy(bag, ev, uncopied, warnings)
+                        if ev.copy[0] in OUTPUT_TOPICS:  # a previous replay's estimates
+                            uncopied.add(ev.copy[0])
+                            warnings.append(f"{ev.copy[0]} of the input not copied: replaced by "
+                                            f"this replay's")
+                        else:
+                            _copy(bag, ev, uncopied, warnings)
                     if ev.role == "truth":
                         kind, t, value = ev.sample
                         if kind == "pose":
