@@ -241,3 +241,18 @@ def test_nothing_published_before_fix_and_velocity_then_ned_frames_and_pressure(
         row = pose_row(peer.poses[-1])
     t = row[0] - (T0 + 3.0)
     np.testing.assert_allclose(row[1:4], [100.0 * t, 0.0, -2000.0], atol=15.0)
+
+
+def test_rcl_reads_the_packaged_parameter_file():
+    """rcl's YAML parser accepts config/estimator.yaml and the node ends with the defaults."""
+    context = rclpy.Context()
+    path = str(EstimatorParams.default_yaml_path())
+    rclpy.init(args=["estimator", "--ros-args", "--params-file", path], context=context)
+    try:
+        node = EstimatorNode(context=context)
+        defaults = EstimatorParams()
+        defaults.validate()
+        assert node.params == defaults
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)

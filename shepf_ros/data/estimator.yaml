@@ -15,7 +15,7 @@ estimator:
     resampling: systematic         # systematic | multinomial | stratified | residual
     seed: 0
     rate_hz: 10.0                  # [Hz] tick rate and time-update grid
-    latency_s: 0.2                 # [s] samples wait this long for late, out-of-order arrivals
+    latency_s: 0.5                 # [s] samples wait this long for late, out-of-order arrivals
     input_timeout_s: 2.0           # [s] velocity older than this restarts the filter
     future_tolerance_s: 1.0        # [s] stamps further ahead of the clock are rejected
     max_measurement_rate_hz: 25.0  # [Hz] faster fixes / altitudes are dropped

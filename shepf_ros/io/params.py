@@ -46,8 +46,8 @@ class EstimatorParams:
     resampling: str = _p("systematic", "Resampling scheme: systematic | multinomial | stratified | residual")
     seed: int = _p(0, "Random seed of the particle filter (same seed + same messages = same output)")
     rate_hz: float = _p(10.0, "Tick rate [Hz] and the stamp-time grid of time-update-only steps")
-    latency_s: float = _p(0.2, "A tick at time now processes samples stamped up to now - latency_s [s]; "
-                               "older late arrivals are dropped")
+    latency_s: float = _p(0.5, "A tick at time now processes samples stamped up to now - latency_s [s] "
+                               "(GNSS fixes arrive 0.1-0.3 s after their stamp); later arrivals are dropped")
     input_timeout_s: float = _p(2.0, "Velocity older than this [s] is stale: the filter restarts at the "
                                      "next valid fix; a fix silent this long is reported in diagnostics")
     future_tolerance_s: float = _p(1.0, "Samples stamped more than this [s] after the clock are rejected")
