@@ -83,6 +83,14 @@ def test_smoke_run_writes_results_and_figures(tmp_path, capsys):
     table = (tmp_path / "table.md").read_text()
     assert "ratio ASR-UPF-50 / SR-UKF" in table and "paper (ASR-UPF-300 / SR-UKF) | 0.330" in table
     assert "regime: matched" in capsys.readouterr().out
+    # re-tabulating the streamed runs gives the same aggregate as the finished benchmark
+    assert len((tmp_path / "runs.jsonl").read_text().splitlines()) == 4
+    assert benchmark.main(["--tabulate", str(tmp_path / "runs.jsonl"), "--out", str(tmp_path / "tab")]) == 0
+    again = json.loads((tmp_path / "tab" / "results.json").read_text())
+    for regime in ("matched", "misspecified"):
+        for label in labels:
+            expected = doc["aggregate"][regime][label]["rmse"]
+            assert again["aggregate"][regime][label]["rmse"] == pytest.approx(expected)
 
 
 def test_same_data_for_every_method_and_regime(short_flight):
@@ -119,6 +127,7 @@ def test_aggregate_pools_mse():
     (["--regime", "wild"], "invalid choice"),
     (["--duration-scale", "2"], "duration-scale"),
     (["--model", "/nonexistent/model.yaml"], "cannot read"),
+    (["--tabulate", "/nonexistent/runs.jsonl"], "--tabulate"),
 ])
 def test_cli_errors_are_one_line(argv, message, capsys):
     with pytest.raises(SystemExit) as exc:

@@ -48,7 +48,7 @@ PAPER_TABLE3 = {
 }
 BASE_METHODS = (("raw fix", "raw", 0), ("SR-UKF", "sr_ukf", 1), ("ASR-UKF", "asr_ukf", 1),
                 ("IMM-UKF", "imm_ukf", 1))
-QUICK = {"runs": 2, "particles": [300]}
+QUICK = {"runs": 2, "particles": [300], "duration_scale": 0.5}
 
 
 def method_list(particles: list[int]) -> list[tuple[str, str, int]]:
@@ -250,7 +250,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of run 0; run r uses seed+r (default 0)")
     p.add_argument("--out", type=Path, help="write results.json, table.md and PNG figures to this directory")
     p.add_argument("--quick", action="store_true",
-                   help=f"preset: {QUICK['runs']} runs, ASR-UPF with {QUICK['particles'][0]} particles only")
+                   help=f"preset: {QUICK['runs']} runs, ASR-UPF with {QUICK['particles'][0]} particles only, "
+                        f"flight shortened by --duration-scale {QUICK['duration_scale']}")
     p.add_argument("--workers", type=_positive(int), default=min(2, os.cpu_count() or 1),
                    help="worker processes (default: 2 or the CPU count if smaller)")
     p.add_argument("--duration-scale", type=_positive(float), default=1.0,
@@ -266,14 +267,63 @@ def build_parser() -> argparse.ArgumentParser:
                    help="convergence: 3-D position error threshold [m] (default 15)")
     p.add_argument("--conv-hold", type=_positive(float), default=10.0,
                    help="convergence: the error must stay below the threshold this long [s] (default 10)")
+    p.add_argument("--tabulate", type=Path, metavar="RUNS_JSONL",
+                   help="only print (and with --out write table.md / results.json of) the tables of an "
+                        "earlier, possibly interrupted, benchmark's runs.jsonl")
     return p
+
+
+def _tabulate(parser: argparse.ArgumentParser, args) -> int:
+    """Aggregate and print the runs of a runs.jsonl file (no simulation)."""
+    try:
+        runs = [json.loads(line) for line in args.tabulate.read_text().splitlines() if line.strip()]
+    except OSError as exc:
+        parser.error(f"--tabulate {args.tabulate}: {exc.strerror}")
+    except json.JSONDecodeError as exc:
+        parser.error(f"--tabulate {args.tabulate}: not a runs.jsonl file ({exc})")
+    if not runs:
+        parser.error(f"--tabulate {args.tabulate}: no runs")
+    _none_to_nan(runs)
+    labels = list(runs[0]["scores"])
+    regimes = [r for r in REGIMES if any(run["regime"] == r for run in runs)]
+    by_regime = {g: sorted((r for r in runs if r["regime"] == g), key=lambda r: r["run"]) for g in regimes}
+    aggs = {g: aggregate(by_regime[g], labels) for g in regimes}
+    particles = [int(lbl.rsplit("-", 1)[1]) for lbl in labels if lbl.startswith("ASR-UPF-")]
+    upf = ratio_label(particles)
+    text = [f"# shepf-bench (tabulated from {args.tabulate.name}): "
+            + ", ".join(f"{g}: {len(by_regime[g])} runs" for g in regimes)]
+    for g in regimes:
+        text += ["", f"## regime: {g}", "", result_table(aggs[g], labels, len(by_regime[g]))]
+    text += ["", "## paper Table 3 and ratios (compare ratios, not metres)", "", paper_table(aggs, upf)]
+    report = "\n".join(text)
+    print(report)
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "table.md").write_text(report + "\n")
+        doc = {"source": str(args.tabulate), "versions": _versions(), "paper_table3": PAPER_TABLE3,
+               "aggregate": aggs, "runs": by_regime}
+        (args.out / "results.json").write_text(json.dumps(_jsonable(doc), indent=1))
+    return 0
+
+
+def _none_to_nan(obj):
+    """In place: JSON nulls in score lists/dicts back to NaN (inverse of ``_jsonable``)."""
+    items = obj.items() if isinstance(obj, dict) else enumerate(obj) if isinstance(obj, list) else ()
+    for k, v in items:
+        if v is None:
+            obj[k] = math.nan
+        else:
+            _none_to_nan(v)
 
 
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.tabulate is not None:
+        return _tabulate(parser, args)
     if args.quick:
         args.runs, args.particles = QUICK["runs"], list(QUICK["particles"])
+        args.duration_scale = QUICK["duration_scale"]
     if args.duration_scale > 1:
         parser.error("--duration-scale must be in (0, 1]")
     try:
