@@ -60,6 +60,10 @@ def test_procedure_geometry(flight):
     left_turn = math.radians((math.degrees(psi[i1]) - math.degrees(psi[i2])) % 360)
     assert turn[0] - turn[-1] == pytest.approx(left_turn)
     assert np.ptp(psi[i2:]) < 1e-12
+    # the flown tracks lie near the charted 107 / 274 deg magnetic (0.3 deg W: 106.7 / 273.7 true)
+    out_true, in_true = flight.config.charted_tracks_true_deg
+    assert (out_true, in_true) == pytest.approx((106.7, 273.7))
+    assert abs(math.degrees(psi[0]) - out_true) < 6.0 and abs(math.degrees(psi[-1]) - in_true) < 6.0
     # bank-limited coordinated turn, realistic speeds and ~1 deg/s
     bank = np.degrees(np.abs(flight.attitude_rpy[:, 0]))
     assert 5.0 < bank.max() <= 25.0

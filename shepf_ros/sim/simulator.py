@@ -88,7 +88,7 @@ class SimConfig:
     aerodrome_elevation_m: float = 3567.5  # datum height h0 [m MSL]
     magnetic_variation_deg: float = -0.3  # east positive: true = magnetic + variation
     iaf_altitude_m: float = 7200.0  # [m MSL]
-    outbound_track_mag_deg: float = 107.0  # charted, for reference (the flown track is drawn)
+    outbound_track_mag_deg: float = 107.0  # charted (the flown track is drawn, see the module doc)
     inbound_track_mag_deg: float = 274.0
     switch_stats: dict = field(default_factory=lambda: dict(TABLE1))
     randomize_switches: bool = True
@@ -162,6 +162,12 @@ class SimConfig:
             level_duration_s=self.level_duration_s * factor,
             duration_scale=self.duration_scale * factor,
         )
+
+    @property
+    def charted_tracks_true_deg(self) -> tuple[float, float]:
+        """The procedure's outbound and inbound tracks [deg true]: magnetic + variation."""
+        return (self.outbound_track_mag_deg + self.magnetic_variation_deg,
+                self.inbound_track_mag_deg + self.magnetic_variation_deg)
 
     @property
     def datum(self) -> geodesy.Datum:
