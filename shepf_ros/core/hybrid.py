@@ -41,6 +41,11 @@ Choices where the paper and DESIGN.md are silent (stated once, here):
   with the cloud's spread, a larger R spreads the cloud further, and the importance weights
   favour the particles whose large R explains their errors away. With one particle per mode
   the two forms are the same.
+* Q and R start adapting after ``adapt_after`` measurement updates (per noise row; model file,
+  default 10 = the forgetting window 1 / (1 - b)). Before that the state error is still that
+  of P0, larger than the noise, and eqs. 5 and 9 subtract that large predicted spread from one
+  or two samples: both estimates hit their floors at the first fix and Q never recovered
+  (found by the adaptive-R recovery test: R at 160 x its true value after 2000 fixes).
 * Q adapts on the state components a measurement corrects (a fix: all; a height: d), scaled
   by the time since each was last corrected.
 """
@@ -74,6 +79,7 @@ class FilterConfig:
     resample_threshold: float = 0.5
     resampling: str = "systematic"
     importance_prior: str = "predictive"  # or "transition" (the paper's eq. 12 as printed)
+    adapt_after: int = 10  # measurement updates (per noise row) before Q and R adapt
 
 
 @dataclass
@@ -132,6 +138,7 @@ class HybridFilter:
         self.t_unobserved = np.zeros(4)  # s since each state component was last corrected
         self.k_R = np.zeros(4)  # adaptive updates done per noise row
         self.k_Q = 0
+        self.n_meas = np.zeros(4)  # measurement updates done per noise row
         self.alpha = np.zeros(M)
         self.alpha[self.model.initial_mode] = 1.0
         self.was_active = self.alpha > 0
@@ -245,7 +252,9 @@ class HybridFilter:
         if gate is not None and nis > gate:
             return nis, True, None, ()
         r = yv - pm.zm  # (Ma, N, m)
-        if self.cfg.adaptive:
+        self.n_meas[rows] += 1
+        warm = bool((self.n_meas[rows] > self.cfg.adapt_after).all())
+        if self.cfg.adaptive and warm:
             # eq. 5 on the mode's mixture prediction: innovation of the weighted mean and the
             # spread of all particles' predictions (their own and the cloud's)
             zbar = np.einsum("qn,qnm->qm", wprev, pm.zm)
@@ -265,7 +274,7 @@ class HybridFilter:
         # only d; Q adapts on the components corrected, scaled by the time since their last fix.
         observed = np.ones(4, bool) if y.present[0] else np.array([False, False, True, False])
         observed &= self.t_unobserved > 0
-        if self.cfg.adaptive and observed.any():
+        if self.cfg.adaptive and warm and observed.any():
             self.k_Q += 1
             d = float(asr_upf.fading_weight(self.k_Q, self.cfg.forgetting_factor))
             # eq. 9 on the mode's weighted mean correction and mean gain term

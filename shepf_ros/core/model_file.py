@@ -22,7 +22,8 @@ A new procedure is a new file, not new code. Format (see ``data/base_turn.yaml``
       r_max: [...]   # ceilings of the adaptive R: north, east, GNSS up, baro up (optional)
     filter: {alpha: 1.0, beta: 2.0, kappa: 0.0, forgetting_factor: 0.9,
              resample_threshold: 0.5, resampling: systematic, mode_epsilon: 1.0e-6,
-             importance_prior: predictive}   # or transition (eq. 12 as printed)
+             importance_prior: predictive,   # or transition (eq. 12 as printed)
+             adapt_after: 10}                # measurement updates before Q and R adapt
 
 Guard units: rows of ``L`` act on ``(n, e, d [m], psi [deg])``; an angle row (nonzero psi
 coefficient) has its ``L x - mu`` wrapped to (-180, 180] deg.
@@ -103,6 +104,7 @@ class HybridModel:
     resampling: str = "systematic"
     mode_epsilon: float = 1e-6
     importance_prior: str = "predictive"
+    adapt_after: int = 10
 
     @property
     def mode_names(self) -> tuple[str, ...]:
@@ -162,7 +164,10 @@ def parse_model(doc: dict) -> HybridModel:
         raise ModelFileError("filter: must be a mapping")
     _no_unknown(noise, {"P0", "Q0", "R0", "R0_baro", "q_min", "r_min", "r_max"}, "noise")
     _no_unknown(filt, {"alpha", "beta", "kappa", "forgetting_factor", "resample_threshold",
-                       "resampling", "mode_epsilon", "importance_prior"}, "filter")
+                       "resampling", "mode_epsilon", "importance_prior", "adapt_after"}, "filter")
+    adapt_after = filt.get("adapt_after", 10)
+    if not isinstance(adapt_after, int) or isinstance(adapt_after, bool) or adapt_after < 0:
+        raise ModelFileError(f"filter.adapt_after: must be an integer >= 0, got {adapt_after!r}")
     importance_prior = filt.get("importance_prior", "predictive")
     if importance_prior not in IMPORTANCE_PRIORS:
         raise ModelFileError(f"filter.importance_prior: {importance_prior!r} is not one of "
@@ -201,6 +206,7 @@ def parse_model(doc: dict) -> HybridModel:
         resampling=resampling,
         mode_epsilon=_positive(filt.get("mode_epsilon", 1e-6), "filter.mode_epsilon"),
         importance_prior=importance_prior,
+        adapt_after=adapt_after,
     )
     if (model.r_max < model.r_min).any():
         raise ModelFileError(f"noise.r_max {model.r_max.tolist()} is below noise.r_min "

@@ -59,3 +59,4 @@ filter:
   resampling: systematic
   mode_epsilon: 1.0e-6                # modes with a smaller predicted probability are skipped
   importance_prior: predictive        # prior density of the weights (hybrid.py docstring)
+  adapt_after: 10                     # measurement updates before Q and R adapt (1 / (1 - b))
