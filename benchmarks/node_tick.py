@@ -8,8 +8,10 @@ Replays a simulated base-turn flight (``shepf_ros.sim``; fix 1 Hz, baro 5 Hz, ve
 in stamp time exactly as the node's timer does, and times every tick, BLAS limited to one
 thread and the process pinned to one CPU: CPU time (``time.process_time``, what the tick costs)
 and wall time (``time.perf_counter``, what it took on this machine, including preemption by
-other processes). A tick *overruns* when its CPU time exceeds the tick period (the wall-time
-maximum is shown too; on a loaded machine it is noisy). ``--search`` bisects the highest
+other processes). Each configuration is replayed ``--repeat`` times and each tick's CPU time is
+its minimum over the repeats ("cpu" columns; the raw maximum and the wall maximum are shown
+too: on a loaded virtual machine they carry random stalls). A tick *overruns* when its CPU
+time exceeds the tick period. ``--search`` bisects the highest
 ASR-UPF particle count with no overrun. The node adds message conversion and publishing
 (a fraction of a millisecond per estimate) on top.
 """
@@ -31,14 +33,13 @@ from shepf_ros.io.pipeline import EstimationPipeline  # noqa: E402
 from shepf_ros.sim.simulator import SimConfig, simulate_flight  # noqa: E402
 
 
-def run(samples, method: str, particles: int, rate_hz: float) -> dict:
-    """Tick durations [ms] of one replay; the samples are pushed as they would arrive."""
-    params = EstimatorParams(method=method, particles=particles, rate_hz=rate_hz)
+def replay_once(samples, params: EstimatorParams):
+    """Per-tick CPU and wall times [ms] and estimate counts of one replay (samples pushed as
+    they would arrive, one tick per period), and the index of the first timed tick."""
     pipeline = EstimationPipeline(params)
-    period = 1.0 / rate_hz
-    samples = sorted(samples, key=lambda s: s.stamp)
-    durations, walls, steps = [], [], []
-    warm_up = None  # ticks before the filter has run 10 ticks (first-call costs) are not timed
+    period = 1.0 / params.rate_hz
+    cpu_ms, wall_ms, steps = [], [], []
+    warm_up = None  # the first 10 ticks of the running filter (first-call costs) are not timed
     i, now = 0, samples[0].stamp
     while i < len(samples) or now < samples[-1].stamp + 2 * params.latency_s:
         while i < len(samples) and samples[i].stamp <= now:
@@ -46,16 +47,30 @@ def run(samples, method: str, particles: int, rate_hz: float) -> dict:
             i += 1
         start, cpu = time.perf_counter(), time.process_time()
         out = pipeline.tick(now)
-        durations.append(1e3 * (time.process_time() - cpu))
-        walls.append(1e3 * (time.perf_counter() - start))
+        cpu_ms.append(1e3 * (time.process_time() - cpu))
+        wall_ms.append(1e3 * (time.perf_counter() - start))
         steps.append(len(out))
         if warm_up is None and pipeline.initialized:
-            warm_up = len(durations) + 10
+            warm_up = len(cpu_ms) + 10
         now += period
-    d = np.array(durations[warm_up:])
-    return {"mean": d.mean(), "p99": np.percentile(d, 99), "max": d.max(), "wall_max": max(walls[warm_up:]),
-            "argmax_s": float(np.argmax(d) * period),
-            "overruns": int(np.sum(d > 1e3 * period)), "ticks": len(d), "steps_per_tick": np.mean(steps)}
+    return np.array(cpu_ms), np.array(wall_ms), np.array(steps), warm_up
+
+
+def run(samples, method: str, particles: int, rate_hz: float, repeat: int) -> dict:
+    """Tick statistics [ms] over ``repeat`` identical replays: each tick's CPU time is its
+    minimum over the repeats (the work is deterministic, so this removes random stalls of a
+    shared machine while keeping every reproducible slow tick)."""
+    params = EstimatorParams(method=method, particles=particles, rate_hz=rate_hz)
+    samples = sorted(samples, key=lambda s: s.stamp)
+    runs = [replay_once(samples, params) for _ in range(repeat)]
+    warm_up = runs[0][3]
+    cpu = np.min([r[0] for r in runs], axis=0)[warm_up:]
+    raw_max = max(r[0][warm_up:].max() for r in runs)
+    wall_max = max(r[1][warm_up:].max() for r in runs)
+    period_ms = 1e3 / rate_hz
+    return {"mean": cpu.mean(), "p99": np.percentile(cpu, 99), "max": cpu.max(), "raw_max": raw_max,
+            "wall_max": wall_max, "overruns": int(np.sum(cpu > period_ms)), "ticks": len(cpu),
+            "steps_per_tick": runs[0][2].mean()}
 
 
 def main(argv=None) -> int:
@@ -65,6 +80,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scale", type=float, default=0.3, help="flight duration scale (0, 1] (default 0.3)")
     ap.add_argument("--rate", type=float, default=10.0, help="tick rate [Hz] (default 10)")
     ap.add_argument("--search", action="store_true", help="bisect the highest particle count without overrun")
+    ap.add_argument("--repeat", type=int, default=2, help="identical replays per row (default 2)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     try:
@@ -78,16 +94,17 @@ def main(argv=None) -> int:
     samples = flight.samples()
     print(f"flight {flight.t[-1]:.0f} s (scale {args.scale:g}), {len(samples)} samples, "
           f"tick {args.rate:g} Hz, one core", flush=True)
-    header = ("method", "N", "cpu mean ms", "cpu p99 ms", "cpu max ms", "wall max ms", "overruns",
-              "steps/tick")
-    print("{:>8} {:>6} {:>11} {:>10} {:>10} {:>11} {:>9} {:>10}".format(*header))
+    header = ("method", "N", "cpu mean ms", "cpu p99 ms", "cpu max ms", "raw cpu max", "wall max ms",
+              "overruns", "steps/tick")
+    print("{:>8} {:>6} {:>11} {:>10} {:>10} {:>11} {:>11} {:>9} {:>10}".format(*header))
     rows = [("sr_ukf", 2), ("asr_ukf", 2), ("imm_ukf", 2)] + [("asr_upf", n) for n in counts]
     best = None
     for method, n in rows:
-        r = run(samples, method, n, args.rate)
+        r = run(samples, method, n, args.rate, args.repeat)
         label = str(n) if method == "asr_upf" else "-"
         print(f"{method:>8} {label:>6} {r['mean']:11.2f} {r['p99']:10.2f} {r['max']:10.2f} "
-              f"{r['wall_max']:11.2f} {r['overruns']:9d} {r['steps_per_tick']:10.2f}", flush=True)
+              f"{r['raw_max']:11.2f} {r['wall_max']:11.2f} {r['overruns']:9d} {r['steps_per_tick']:10.2f}",
+              flush=True)
         if method == "asr_upf" and r["overruns"] == 0:
             best = n if best is None else max(best, n)
     if args.search:
@@ -95,7 +112,7 @@ def main(argv=None) -> int:
         bad = next((n for n in sorted(counts) if n > ok), None) or 2 * ok
         while bad - ok > max(10, ok // 20):
             mid = (ok + bad) // 2
-            r = run(samples, "asr_upf", mid, args.rate)
+            r = run(samples, "asr_upf", mid, args.rate, args.repeat)
             print(f"  search N={mid}: cpu max {r['max']:.1f} ms, overruns {r['overruns']}", flush=True)
             ok, bad = (mid, bad) if r["overruns"] == 0 else (ok, mid)
         best = ok
