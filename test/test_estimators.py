@@ -237,3 +237,31 @@ def test_azimuth_estimates_do_not_jump(method, base_deg):
     err = np.degrees(np.abs(wrap_pi(psi_est - psi_true)))
     assert step.max() < 1.0, f"azimuth estimate jumped by {step.max():.2f} deg in one step"
     assert err[50:].max() < 5.0, f"wrapped azimuth error up to {err[50:].max():.2f} deg"
+
+
+@pytest.mark.parametrize("method", ["asr_upf", "sr_ukf"])
+def test_gate_rejects_an_outlier_like_a_missing_fix(model, flight, method):
+    """A fix 500 m off, gated at the chi-square(3) 99.9 % point (16.27), is not fused: the run
+    equals the one without that fix; the genuine fixes pass the same gate."""
+    (t0, y0, u0), steps = flight
+    k_out = 11  # steps[11] is flight step 12: a full fix
+    t, u, y = steps[k_out]
+    assert y is not None and y.present.all()
+    outlier = Measurement.fix(y.values[0] + 500.0 / 111e3, y.values[1], y.values[2])
+    runs = {}
+    for variant in ("outlier", "none"):
+        est = make_estimator(model, method, particles=PARTICLES, seed=4)
+        est.initialize_from_fix(t0, y0, u0)
+        out = []
+        for k, (tk, uk, yk) in enumerate(steps):
+            if k == k_out:
+                yk = outlier if variant == "outlier" else None
+            e = est.step(tk, uk, yk, gate=16.27)
+            if k == k_out and variant == "outlier":
+                assert e.diagnostics["rejected"] and e.innovation_nis > 16.27
+            elif yk is not None and yk.present.all():
+                nis = e.innovation_nis
+                assert not e.diagnostics["rejected"], f"genuine fix rejected at step {k} (NIS {nis})"
+            out.append(np.concatenate([e.x, e.P.ravel(), e.mode_probabilities]))
+        runs[variant] = np.array(out)
+    np.testing.assert_array_equal(runs["outlier"], runs["none"])
