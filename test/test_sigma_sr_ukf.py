@@ -162,19 +162,21 @@ def rel_cov_error(P_core, P_ref):
 # predicted fix at alpha = 0.1 (~3e-9 m at alpha = 0.5). A 1e-9 relative comparison below
 # alpha = 1 thus needs position uncertainties of tens of metres (scale 100: 30 m fixes); the
 # metre-level scenario (scale 1, 3 m fixes) is used at alpha = 1, where the floor allows it.
-CASES = [  # alpha, kappa, scale
-    (1.0, 0.0, 1.0),
-    (1.0, 0.0, 100.0),
-    (0.5, 0.0, 100.0),  # W0c = -0.25
-    (0.1, 0.0, 100.0),  # W0c = -96.01
-    (0.3, 1.0, 100.0),  # W0c = -5.98
+CASES = [  # alpha, kappa, scale, projection of h(x)
+    (1.0, 0.0, 1.0, "tangent_plane"),
+    (1.0, 0.0, 1.0, "great_circle"),
+    (1.0, 0.0, 100.0, "tangent_plane"),
+    (0.5, 0.0, 100.0, "tangent_plane"),  # W0c = -0.25
+    (0.1, 0.0, 100.0, "tangent_plane"),  # W0c = -96.01
+    (0.1, 0.0, 100.0, "great_circle"),
+    (0.3, 1.0, 100.0, "tangent_plane"),  # W0c = -5.98
 ]
 
 
-@pytest.mark.parametrize("alpha,kappa,scale", CASES)
-def test_sr_ukf_matches_filterpy_ukf_200_steps(alpha, kappa, scale):
+@pytest.mark.parametrize("alpha,kappa,scale,projection", CASES)
+def test_sr_ukf_matches_filterpy_ukf_200_steps(alpha, kappa, scale, projection):
     beta = 2.0
-    meas = MeasurementModel(DATUM, "tangent_plane")
+    meas = MeasurementModel(DATUM, projection)
     steps, x0, P0, q = flight(seed=int(alpha * 100 + kappa + scale), scale=scale)
     core = CoreSRUKF(x0, P0, q, SigmaWeights(4, alpha, beta, kappa), meas)
     ref = filterpy_ukf(x0, P0, alpha, beta, kappa, meas)
