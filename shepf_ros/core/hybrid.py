@@ -31,7 +31,10 @@ Choices where the paper and DESIGN.md are silent (stated once, here):
   ``predictive`` makes the weight exactly the particle's marginal likelihood N(y; y^-, P_yy)
   (a Gaussian-sum particle filter); ``transition`` is kept for the ablation.
 * Non-adaptive methods use the measurement's own variances when it carries them (e.g. a
-  NavSatFix covariance), else the model's R0; adaptive ones use their own estimates.
+  NavSatFix covariance), else the model's R0; adaptive ones use their own estimates, never
+  below the reported variances (a receiver that says 2 m is not trusted to 0.5 m). Without
+  that floor, a real GNSS height wandering by 20 m (robot_localization test1.bag) had the
+  ASR-UPF gate its fixes before R could grow, and it never recovered (851 of 989 gated).
 * GNSS height and barometric altitude have separate noise variances (and adaptive estimates).
 * The adaptive Q and R are estimated per mode, from the mode's mixture (the prior-weighted
   innovation against the spread of all its particles' predictions; the weighted mean
@@ -239,14 +242,15 @@ class HybridFilter:
 
         x_pr, S_pr = self.x[ia], self.S[ia]
         pm = predict_measurement(x_pr, S_pr, hx, self.w)
+        reported = np.zeros(len(rows))  # variances the measurement itself states (0: none)
+        if y.R is not None:
+            given = np.asarray(y.R, float)[np.flatnonzero(y.present)]
+            reported = np.where(np.isfinite(given) & (given > 0), given, 0.0)
         if self.cfg.adaptive:
-            R = np.broadcast_to(self.Rm[ia][:, None, rows], pm.zm.shape)  # (Ma, N, m)
+            R_floor = np.maximum(self.model.r_min[rows], reported)
+            R = np.broadcast_to(np.maximum(self.Rm[ia][:, None, rows], R_floor), pm.zm.shape)  # (Ma, N, m)
         else:
-            R0 = self.R0[rows]
-            if y.R is not None:
-                given = np.asarray(y.R, float)[np.flatnonzero(y.present)]
-                R0 = np.where(np.isfinite(given) & (given > 0), given, R0)
-            R = np.broadcast_to(R0, pm.zm.shape)
+            R = np.broadcast_to(np.where(reported > 0, reported, self.R0[rows]), pm.zm.shape)
         wprev = np.exp(self.logw[ia])  # (Ma, N)
         nis = self._fused_nis(yv, pm, R, wprev, prior[ia])
         if gate is not None and nis > gate:
@@ -261,8 +265,8 @@ class HybridFilter:
             spread = np.einsum("qn,qnm->qm", wprev, pm.spread_diag(self.w) + (pm.zm - zbar[:, None]) ** 2)
             d = asr_upf.fading_weight(self.k_R[rows] + 1, self.cfg.forgetting_factor)
             Rm = self.Rm[ia]
-            Rm[:, rows] = asr_upf.adapt_R(Rm[:, rows], yv - zbar, spread, d, self.model.r_min[rows],
-                                            self.model.r_max[rows])
+            Rm[:, rows] = asr_upf.adapt_R(Rm[:, rows], yv - zbar, spread, d, R_floor,
+                                            np.maximum(self.model.r_max[rows], R_floor))
             self.Rm[ia] = Rm
             self.k_R[rows] += 1
             R = np.broadcast_to(Rm[:, None, rows], pm.zm.shape)
