@@ -28,15 +28,16 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from shepf_ros.core.model_file import load_model  # noqa: E402
 from shepf_ros.io.params import EstimatorParams  # noqa: E402
 from shepf_ros.io.pipeline import EstimationPipeline  # noqa: E402
 from shepf_ros.sim.simulator import SimConfig, simulate_flight  # noqa: E402
 
 
-def replay_once(samples, params: EstimatorParams):
+def replay_once(samples, params: EstimatorParams, model):
     """Per-tick CPU and wall times [ms] and estimate counts of one replay (samples pushed as
     they would arrive, one tick per period), and the index of the first timed tick."""
-    pipeline = EstimationPipeline(params)
+    pipeline = EstimationPipeline(params, model=model)
     period = 1.0 / params.rate_hz
     cpu_ms, wall_ms, steps = [], [], []
     warm_up = None  # the first 10 ticks of the running filter (first-call costs) are not timed
@@ -56,13 +57,13 @@ def replay_once(samples, params: EstimatorParams):
     return np.array(cpu_ms), np.array(wall_ms), np.array(steps), warm_up
 
 
-def run(samples, method: str, particles: int, rate_hz: float, repeat: int) -> dict:
+def run(samples, model, method: str, particles: int, rate_hz: float, repeat: int) -> dict:
     """Tick statistics [ms] over ``repeat`` identical replays: each tick's CPU time is its
     minimum over the repeats (the work is deterministic, so this removes random stalls of a
     shared machine while keeping every reproducible slow tick)."""
     params = EstimatorParams(method=method, particles=particles, rate_hz=rate_hz)
     samples = sorted(samples, key=lambda s: s.stamp)
-    runs = [replay_once(samples, params) for _ in range(repeat)]
+    runs = [replay_once(samples, params, model) for _ in range(repeat)]
     warm_up = runs[0][3]
     cpu = np.min([r[0] for r in runs], axis=0)[warm_up:]
     raw_max = max(r[0][warm_up:].max() for r in runs)
@@ -86,6 +87,7 @@ def main(argv=None) -> int:
     try:
         counts = [int(c) for c in args.particles.split(",")]
         flight = simulate_flight(SimConfig().scaled(args.scale), seed=args.seed)
+        model = load_model()
     except ValueError as exc:
         print(f"node_tick: error: {exc}", file=sys.stderr)
         return 2
@@ -100,7 +102,7 @@ def main(argv=None) -> int:
     rows = [("sr_ukf", 2), ("asr_ukf", 2), ("imm_ukf", 2)] + [("asr_upf", n) for n in counts]
     best = None
     for method, n in rows:
-        r = run(samples, method, n, args.rate, args.repeat)
+        r = run(samples, model, method, n, args.rate, args.repeat)
         label = str(n) if method == "asr_upf" else "-"
         print(f"{method:>8} {label:>6} {r['mean']:11.2f} {r['p99']:10.2f} {r['max']:10.2f} "
               f"{r['raw_max']:11.2f} {r['wall_max']:11.2f} {r['overruns']:9d} {r['steps_per_tick']:10.2f}",
@@ -112,7 +114,7 @@ def main(argv=None) -> int:
         bad = next((n for n in sorted(counts) if n > ok), None) or 2 * ok
         while bad - ok > max(10, ok // 20):
             mid = (ok + bad) // 2
-            r = run(samples, "asr_upf", mid, args.rate, args.repeat)
+            r = run(samples, model, "asr_upf", mid, args.rate, args.repeat)
             print(f"  search N={mid}: cpu max {r['max']:.1f} ms, overruns {r['overruns']}", flush=True)
             ok, bad = (mid, bad) if r["overruns"] == 0 else (ok, mid)
         best = ok
