@@ -115,7 +115,8 @@ def test_simulated_flight_live_equals_offline_and_tracks_truth(ros):
     for first, end in zip(switches[:-1], switches[1:], strict=True):
         assert true_modes[first] in live_modes[first:end], (t[first], true_modes[first])
 
-    wait_for(lambda: len(peer.diags) > 0, 10.0, "/diagnostics")
+    n_diag = len(peer.diags)  # a status published after every message was taken in
+    wait_for(lambda: len(peer.diags) > n_diag, 10.0, "/diagnostics")
     values = diag_values(peer.diags[-1])
     assert values["initialized"] == "true" and int(values["accepted_fix"]) == sent["fix"]
     assert float(values["tick_duration_max_ms"]) > 0
