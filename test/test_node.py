@@ -116,7 +116,7 @@ def test_simulated_flight_live_equals_offline_and_tracks_truth(ros):
         assert true_modes[first] in live_modes[first:end], (t[first], true_modes[first])
 
     n_diag = len(peer.diags)  # a status published after every message was taken in
-    wait_for(lambda: len(peer.diags) > n_diag, 10.0, "/diagnostics")
+    wait_for(lambda: len(peer.diags) > n_diag + 1, 10.0, "/diagnostics")
     values = diag_values(peer.diags[-1])
     assert values["initialized"] == "true" and int(values["accepted_fix"]) == sent["fix"]
     assert float(values["tick_duration_max_ms"]) > 0
