@@ -103,7 +103,7 @@ def test_bad_input_is_counted_and_never_published():
         play(peer, m, speed=4.0, t_end=T0 + 19.0)
         wait_for(lambda: node.pipeline.horizon > T0 + 18.5, 20.0, "the node to catch up")
         n_diag = len(peer.diags)
-        wait_for(lambda: len(peer.diags) > n_diag, 10.0, "a last diagnostics message")
+        wait_for(lambda: len(peer.diags) > n_diag + 1, 10.0, "a last diagnostics message")
 
         with peer.lock:
             poses = list(peer.poses)
