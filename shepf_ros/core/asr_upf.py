@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .process import wrap_pi
+from .process import state_residual, wrap_pi
 
 LOG_2PI = float(np.log(2.0 * np.pi))
 
@@ -30,22 +30,24 @@ def adapt_R(R: np.ndarray, r: np.ndarray, spread: np.ndarray, d: np.ndarray, flo
     return np.clip((1.0 - d) * R + d * (r * r - spread), floor, ceiling)
 
 
-def adapt_Q(Q: np.ndarray, dx: np.ndarray, U: np.ndarray, d: float, floor: np.ndarray,
+def adapt_Q(Q: np.ndarray, dx: np.ndarray, d: float, floor: np.ndarray,
             scale: float | np.ndarray) -> np.ndarray:
-    """Process noise variances per nominal step (Sage-Husa, diagonal).
+    """Process noise variances per nominal step: ``(1-d) Q + d scale dx^2`` (diagonal).
 
-    ``Q + d scale (dx^2 - diag(U U^T))`` with dx = x^+ - x^- (B, n), U (B, n, m) the SR-UKF's
-    ``K S_y``; ``scale = dt_nominal / (time since the previous measurement)`` turns the
-    correction accumulated over that interval into a per-step variance (scalar or (n,)). Floored.
+    dx = x^+ - x^- (B, n) is the correction ``K r``; ``scale = dt_nominal / (time since the
+    component was last corrected)`` (scalar or (n,)) turns the correction accumulated over that
+    interval into a per-step variance. Floored.
 
-    The paper's eq. 9 reads ``(1-d) Q + d (dx dx^T - U U^T)``. Since ``E[dx dx^T] = U U^T``
-    for a consistent filter, that form decays to the floor whatever the true noise (seen in
-    our runs: Q at its floor within ten fixes and the track drifting). The Sage-Husa estimator
-    it comes from has ``K r r^T K^T + P^+ - (P^- - Q)`` in the bracket, and ``P^+ - P^- = -U U^T``,
-    which gives the form above: Q grows when corrections exceed their prediction, shrinks when
-    they fall short, and is unchanged on average when it is right.
+    This is the innovation-based estimate of Mohamed & Schwarz (1999), ``Q = K C_r K^T``, with
+    the paper's exponential weights. The paper's eq. 9 subtracts ``U U^T`` inside the bracket:
+    since ``E[dx dx^T] = U U^T`` for a consistent filter, that form decays to the floor whatever
+    the true noise (observed: Q at its floor within ten fixes); adding back Q_{k-1} (the
+    Sage-Husa form) removes the decay but leaves a random walk with no restoring force, which
+    the core tests saw collapse to 3e-4 of the true Q and then drive R to 150x its true value.
+    ``K C_r K^T`` is positive, mean-reverting, and equals Q when Q << R (where K^2 R ~ Q);
+    when Q >> R it overestimates Q by about R, the safe side.
     """
-    return np.maximum(Q + d * scale * (dx * dx - np.sum(U * U, axis=-1)), floor)
+    return np.maximum((1.0 - d) * Q + d * scale * dx * dx, floor)
 
 
 def log_normal_diag(r: np.ndarray, var: np.ndarray) -> np.ndarray:
@@ -64,6 +66,19 @@ def draw_from_posterior(x: np.ndarray, S: np.ndarray, rng: np.random.Generator):
     log_det = np.sum(np.log(np.abs(np.diagonal(S, axis1=-2, axis2=-1))), axis=-1)
     log_q = -0.5 * np.sum(eps * eps, axis=-1) - log_det - 0.5 * x.shape[-1] * LOG_2PI
     return xs, log_q
+
+
+def shrink_towards_posterior(xs: np.ndarray, x: np.ndarray, S: np.ndarray, spread_fraction: float):
+    """Moment-preserving shrinkage of draws xs ~ N(x, S S^T) (Liu & West 2001).
+
+    Returns ``(x + a (xs - x), sqrt(1 - a^2) S)`` with ``a^2 = spread_fraction`` in (0, 1]:
+    over the draws, the Gaussian component N(new mean, new S new S^T) still has the
+    distribution N(x, S S^T). xs, x: (B, n), S: (B, n, n).
+    """
+    a = np.sqrt(spread_fraction)
+    shrunk = x + a * state_residual(xs, x)
+    shrunk[..., 3] = np.mod(shrunk[..., 3], 2.0 * np.pi)
+    return shrunk, np.sqrt(1.0 - spread_fraction) * S
 
 
 def log_transition(xs: np.ndarray, x_prior: np.ndarray, q: np.ndarray) -> np.ndarray:

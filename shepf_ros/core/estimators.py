@@ -155,7 +155,9 @@ def make_estimator(model: HybridModel, method: str = "asr_upf", particles: int =
     config = FilterConfig(particles=n, adaptive=method in ("asr_upf", "asr_ukf"),
                           sampling=method == "asr_upf", constant_transitions=method == "imm_ukf",
                           forgetting_factor=b, resample_threshold=thr, resampling=scheme,
-                          importance_prior=prior, adapt_after=model.adapt_after)
+                          importance_prior=prior, adapt_after=model.adapt_after,
+                          spread_fraction=model.spread_fraction,
+                          adapt_q=model.adapt_q)
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     return HybridEstimator(model, method, config, rng, datum, Q0=Q0, R0=R0)
 

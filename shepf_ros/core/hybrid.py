@@ -30,6 +30,12 @@ Choices where the paper and DESIGN.md are silent (stated once, here):
   for the SR-UKF over the first 60 s, 3.6 m with ``predictive``). On a linear-Gaussian model
   ``predictive`` makes the weight exactly the particle's marginal likelihood N(y; y^-, P_yy)
   (a Gaussian-sum particle filter); ``transition`` is kept for the ablation.
+  With ``predictive`` each particle is a Gaussian component, so replacing its mean by a draw
+  from N(x^+, P^+) while keeping P^+ would double its covariance (measured: the estimate then
+  settles 6 % of a posterior sd away from the Kalman filter on a linear-Gaussian model instead
+  of converging). The draw is therefore shrunk towards x^+ and the factor scaled so that each
+  component still has the distribution N(x^+, P^+) (Liu & West's moment-preserving kernel):
+  ``x = x^+ + a (x_s - x^+)``, ``S = sqrt(1 - a^2) S^+``, ``a^2 = spread_fraction``.
 * Non-adaptive methods use the measurement's own variances when it carries them (e.g. a
   NavSatFix covariance), else the model's R0; adaptive ones use their own estimates, never
   below the reported variances (a receiver that says 2 m is not trusted to 0.5 m). Without
@@ -44,6 +50,15 @@ Choices where the paper and DESIGN.md are silent (stated once, here):
   with the cloud's spread, a larger R spreads the cloud further, and the importance weights
   favour the particles whose large R explains their errors away. With one particle per mode
   the two forms are the same.
+* Only R adapts by default (``adapt_q: false`` in the model file); ``adapt_q: true`` adapts Q
+  too, as the paper does. Estimating both from the same innovations is ill-posed: a slow
+  drift (a velocity bias) fits either a larger Q or a larger R. Measured on the simulated base
+  turn (seed 0, paper's Q0/R0): with Q adapted the adaptive SR-UKF's horizontal and azimuth
+  errors drop (3.0 / 2.2 m, 0.95 deg against 5.4 / 3.6 m, 3.2 deg with R only) but its height
+  error grows (3.7 m against 1.3 m), and the ASR-UPF-100 loses the track: Q falls to its floor,
+  R rises to its ceiling, the particles agree with each other to 0.2 m while 50-90 m off
+  (RMSE 10 / 26 / 40 m). The core tests see the same on a random walk (R 100-1500x, Q 1e-4x
+  the truth). With R only, R is recovered (test_asr_upf) and nothing diverges.
 * Q and R start adapting after ``adapt_after`` measurement updates (per noise row; model file,
   default 10 = the forgetting window 1 / (1 - b)). Before that the state error is still that
   of P0, larger than the noise, and eqs. 5 and 9 subtract that large predicted spread from one
@@ -83,6 +98,8 @@ class FilterConfig:
     resampling: str = "systematic"
     importance_prior: str = "predictive"  # or "transition" (the paper's eq. 12 as printed)
     adapt_after: int = 10  # measurement updates (per noise row) before Q and R adapt
+    spread_fraction: float = 0.5  # share of a particle's posterior covariance moved into the cloud
+    adapt_q: bool = False  # adapt Q as well as R (the paper adapts both)
 
 
 @dataclass
@@ -278,15 +295,14 @@ class HybridFilter:
         # only d; Q adapts on the components corrected, scaled by the time since their last fix.
         observed = np.ones(4, bool) if y.present[0] else np.array([False, False, True, False])
         observed &= self.t_unobserved > 0
-        if self.cfg.adaptive and warm and observed.any():
+        if self.cfg.adaptive and self.cfg.adapt_q and warm and observed.any():
             self.k_Q += 1
             d = float(asr_upf.fading_weight(self.k_Q, self.cfg.forgetting_factor))
-            # eq. 9 on the mode's weighted mean correction and mean gain term
+            # eq. 9 (innovation-based form) on the mode's weighted mean correction
             dx = np.einsum("qn,qnk->qk", wprev, state_residual(x_post, x_pr))  # (Ma, 4)
-            UU = np.einsum("qn,qnk->qk", wprev, np.sum(U * U, axis=-1))  # (Ma, 4)
             scale = self.model.dt_nominal / np.where(observed, self.t_unobserved, 1.0)
             Qm = self.Qm[ia]
-            Q_new = asr_upf.adapt_Q(Qm, dx, np.sqrt(UU)[..., None], d, self.model.q_min, scale)
+            Q_new = asr_upf.adapt_Q(Qm, dx, d, self.model.q_min, scale)
             Qm[:, observed] = Q_new[:, observed]
             self.Qm[ia] = Qm
         self.t_unobserved[observed] = 0.0
@@ -299,7 +315,11 @@ class HybridFilter:
             else:
                 log_f = asr_upf.log_predictive(xs, x_pr, S_pr)
             self.logw[ia] = asr_upf.normalise_log_weights(self.logw[ia] + log_y + log_f - log_q)
-            x_post = xs
+            if self.cfg.importance_prior == "transition":
+                x_post = xs  # the particle becomes its sample (a point, the textbook UPF)
+            else:
+                x_post, S_post = asr_upf.shrink_towards_posterior(xs, x_post, S_post,
+                                                                  self.cfg.spread_fraction)
         self.x[ia], self.S[ia] = x_post, S_post
         self.x_prior[ia] = x_post
         self.q_acc[ia] = 0.0

@@ -23,7 +23,9 @@ A new procedure is a new file, not new code. Format (see ``data/base_turn.yaml``
     filter: {alpha: 1.0, beta: 2.0, kappa: 0.0, forgetting_factor: 0.9,
              resample_threshold: 0.5, resampling: systematic, mode_epsilon: 1.0e-6,
              importance_prior: predictive,   # or transition (eq. 12 as printed)
-             adapt_after: 10}                # measurement updates before Q and R adapt
+             adapt_after: 10,                # measurement updates before Q and R adapt
+             spread_fraction: 0.5,           # share of a particle's covariance moved into the cloud
+             adapt_q: false}                 # adapt Q as well as R (hybrid.py docstring)
 
 Guard units: rows of ``L`` act on ``(n, e, d [m], psi [deg])``; an angle row (nonzero psi
 coefficient) has its ``L x - mu`` wrapped to (-180, 180] deg.
@@ -105,6 +107,8 @@ class HybridModel:
     mode_epsilon: float = 1e-6
     importance_prior: str = "predictive"
     adapt_after: int = 10
+    spread_fraction: float = 0.5
+    adapt_q: bool = False
 
     @property
     def mode_names(self) -> tuple[str, ...]:
@@ -164,7 +168,14 @@ def parse_model(doc: dict) -> HybridModel:
         raise ModelFileError("filter: must be a mapping")
     _no_unknown(noise, {"P0", "Q0", "R0", "R0_baro", "q_min", "r_min", "r_max"}, "noise")
     _no_unknown(filt, {"alpha", "beta", "kappa", "forgetting_factor", "resample_threshold",
-                       "resampling", "mode_epsilon", "importance_prior", "adapt_after"}, "filter")
+                       "resampling", "mode_epsilon", "importance_prior", "adapt_after",
+                       "spread_fraction", "adapt_q"}, "filter")
+    adapt_q = filt.get("adapt_q", False)
+    if not isinstance(adapt_q, bool):
+        raise ModelFileError(f"filter.adapt_q: must be true or false, got {adapt_q!r}")
+    spread_fraction = float(filt.get("spread_fraction", 0.5))
+    if not 0 < spread_fraction < 1:
+        raise ModelFileError(f"filter.spread_fraction: must be in (0, 1), got {spread_fraction}")
     adapt_after = filt.get("adapt_after", 10)
     if not isinstance(adapt_after, int) or isinstance(adapt_after, bool) or adapt_after < 0:
         raise ModelFileError(f"filter.adapt_after: must be an integer >= 0, got {adapt_after!r}")
@@ -207,6 +218,8 @@ def parse_model(doc: dict) -> HybridModel:
         mode_epsilon=_positive(filt.get("mode_epsilon", 1e-6), "filter.mode_epsilon"),
         importance_prior=importance_prior,
         adapt_after=adapt_after,
+        spread_fraction=spread_fraction,
+        adapt_q=adapt_q,
     )
     if (model.r_max < model.r_min).any():
         raise ModelFileError(f"noise.r_max {model.r_max.tolist()} is below noise.r_min "

@@ -49,7 +49,7 @@ noise:
   R0: [0.005, 0.005, 1.0]             # paper section 3.2, m^2 (north, east, up)
   q_min: [1.0e-3, 1.0e-3, 1.0e-3, 1.0e-7]    # floors of the adaptive Q (per step)
   r_min: [0.25, 0.25, 0.25]               # m^2: no GNSS or baro is better than 0.5 m (1 sigma)
-  r_max: [100.0, 100.0, 225.0, 100.0]     # m^2: a fix worse than 10 m / 15 m up, or a baro worse than 10 m, is not usable
+  r_max: [100.0, 100.0, 100.0, 25.0]      # m^2: a fix worse than 10 m, or a baro altitude worse than 5 m, is not usable
 filter:
   alpha: 1.0
   beta: 2.0
@@ -60,3 +60,5 @@ filter:
   mode_epsilon: 1.0e-6                # modes with a smaller predicted probability are skipped
   importance_prior: predictive        # prior density of the weights (hybrid.py docstring)
   adapt_after: 10                     # measurement updates before Q and R adapt (1 / (1 - b))
+  spread_fraction: 0.5                # share of a particle's posterior covariance moved into the cloud
+  adapt_q: false                      # adapt R only; true adapts Q too, as the paper (hybrid.py docstring)
