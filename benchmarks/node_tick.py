@@ -1,11 +1,12 @@
 """Tick time of the estimator's pipeline on one core, per method and particle count.
 
     python benchmarks/node_tick.py [--particles 50,100,300,...] [--scale 0.3] [--rate 10]
-                                   [--search] [--seed 0]
+                                   [--search] [--repeat 2] [--offset 0.037] [--seed 0]
 
 Replays a simulated base-turn flight (``shepf_ros.sim``; fix 1 Hz, baro 5 Hz, velocity and IMU
-10 Hz, all transitions) through :class:`EstimationPipeline`, calling ``tick`` at ``rate`` Hz
-in stamp time exactly as the node's timer does, and times every tick, BLAS limited to one
+10 Hz, all transitions; stamps shifted off the tick grid as live stamps are) through
+:class:`EstimationPipeline`, calling ``tick`` at ``rate`` Hz in stamp time exactly as the
+node's timer does, and times every tick, BLAS limited to one
 thread and the process pinned to one CPU: CPU time (``time.process_time``, what the tick costs)
 and wall time (``time.perf_counter``, what it took on this machine, including preemption by
 other processes). Each configuration is replayed ``--repeat`` times and each tick's CPU time is
@@ -25,6 +26,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
+from dataclasses import replace  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -82,6 +84,9 @@ def main(argv=None) -> int:
     ap.add_argument("--rate", type=float, default=10.0, help="tick rate [Hz] (default 10)")
     ap.add_argument("--search", action="store_true", help="bisect the highest particle count without overrun")
     ap.add_argument("--repeat", type=int, default=2, help="identical replays per row (default 2)")
+    ap.add_argument("--offset", type=float, default=0.037,
+                    help="shift of every stamp [s] (default 0.037): live sensor stamps do not fall on "
+                         "the tick grid, so fixes and altitudes are steps of their own")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     try:
@@ -93,7 +98,7 @@ def main(argv=None) -> int:
         return 2
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
-    samples = flight.samples()
+    samples = [replace(s, stamp=s.stamp + args.offset) for s in flight.samples()]
     print(f"flight {flight.t[-1]:.0f} s (scale {args.scale:g}), {len(samples)} samples, "
           f"tick {args.rate:g} Hz, one core", flush=True)
     header = ("method", "N", "cpu mean ms", "cpu p99 ms", "cpu max ms", "raw cpu max", "wall max ms",
