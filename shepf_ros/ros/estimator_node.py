@@ -24,15 +24,12 @@ from __future__ import annotations
 
 import argparse
 import math
-import signal
 import sys
-import threading
 import time
 from collections import Counter
 from dataclasses import fields
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import (
@@ -47,10 +44,7 @@ from geometry_msgs.msg import (
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import FluidPressure, Imu, NavSatFix
 from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension, MultiArrayLayout, String
 from std_srvs.srv import Trigger
@@ -58,6 +52,7 @@ from std_srvs.srv import Trigger
 from ..io import convert
 from ..io.params import NODE_NAME, EstimatorParams
 from ..io.pipeline import EstimationPipeline
+from .lifecycle import run_node
 from .qos import sensor_qos
 
 HARDWARE_ID = "shepf_ros"
@@ -294,41 +289,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the node until SIGINT / SIGTERM / shutdown (exit 0); a bad parameter exits 2 with one line.
-
-    SIGINT and SIGTERM only set a flag: the executor finishes its callback, then the node is
-    destroyed and rclpy shut down, so that an interrupt never lands inside a message take.
-    """
-    from rclpy.utilities import remove_ros_args
-
-    argv = list(sys.argv[1:] if argv is None else argv)
-    _parser().parse_args(remove_ros_args(["estimator", *argv])[1:])
-    try:
-        rclpy.init(args=["estimator", *argv], signal_handler_options=SignalHandlerOptions.NO)
-    except Exception as exc:  # rcl reports bad ROS arguments / parameter files as RCLError
-        print(f"estimator: error: {str(exc).splitlines()[0]}", file=sys.stderr)
-        return 2
-    stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
-    node = None
-    try:
-        node = EstimatorNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (ValueError, ParameterException) as exc:
-        print(f"estimator: error: {exc}", file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-    return 0
+    """Run the node until SIGINT / SIGTERM / shutdown (exit 0); a bad parameter exits 2 with one line."""
+    return run_node("estimator", EstimatorNode, _parser(), argv)
 
 
 if __name__ == "__main__":

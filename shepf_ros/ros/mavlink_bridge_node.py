@@ -24,13 +24,11 @@ import sys
 import time
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, Quaternion, TwistStamped, Vector3
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure, Imu, NavSatFix
 from std_msgs.msg import Header
@@ -49,6 +47,7 @@ from ..io.mavlink import (
     ned_frd_to_enu_flu,
 )
 from ..io.samples import AltitudeSample, FixSample, VelocitySample
+from .lifecycle import run_node
 from .qos import sensor_qos
 
 NODE_NAME = "mavlink_bridge"
@@ -291,30 +290,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the bridge until SIGINT / shutdown (exit 0); a bad parameter or URL exits 2."""
-    from rclpy.utilities import remove_ros_args
-
-    argv = list(sys.argv[1:] if argv is None else argv)
-    _parser().parse_args(remove_ros_args([NODE_NAME, *argv])[1:])
-    try:
-        rclpy.init(args=[NODE_NAME, *argv])
-    except Exception as exc:  # rcl reports bad ROS arguments as RCLError
-        print(f"{NODE_NAME}: error: {str(exc).splitlines()[0]}", file=sys.stderr)
-        return 2
-    node = None
-    try:
-        node = MavlinkBridgeNode()
-        rclpy.spin(node)
-    except ValueError as exc:
-        print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    """Run the bridge until SIGINT / SIGTERM / shutdown (exit 0); a bad parameter or URL exits 2."""
+    return run_node(NODE_NAME, MavlinkBridgeNode, _parser(), argv)
 
 
 if __name__ == "__main__":
