@@ -260,29 +260,42 @@ class MessageTypes:
     Imu: type
     Twist: type
     TwistStamped: type
+    Pose: type
+    PoseWithCovariance: type
+    PoseWithCovarianceStamped: type
+    TwistWithCovariance: type
+    Odometry: type
+    MultiArrayDimension: type
+    MultiArrayLayout: type
+    Float64MultiArray: type
+    String: type
+
+    NAMES = (  # ROS type names, in field order
+        "builtin_interfaces/msg/Time", "std_msgs/msg/Header", "sensor_msgs/msg/NavSatStatus",
+        "sensor_msgs/msg/NavSatFix", "geometry_msgs/msg/Point", "geometry_msgs/msg/PointStamped",
+        "sensor_msgs/msg/FluidPressure", "geometry_msgs/msg/Quaternion", "geometry_msgs/msg/Vector3",
+        "sensor_msgs/msg/Imu", "geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped",
+        "geometry_msgs/msg/Pose", "geometry_msgs/msg/PoseWithCovariance",
+        "geometry_msgs/msg/PoseWithCovarianceStamped", "geometry_msgs/msg/TwistWithCovariance",
+        "nav_msgs/msg/Odometry", "std_msgs/msg/MultiArrayDimension", "std_msgs/msg/MultiArrayLayout",
+        "std_msgs/msg/Float64MultiArray", "std_msgs/msg/String",
+    )
 
     @staticmethod
     def ros() -> MessageTypes:
         """The ROS 2 Python message classes (needs the ROS message packages, not rclpy)."""
-        from builtin_interfaces.msg import Time
-        from geometry_msgs.msg import Point, PointStamped, Quaternion, Twist, TwistStamped, Vector3
-        from sensor_msgs.msg import FluidPressure, Imu, NavSatFix, NavSatStatus
-        from std_msgs.msg import Header
+        import importlib
 
-        return MessageTypes(Time, Header, NavSatStatus, NavSatFix, Point, PointStamped, FluidPressure,
-                            Quaternion, Vector3, Imu, Twist, TwistStamped)
+        classes = []
+        for name in MessageTypes.NAMES:
+            package, _, cls = name.split("/")
+            classes.append(getattr(importlib.import_module(f"{package}.msg"), cls))
+        return MessageTypes(*classes)
 
     @staticmethod
     def rosbags(typestore) -> MessageTypes:
         """The classes of a ``rosbags`` typestore (e.g. ``get_typestore(Stores.ROS2_JAZZY)``)."""
-        t = typestore.types
-        return MessageTypes(
-            t["builtin_interfaces/msg/Time"], t["std_msgs/msg/Header"], t["sensor_msgs/msg/NavSatStatus"],
-            t["sensor_msgs/msg/NavSatFix"], t["geometry_msgs/msg/Point"], t["geometry_msgs/msg/PointStamped"],
-            t["sensor_msgs/msg/FluidPressure"], t["geometry_msgs/msg/Quaternion"],
-            t["geometry_msgs/msg/Vector3"], t["sensor_msgs/msg/Imu"], t["geometry_msgs/msg/Twist"],
-            t["geometry_msgs/msg/TwistStamped"],
-        )
+        return MessageTypes(*(typestore.types[name] for name in MessageTypes.NAMES))
 
 
 def _header(types: MessageTypes, stamp: float, frame_id: str):
@@ -355,3 +368,35 @@ def imu_to_msg(sample: ImuSample, rpy_ned, types: MessageTypes, frame: str = "en
         linear_acceleration=_vector3(types, f_body), linear_acceleration_covariance=np.zeros(9),
     )
 
+
+# ------------------------------------------------------------- estimate -> messages
+def estimate_to_msgs(est, types: MessageTypes, frame_id: str, child_frame_id: str,
+                     velocity_sigma_mps: float) -> dict[str, object]:
+    """An ``Estimate`` -> the estimator's output messages, keyed by output topic role.
+
+    ``pose`` PoseWithCovarianceStamped (position n, e, d [m] in ``frame_id``, orientation the
+    azimuth psi as yaw about down, 6x6 covariance with unknown roll / pitch), ``mode_probabilities``
+    Float64MultiArray (model-file order, the mode names comma-joined in the dimension label),
+    ``mode`` String (MAP mode), ``odometry`` Odometry (pose plus ground velocity in the track
+    frame of ``child_frame_id``). The node publishes these and the replay writes them to its bag.
+    """
+    header = _header(types, est.t, frame_id)
+    qx, qy, qz, qw = yaw_quaternion(float(est.x[3]))
+    pose = types.PoseWithCovariance(
+        pose=types.Pose(position=types.Point(x=float(est.x[0]), y=float(est.x[1]), z=float(est.x[2])),
+                        orientation=types.Quaternion(x=qx, y=qy, z=qz, w=qw)),
+        covariance=pose_covariance(est.P))
+    m = len(est.mode_names)
+    dim = types.MultiArrayDimension(label=",".join(est.mode_names), size=m, stride=m)
+    probs = types.Float64MultiArray(layout=types.MultiArrayLayout(dim=[dim], data_offset=0),
+                                    data=np.asarray(est.mode_probabilities, dtype=np.float64))
+    v = track_frame_velocity(est.diagnostics.get("v_ned", np.zeros(3)), float(est.x[3]))
+    twist = types.TwistWithCovariance(
+        twist=types.Twist(linear=_vector3(types, v), angular=_vector3(types, (0, 0, 0))),
+        covariance=twist_covariance(velocity_sigma_mps))
+    return {
+        "pose": types.PoseWithCovarianceStamped(header=header, pose=pose),
+        "mode_probabilities": probs,
+        "mode": types.String(data=est.map_mode_name),
+        "odometry": types.Odometry(header=header, child_frame_id=child_frame_id, pose=pose, twist=twist),
+    }

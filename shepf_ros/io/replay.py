@@ -335,51 +335,18 @@ def open_source(path: Path, params: EstimatorParams, topic_map: dict[str, str]):
 
 # ------------------------------------------------------------------------------ output
 class OutputMessages:
-    """Estimate -> the node's output messages (rosbags typestore objects)."""
+    """Estimate -> the node's output messages (rosbags typestore objects) with their topics."""
 
-    def __init__(self, params: EstimatorParams, mode_names: tuple[str, ...]):
-        ts = jazzy_typestore().types
-        self.ts, self.params, self.mode_names = ts, params, mode_names
+    TOPICS = {"pose": OUT_POSE, "mode_probabilities": OUT_PROBS, "mode": OUT_MODE, "odometry": OUT_ODOM}
 
-    def _header(self, t: float):
-        sec, nanosec = convert.sec_to_sec_nanosec(t)
-        stamp = self.ts["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec)
-        return self.ts["std_msgs/msg/Header"](stamp=stamp, frame_id=self.params.frame_id)
-
-    def _pose(self, est):
-        ts = self.ts
-        qx, qy, qz, qw = convert.yaw_quaternion(float(est.x[3]))
-        pose = ts["geometry_msgs/msg/Pose"](
-            position=ts["geometry_msgs/msg/Point"](x=float(est.x[0]), y=float(est.x[1]), z=float(est.x[2])),
-            orientation=ts["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw))
-        cov = convert.pose_covariance(est.P)
-        return ts["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=cov)
+    def __init__(self, params: EstimatorParams):
+        self.types = convert.MessageTypes.rosbags(jazzy_typestore())
+        self.params = params
 
     def build(self, est) -> list[tuple[str, object]]:
-        ts = self.ts
-        header = self._header(est.t)
-        pose = self._pose(est)
-        m = len(self.mode_names)
-        dim = ts["std_msgs/msg/MultiArrayDimension"](label=",".join(self.mode_names), size=m, stride=m)
-        probs = ts["std_msgs/msg/Float64MultiArray"](
-            layout=ts["std_msgs/msg/MultiArrayLayout"](dim=[dim], data_offset=0),
-            data=np.asarray(est.mode_probabilities, dtype=np.float64))
-        v_ned = est.diagnostics.get("v_ned", np.zeros(3))
-        v_track = convert.track_frame_velocity(v_ned, float(est.x[3]))
-        vec = ts["geometry_msgs/msg/Vector3"]
-        twist = ts["geometry_msgs/msg/TwistWithCovariance"](
-            twist=ts["geometry_msgs/msg/Twist"](linear=vec(x=float(v_track[0]), y=float(v_track[1]),
-                                                           z=float(v_track[2])),
-                                                angular=vec(x=0.0, y=0.0, z=0.0)),
-            covariance=convert.twist_covariance(self.params.velocity_sigma_mps))
-        odom = ts["nav_msgs/msg/Odometry"](header=header, child_frame_id=self.params.child_frame_id,
-                                           pose=pose, twist=twist)
-        return [
-            (OUT_POSE, ts["geometry_msgs/msg/PoseWithCovarianceStamped"](header=header, pose=pose)),
-            (OUT_PROBS, probs),
-            (OUT_MODE, ts["std_msgs/msg/String"](data=est.map_mode_name)),
-            (OUT_ODOM, odom),
-        ]
+        p = self.params
+        msgs = convert.estimate_to_msgs(est, self.types, p.frame_id, p.child_frame_id, p.velocity_sigma_mps)
+        return [(self.TOPICS[role], msg) for role, msg in msgs.items()]
 
 
 class EstimateLog:
@@ -498,7 +465,7 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
 
     model = model if model is not None else load_model(params.model_file or None)
     pipeline = EstimationPipeline(params, model)
-    builder = OutputMessages(params, pipeline.mode_names)
+    builder = OutputMessages(params)
     out_dir.mkdir(parents=True, exist_ok=True)
     log = EstimateLog(out_dir / "estimates.csv", pipeline.mode_names)
     derive = None if "velocity" in source.roles else FixVelocity()

@@ -30,23 +30,18 @@ from collections import Counter
 from dataclasses import fields
 
 import numpy as np
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import (
     PointStamped,
-    PoseWithCovariance,
     PoseWithCovarianceStamped,
-    Twist,
     TwistStamped,
-    TwistWithCovariance,
-    Vector3,
 )
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure, Imu, NavSatFix
-from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension, MultiArrayLayout, String
+from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from ..io import convert
@@ -75,6 +70,7 @@ class EstimatorNode(Node):
             self.create_subscription(PointStamped, "altitude", self._on_altitude, qos)
         elif p.altitude_source == "pressure":
             self.create_subscription(FluidPressure, "pressure", self._on_pressure, qos)
+        self._types = convert.MessageTypes.ros()
         self.pub_pose = self.create_publisher(PoseWithCovarianceStamped, "pose", 10)
         self.pub_probs = self.create_publisher(Float64MultiArray, "mode_probabilities", 10)
         self.pub_mode = self.create_publisher(String, "mode", 10)
@@ -202,24 +198,11 @@ class EstimatorNode(Node):
 
     def _publish(self, est) -> None:
         p = self.params
-        sec, nanosec = convert.sec_to_sec_nanosec(est.t)
-        header = Header(stamp=Time(sec=sec, nanosec=nanosec), frame_id=p.frame_id)
-        pose = PoseWithCovariance()
-        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (float(v) for v in est.x[:3])
-        q = pose.pose.orientation
-        q.x, q.y, q.z, q.w = convert.yaw_quaternion(float(est.x[3]))
-        pose.covariance = convert.pose_covariance(est.P)
-        self.pub_pose.publish(PoseWithCovarianceStamped(header=header, pose=pose))
-        m = len(est.mode_names)
-        layout = MultiArrayLayout(dim=[MultiArrayDimension(label=",".join(est.mode_names), size=m, stride=m)])
-        probs = [float(a) for a in est.mode_probabilities]
-        self.pub_probs.publish(Float64MultiArray(layout=layout, data=probs))
-        self.pub_mode.publish(String(data=est.map_mode_name))
-        v = convert.track_frame_velocity(est.diagnostics.get("v_ned", np.zeros(3)), float(est.x[3]))
-        twist = TwistWithCovariance(twist=Twist(linear=Vector3(x=float(v[0]), y=float(v[1]), z=float(v[2]))),
-                                    covariance=convert.twist_covariance(p.velocity_sigma_mps))
-        odom = Odometry(header=header, child_frame_id=p.child_frame_id, pose=pose, twist=twist)
-        self.pub_odom.publish(odom)
+        msgs = convert.estimate_to_msgs(est, self._types, p.frame_id, p.child_frame_id, p.velocity_sigma_mps)
+        self.pub_pose.publish(msgs["pose"])
+        self.pub_probs.publish(msgs["mode_probabilities"])
+        self.pub_mode.publish(msgs["mode"])
+        self.pub_odom.publish(msgs["odometry"])
         self._published += 1
 
     # ----------------------------------------------------------------- diagnostics
