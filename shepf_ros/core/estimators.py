@@ -21,6 +21,7 @@ from .model_file import IMPORTANCE_PRIORS, RESAMPLING, HybridModel
 from .types import INPUT_DIM, STATE_DIM, Estimate, Measurement
 
 METHODS = ("asr_upf", "sr_ukf", "asr_ukf", "imm_ukf")
+NORTH_STEP_DEG = 1e-5  # ~1 m: the step that finds local north's direction on the great-circle map
 
 
 class HybridEstimator:
@@ -100,11 +101,28 @@ class HybridEstimator:
         return self.last
 
     def _to_datum_axes(self, u: np.ndarray) -> np.ndarray:
+        """Inputs (6,) from the aircraft's local NED axes to the axes of the model's frame.
+
+        Tangent plane: the exact 3-D rotation into the datum's NED axes (its d is along the
+        datum's down). Great circle: d is h0 - h, so the local vertical stays the vertical and
+        only the horizontal components turn, by the angle from local north to the map's north
+        at the aircraft (taken from the map itself). The full 3-D rotation there tilted the
+        velocity by the distance's angle at the earth's centre: ~0.8 m/s of false vertical speed
+        45 km out (found by the benchmark: matched SR-UKF height RMSE 12.7 m, 0.35 m without).
+        """
         x = self.last.x if self.last is not None else self._filter.xq[self._filter.model.initial_mode]
-        lat, lon, _ = self.meas.geodetic(x)
+        lat, lon, h = self.meas.geodetic(x)
         out = np.empty(INPUT_DIM)
-        out[:3] = rotate_local_ned_to_datum(u[:3], lat, lon, self.datum)
-        out[3:] = rotate_local_ned_to_datum(u[3:], lat, lon, self.datum)
+        if self.model.projection == "tangent_plane":
+            out[:3] = rotate_local_ned_to_datum(u[:3], lat, lon, self.datum)
+            out[3:] = rotate_local_ned_to_datum(u[3:], lat, lon, self.datum)
+            return out
+        n0, e0, _ = great_circle_geodetic_to_ned(lat, lon, h, self.datum)
+        n1, e1, _ = great_circle_geodetic_to_ned(lat + NORTH_STEP_DEG, lon, h, self.datum)
+        g = np.arctan2(e1 - e0, n1 - n0)  # map azimuth of local north [rad]
+        c, s = np.cos(g), np.sin(g)
+        for i in (0, 3):  # velocity, acceleration: (n, e) rotated, down kept
+            out[i], out[i + 1], out[i + 2] = c * u[i] - s * u[i + 1], s * u[i] + c * u[i + 1], u[i + 2]
         return out
 
 
