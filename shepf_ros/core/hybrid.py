@@ -137,6 +137,8 @@ class HybridFilter:
         self.N = config.particles
         self.n_fallback = 0
         self._resample = SCHEMES[config.resampling]
+        # only the "transition" importance prior reads x_prior / q_acc: keep them off the hot path otherwise
+        self._track_prior = config.sampling and config.importance_prior == "transition"
 
     # ------------------------------------------------------------------ state
     def initialize(self, x0: np.ndarray, P0: np.ndarray) -> None:
@@ -216,7 +218,8 @@ class HybridFilter:
             if w[q] >= 1.0 - MIX_TOL:
                 continue
             if not snapshot:
-                x_prev, S_prev, xp_prev = self.x.copy(), self.S.copy(), self.x_prior.copy()
+                x_prev, S_prev = self.x.copy(), self.S.copy()
+                xp_prev = self.x_prior.copy() if self._track_prior else None
                 snapshot = True
             src = np.flatnonzero(w > MIX_TOL)
             wj = w[src] / w[src].sum()  # (J,)
@@ -230,9 +233,10 @@ class HybridFilter:
                                 np.moveaxis(dev, 0, -1)], axis=-1)  # (N, 4, 5 J)
             self.x[q] = x0
             self.S[q] = tria(A)
-            xp = xp_prev[src]
-            ref_p = xp[np.argmax(wj)]
-            self.x_prior[q] = ref_p + np.einsum("j,jnk->nk", wj, state_residual(xp, ref_p[None]))
+            if self._track_prior:
+                xp = xp_prev[src]
+                ref_p = xp[np.argmax(wj)]
+                self.x_prior[q] = ref_p + np.einsum("j,jnk->nk", wj, state_residual(xp, ref_p[None]))
 
     def _time_update(self, u: np.ndarray, dt: float, ia: np.ndarray) -> None:
         scale = dt / self.model.dt_nominal
@@ -246,8 +250,9 @@ class HybridFilter:
         x, S, fb = time_update(self.x[ia], self.S[ia], sqrtQ, fx, self.w)
         self.n_fallback += fb
         self.x[ia], self.S[ia] = x, S
-        self.x_prior[ia] = propagate(self.x_prior[ia], u, dt, turning, descending)
-        self.q_acc[ia] += qd
+        if self._track_prior:
+            self.x_prior[ia] = propagate(self.x_prior[ia], u, dt, turning, descending)
+            self.q_acc[ia] += qd
         self.t_unobserved += dt
 
     def _measurement_update(self, y: Measurement, ia: np.ndarray, prior: np.ndarray, gate: float | None):
@@ -321,8 +326,9 @@ class HybridFilter:
                 x_post, S_post = asr_upf.shrink_towards_posterior(xs, x_post, S_post,
                                                                   self.cfg.spread_fraction)
         self.x[ia], self.S[ia] = x_post, S_post
-        self.x_prior[ia] = x_post
-        self.q_acc[ia] = 0.0
+        if self._track_prior:
+            self.x_prior[ia] = x_post
+            self.q_acc[ia] = 0.0
         if self.cfg.sampling:
             resampled = self._maybe_resample(ia)
         return nis, False, log_lik, resampled
@@ -356,7 +362,7 @@ class HybridFilter:
             if ne >= self.cfg.resample_threshold * self.N:
                 continue
             idx = self._resample(np.exp(self.logw[q]), self.rng)
-            for arr in (self.x, self.S, self.x_prior, self.q_acc):
+            for arr in (self.x, self.S, self.x_prior, self.q_acc) if self._track_prior else (self.x, self.S):
                 arr[q] = arr[q][idx]
             self.logw[q] = -np.log(self.N)
             done.append(int(q))
