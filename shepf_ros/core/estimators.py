@@ -1,183 +1,226 @@
-"""The estimators behind one interface: hybrid ASR-UPF, hybrid SR-UKF (the paper's baseline),
-adaptive hybrid SR-UKF (adaptation without particles) and IMM-UKF (constant transitions).
+"""The estimators behind one interface: hybrid ASR-UPF (particles over mode histories, rbpf.py),
+hybrid SR-UKF (the paper's baseline), adaptive hybrid SR-UKF and IMM-UKF (imm.py).
 
     est = make_estimator(load_model(), "asr_upf", particles=300, seed=0)
     est.initialize_from_fix(t0, Measurement.fix(lat, lon, h), u0)
     estimate = est.step(t, u, y)      # y: Measurement or None
 
-Time ``t`` [s] is any monotonic clock (ROS time, sim time); steps take ``dt = t - t_prev``.
-Inputs ``u`` (6,) are in the aircraft's local NED axes; they are rotated into the datum's axes
-(meridian convergence, exact) at the current position estimate before use.
-The same seed gives bit-identical output.
+The filter itself is the pure function :func:`step` over an :class:`EstimatorState`;
+:class:`HybridEstimator` is a thin wrapper that holds the state and checks its inputs.
+Time ``t`` [s] is any monotonic clock; steps take ``dt = t - t_prev``. Inputs ``u`` (6,) are in
+the aircraft's local NED axes. The same seed gives bit-identical output.
 """
 from __future__ import annotations
 
+import dataclasses
+from typing import NamedTuple
+
 import numpy as np
 
-from .geodesy import Datum, geodetic_to_ned, great_circle_geodetic_to_ned, rotate_local_ned_to_datum
-from .hybrid import FilterConfig, HybridFilter
-from .measurement import MeasurementModel
-from .model_file import IMPORTANCE_PRIORS, RESAMPLING, HybridModel
-from .types import INPUT_DIM, STATE_DIM, Estimate, Measurement
+from . import bank, imm, noise, rbpf
+from .dynamics import input_map
+from .geodesy import Datum, geodetic_to_ned, great_circle_geodetic_to_ned
+from .linalg import chol_psd
+from .model_file import RESAMPLING, HybridModel
+from .observation import Observer
+from .types import INPUT_DIM, Estimate, Measurement
 
 METHODS = ("asr_upf", "sr_ukf", "asr_ukf", "imm_ukf")
-NORTH_STEP_DEG = 1e-5  # ~1 m: the step that finds local north's direction on the great-circle map
+
+
+@dataclasses.dataclass(frozen=True)
+class FilterConfig:
+    """What the method switches on: particles (the budget of mode histories; 0 = Gaussian
+    bank), noise adaptation, constant-rate (IMM) transitions."""
+
+    method: str
+    particles: int
+    adaptive: bool
+    constant_rates: bool
+
+
+class EstimatorState(NamedTuple):
+    """Everything an estimator carries between steps."""
+
+    t: float
+    bank: imm.GaussianBank | rbpf.ParticleBank
+    noise: noise.NoiseState
+    x: np.ndarray  # (n,) last fused estimate
+    P: np.ndarray  # (n, n)
+    n_fallback: int
+
+
+class StepResult(NamedTuple):
+    output: imm.StepOutput
+    v_ned: np.ndarray  # (3,) bias-corrected ground velocity in the model frame's axes [m/s]
+
+
+def initial_state(model: HybridModel, cfg: FilterConfig, t: float, x0: np.ndarray,
+                  P0: np.ndarray) -> EstimatorState:
+    S0 = chol_psd(P0)
+    b = rbpf.initial(model, x0, S0) if cfg.particles else imm.initial(model, x0, S0)
+    return EstimatorState(t, b, noise.initial_noise(model), x0.copy(), P0.copy(), 0)
+
+
+def step_context(model: HybridModel, observer: Observer, state: EstimatorState, u: np.ndarray,
+                 dt: float) -> bank.StepContext:
+    """Input maps at the step's midpoint and end, from the last estimate moved by the input."""
+    x = state.x
+    A0 = input_map(model.projection, *observer.geodetic(x), observer.datum)
+    v = u[:3] - (x[model.layout.slice_of(("bv_n", "bv_e", "bv_d"))] if model.layout.has("bv_n") else 0.0)
+    w = A0 @ v
+
+    def at(frac):
+        p = x.copy()
+        p[:3] += frac * dt * w
+        return input_map(model.projection, *observer.geodetic(p), observer.datum)
+
+    return bank.StepContext(u, dt, at(0.5) if dt > 0 else A0, at(1.0) if dt > 0 else A0)
+
+
+def step(model: HybridModel, observer: Observer, cfg: FilterConfig, state: EstimatorState, t: float,
+         u: np.ndarray, y: Measurement | None, gate: float | None, rng: np.random.Generator):
+    """One estimator step from ``state`` to time t; returns ``(state, StepResult)``. Pure but for rng."""
+    dt = t - state.t
+    ctx = step_context(model, observer, state, u, dt)
+    ns = state.noise
+    if y is not None and y.velocity is not None:
+        ns = noise.observe_velocity(ns, t, y.velocity, model, cfg.adaptive)
+    if y is not None and not model.track_measurement and y.velocity is not None:
+        y = dataclasses.replace(y, velocity=None)
+        y = None if y.rows.size == 0 else y
+    if cfg.particles:
+        b, ns, out = rbpf.step(model, observer, state.bank, ns, ctx, y, gate, cfg.adaptive,
+                               cfg.constant_rates, cfg.particles, rng)
+    else:
+        b, ns, out = imm.step(model, observer, state.bank, ns, ctx, y, gate, cfg.adaptive, cfg.constant_rates)
+    layout = model.layout
+    v = u[:3] - (out.x[layout.slice_of(("bv_n", "bv_e", "bv_d"))] if layout.has("bv_n") else 0.0)
+    new = EstimatorState(t, b, ns, out.x, out.P, state.n_fallback + out.n_fallback)
+    return new, StepResult(out, ctx.A_end @ v)
 
 
 class HybridEstimator:
     """A hybrid estimator over the modes of ``model`` (see ``make_estimator``)."""
 
-    def __init__(self, model: HybridModel, method: str, config: FilterConfig, rng: np.random.Generator,
-                 datum: Datum, Q0=None, R0=None):
+    def __init__(self, model: HybridModel, cfg: FilterConfig, rng: np.random.Generator, datum: Datum):
         self.model = model
-        self.method = method
+        self.method = cfg.method
+        self.cfg = cfg
+        self.rng = rng
         self.datum = datum
         self.mode_names = model.mode_names
-        self.meas = MeasurementModel(datum, model.projection)
-        self._filter = HybridFilter(model, self.meas, config, rng, Q0=Q0, R0=R0)
-        self.t: float | None = None
+        self.observer = Observer(datum, model.projection, model.layout)
+        self.state: EstimatorState | None = None
         self.last: Estimate | None = None
 
     @property
     def initialized(self) -> bool:
-        return self.t is not None
+        return self.state is not None
+
+    @property
+    def t(self) -> float | None:
+        return None if self.state is None else self.state.t
 
     @property
     def downdate_fallbacks(self) -> int:
-        return self._filter.n_fallback
+        return 0 if self.state is None else self.state.n_fallback
 
     def initialize(self, t: float, x0, P0=None) -> None:
-        """Start at time t [s] from x0 (4,) (n, e, d [m], psi [rad]) and P0 (4, 4) (default: model P0)."""
+        """Start at time t [s] from x0 (n,) (layout order) and P0 (n, n) (default: the model's P0)."""
+        n = self.model.layout.dim
         t = _finite_scalar(t, "t")
-        x0 = _finite_array(x0, (STATE_DIM,), "x0").copy()
-        x0[3] = np.mod(x0[3], 2.0 * np.pi)
-        P0 = np.diag(self.model.P0) if P0 is None else _finite_array(P0, (STATE_DIM, STATE_DIM), "P0")
+        x0 = _finite_array(x0, (n,), "x0").copy()
+        self.model.layout.normalize(x0)
+        P0 = np.diag(self.model.P0) if P0 is None else _finite_array(P0, (n, n), "P0")
         if not np.allclose(P0, P0.T) or np.linalg.eigvalsh(P0).min() <= 0:
             raise ValueError("P0 must be symmetric positive definite")
-        self._filter.initialize(x0, P0)
-        self.t = t
+        self.state = initial_state(self.model, self.cfg, t, x0, P0)
         self.last = None
 
     def initialize_from_fix(self, t: float, y: Measurement, u) -> None:
-        """Start from a full fix (position) and the inputs' velocity (azimuth = its track)."""
+        """Start from a fix with a height (position) and the inputs' velocity (azimuth = its track)."""
         _check_measurement(y)
-        if not y.present.all():
-            raise ValueError("initialize_from_fix needs a full fix (lat, lon and h)")
+        if not (y.has_fix and np.isfinite(y.h_m)):
+            raise ValueError("initialize_from_fix needs a fix with latitude, longitude and height")
         u = _finite_array(u, (INPUT_DIM,), "u")
         to_ned = geodetic_to_ned if self.model.projection == "tangent_plane" else great_circle_geodetic_to_ned
-        n, e, d = to_ned(*y.values, self.datum)
-        v = rotate_local_ned_to_datum(u[:3], y.values[0], y.values[1], self.datum)
-        self.initialize(t, np.array([n, e, d, np.arctan2(v[1], v[0])], float))
+        n, e, d = to_ned(y.lat_deg, y.lon_deg, y.h_m, self.datum)
+        w = input_map(self.model.projection, y.lat_deg, y.lon_deg, y.h_m, self.datum) @ u[:3]
+        x0 = np.zeros(self.model.layout.dim)
+        x0[:4] = n, e, d, np.arctan2(w[1], w[0])
+        self.initialize(t, x0)
 
     def step(self, t: float, u, y: Measurement | None = None, gate: float | None = None) -> Estimate:
-        """Advance to time t [s] with inputs u (6,) and an optional (partial) measurement.
+        """Advance to time t [s] with inputs u (6,) and an optional measurement.
 
         ``gate``: chi-square threshold on the measurement's NIS; above it the measurement is
         not fused (``diagnostics["rejected"]``). Raises ``ValueError`` on bad input (NaN/inf,
         wrong shape, time going backwards, not initialised); the state is left untouched then.
         """
-        if not self.initialized:
+        if self.state is None:
             raise ValueError("estimator not initialised: call initialize() or initialize_from_fix() first")
         t = _finite_scalar(t, "t")
-        dt = t - self.t
-        if dt < 0:
-            raise ValueError(f"time went backwards: t={t} < previous t={self.t} (dt={dt:.6g} s)")
+        if t < self.state.t:
+            raise ValueError(f"time went backwards: t={t} < previous t={self.state.t} "
+                             f"(dt={t - self.state.t:.6g} s)")
         u = _finite_array(u, (INPUT_DIM,), "u")
         if y is not None:
             _check_measurement(y)
         if gate is not None and not gate > 0:
             raise ValueError(f"gate must be > 0, got {gate}")
-        u_datum = self._to_datum_axes(u)
-        r = self._filter.step(u_datum, dt, y, gate)
-        if not (np.isfinite(r.x).all() and np.isfinite(r.P).all()):
+        state, res = step(self.model, self.observer, self.cfg, self.state, t, u, y, gate, self.rng)
+        out = res.output
+        if not (np.isfinite(out.x).all() and np.isfinite(out.P).all()):
             raise FloatingPointError("estimator produced a non-finite state; this is a bug, please report it")
-        self.t = t
+        self.state = state
         self.last = Estimate(
-            t=t, x=r.x, P=r.P, mode_probabilities=r.alpha, map_mode=int(np.argmax(r.alpha)),
-            mode_names=self.mode_names, innovation_nis=r.nis,
-            diagnostics={"n_eff": r.n_eff, "downdate_fallbacks": self._filter.n_fallback,
-                         "resampled": r.resampled, "rejected": r.rejected},
+            t=t, x=out.x, P=out.P, mode_probabilities=out.alpha, map_mode=int(np.argmax(out.alpha)),
+            mode_names=self.mode_names, state_names=self.model.layout.names, v_ned=res.v_ned,
+            innovation_nis=out.nis,
+            diagnostics={"n_eff": out.n_eff, "downdate_fallbacks": state.n_fallback,
+                         "rejected": out.rejected,
+                         "particles": int(state.bank.x.shape[0]) if self.cfg.particles else 0},
         )
         return self.last
-
-    def _to_datum_axes(self, u: np.ndarray) -> np.ndarray:
-        """Inputs (6,) from the aircraft's local NED axes to the axes of the model's frame.
-
-        Tangent plane: the exact 3-D rotation into the datum's NED axes (its d is along the
-        datum's down). Great circle: d is h0 - h, so the local vertical stays the vertical and
-        only the horizontal components turn, by the angle from local north to the map's north
-        at the aircraft (taken from the map itself). The full 3-D rotation there tilted the
-        velocity by the distance's angle at the earth's centre: ~0.8 m/s of false vertical speed
-        45 km out (found by the benchmark: matched SR-UKF height RMSE 12.7 m, 0.35 m without).
-        """
-        x = self.last.x if self.last is not None else self._filter.xq[self._filter.model.initial_mode]
-        lat, lon, h = self.meas.geodetic(x)
-        out = np.empty(INPUT_DIM)
-        if self.model.projection == "tangent_plane":
-            out[:3] = rotate_local_ned_to_datum(u[:3], lat, lon, self.datum)
-            out[3:] = rotate_local_ned_to_datum(u[3:], lat, lon, self.datum)
-            return out
-        n0, e0, _ = great_circle_geodetic_to_ned(lat, lon, h, self.datum)
-        n1, e1, _ = great_circle_geodetic_to_ned(lat + NORTH_STEP_DEG, lon, h, self.datum)
-        g = np.arctan2(e1 - e0, n1 - n0)  # map azimuth of local north [rad]
-        c, s = np.cos(g), np.sin(g)
-        for i in (0, 3):  # velocity, acceleration: (n, e) rotated, down kept
-            out[i], out[i + 1], out[i + 2] = c * u[i] - s * u[i + 1], s * u[i] + c * u[i + 1], u[i + 2]
-        return out
 
 
 def make_estimator(model: HybridModel, method: str = "asr_upf", particles: int = 300,
                    seed: int | np.random.Generator | None = 0, datum: Datum | None = None,
-                   forgetting_factor: float | None = None, resample_threshold: float | None = None,
-                   resampling: str | None = None, Q0=None, R0=None,
-                   importance_prior: str | None = None) -> HybridEstimator:
+                   forgetting_factor: float | None = None, resampling: str | None = None) -> HybridEstimator:
     """Build an estimator.
 
-    method: one of ``METHODS``; particles: N for ``asr_upf`` (ignored by the others);
-    seed: int or ``numpy.random.Generator``; datum: overrides the model file's datum;
-    Q0 (4,) / R0 (3,) or (4,) variances override the model's (e.g. the "matched" regime);
-    forgetting_factor, resample_threshold, resampling, importance_prior override the model
-    file's filter section.
+    method: one of ``METHODS``; particles: the budget of mode histories for ``asr_upf``
+    (ignored by the others); seed: int or ``numpy.random.Generator``; datum: overrides the model
+    file's datum; forgetting_factor, resampling override the model file's filter section.
+    Other model settings (noise, states) are changed with ``dataclasses.replace(model, ...)``.
     """
     if method not in METHODS:
         raise ValueError(f"method: {method!r} is not one of {METHODS}")
     datum = datum if datum is not None else model.datum
     if datum is None:
         raise ValueError("no datum: the model file has none, pass datum=Datum(lat, lon, h)")
-    b = model.forgetting_factor if forgetting_factor is None else float(forgetting_factor)
-    if not 0 < b < 1:
-        raise ValueError(f"forgetting_factor must be in (0, 1), got {b}")
-    thr = model.resample_threshold if resample_threshold is None else float(resample_threshold)
-    if not 0 <= thr <= 1:
-        raise ValueError(f"resample_threshold must be in [0, 1], got {thr}")
-    scheme = model.resampling if resampling is None else resampling
-    if scheme not in RESAMPLING:
-        raise ValueError(f"resampling: {scheme!r} is not one of {RESAMPLING}")
-    prior = model.importance_prior if importance_prior is None else importance_prior
-    if prior not in IMPORTANCE_PRIORS:
-        raise ValueError(f"importance_prior: {prior!r} is not one of {IMPORTANCE_PRIORS}")
-    n = 1
+    changes = {}
+    if forgetting_factor is not None:
+        if not 0 < forgetting_factor <= 1:
+            raise ValueError(f"forgetting_factor must be in (0, 1], got {forgetting_factor}")
+        changes["forgetting_factor"] = float(forgetting_factor)
+    if resampling is not None:
+        if resampling not in RESAMPLING:
+            raise ValueError(f"resampling: {resampling!r} is not one of {RESAMPLING}")
+        changes["resampling"] = resampling
+    model = dataclasses.replace(model, **changes) if changes else model
+    n = 0
     if method == "asr_upf":
         if int(particles) != particles or particles < 2:
             raise ValueError(f"particles must be an integer >= 2, got {particles}")
         n = int(particles)
     if method == "imm_ukf" and model.imm_rates is None:
         raise ValueError(f"model {model.name!r} has no imm_rates: the IMM needs constant switching rates")
-    if Q0 is not None:
-        Q0 = _positive_array(Q0, (STATE_DIM,), "Q0")
-    if R0 is not None:
-        R0 = np.asarray(R0, float)
-        if R0.shape == (3,):
-            R0 = np.append(R0, R0[2])
-        R0 = _positive_array(R0, (4,), "R0")
-    config = FilterConfig(particles=n, adaptive=method in ("asr_upf", "asr_ukf"),
-                          sampling=method == "asr_upf", constant_transitions=method == "imm_ukf",
-                          forgetting_factor=b, resample_threshold=thr, resampling=scheme,
-                          importance_prior=prior, adapt_after=model.adapt_after,
-                          spread_fraction=model.spread_fraction,
-                          adapt_q=model.adapt_q)
+    cfg = FilterConfig(method, n, adaptive=method in ("asr_upf", "asr_ukf"),
+                       constant_rates=method == "imm_ukf")
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    return HybridEstimator(model, method, config, rng, datum, Q0=Q0, R0=R0)
+    return HybridEstimator(model, cfg, rng, datum)
 
 
 def _finite_scalar(v, name: str) -> float:
@@ -202,31 +245,30 @@ def _finite_array(v, shape: tuple, name: str) -> np.ndarray:
     return a
 
 
-def _positive_array(v, shape: tuple, name: str) -> np.ndarray:
-    a = _finite_array(v, shape, name)
-    if (a <= 0).any():
-        raise ValueError(f"{name} variances must be > 0, got {a.tolist()}")
-    return a
-
-
 def _check_measurement(y: Measurement) -> None:
     if not isinstance(y, Measurement):
         raise ValueError(f"y must be a Measurement, got {type(y).__name__}")
-    present = np.asarray(y.present, bool)
-    values = np.asarray(y.values, float)
-    if present.shape != (3,) or values.shape != (3,):
-        raise ValueError("Measurement.values and .present must have shape (3,)")
-    if not present.any():
-        raise ValueError("Measurement has no present rows")
-    if present[0] != present[1]:
+    if y.rows.size == 0:
+        raise ValueError("Measurement has no rows (no fix, no altitude, no velocity)")
+    if y.has_fix:
+        in_range = abs(y.lat_deg) <= 90 and abs(y.lon_deg) <= 180
+        if not (np.isfinite([y.lat_deg, y.lon_deg]).all() and in_range):
+            raise ValueError(f"Measurement latitude/longitude out of range: {[y.lat_deg, y.lon_deg]}")
+        if np.isinf(y.h_m):
+            raise ValueError(f"Measurement height must be finite or NaN (none), got {y.h_m}")
+    elif not np.isnan(y.lon_deg):
         raise ValueError("Measurement: latitude and longitude must be present together")
-    if not np.isfinite(values[present]).all():
-        raise ValueError(f"Measurement contains NaN or infinity: {values.tolist()}")
-    if present[0] and not (abs(values[0]) <= 90 and abs(values[1]) <= 180):
-        raise ValueError(f"Measurement latitude/longitude out of range: {values[:2].tolist()}")
-    if y.R is not None:
-        R = np.asarray(y.R, float)
-        if R.shape != (3,):
-            raise ValueError(f"Measurement.R must be 3 variances [m^2], got shape {R.shape}")
-        if (R[present] <= 0).any() or not np.isfinite(R[present]).all():
-            raise ValueError(f"Measurement.R must be finite and > 0 for present rows, got {R.tolist()}")
+    if np.isinf(y.baro_m):
+        raise ValueError(f"Measurement altitude must be finite, got {y.baro_m}")
+    for name, var in (("fix_var", y.fix_var), ("baro_var", y.baro_var)):
+        if var is None:
+            continue
+        v = np.atleast_1d(np.asarray(var, float))
+        if (np.isfinite(v) & (v <= 0)).any() or np.isinf(v).any():
+            raise ValueError(f"Measurement.{name} must be > 0 (or NaN: not reported), got {v.tolist()}")
+    if y.fix_var is not None and np.asarray(y.fix_var).shape != (3,):
+        raise ValueError("Measurement.fix_var must have 3 variances [m^2] (north, east, up)")
+    if y.velocity is not None:
+        v = np.asarray(y.velocity, float)
+        if v.shape != (3,) or not np.isfinite(v).all():
+            raise ValueError(f"Measurement.velocity must be 3 finite values [m/s], got {y.velocity!r}")

@@ -1,34 +1,39 @@
-"""Hybrid model files (YAML): modes, transitions, projection, noise and filter settings.
+"""Hybrid model files (YAML): states, modes, transitions, projection, noise and filter settings.
 
-A new procedure is a new file, not new code. Format (see ``data/base_turn.yaml``)::
+A new procedure is a new file, not new code. Format (``data/base_turn.yaml`` is an example)::
 
     name: base_turn
     datum: {lat_deg: 29.3, lon_deg: 90.9, h_m: 3567.5}   # optional
-    projection: tangent_plane            # or great_circle
-    dt_nominal: 0.1                       # s, the step the per-step Q refers to
-    modes:                                # order = index order of every output
+    projection: tangent_plane            # or great_circle (the paper's spherical map)
+    dt_nominal: 0.1                      # s, the step the guard probabilities refer to
+    states: {turn_rate: false, velocity_bias: true, baro_bias: true}   # optional states
+    track_measurement: true              # the velocity sample also measures psi
+    modes:                               # order = index order of every output
       - {name: HH_CH, lateral: heading_hold, vertical: constant_height}
     initial_mode: HH_DT
-    transitions:                          # state-dependent guards (DESIGN.md section 3)
+    terminal_modes: [HH_CH]              # modes allowed to be absorbing (a procedure's end)
+    transitions:                         # state-dependent guards (transitions.py)
       - {from: HH_DT, to: TN_DT, L: [[0,0,1,0],[0,0,0,-1]], mu: [...], Sigma: [[..]], a: 0, b: 1}
     imm_rates: {HH_DT: {TN_DT: 0.01}}    # optional, 1/s, for the constant-rate IMM
     noise:
-      P0: [...]      # initial variance: m^2 (n, e, d), rad^2 (psi)
-      Q0: [...]      # process noise variance per dt_nominal step, same units
-      R0: [...]      # GNSS measurement noise variance, m^2 (north, east, up)
-      R0_baro: ...   # barometric altitude noise variance, m^2 (default: R0's up entry)
-      q_min: [...]   # floors of the adaptive Q and R diagonals
-      r_min: [...]   # (north, east, up), also used for the barometric row
-      r_max: [...]   # ceilings of the adaptive R: north, east, GNSS up, baro up (optional)
-    filter: {alpha: 1.0, beta: 2.0, kappa: 0.0, forgetting_factor: 0.9,
-             resample_threshold: 0.5, resampling: systematic, mode_epsilon: 1.0e-6,
-             importance_prior: predictive,   # or transition (eq. 12 as printed)
-             adapt_after: 10,                # measurement updates before Q and R adapt
-             spread_fraction: 0.5,           # share of a particle's covariance moved into the cloud
-             adapt_q: false}                 # adapt Q as well as R (hybrid.py docstring)
+      P0: {position: [25, 25, 25], psi: 0.01, turn_rate: 3e-3, velocity_bias: [0.0025, 0.0025, 0.0025],
+           baro_bias: 1.0e4}
+      velocity_var: [0.01, 0.01, 0.01]   # velocity input noise per sample, local N, E, D [m^2/s^2]
+      acceleration_var: 0.0025           # IMU acceleration noise per sample [m^2/s^4] (turn-rate row)
+      R0: [9.0, 9.0, 25.0]               # GNSS north, east, up [m^2] for fixes reporting none
+      R0_baro: 4.0                       # barometric altitude [m^2]
+      process:                           # model-error spectral densities, per second
+        {horizontal: 1e-4, vertical: 1e-4, level: 1e-4, heading_hold: 1e-6, turning: 1e-5,
+         turn_rate: 1e-6, velocity_bias: 1e-8, baro_bias: 1e-3}
+      r_max: [1.0e4, 1.0e4, 1.0e4, 1.0e4]  # ceilings of the adaptive R: north, east, up, baro
+    filter: {alpha: 1.0, beta: 2.0, kappa: 0.0, forgetting_factor: 0.99, prior_strength: 2.0,
+             velocity_noise_window: 100, mode_epsilon: 1.0e-6, resampling: optimal}
 
-Guard units: rows of ``L`` act on ``(n, e, d [m], psi [deg])``; an angle row (nonzero psi
-coefficient) has its ``L x - mu`` wrapped to (-180, 180] deg.
+Guard rows act on the features ``(n, e, down, psi [deg], turn_rate [deg/s], climb_rate [m/s])``
+(a row may give only the first four): ``down`` is the geodetic depth below the datum
+``h0 - h`` (so a procedure's height guards mean the same 40 km out), ``turn_rate`` and
+``climb_rate`` come from the bias-corrected inputs. A row with a nonzero psi coefficient has
+its ``L f - mu`` wrapped to (-180, 180] deg.
 """
 from __future__ import annotations
 
@@ -40,13 +45,15 @@ import numpy as np
 import yaml
 
 from .geodesy import Datum
-from .types import MEAS_DIM, STATE_DIM
+from .state import StateLayout
 
 LATERAL = ("heading_hold", "turning")
-VERTICAL = ("constant_height", "descent")
+VERTICAL = ("constant_height", "descent", "climb")  # descent and climb follow the vertical input
 PROJECTIONS = ("tangent_plane", "great_circle")
-RESAMPLING = ("systematic", "multinomial", "stratified", "residual")
-IMPORTANCE_PRIORS = ("predictive", "transition")
+RESAMPLING = ("optimal", "systematic", "multinomial", "stratified", "residual")
+FEATURES = ("n", "e", "down", "psi_deg", "turn_rate_deg_s", "climb_rate_mps")
+PROCESS_KEYS = ("horizontal", "vertical", "level", "heading_hold", "turning", "turn_rate", "velocity_bias",
+                "baro_bias")
 
 
 class ModelFileError(ValueError):
@@ -57,14 +64,14 @@ class ModelFileError(ValueError):
 class ModeSpec:
     name: str
     lateral: str  # "heading_hold" | "turning"
-    vertical: str  # "constant_height" | "descent"
+    vertical: str  # "constant_height" | "descent" | "climb"
 
 
 @dataclass(frozen=True)
 class Guard:
-    """State-dependent transition ``src -> dst``: fires when ``L x - mu >= 0``.
+    """State-dependent transition ``src -> dst``: fires when ``L f(x, u) - mu >= 0``.
 
-    L: (r, 4), mu: (r,), Sigma: (r, r) positive definite, angle_rows: (r,) bool.
+    L: (r, 6) over ``FEATURES``, mu: (r,), Sigma: (r, r) positive definite.
     """
 
     src: int
@@ -81,6 +88,20 @@ class Guard:
 
 
 @dataclass(frozen=True)
+class ProcessNoise:
+    """Model-error spectral densities (per second) added to the inputs' noise (noise.py)."""
+
+    horizontal: float = 1e-4  # m^2/s on n and e
+    vertical: float = 1e-4  # m^2/s on d in climb / descent modes
+    level: float = 1e-4  # m^2/s on d in constant-height modes
+    heading_hold: float = 1e-6  # rad^2/s on psi
+    turning: float = 1e-5  # rad^2/s on psi
+    turn_rate: float = 1e-6  # rad^2/s^3 on omega (a random walk)
+    velocity_bias: float = 1e-8  # (m/s)^2/s on each velocity bias
+    baro_bias: float = 1e-3  # m^2/s on the baro bias
+
+
+@dataclass(frozen=True)
 class HybridModel:
     """Everything the estimators need to know about a procedure, validated."""
 
@@ -90,25 +111,25 @@ class HybridModel:
     datum: Datum | None
     projection: str
     dt_nominal: float
+    layout: StateLayout
+    track_measurement: bool
     guards: tuple[Guard, ...]
     imm_rates: np.ndarray | None  # (M, M) generator [1/s], rows sum to 0
-    P0: np.ndarray  # (4,)
-    Q0: np.ndarray  # (4,)
-    R0: np.ndarray  # (4,) north, east, GNSS up, baro up [m^2]
-    q_min: np.ndarray  # (4,)
-    r_min: np.ndarray  # (4,) same rows as R0
-    r_max: np.ndarray  # (4,) same rows as R0, may be inf
+    P0: np.ndarray  # (n,) initial variances, layout order
+    velocity_var: np.ndarray  # (3,) velocity input noise per sample [m^2/s^2], local N, E, D
+    acceleration_var: float  # IMU acceleration noise per sample [m^2/s^4] (the turn-rate row)
+    R0: np.ndarray  # (4,) north, east, GNSS up, baro [m^2]
+    r_max: np.ndarray  # (4,) ceilings of the adaptive R, may be inf
+    process: ProcessNoise
+    terminal_modes: tuple[int, ...] = ()
     alpha: float = 1.0
     beta: float = 2.0
     kappa: float = 0.0
-    forgetting_factor: float = 0.9
-    resample_threshold: float = 0.5
-    resampling: str = "systematic"
+    forgetting_factor: float = 0.99
+    prior_strength: float = 2.0
+    velocity_noise_window: float = 100.0
     mode_epsilon: float = 1e-6
-    importance_prior: str = "predictive"
-    adapt_after: int = 10
-    spread_fraction: float = 0.5
-    adapt_q: bool = False
+    resampling: str = "optimal"
 
     @property
     def mode_names(self) -> tuple[str, ...]:
@@ -119,18 +140,28 @@ class HybridModel:
         return np.array([m.lateral == "turning" for m in self.modes])
 
     @property
-    def descending(self) -> np.ndarray:  # (M,) bool
-        return np.array([m.vertical == "descent" for m in self.modes])
+    def level(self) -> np.ndarray:  # (M,) bool
+        return np.array([m.vertical == "constant_height" for m in self.modes])
+
+
+def data_path(name: str) -> Path:
+    """A packaged data file (found with importlib.resources, not the ROS share dir)."""
+    return Path(str(resources.files("shepf_ros") / "data" / name))
 
 
 def default_model_path() -> Path:
-    """The packaged base-turn model file (found with importlib.resources, not the ROS share dir)."""
-    return Path(str(resources.files("shepf_ros") / "data" / "base_turn.yaml"))
+    """The packaged base-turn model file."""
+    return data_path("base_turn.yaml")
 
 
 def load_model(path: str | Path | None = None) -> HybridModel:
-    """Load and validate a model file; ``None`` loads the packaged base-turn model."""
-    path = Path(path) if path is not None else default_model_path()
+    """Load and validate a model file; ``None`` loads the packaged base-turn model; a bare name
+    such as ``"aircraft"`` or ``"base_turn_paper"`` loads that packaged model."""
+    if path is None:
+        path = default_model_path()
+    elif isinstance(path, str) and "/" not in path and not path.endswith((".yaml", ".yml")):
+        path = data_path(path + ".yaml")
+    path = Path(path)
     try:
         text = path.read_text()
     except OSError as exc:
@@ -149,83 +180,79 @@ def parse_model(doc: dict) -> HybridModel:
     """Validate a model document (the parsed YAML mapping) and build the model."""
     if not isinstance(doc, dict):
         raise ModelFileError("top level must be a mapping")
-    _no_unknown(doc, {"name", "datum", "projection", "dt_nominal", "modes", "initial_mode",
-                      "transitions", "imm_rates", "noise", "filter"}, "top level")
+    _no_unknown(doc, {"name", "datum", "projection", "dt_nominal", "states", "track_measurement", "modes",
+                      "initial_mode", "terminal_modes", "transitions", "imm_rates", "noise", "filter"},
+                "top level")
     modes = _modes(doc.get("modes"))
     index = {m.name: i for i, m in enumerate(modes)}
-    initial = doc.get("initial_mode", modes[0].name)
-    if initial not in index:
-        raise ModelFileError(f"initial_mode: unknown mode {initial!r} (modes: {', '.join(index)})")
+    initial = _mode_index(doc.get("initial_mode", modes[0].name), index, "initial_mode")
     projection = doc.get("projection", "tangent_plane")
     if projection not in PROJECTIONS:
         raise ModelFileError(f"projection: {projection!r} is not one of {PROJECTIONS}")
-    dt_nominal = _positive(doc.get("dt_nominal", 0.1), "dt_nominal")
-    noise = doc.get("noise") or {}
-    if not isinstance(noise, dict):
-        raise ModelFileError("noise: must be a mapping")
-    filt = doc.get("filter") or {}
-    if not isinstance(filt, dict):
-        raise ModelFileError("filter: must be a mapping")
-    _no_unknown(noise, {"P0", "Q0", "R0", "R0_baro", "q_min", "r_min", "r_max"}, "noise")
-    _no_unknown(filt, {"alpha", "beta", "kappa", "forgetting_factor", "resample_threshold",
-                       "resampling", "mode_epsilon", "importance_prior", "adapt_after",
-                       "spread_fraction", "adapt_q"}, "filter")
-    adapt_q = filt.get("adapt_q", False)
-    if not isinstance(adapt_q, bool):
-        raise ModelFileError(f"filter.adapt_q: must be true or false, got {adapt_q!r}")
-    spread_fraction = float(filt.get("spread_fraction", 0.5))
-    if not 0 < spread_fraction < 1:
-        raise ModelFileError(f"filter.spread_fraction: must be in (0, 1), got {spread_fraction}")
-    adapt_after = filt.get("adapt_after", 10)
-    if not isinstance(adapt_after, int) or isinstance(adapt_after, bool) or adapt_after < 0:
-        raise ModelFileError(f"filter.adapt_after: must be an integer >= 0, got {adapt_after!r}")
-    importance_prior = filt.get("importance_prior", "predictive")
-    if importance_prior not in IMPORTANCE_PRIORS:
-        raise ModelFileError(f"filter.importance_prior: {importance_prior!r} is not one of "
-                             f"{IMPORTANCE_PRIORS}")
-    resampling = filt.get("resampling", "systematic")
+    states = _mapping(doc.get("states"), "states")
+    _no_unknown(states, {"velocity_bias", "baro_bias", "turn_rate"}, "states")
+    layout = StateLayout.build(_bool(states.get("velocity_bias", False), "states.velocity_bias"),
+                               _bool(states.get("baro_bias", False), "states.baro_bias"),
+                               _bool(states.get("turn_rate", False), "states.turn_rate"))
+    noise = _mapping(doc.get("noise"), "noise")
+    _no_unknown(noise, {"P0", "velocity_var", "acceleration_var", "R0", "R0_baro", "process", "r_max"},
+                "noise")
+    filt = _mapping(doc.get("filter"), "filter")
+    _no_unknown(filt, {"alpha", "beta", "kappa", "forgetting_factor", "prior_strength",
+                       "velocity_noise_window", "mode_epsilon", "resampling"}, "filter")
+    resampling = filt.get("resampling", "optimal")
     if resampling not in RESAMPLING:
         raise ModelFileError(f"filter.resampling: {resampling!r} is not one of {RESAMPLING}")
-    b = float(filt.get("forgetting_factor", 0.9))
-    if not 0 < b < 1:
-        raise ModelFileError(f"filter.forgetting_factor: must be in (0, 1), got {b}")
-    thr = float(filt.get("resample_threshold", 0.5))
-    if not 0 <= thr <= 1:
-        raise ModelFileError(f"filter.resample_threshold: must be in [0, 1], got {thr}")
+    b = float(filt.get("forgetting_factor", 0.99))
+    if not 0 < b <= 1:
+        raise ModelFileError(f"filter.forgetting_factor: must be in (0, 1], got {b}")
+    R0 = _variances(noise.get("R0"), 3, "noise.R0")
     model = HybridModel(
         name=str(doc.get("name", "unnamed")),
         modes=modes,
-        initial_mode=index[initial],
+        initial_mode=initial,
         datum=_datum(doc.get("datum")),
         projection=projection,
-        dt_nominal=dt_nominal,
+        dt_nominal=_positive(doc.get("dt_nominal", 0.1), "dt_nominal"),
+        layout=layout,
+        track_measurement=_bool(doc.get("track_measurement", True), "track_measurement"),
         guards=tuple(_guard(g, index, k) for k, g in enumerate(doc.get("transitions") or [])),
         imm_rates=_imm_rates(doc.get("imm_rates"), index),
-        P0=_variances(noise.get("P0", [100.0, 100.0, 100.0, 0.01]), STATE_DIM, "noise.P0"),
-        Q0=_variances(noise.get("Q0"), STATE_DIM, "noise.Q0"),
-        R0=_with_baro(_variances(noise.get("R0"), MEAS_DIM, "noise.R0"), noise.get("R0_baro"),
-                      "noise.R0_baro"),
-        q_min=_variances(noise.get("q_min", [1e-6] * STATE_DIM), STATE_DIM, "noise.q_min"),
-        r_min=_with_baro(_variances(noise.get("r_min", [1e-4] * MEAS_DIM), MEAS_DIM, "noise.r_min"),
-                         None, "noise.r_min"),
+        P0=_initial_variances(noise.get("P0"), layout),
+        velocity_var=_variances(noise.get("velocity_var", [0.01] * 3), 3, "noise.velocity_var", zero_ok=True),
+        acceleration_var=_positive(noise.get("acceleration_var", 0.0025), "noise.acceleration_var"),
+        R0=np.append(R0, R0[2] if noise.get("R0_baro") is None
+                     else _positive(noise["R0_baro"], "noise.R0_baro")),
         r_max=_r_max(noise.get("r_max")),
+        process=_process(noise.get("process")),
+        terminal_modes=tuple(_mode_index(n, index, "terminal_modes")
+                             for n in doc.get("terminal_modes") or []),
         alpha=_positive(filt.get("alpha", 1.0), "filter.alpha"),
         beta=float(filt.get("beta", 2.0)),
         kappa=float(filt.get("kappa", 0.0)),
         forgetting_factor=b,
-        resample_threshold=thr,
-        resampling=resampling,
+        prior_strength=_positive(filt.get("prior_strength", 2.0), "filter.prior_strength"),
+        velocity_noise_window=_positive(filt.get("velocity_noise_window", 100.0),
+                                        "filter.velocity_noise_window"),
         mode_epsilon=_positive(filt.get("mode_epsilon", 1e-6), "filter.mode_epsilon"),
-        importance_prior=importance_prior,
-        adapt_after=adapt_after,
-        spread_fraction=spread_fraction,
-        adapt_q=adapt_q,
+        resampling=resampling,
     )
-    if (model.r_max < model.r_min).any():
-        raise ModelFileError(f"noise.r_max {model.r_max.tolist()} is below noise.r_min "
-                             f"{model.r_min.tolist()}")
     _check_rows(model)
     return model
+
+
+def _mapping(value, field: str) -> dict:
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise ModelFileError(f"{field}: must be a mapping")
+    return value
+
+
+def _bool(value, field: str) -> bool:
+    if not isinstance(value, bool):
+        raise ModelFileError(f"{field}: must be true or false, got {value!r}")
+    return value
 
 
 def _no_unknown(d: dict, allowed: set, where: str) -> None:
@@ -234,13 +261,13 @@ def _no_unknown(d: dict, allowed: set, where: str) -> None:
         raise ModelFileError(f"{where}: unknown field(s) {sorted(extra)} (allowed: {sorted(allowed)})")
 
 
-def _positive(value, field: str) -> float:
+def _positive(value, field: str, zero_ok: bool = False) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError):
         raise ModelFileError(f"{field}: must be a number, got {value!r}") from None
-    if not (np.isfinite(v) and v > 0):
-        raise ModelFileError(f"{field}: must be a finite number > 0, got {value!r}")
+    if not (np.isfinite(v) and (v > 0 or (zero_ok and v == 0))):
+        raise ModelFileError(f"{field}: must be a finite number {'>=' if zero_ok else '>'} 0, got {value!r}")
     return v
 
 
@@ -256,13 +283,34 @@ def _array(value, shape: tuple, field: str) -> np.ndarray:
     return a
 
 
-def _variances(value, n: int, field: str) -> np.ndarray:
+def _variances(value, n: int, field: str, zero_ok: bool = False) -> np.ndarray:
     if value is None:
         raise ModelFileError(f"{field}: missing ({n} variances)")
     a = _array(value, (n,), field)
-    if (a <= 0).any():
-        raise ModelFileError(f"{field}: variances must be > 0, got {a.tolist()}")
+    if (a < 0).any() or (not zero_ok and (a == 0).any()):
+        raise ModelFileError(f"{field}: variances must be {'>=' if zero_ok else '>'} 0, got {a.tolist()}")
     return a
+
+
+def _initial_variances(value, layout: StateLayout) -> np.ndarray:
+    """P0 mapping {position: (3,), psi, turn_rate, velocity_bias: (3,), baro_bias} -> (n,) layout order."""
+    p0 = _mapping(value, "noise.P0")
+    _no_unknown(p0, {"position", "psi", "turn_rate", "velocity_bias", "baro_bias"}, "noise.P0")
+    out = [_variances(p0.get("position", [100.0] * 3), 3, "noise.P0.position"),
+           [_positive(p0.get("psi", 0.01), "noise.P0.psi")]]
+    if layout.has("omega"):
+        out.append([_positive(p0.get("turn_rate", 3e-3), "noise.P0.turn_rate")])
+    if layout.has("bv_n"):
+        out.append(_variances(p0.get("velocity_bias", [0.01] * 3), 3, "noise.P0.velocity_bias"))
+    if layout.has("b_baro"):
+        out.append([_positive(p0.get("baro_bias", 1.0e4), "noise.P0.baro_bias")])
+    return np.concatenate(out).astype(float)
+
+
+def _process(value) -> ProcessNoise:
+    d = _mapping(value, "noise.process")
+    _no_unknown(d, set(PROCESS_KEYS), "noise.process")
+    return ProcessNoise(**{k: _positive(v, f"noise.process.{k}", zero_ok=True) for k, v in d.items()})
 
 
 def _r_max(value) -> np.ndarray:
@@ -272,12 +320,6 @@ def _r_max(value) -> np.ndarray:
     if (a <= 0).any():
         raise ModelFileError(f"noise.r_max: ceilings must be > 0, got {a.tolist()}")
     return a
-
-
-def _with_baro(R3: np.ndarray, baro, field: str) -> np.ndarray:
-    """(3,) GNSS variances + the barometric one -> (4,)."""
-    baro = R3[2] if baro is None else _positive(baro, field)
-    return np.append(R3, baro)
 
 
 def _modes(value) -> tuple[ModeSpec, ...]:
@@ -315,9 +357,14 @@ def _guard(g, index: dict, k: int) -> Guard:
     dst = _mode_index(g.get("to"), index, f"{where}.to")
     if src == dst:
         raise ModelFileError(f"{where}: from and to are the same mode")
-    L = np.atleast_2d(np.array(g.get("L"), dtype=float)) if g.get("L") is not None else None
-    if L is None or L.ndim != 2 or L.shape[1] != STATE_DIM:
-        raise ModelFileError(f"{where}.L: must be a list of rows of length {STATE_DIM}, got {g.get('L')!r}")
+    try:
+        L = np.atleast_2d(np.array(g.get("L"), dtype=float))
+    except (TypeError, ValueError):
+        L = None
+    if L is None or L.ndim != 2 or L.shape[1] not in (4, len(FEATURES)):
+        raise ModelFileError(f"{where}.L: must be a list of rows of length 4 or {len(FEATURES)} "
+                             f"(features {', '.join(FEATURES)}), got {g.get('L')!r}")
+    L = np.pad(L, ((0, 0), (0, len(FEATURES) - L.shape[1])))
     r = L.shape[0]
     mu = _array(np.atleast_1d(np.array(g.get("mu"), dtype=float)), (r,), f"{where}.mu")
     Sigma = _array(np.atleast_2d(np.array(g.get("Sigma"), dtype=float)), (r, r), f"{where}.Sigma")
@@ -362,7 +409,7 @@ def _datum(value) -> Datum | None:
 
 
 def _check_rows(model: HybridModel) -> None:
-    """Guards whose a + b sum beyond one from a mode could never give a probability row."""
+    """Guards whose constant parts a sum beyond one from a mode could never give a probability row."""
     out = np.zeros(len(model.modes))
     for g in model.guards:
         out[g.src] += g.a

@@ -1,97 +1,99 @@
-"""Square-root unscented Kalman filter steps (van der Merwe & Wan 2001; paper Appendix A),
-batched: every array has a leading batch shape ``B`` (e.g. modes x particles) and no Python
-loop runs over it.
+"""Square-root unscented Kalman filter steps (van der Merwe & Wan 2001; paper Appendix A), batched
+and pure: every array has a leading batch shape ``B`` (e.g. modes x particles), no Python loop
+runs over it, and nothing is modified in place.
 
-Square-root factors are lower triangular (``P = S S^T``). The measurement update redraws
-sigma points from the predicted mean and factor (as FilterPy's UKF does), so a time update
-and a measurement update can be applied separately, at unequal intervals.
+The filter never knows which state component is an angle: ``residual(X, x)`` and
+``mean(X, W, axis)`` are injected (``StateLayout.residual`` / ``.mean``), as FilterPy's
+``residual_x`` / ``x_mean_fn``. Square-root factors are lower triangular (``P = S S^T``). The
+measurement update redraws sigma points from the predicted mean and factor, so time and
+measurement updates can be applied separately, at unequal intervals.
 """
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from .linalg import cholupdate, tria
-from .process import state_residual, weighted_state_mean
 from .sigma_points import SigmaWeights, sigma_points
 
+Residual = Callable[[np.ndarray, np.ndarray], np.ndarray]
+Mean = Callable[[np.ndarray, np.ndarray, int], np.ndarray]
 
-def _weighted_factor(D: np.ndarray, sqrt_noise: np.ndarray, w: SigmaWeights) -> tuple[np.ndarray, int]:
-    """Factor of ``sum_i Wc_i D_i D_i^T + N N^T``.
 
-    D: (B, 2n+1, k) deviations from the mean, sqrt_noise: (B, k, k) -> (B, k, k), fallbacks.
-    QR of the points 1..2n with the noise factor, then a rank-1 update (or downdate when
-    W0c < 0) with the zeroth point.
+def weighted_factor(D: np.ndarray, sqrt_noise: np.ndarray, w: SigmaWeights) -> tuple[np.ndarray, int]:
+    """Lower factor of ``sum_i Wc_i D_i D_i^T + N N^T`` and the number of PSD fallbacks.
+
+    D: (B, 2n+1, k) deviations from the mean, sqrt_noise: (B, k, j) -> (B, k, k). QR of the
+    points 1..2n with the noise factor, then a rank-1 update (downdate when W0c < 0) with point 0.
     """
     Wc = w.Wc
     A = np.concatenate([np.swapaxes(np.sqrt(Wc[1:])[:, None] * D[..., 1:, :], -1, -2), sqrt_noise], axis=-1)
-    S = tria(A)
-    return cholupdate(S, np.sqrt(abs(Wc[0])) * D[..., 0, :], np.sign(Wc[0]))
+    return cholupdate(tria(A), np.sqrt(abs(Wc[0])) * D[..., 0, :], np.sign(Wc[0]))
 
 
-def time_update(x: np.ndarray, S: np.ndarray, sqrtQ: np.ndarray, fx: Callable, w: SigmaWeights):
-    """Predict: x (B, n), S (B, n, n), sqrtQ (B, n, n), fx maps (B, 2n+1, n) -> (B, 2n+1, n).
+def time_update(x: np.ndarray, S: np.ndarray, sqrtQ: np.ndarray, fx: Callable, w: SigmaWeights,
+                residual: Residual, mean: Mean):
+    """Predict: x (B, n), S (B, n, n), sqrtQ (B, n, n); fx maps (B, 2n+1, n) -> (B, 2n+1, n).
 
     Returns ``(x_pred (B, n), S_pred (B, n, n), n_fallback)``.
     """
     X = fx(sigma_points(x, S, w.gamma))
-    xm = weighted_state_mean(X, w.Wm, axis=-2)
-    D = state_residual(X, xm[..., None, :])
-    S_pred, n_fb = _weighted_factor(D, sqrtQ, w)
+    xm = mean(X, w.Wm, -2)
+    S_pred, n_fb = weighted_factor(residual(X, xm[..., None, :]), sqrtQ, w)
     return xm, S_pred, n_fb
 
 
-@dataclass
-class PredictedMeasurement:
-    """Predicted measurement statistics of a batch of filters (B leading dims, m rows).
-
-    zm (B, m) mean, Dz (B, 2n+1, m) measurement deviations, Dx (B, 2n+1, n) state deviations,
-    Pzz (B, m) diagonal of the sigma-point spread (without R) used by the adaptive R.
-    """
+class PredictedMeasurement(NamedTuple):
+    """Predicted measurement of a batch of filters: ``zm`` (B, m) mean, ``Dz`` (B, 2n+1, m) and
+    ``Dx`` (B, 2n+1, n) sigma-point deviations, ``Pzz`` (B, m, m) their spread (without R),
+    ``Pxz`` (B, n, m) the cross-covariance."""
 
     zm: np.ndarray
     Dz: np.ndarray
     Dx: np.ndarray
-
-    def spread_diag(self, w: SigmaWeights) -> np.ndarray:
-        return np.einsum("k,...km->...m", w.Wc, self.Dz * self.Dz)
-
-    def innovation_cov(self, R_diag: np.ndarray, w: SigmaWeights) -> np.ndarray:
-        """Full innovation covariance (B, m, m) with diagonal R (B, m)."""
-        P = np.einsum("k,...ki,...kj->...ij", w.Wc, self.Dz, self.Dz)
-        idx = np.arange(R_diag.shape[-1])
-        P[..., idx, idx] += R_diag
-        return P
+    Pzz: np.ndarray
+    Pxz: np.ndarray
 
 
-def predict_measurement(x: np.ndarray, S: np.ndarray, hx: Callable, w: SigmaWeights) -> PredictedMeasurement:
-    """Sigma points of the prior (x (B, n), S (B, n, n)) through hx: (B, 2n+1, n) -> (B, 2n+1, m)."""
+def predict_measurement(x: np.ndarray, S: np.ndarray, hx: Callable, w: SigmaWeights,
+                        residual: Residual) -> PredictedMeasurement:
+    """Sigma points of x (B, n), S (B, n, n) through hx: (B, 2n+1, n) -> (B, 2n+1, m)."""
     X = sigma_points(x, S, w.gamma)
     Z = hx(X)
     zm = np.einsum("k,...km->...m", w.Wm, Z)
-    return PredictedMeasurement(zm, Z - zm[..., None, :], state_residual(X, x[..., None, :]))
+    Dz = Z - zm[..., None, :]
+    Dx = residual(X, x[..., None, :])
+    Pzz = np.einsum("k,...ki,...kj->...ij", w.Wc, Dz, Dz)
+    Pxz = np.einsum("k,...ki,...kj->...ij", w.Wc, Dx, Dz)
+    return PredictedMeasurement(zm, Dz, Dx, Pzz, Pxz)
+
+
+def innovation_cov(pm: PredictedMeasurement, R_diag: np.ndarray) -> np.ndarray:
+    """Innovation covariance (B, m, m) with diagonal noise R_diag (B, m) or (m,)."""
+    P = pm.Pzz.copy()
+    idx = np.arange(P.shape[-1])
+    P[..., idx, idx] += R_diag
+    return P
 
 
 def measurement_update(x: np.ndarray, S: np.ndarray, pm: PredictedMeasurement, y: np.ndarray,
-                       sqrtR: np.ndarray, w: SigmaWeights):
-    """Correct x (B, n), S (B, n, n) with the measurement y (m,) or (B, m); sqrtR (B, m, m).
+                       R_diag: np.ndarray, w: SigmaWeights, normalize: Callable):
+    """Correct x (B, n), S (B, n, n) with y (m,) or (B, m) and diagonal noise R_diag (B, m).
 
-    Gain ``K = P_xy (S_y S_y^T)^-1`` by two triangular solves, ``U = K S_y``, the posterior
-    factor by successive rank-1 downdates with the columns of U.
-    Returns ``(x_post, S_post, U (B, n, m), S_y (B, m, m), n_fallback)``.
+    Gain ``K = P_xz (S_y S_y^T)^-1`` by two triangular solves, ``U = K S_y``, the posterior
+    factor by successive rank-1 downdates with the columns of U; ``normalize`` wraps angles.
+    Returns ``(x_post, S_post, S_y (B, m, m), n_fallback)``.
     """
-    Sy, n_fb = _weighted_factor(pm.Dz, sqrtR, w)
-    Pxy = np.einsum("k,...ki,...kj->...ij", w.Wc, pm.Dx, pm.Dz)  # (B, n, m)
-    # K^T = Sy^-T Sy^-1 Pxy^T
-    KT = np.linalg.solve(np.swapaxes(Sy, -1, -2), np.linalg.solve(Sy, np.swapaxes(Pxy, -1, -2)))
-    K = np.swapaxes(KT, -1, -2)
-    x_post = x + np.einsum("...nm,...m->...n", K, y - pm.zm)
-    x_post[..., 3] = np.mod(x_post[..., 3], 2.0 * np.pi)
+    sqrtR = np.sqrt(np.broadcast_to(R_diag, pm.zm.shape))[..., None] * np.eye(pm.zm.shape[-1])
+    Sy, n_fb = weighted_factor(pm.Dz, sqrtR, w)
+    KT = np.linalg.solve(np.swapaxes(Sy, -1, -2), np.linalg.solve(Sy, np.swapaxes(pm.Pxz, -1, -2)))
+    K = np.swapaxes(KT, -1, -2)  # (B, n, m)
+    x_post = normalize(x + np.einsum("...nm,...m->...n", K, y - pm.zm))
     U = K @ Sy
     S_post = S
     for j in range(U.shape[-1]):
         S_post, f = cholupdate(S_post, U[..., :, j], -1.0)
         n_fb += f
-    return x_post, S_post, U, Sy, n_fb
+    return x_post, S_post, Sy, n_fb

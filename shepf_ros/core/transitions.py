@@ -1,8 +1,11 @@
-"""Mode transition matrices: state-dependent guards (paper eqs. 14-17) and constant rates (IMM).
+"""Mode transition probabilities: state-dependent guards (paper eqs. 14-17) and constant rates (IMM).
 
-``gamma[i, j]`` is the probability of switching from mode i at step k-1 to mode j at step k;
-rows sum to one. The guard probabilities are per filter step (as in the paper, whose step is
-0.1 s); a guard's probability rises from 0 to ``a + b`` as the state crosses it.
+``gamma[b, j]`` is the probability that filter ``b``, in mode ``src[b]`` at step k-1, is in mode
+``j`` at step k; rows sum to one. A guard ``src -> dst`` fires when ``L f(x, u) - mu >= 0`` on
+the features ``f`` (model_file.FEATURES); its probability is
+``a + b Phi(L f(xhat) - mu; Sigma + L J P J^T L^T)`` with ``J`` the features' Jacobian, per
+filter step (the paper's step is 0.1 s). The stay probability is ``1 - sum``, clipped to [0, 1],
+and the row renormalised.
 """
 from __future__ import annotations
 
@@ -11,69 +14,108 @@ from scipy.linalg import expm
 from scipy.special import ndtr, owens_t
 from scipy.stats import multivariate_normal
 
-from .model_file import HybridModel
+from .dynamics import kinematics
+from .frames import wrap_deg
+from .model_file import FEATURES, HybridModel
+from .observation import Observer
 
-DEG_STATE = np.diag([1.0, 1.0, 1.0, 180.0 / np.pi])  # state (n, e, d, psi rad) -> guard units
-
-
-def wrap_deg(a: np.ndarray) -> np.ndarray:
-    """Wrap angles [deg] to (-180, 180]."""
-    return 180.0 - np.mod(180.0 - a, 360.0)
+RAD2DEG = 180.0 / np.pi
 
 
-def bivariate_normal_cdf(h: float, k: float, rho: float) -> float:
-    """P(X <= h, Y <= k) for standard normals with correlation rho (Owen's T form)."""
-    if abs(rho) >= 1.0 - 1e-12:
-        return float(ndtr(min(h, k)) if rho > 0 else max(0.0, ndtr(h) - ndtr(-k)))
-    s = np.sqrt(1.0 - rho * rho)
-    if h == 0.0 and k == 0.0:
-        return 0.25 + np.arcsin(rho) / (2.0 * np.pi)
-    if h == 0.0:
-        h = 1e-300 if k > 0 else -1e-300
-    if k == 0.0:
-        k = 1e-300 if h > 0 else -1e-300
-    ah = (k - rho * h) / (h * s)
-    ak = (h - rho * k) / (k * s)
-    delta = 0.0 if h * k > 0 or (h * k == 0 and h + k >= 0) else 0.5
-    return float(0.5 * (ndtr(h) + ndtr(k)) - owens_t(h, ah) - owens_t(k, ak) - delta)
+def bivariate_normal_cdf(h: np.ndarray, k: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    """P(X <= h, Y <= k) for standard normals with correlation rho (Owen's T form), elementwise."""
+    h, k, rho = np.broadcast_arrays(*(np.asarray(v, float) for v in (h, k, rho)))
+    rho = np.clip(rho, -1.0, 1.0)
+    s = np.sqrt(np.maximum(1.0 - rho * rho, 1e-300))
+    tiny = 1e-300
+    hs = np.where(h == 0.0, np.where(k > 0, tiny, -tiny), h)
+    ks = np.where(k == 0.0, np.where(h > 0, tiny, -tiny), k)
+    ah = (ks - rho * hs) / (hs * s)
+    ak = (hs - rho * ks) / (ks * s)
+    delta = np.where((hs * ks > 0) | ((hs * ks == 0) & (hs + ks >= 0)), 0.0, 0.5)
+    out = 0.5 * (ndtr(hs) + ndtr(ks)) - owens_t(hs, ah) - owens_t(ks, ak) - delta
+    both_zero = (h == 0.0) & (k == 0.0)
+    out = np.where(both_zero, 0.25 + np.arcsin(rho) / (2.0 * np.pi), out)
+    degenerate = np.abs(rho) >= 1.0 - 1e-12
+    out = np.where(degenerate & (rho > 0), ndtr(np.minimum(h, k)), out)
+    out = np.where(degenerate & (rho < 0), np.maximum(0.0, ndtr(h) - ndtr(-k)), out)
+    return np.clip(out, 0.0, 1.0)
 
 
-def normal_cdf(z: np.ndarray, C: np.ndarray) -> float:
-    """``P(Z <= z)`` for ``Z ~ N(0, C)``; z: (r,), C: (r, r)."""
-    sd = np.sqrt(np.diag(C))
+def normal_cdf(z: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """``P(Z <= z)`` for ``Z ~ N(0, C)``, batched: z (K, r), C (K, r, r) -> (K,)."""
+    sd = np.sqrt(np.diagonal(C, axis1=-2, axis2=-1))  # (K, r)
     u = z / sd
-    if z.size == 1:
-        return float(ndtr(u[0]))
-    corr = C / np.outer(sd, sd)
-    if np.allclose(corr, np.eye(z.size), atol=1e-12):
-        return float(np.prod(ndtr(u)))
-    if z.size == 2:
-        return bivariate_normal_cdf(u[0], u[1], corr[0, 1])
-    # scipy integrates by randomised quasi-Monte Carlo: a fixed generator keeps it repeatable
-    return float(multivariate_normal(mean=np.zeros(z.size), cov=C).cdf(z, rng=np.random.default_rng(0)))
+    r = z.shape[-1]
+    if r == 1:
+        return ndtr(u[:, 0])
+    corr = C / (sd[:, :, None] * sd[:, None, :])
+    if r == 2:
+        return bivariate_normal_cdf(u[:, 0], u[:, 1], corr[:, 0, 1])
+    out = np.empty(z.shape[0])
+    for i in range(z.shape[0]):  # rare (guards on three or more features); scipy's QMC, seeded
+        if np.allclose(corr[i], np.eye(r), atol=1e-12):
+            out[i] = np.prod(ndtr(u[i]))
+        else:
+            out[i] = multivariate_normal(mean=np.zeros(r), cov=C[i]).cdf(z[i], rng=np.random.default_rng(0))
+    return out
 
 
-def guard_matrix(model: HybridModel, x_modes: np.ndarray, P_modes: np.ndarray) -> np.ndarray:
-    """State-dependent transition matrix (M, M) from each mode's estimate at k-1.
+def guard_features(x: np.ndarray, P: np.ndarray, u: np.ndarray, A: np.ndarray, observer: Observer):
+    """Guard features of filters x (B, n), P (B, n, n): ``f`` (B, 6) and covariance (B, 6, 6)."""
+    layout = observer.layout
+    B, n = x.shape
+    w, a = kinematics(x, u, A, layout, np.zeros(B, bool))
+    V2 = np.maximum(w[:, 0] ** 2 + w[:, 1] ** 2, 1e-12)
+    f = np.empty((B, len(FEATURES)))
+    J = np.zeros((B, len(FEATURES), n))
+    f[:, 0], f[:, 1] = x[:, 0], x[:, 1]
+    J[:, 0, 0] = J[:, 1, 1] = 1.0
+    if observer.projection == "tangent_plane":
+        f[:, 2] = observer.datum.h_m - observer.geodetic(x)[2]
+        J[:, 2, :3] = A[:, 2]  # d(h0 - h)/dp = the local down axis in the datum's axes
+    else:
+        f[:, 2] = x[:, 2]
+        J[:, 2, 2] = 1.0
+    f[:, 3] = x[:, 3] * RAD2DEG
+    J[:, 3, 3] = RAD2DEG
+    if layout.has("omega"):
+        f[:, 4] = RAD2DEG * x[:, layout.index("omega")]
+        J[:, 4, layout.index("omega")] = RAD2DEG
+    else:
+        f[:, 4] = RAD2DEG * (w[:, 0] * a[:, 1] - w[:, 1] * a[:, 0]) / V2
+    climb = -u[2] * np.ones(B)
+    if layout.has("bv_d"):
+        climb = climb + x[:, layout.index("bv_d")]
+        J[:, 5, layout.index("bv_d")] = 1.0
+    f[:, 5] = climb
+    return f, J @ P @ np.swapaxes(J, -1, -2)
 
-    x_modes: (M, 4) mode means, P_modes: (M, 4, 4) mode covariances (psi in rad).
-    ``gamma_ij = a + b Phi(L x_i - mu; Sigma + L P_i L^T)``; ``gamma_ii = 1 - sum_j gamma_ij``,
-    clipped to [0, 1], row renormalised. Modes without guards keep their mode (identity row).
-    """
-    M = len(model.modes)
-    gamma = np.zeros((M, M))
+
+def guard_matrix(model: HybridModel, src: np.ndarray, f: np.ndarray, Cf: np.ndarray) -> np.ndarray:
+    """Transition rows (B, M) of filters in modes src (B,) with guard features f (B, 6), Cf (B, 6, 6)."""
+    B, M = src.shape[0], len(model.modes)
+    gamma = np.zeros((B, M))
     for g in model.guards:
-        xg = DEG_STATE @ x_modes[g.src]
-        Pg = DEG_STATE @ P_modes[g.src] @ DEG_STATE
-        z = g.L @ xg - g.mu
+        sel = np.flatnonzero(src == g.src)
+        if sel.size == 0:
+            continue
+        z = f[sel] @ g.L.T - g.mu  # (K, r)
         z = np.where(g.angle_rows, wrap_deg(z), z)
-        gamma[g.src, g.dst] = g.a + g.b * normal_cdf(z, g.Sigma + g.L @ Pg @ g.L.T)
-    stay = np.clip(1.0 - gamma.sum(axis=1), 0.0, 1.0)
-    gamma[np.diag_indices(M)] = stay
-    return gamma / gamma.sum(axis=1, keepdims=True)
+        C = g.Sigma + g.L @ Cf[sel] @ g.L.T
+        gamma[sel, g.dst] = g.a + g.b * normal_cdf(z, C)
+    return _with_stay(gamma, src)
 
 
-def constant_rate_matrix(rates: np.ndarray, dt: float) -> np.ndarray:
-    """IMM transition matrix over dt [s] from a generator of rates [1/s]: ``expm(G dt)``."""
-    gamma = np.clip(expm(rates * dt), 0.0, 1.0)
+def constant_rate_matrix(model: HybridModel, src: np.ndarray, dt: float) -> np.ndarray:
+    """IMM transition rows (B, M) over dt [s] from the model's generator of rates [1/s]."""
+    T = np.clip(expm(model.imm_rates * dt), 0.0, 1.0)
+    T /= T.sum(axis=1, keepdims=True)
+    return T[src]
+
+
+def _with_stay(gamma: np.ndarray, src: np.ndarray) -> np.ndarray:
+    rows = np.arange(src.size)
+    gamma[rows, src] = 0.0
+    gamma[rows, src] = np.clip(1.0 - gamma.sum(axis=1), 0.0, 1.0)
     return gamma / gamma.sum(axis=1, keepdims=True)

@@ -1,21 +1,21 @@
-# Base-turn approach of the paper (Aerospace 2024, 11, 413, section 3.1, Tables 1-2),
-# read as in DESIGN.md section 3. Guard rows act on (n, e, d [m], psi [deg]); the datum is
-# the VOR/IAF with h0 = aerodrome elevation 3567.5 m, so -d is height above the aerodrome.
+# Base-turn approach of the paper (Aerospace 2024, 11, 413, section 3.1, Tables 1-2), read as in
+# docs/design.md. Guard rows act on (n, e, down [m], psi [deg]); "down" is the geodetic depth
+# below the datum, h0 - h, and the datum is the VOR/IAF with h0 = the aerodrome elevation
+# 3567.5 m, so -down is the height above the aerodrome, 40 km out as at the datum.
 # The datum's latitude/longitude are illustrative (the paper does not give them).
 name: base_turn
 datum: {lat_deg: 29.3, lon_deg: 90.9, h_m: 3567.5}
-# The paper's great-circle projection (eqs. 27-31): its d is exactly h0 - h, so the guards'
-# heights and the constant-height / descent sub-models mean what they say 40 km out. In the
-# tangent plane a level aircraft 40 km from the datum has d changing by ~0.75 m/s at 120 m/s
-# and sits ~125 m "below" its height, which would move every height guard.
-projection: great_circle
+projection: tangent_plane            # the exact WGS-84 tangent plane, NED at the datum (map_ned)
 dt_nominal: 0.1
+states: {turn_rate: true, velocity_bias: true, baro_bias: true}
+track_measurement: true              # the velocity sample's direction also measures psi (and an IMU the turn rate)
 modes:
   - {name: HH_CH, lateral: heading_hold, vertical: constant_height}   # m1
-  - {name: TN_CH, lateral: turning, vertical: constant_height}        # m2 (unused here)
+  - {name: TN_CH, lateral: turning, vertical: constant_height}        # m2 (unused by the procedure)
   - {name: HH_DT, lateral: heading_hold, vertical: descent}           # m3
   - {name: TN_DT, lateral: turning, vertical: descent}                # m4
 initial_mode: HH_DT
+terminal_modes: [HH_CH]              # the procedure ends level at the FAF
 transitions:
   - from: HH_DT   # m3 -> m4 at WPT1: height and azimuth fall below the waypoint's
     to: TN_DT
@@ -44,21 +44,28 @@ imm_rates:
   HH_DT: {TN_DT: 0.005, HH_CH: 0.005}
   TN_DT: {HH_DT: 0.005}
 noise:
-  P0: [25.0, 25.0, 25.0, 0.001]       # m^2, m^2, m^2, rad^2 (psi starts from the velocity track)
-  Q0: [1.0, 1.0, 1.0, 0.005]          # paper section 3.2, per 0.1 s step
-  R0: [0.005, 0.005, 1.0]             # paper section 3.2, m^2 (north, east, up)
-  q_min: [1.0e-3, 1.0e-3, 1.0e-3, 1.0e-7]    # floors of the adaptive Q (per step)
-  r_min: [0.25, 0.25, 0.25]               # m^2: no GNSS or baro is better than 0.5 m (1 sigma)
-  r_max: [100.0, 100.0, 100.0, 25.0]      # m^2: a fix worse than 10 m, or a baro altitude worse than 5 m, is not usable
+  P0: {position: [25.0, 25.0, 25.0], psi: 0.01, turn_rate: 3.0e-3, velocity_bias: [0.01, 0.01, 0.01],
+       baro_bias: 1.0e4}
+  velocity_var: [0.01, 0.01, 0.01]   # m^2/s^2 per sample: GNSS/INS ground velocity, 0.1 m/s
+  acceleration_var: 0.0025           # m^2/s^4 per sample: IMU acceleration, 0.05 m/s^2
+  R0: [9.0, 9.0, 25.0]               # m^2 (north, east, up): a 3 m / 5 m GNSS fix
+  R0_baro: 4.0                       # m^2: 2 m barometric altitude noise
+  process:                           # model error beyond the inputs' noise, per second
+    horizontal: 1.0e-4               # m^2/s
+    vertical: 1.0e-4                 # m^2/s (descent modes)
+    level: 1.0e-4                    # m^2/s (constant-height modes: an autopilot holds the height)
+    heading_hold: 1.0e-6             # rad^2/s: straight legs wander by ~0.06 deg/s^0.5
+    turning: 1.0e-5                  # rad^2/s
+    turn_rate: 1.0e-6                # rad^2/s^3: the turn rate wanders by ~0.06 deg/s per s^0.5
+    velocity_bias: 1.0e-8            # (m/s)^2/s
+    baro_bias: 1.0e-3                # m^2/s: the pressure field drifts ~2 m per hour
+  r_max: [1.0e4, 1.0e4, 1.0e4, 1.0e4]  # m^2: ceilings of the adaptive R (north, east, up, baro)
 filter:
   alpha: 1.0
   beta: 2.0
   kappa: 0.0
-  forgetting_factor: 0.9              # paper: b = 0.9
-  resample_threshold: 0.5             # resample when N_eff < 0.5 N
-  resampling: systematic
-  mode_epsilon: 1.0e-6                # modes with a smaller predicted probability are skipped
-  importance_prior: predictive        # prior density of the weights (hybrid.py docstring)
-  adapt_after: 10                     # measurement updates before Q and R adapt (1 / (1 - b))
-  spread_fraction: 0.5                # share of a particle's posterior covariance moved into the cloud
-  adapt_q: false                      # adapt R only; true adapts Q too, as the paper (hybrid.py docstring)
+  forgetting_factor: 0.99            # VB noise memory, ~100 measurements of each row
+  prior_strength: 2.0                # weight (in measurements) of the model's noise values
+  velocity_noise_window: 100         # velocity samples behind the adaptive input noise
+  mode_epsilon: 1.0e-6               # modes with a smaller predicted probability are skipped
+  resampling: optimal                # Fearnhead & Clifford selection of the mode histories

@@ -1,0 +1,115 @@
+"""A bank of SR-UKFs over the continuous state, each in one mode: the pieces both hybrid
+engines (``imm.py`` for the Gaussian methods, ``rbpf.py`` for the particle method) share.
+
+Arrays: ``x`` (B, n) means, ``S`` (B, n, n) lower factors, ``mode`` (B,) each filter's mode,
+``w`` (B,) filter weights summing to one (the mixture the bank represents). Pure functions.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from . import noise
+from .dynamics import propagate
+from .model_file import HybridModel
+from .noise import NoiseState
+from .observation import Observer, speed
+from .sigma_points import SigmaWeights
+from .sr_ukf import measurement_update, predict_measurement, time_update
+from .types import TRACK, TURN_RATE, Measurement
+
+LOG_2PI = float(np.log(2.0 * np.pi))
+
+
+class StepContext(NamedTuple):
+    """Per-step quantities computed once for every filter: inputs u (6,) [local NED], dt [s],
+    input maps at the step's midpoint ``A_mid`` and end ``A_end`` (3, 3)."""
+
+    u: np.ndarray
+    dt: float
+    A_mid: np.ndarray
+    A_end: np.ndarray
+
+
+class MeasurementResult(NamedTuple):
+    """Outcome of a bank's measurement update: new x, S, per-filter log likelihood (B,), the
+    fused NIS, whether the measurement was gated out, the noise state after VB, fallbacks."""
+
+    x: np.ndarray
+    S: np.ndarray
+    log_lik: np.ndarray
+    nis: float
+    rejected: bool
+    noise: NoiseState
+    n_fallback: int
+
+
+def sigma_weights(model: HybridModel) -> SigmaWeights:
+    return SigmaWeights(model.layout.dim, model.alpha, model.beta, model.kappa)
+
+
+def predict(model: HybridModel, ns: NoiseState, x: np.ndarray, S: np.ndarray, mode: np.ndarray,
+            ctx: StepContext, w: SigmaWeights):
+    """Time update of every filter in its own mode: returns (x (B, n), S (B, n, n), fallbacks)."""
+    turning, level = model.turning[mode], model.level[mode]
+    layout = model.layout
+    q = noise.process_noise(ns, model, turning, level, ctx.dt)  # (B, n)
+    sqrtQ = np.sqrt(q)[..., None] * np.eye(layout.dim)
+
+    def fx(X):  # (B, 2n+1, n)
+        return propagate(X, ctx.u, ctx.dt, ctx.A_mid, layout, turning, level)
+
+    return time_update(x, S, sqrtQ, fx, w, layout.residual, layout.mean)
+
+
+def mixture_moments(x: np.ndarray, S: np.ndarray, w: np.ndarray, model: HybridModel):
+    """Mean (n,) and covariance (n, n) of the Gaussian mixture sum_b w_b N(x_b, S_b S_b^T)."""
+    layout = model.layout
+    m = layout.mean(x, w, axis=0)
+    dev = layout.residual(x, m[None])
+    P = np.einsum("b,bij->ij", w, S @ np.swapaxes(S, -1, -2) + dev[:, :, None] * dev[:, None, :])
+    return m, 0.5 * (P + P.T)
+
+
+def update(model: HybridModel, observer: Observer, ns: NoiseState, x: np.ndarray, S: np.ndarray,
+           w_prior: np.ndarray, y: Measurement, ctx: StepContext, sw: SigmaWeights, adaptive: bool,
+           gate: float | None) -> MeasurementResult:
+    """Measurement update of every filter with y; VB noise update on the prior mixture.
+
+    w_prior (B,): the filters' prior weights (mixture for the NIS and the VB statistics).
+    """
+    layout = observer.layout
+    rows = observer.rows(y, ctx.A_end, ctx.u[:3])
+    if rows.size == 0:
+        return MeasurementResult(x, S, np.zeros(x.shape[0]), 0.0, False, ns, 0)
+    yv = observer.value(y, rows)
+    speeds = {TRACK: speed(y.velocity, ctx.A_end) if y.velocity is not None else 1.0,
+              TURN_RATE: speed(ctx.u[:3], ctx.A_end)}
+    pm = predict_measurement(x, S, lambda X: observer.predict(X, y, rows, ctx.A_end, ctx.u[:3]), sw,
+                             layout.residual)
+    reported = y.reported_variances()
+    ref = noise.reference_variances(model, reported, rows)
+    R = noise.measurement_variances(ns, model, rows, ref, reported, speeds, adaptive)
+    r = yv - pm.zm  # (B, m)
+    rbar = w_prior @ r
+    dr = r - rbar
+    spread = np.einsum("b,bij->ij", w_prior, pm.Pzz + dr[:, :, None] * dr[:, None, :])  # (m, m)
+    Pyy = spread + np.diag(R)
+    nis = float(rbar @ np.linalg.solve(Pyy, rbar))
+    if gate is not None and nis > gate:
+        return MeasurementResult(x, S, np.zeros(x.shape[0]), nis, True, ns, 0)
+    if adaptive:
+        ns, R_vb = noise.vb_update(ns, model, rows, ref, reported, rbar, np.diag(spread))
+        R = np.where(np.isnan(R_vb), R, R_vb)
+    x_post, S_post, Sy, n_fb = measurement_update(x, S, pm, yv, R[None, :], sw, layout.normalize)
+    log_lik = log_normal(r, Sy)
+    return MeasurementResult(x_post, S_post, log_lik, nis, False, ns, n_fb)
+
+
+def log_normal(r: np.ndarray, Sy: np.ndarray) -> np.ndarray:
+    """log N(r; 0, Sy Sy^T) for r (B, m), lower factors Sy (B, m, m) -> (B,)."""
+    z = np.linalg.solve(Sy, r[..., None])[..., 0]
+    log_det = np.sum(np.log(np.abs(np.diagonal(Sy, axis1=-2, axis2=-1))), axis=-1)
+    return -0.5 * np.sum(z * z, axis=-1) - log_det - 0.5 * r.shape[-1] * LOG_2PI
+

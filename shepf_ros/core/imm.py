@@ -1,0 +1,119 @@
+"""Gaussian hybrid step (paper eqs. 18-25 with one SR-UKF per mode): ``sr_ukf``, ``asr_ukf``,
+``imm_ukf``. A pure function over a small state record.
+
+Per step: transition rows from each mode's estimate at k-1 (guards, or constant rates for the
+IMM), predicted mode probabilities (eq. 22), mixing (eq. 19: each mode starts from the
+moment-matched mixture of the modes that lead into it), time update of each *active* mode
+(predicted probability above ``mode_epsilon``; the others are skipped and keep their prior
+probability), then with a measurement: the mixture's NIS for gating, the VB noise update on the
+mixture (adaptive methods), each mode's SR-UKF update, its likelihood ``N(r; 0, S_y S_y^T)``
+(eq. 23) and the posterior mode probabilities (eq. 24). Output: the fused mixture (eq. 25).
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from . import bank
+from .linalg import tria
+from .model_file import HybridModel
+from .noise import NoiseState
+from .observation import Observer
+from .transitions import constant_rate_matrix, guard_features, guard_matrix
+from .types import Measurement
+
+MIX_TOL = 1e-12  # mixing weights below this are treated as zero
+
+
+class GaussianBank(NamedTuple):
+    """One SR-UKF per mode: x (M, n), S (M, n, n), alpha (M,) mode probabilities, active (M,)
+    bool (propagated at the last step; an inactive mode's x, S are stale)."""
+
+    x: np.ndarray
+    S: np.ndarray
+    alpha: np.ndarray
+    active: np.ndarray
+
+
+class StepOutput(NamedTuple):
+    x: np.ndarray  # (n,) fused
+    P: np.ndarray  # (n, n)
+    alpha: np.ndarray  # (M,)
+    nis: float | None
+    rejected: bool
+    n_eff: float
+    n_fallback: int
+
+
+def initial(model: HybridModel, x0: np.ndarray, S0: np.ndarray) -> GaussianBank:
+    M = len(model.modes)
+    alpha = np.zeros(M)
+    alpha[model.initial_mode] = 1.0
+    return GaussianBank(np.broadcast_to(x0, (M, x0.size)).copy(), np.broadcast_to(S0, (M,) + S0.shape).copy(),
+                        alpha, alpha > 0)
+
+
+def step(model: HybridModel, observer: Observer, gb: GaussianBank, ns: NoiseState, ctx: bank.StepContext,
+         y: Measurement | None, gate: float | None, adaptive: bool, constant_rates: bool):
+    """One Gaussian hybrid step; returns ``(bank, noise, StepOutput)``."""
+    M = len(model.modes)
+    modes = np.arange(M)
+    P_prev = gb.S @ np.swapaxes(gb.S, -1, -2)
+    if constant_rates:
+        gamma = constant_rate_matrix(model, modes, ctx.dt)
+    else:
+        f, Cf = guard_features(gb.x, P_prev, ctx.u, ctx.A_mid, observer)
+        gamma = guard_matrix(model, modes, f, Cf)
+    gamma = np.where(gb.active[:, None], gamma, 0.0)  # stale modes lead nowhere
+    prior = gamma.T @ gb.alpha  # (M,) eq. 22
+    active = prior > model.mode_epsilon
+    if not active.any():
+        active = prior == prior.max()
+    ia = np.flatnonzero(active)
+    x, S = _mix(model, gb, gamma, ia)
+    sw = bank.sigma_weights(model)
+    n_fb = 0
+    if ctx.dt > 0:
+        xa, Sa, n_fb = bank.predict(model, ns, x[ia], S[ia], ia, ctx, sw)
+        x[ia], S[ia] = xa, Sa
+    alpha = prior.copy()
+    nis, rejected = None, False
+    if y is not None:
+        w_prior = prior[ia] / prior[ia].sum()
+        res = bank.update(model, observer, ns, x[ia], S[ia], w_prior, y, ctx, sw, adaptive, gate)
+        nis, rejected, ns, n_fb = res.nis, res.rejected, res.noise, n_fb + res.n_fallback
+        if not rejected:
+            x[ia], S[ia] = res.x, res.S
+            lp = np.log(np.maximum(prior[ia], 1e-300)) + res.log_lik
+            lp = np.exp(lp - lp.max())
+            alpha[ia] = prior[ia].sum() * lp / lp.sum()
+    alpha = alpha / alpha.sum()
+    a = alpha[ia] / alpha[ia].sum()
+    xf, Pf = bank.mixture_moments(x[ia], S[ia], a, model)
+    out = StepOutput(xf, Pf, alpha, nis, rejected, 1.0, n_fb)
+    return GaussianBank(x, S, alpha, active), ns, out
+
+
+def _mix(model: HybridModel, gb: GaussianBank, gamma: np.ndarray, ia: np.ndarray):
+    """Eq. 19: each active mode q starts from the mixture of the modes j with weight gamma_jq alpha_j."""
+    layout = model.layout
+    x, S = gb.x.copy(), gb.S.copy()
+    mu = gamma * gb.alpha[:, None]  # (M_j, M_q)
+    for q in ia:
+        wq = mu[:, q]
+        total = wq.sum()
+        if total <= 0:
+            continue
+        wq = wq / total
+        if wq[q] >= 1.0 - MIX_TOL:
+            continue
+        src = np.flatnonzero(wq > MIX_TOL)
+        wj = wq[src] / wq[src].sum()
+        X = gb.x[src]  # (J, n)
+        x0 = layout.mean(X, wj, axis=0)
+        dev = layout.residual(X, x0[None]) * np.sqrt(wj)[:, None]  # (J, n)
+        Sw = gb.S[src] * np.sqrt(wj)[:, None, None]  # (J, n, n)
+        A = np.concatenate([np.moveaxis(Sw, 0, -2).reshape(layout.dim, -1), dev.T], axis=-1)
+        x[q], S[q] = x0, tria(A)
+    return x, S

@@ -1,0 +1,188 @@
+"""Noise of the hybrid filters: process noise from the inputs, and adaptive measurement noise.
+
+**Process noise.** The process model dead-reckons with the measured velocity, so its noise is
+the velocity input's noise carried through the model, plus small model-error densities from
+the model file (``ProcessNoise``). Per step of ``dt`` and per filter:
+
+* n, e: ``(var_vh T_v + q_horizontal) dt`` with ``var_vh`` the velocity noise variance per
+  sample (mean of north and east) and ``T_v`` the velocity sample period: a sample's error is
+  held for ``T_v``, so position error grows as a random walk of ``var_v T_v`` per second;
+* d: climb / descent modes ``(var_vd T_v + q_vertical) dt``; level modes ``q_level dt``;
+* psi: ``q_heading_hold dt`` or ``q_turning dt``; biases ``q_velocity_bias dt``, ``q_baro_bias dt``;
+* omega (the optional turn-rate state): ``q_turn_rate dt`` in every mode (a random walk).
+
+**Adapting Q where it is identifiable.** The adaptive methods estimate the velocity noise
+``var_v`` from the velocity samples themselves, by windowed covariance matching of their
+second divided differences (the true velocity is smooth at the sample rate, so those
+differences are noise: variance ``var_v (1/h1^2 + (1/h1 + 1/h2)^2 + 1/h2^2)`` for intervals
+h1, h2). That estimate does not involve the fixes at all, so it cannot trade off against R:
+Q and R are estimated from different data. The track row's noise is the same ``var_vh``
+divided by the squared ground speed (observation.py).
+
+**Adapting R.** Variational-Bayes adaptive measurement noise (Särkkä & Nummenmaa 2009): per row
+(north, east, GNSS up, baro) an inverse-gamma posterior ``IG(alpha, beta)`` on a *scale* ``s``
+of a reference variance ``r_ref`` (the variance the measurement reports, else the model's R0),
+``R = s r_ref``. Forgetting (the paper's "fading memory"): ``alpha <- rho alpha``,
+``beta <- rho beta`` before each update of the row. Update, iterated to its fixed point with
+the step's predicted moments (exact for a linear row): ``R = (beta / alpha) r_ref``,
+``S = P_zz + R``, posterior residual ``e = R r / S``, posterior spread
+``P+_zz = P_zz - P_zz^2 / S``, ``alpha = rho alpha + 1/2``,
+``beta = rho beta + (e^2 + P+_zz) / (2 r_ref)``. When the measurement reports its variance, the
+scale never goes below one (a receiver that says 2 m is not trusted to 0.5 m); ``r_max`` caps
+R. The rows are treated as independent (diagonal R), as the paper's ``diag(diag(.))``.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .model_file import HybridModel
+from .types import TRACK, TURN_RATE
+
+VB_ITERATIONS = 50  # at most; stops when R changes by less than VB_TOLERANCE
+VB_TOLERANCE = 1e-4
+VELOCITY_PRIOR_WEIGHT = 0.01  # samples: the model's velocity noise counts only until data arrive
+T_V_SMOOTHING = 0.1  # EWMA weight of a new velocity interval in the period estimate
+
+
+class NoiseState(NamedTuple):
+    """Noise estimates shared by every filter of an estimator.
+
+    alpha, beta (4,): inverse-gamma parameters of the R scale per row (north, east, up, baro);
+    var_v (3,): velocity input noise per sample [m^2/s^2], local N, E, D; w_v: weight (samples)
+    behind var_v; t_v: velocity sample period [s]; v_hist (3, 4): the last three velocity
+    samples (t, v_n, v_e, v_d), NaN until seen.
+    """
+
+    alpha: np.ndarray
+    beta: np.ndarray
+    var_v: np.ndarray
+    w_v: float
+    t_v: float
+    v_hist: np.ndarray
+
+
+def initial_noise(model: HybridModel) -> NoiseState:
+    """Prior of the noise estimates. The R scales start at ``max(1, P0 / R0)``: VB must
+    converge from above (an R that starts too small pins the state to the first fixes with a
+    covariance no later update repairs; one that starts too large only slows the first
+    seconds), and no fix is taken as better than the initial position uncertainty P0 until
+    the data say so."""
+    a0 = model.prior_strength
+    p0 = model.P0[[0, 1, 2, 2]]
+    s0 = np.maximum(1.0, p0 / model.R0)
+    return NoiseState(np.full(4, a0), a0 * s0, model.velocity_var.astype(float).copy(),
+                      VELOCITY_PRIOR_WEIGHT, model.dt_nominal, np.full((3, 4), np.nan))
+
+
+def observe_velocity(ns: NoiseState, t: float, v: np.ndarray, model: HybridModel,
+                     adaptive: bool) -> NoiseState:
+    """A new velocity sample (t [s], v (3,) local NED): period estimate, and var_v if adaptive.
+
+    Repeated values (a forward-filled, stale sample) are skipped: they carry no new noise.
+    """
+    hist = ns.v_hist
+    if np.isfinite(hist[-1, 0]) and (t <= hist[-1, 0] or np.array_equal(v, hist[-1, 1:])):
+        return ns
+    hist = np.vstack([hist[1:], np.r_[t, v]])
+    t_v = ns.t_v
+    if np.isfinite(hist[-2, 0]):
+        t_v = (1 - T_V_SMOOTHING) * t_v + T_V_SMOOTHING * (hist[-1, 0] - hist[-2, 0])
+    var_v, w_v = ns.var_v, ns.w_v
+    if adaptive and np.isfinite(hist[0, 0]):
+        h1, h2 = hist[1, 0] - hist[0, 0], hist[2, 0] - hist[1, 0]
+        dd = (hist[2, 1:] - hist[1, 1:]) / h2 - (hist[1, 1:] - hist[0, 1:]) / h1  # (3,)
+        gain = 1.0 / h1**2 + (1.0 / h1 + 1.0 / h2) ** 2 + 1.0 / h2**2
+        rho = 1.0 - 1.0 / model.velocity_noise_window
+        w_new = rho * w_v + 1.0
+        var_v = (rho * w_v * var_v + dd * dd / gain) / w_new
+        w_v = w_new
+    return ns._replace(var_v=var_v, w_v=w_v, t_v=t_v, v_hist=hist)
+
+
+def process_noise(ns: NoiseState, model: HybridModel, turning: np.ndarray, level: np.ndarray,
+                  dt: float) -> np.ndarray:
+    """Process noise variances (B, n) over dt [s] for filters with sub-model flags (B,)."""
+    p, layout = model.process, model.layout
+    B = turning.shape[0]
+    q = np.zeros((B, layout.dim))
+    var_vh = 0.5 * (ns.var_v[0] + ns.var_v[1])
+    q[:, 0] = q[:, 1] = (var_vh * ns.t_v + p.horizontal) * dt
+    q[:, 2] = np.where(level, p.level, ns.var_v[2] * ns.t_v + p.vertical) * dt
+    q[:, 3] = np.where(turning, p.turning, p.heading_hold) * dt
+    if layout.has("omega"):
+        q[:, layout.index("omega")] = p.turn_rate * dt
+    if layout.has("bv_n"):
+        q[:, layout.slice_of(("bv_n", "bv_e", "bv_d"))] = p.velocity_bias * dt
+    if layout.has("b_baro"):
+        q[:, layout.index("b_baro")] = p.baro_bias * dt
+    return np.maximum(q, 1e-18)
+
+
+def reference_variances(model: HybridModel, reported: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """(m,) reference variance per row: what the measurement reports, else the model's R0
+    (NaN for the track and turn-rate rows, whose noise comes from the inputs')."""
+    ref = np.full(rows.size, np.nan)
+    for k, r in enumerate(rows):
+        if r in (TRACK, TURN_RATE):
+            continue
+        rep = reported[r]
+        ref[k] = rep if np.isfinite(rep) and rep > 0 else model.R0[r]
+    return ref
+
+
+def measurement_variances(ns: NoiseState, model: HybridModel, rows: np.ndarray, ref: np.ndarray,
+                          reported: np.ndarray, speeds: dict, adaptive: bool) -> np.ndarray:
+    """Current noise variance (m,) of each row (before this step's VB update); ``speeds``
+    maps TRACK and TURN_RATE to the ground speed [m/s] their noise is divided by."""
+    R = np.empty(rows.size)
+    for k, r in enumerate(rows):
+        if r == TRACK:
+            R[k] = 0.5 * (ns.var_v[0] + ns.var_v[1]) / speeds[TRACK] ** 2
+            continue
+        if r == TURN_RATE:
+            R[k] = model.acceleration_var / speeds[TURN_RATE] ** 2
+            continue
+        s = ns.beta[r] / ns.alpha[r] if adaptive else 1.0
+        R[k] = _bounded(s, ref[k], np.isfinite(reported[r]) and reported[r] > 0, model.r_max[r])
+    return R
+
+
+def vb_update(ns: NoiseState, model: HybridModel, rows: np.ndarray, ref: np.ndarray, reported: np.ndarray,
+              r: np.ndarray, Pzz: np.ndarray) -> tuple[NoiseState, np.ndarray]:
+    """VB update of the R scales of ``rows`` (module docstring); the track and turn-rate rows are not adapted.
+
+    ref (m,) reference variances, r (m,) innovations, Pzz (m,) predicted spread of the rows.
+    Returns the new state and the variances (m,) to fuse the measurement with.
+    """
+    rho = model.forgetting_factor
+    alpha, beta = ns.alpha.copy(), ns.beta.copy()
+    R_out = np.empty(rows.size)
+    for k, row in enumerate(rows):
+        if row in (TRACK, TURN_RATE):
+            R_out[k] = np.nan
+            continue
+        has_report = bool(np.isfinite(reported[row]) and reported[row] > 0)
+        a = rho * alpha[row] + 0.5
+        b0 = rho * beta[row]
+        R = _bounded(beta[row] / alpha[row], ref[k], has_report, model.r_max[row])
+        for _ in range(VB_ITERATIONS):
+            S = Pzz[k] + R
+            e = R * r[k] / S
+            post = Pzz[k] - Pzz[k] ** 2 / S
+            b = b0 + 0.5 * (e * e + post) / ref[k]
+            R_new = _bounded(b / a, ref[k], has_report, model.r_max[row])
+            converged = abs(R_new - R) <= VB_TOLERANCE * R
+            R = R_new
+            if converged:
+                break
+        alpha[row], beta[row] = a, b
+        R_out[k] = R
+    return ns._replace(alpha=alpha, beta=beta), R_out
+
+
+def _bounded(scale: float, ref: float, has_report: bool, r_max: float) -> float:
+    s = max(scale, 1.0) if has_report else scale
+    return float(min(s * ref, max(r_max, ref)))
+

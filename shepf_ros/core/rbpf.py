@@ -1,0 +1,113 @@
+"""Hybrid particle step (``asr_upf``): particles over the discrete mode history, each carrying an
+SR-UKF over the continuous state (a Rao-Blackwellised particle filter; Andrieu & Doucet 2002,
+Fearnhead & Clifford 2003). A pure function over a small state record.
+
+Why this form (and not the paper's sampling of the continuous state, eq. 12): given the inputs
+and the mode history, the continuous posterior is Gaussian to the UKF's accuracy, so sampling
+it only adds Monte-Carlo noise (measured on the first core: weights collapsed onto one particle
+at the first fixes, 6.4 / 5.2 m against the SR-UKF's 0.99 / 0.73 m). What is genuinely
+non-Gaussian is the discrete part: *which* mode, and *when* the switch at a guard happened.
+That is what the particles carry: each is one mode history, with its own UKF (so its own psi
+through a turn, its own position after a late or early switch), and its own switching time at
+each guard (the guard probability is evaluated on the particle's own state).
+
+Per step, with particles ``p`` (mode ``m_p``, weight ``w_p``):
+
+1. candidates: every (particle, next mode) pair ``(p, q)`` with prior weight
+   ``w_p gamma_{m_p q}(x_p, P_p)`` (guards from the particle's own estimate, or constant rates),
+   pruned below ``PRUNE`` of the largest;
+2. each candidate's SR-UKF time update in mode q;
+3. with a measurement: each candidate's SR-UKF update and its weight times the likelihood
+   ``N(r; 0, S_y S_y^T)`` (the exact marginal likelihood of the mode history's Gaussian);
+4. selection of at most N candidates by Fearnhead & Clifford's optimal resampling: candidates
+   with weight above ``1/c`` are kept as they are, the rest are resampled (stratified) to
+   weight ``1/c`` where ``c`` solves ``sum min(c w, 1) = N``. It is unbiased and keeps no
+   duplicate: the set holds up to N *distinct* mode histories, and only as many as there are
+   (a single particle while one history is all the guards allow).
+
+Mode probabilities are the weights summed per mode; the output is the mixture's moments.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from . import bank
+from .imm import StepOutput
+from .model_file import HybridModel
+from .noise import NoiseState
+from .observation import Observer
+from .resampling import SCHEMES, optimal_selection
+from .transitions import constant_rate_matrix, guard_features, guard_matrix
+from .types import Measurement
+
+PRUNE = 1e-12  # candidates with a prior weight below this fraction of the largest are dropped
+
+
+class ParticleBank(NamedTuple):
+    """x (N, n), S (N, n, n), mode (N,) int, logw (N,) normalised log weights; N <= the budget."""
+
+    x: np.ndarray
+    S: np.ndarray
+    mode: np.ndarray
+    logw: np.ndarray
+
+
+def initial(model: HybridModel, x0: np.ndarray, S0: np.ndarray) -> ParticleBank:
+    """One particle in the initial mode: the set grows as mode histories branch."""
+    return ParticleBank(x0[None].copy(), S0[None].copy(), np.array([model.initial_mode]), np.zeros(1))
+
+
+def step(model: HybridModel, observer: Observer, pb: ParticleBank, ns: NoiseState, ctx: bank.StepContext,
+         y: Measurement | None, gate: float | None, adaptive: bool, constant_rates: bool, budget: int,
+         rng: np.random.Generator):
+    """One hybrid particle step; returns ``(bank, noise, StepOutput)``."""
+    if constant_rates:
+        gamma = constant_rate_matrix(model, pb.mode, ctx.dt)  # (N, M)
+    else:
+        f, Cf = guard_features(pb.x, pb.S @ np.swapaxes(pb.S, -1, -2), ctx.u, ctx.A_mid, observer)
+        gamma = guard_matrix(model, pb.mode, f, Cf)
+    with np.errstate(divide="ignore"):
+        logc = pb.logw[:, None] + np.log(gamma)  # (N, M)
+    keep = logc > logc.max() + np.log(PRUNE)
+    parent, mode = np.nonzero(keep)
+    logw = logc[parent, mode]
+    logw -= _logsumexp(logw)
+    x, S = pb.x[parent], pb.S[parent]
+    sw = bank.sigma_weights(model)
+    n_fb = 0
+    if ctx.dt > 0:
+        x, S, n_fb = bank.predict(model, ns, x, S, mode, ctx, sw)
+    nis, rejected = None, False
+    if y is not None:
+        res = bank.update(model, observer, ns, x, S, np.exp(logw), y, ctx, sw, adaptive, gate)
+        nis, rejected, ns, n_fb = res.nis, res.rejected, res.noise, n_fb + res.n_fallback
+        if not rejected:
+            x, S = res.x, res.S
+            logw = logw + res.log_lik
+            logw -= _logsumexp(logw)
+    if logw.size > budget:
+        idx, logw = _select(model, np.exp(logw), budget, rng)
+        x, S, mode = x[idx], S[idx], mode[idx]
+    w = np.exp(logw)
+    alpha = np.bincount(mode, weights=w, minlength=len(model.modes))
+    alpha /= alpha.sum()
+    xf, Pf = bank.mixture_moments(x, S, w, model)
+    n_eff = float(1.0 / np.sum(w * w))
+    return ParticleBank(x, S, mode, logw), ns, StepOutput(xf, Pf, alpha, nis, rejected, n_eff, n_fb)
+
+
+def _select(model: HybridModel, w: np.ndarray, budget: int, rng: np.random.Generator):
+    """Indices and log weights of at most ``budget`` survivors of candidates with weights w."""
+    if model.resampling == "optimal":
+        idx, w_new = optimal_selection(w, budget, rng)
+    else:  # a classical scheme: budget draws, equal weights (duplicates possible)
+        idx = SCHEMES[model.resampling](w / w.sum(), rng, budget)
+        w_new = np.full(budget, 1.0 / budget)
+    return idx, np.log(w_new / w_new.sum())
+
+
+def _logsumexp(a: np.ndarray) -> float:
+    m = a.max()
+    return float(m + np.log(np.sum(np.exp(a - m))))
