@@ -67,13 +67,12 @@ def _ned_rotation(lat_rad, lon_rad):
     """ECEF -> NED rotation matrices, shape (..., 3, 3); rows are the N, E, D unit vectors."""
     sl, cl = np.sin(lat_rad), np.cos(lat_rad)
     so, co = np.sin(lon_rad), np.cos(lon_rad)
-    zero = np.zeros_like(sl * so)
-    rows = (
-        (-sl * co, -sl * so, cl + zero),
-        (-so + zero, co + zero, zero),
-        (-cl * co, -cl * so, -sl + zero),
-    )
-    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+    sl, cl, so, co = np.broadcast_arrays(sl, cl, so, co)
+    r = np.empty(sl.shape + (3, 3))
+    r[..., 0, 0], r[..., 0, 1], r[..., 0, 2] = -sl * co, -sl * so, cl
+    r[..., 1, 0], r[..., 1, 1], r[..., 1, 2] = -so, co, 0.0
+    r[..., 2, 0], r[..., 2, 1], r[..., 2, 2] = -cl * co, -cl * so, -sl
+    return r
 
 
 def geodetic_to_ecef(lat_deg, lon_deg, h_m):

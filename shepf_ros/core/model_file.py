@@ -12,8 +12,13 @@ A new procedure is a new file, not new code. Format (``data/base_turn.yaml`` is 
       - {name: HH_CH, lateral: heading_hold, vertical: constant_height}
     initial_mode: HH_DT
     terminal_modes: [HH_CH]              # modes allowed to be absorbing (a procedure's end)
-    transitions:                         # state-dependent guards (transitions.py)
+    unused_modes: [TN_CH]                # modes allowed to be unreachable (estimated, never entered)
+    transitions:                         # state-dependent guards between modes (transitions.py)
       - {from: HH_DT, to: TN_DT, L: [[0,0,1,0],[0,0,0,-1]], mu: [...], Sigma: [[..]], a: 0, b: 1}
+    # or, for modes that are products of a lateral and a vertical sub-mode, guards per axis
+    # (the mode's transition probability is the product of the two):
+    lateral_transitions:  [{from: heading_hold, to: turning, L: [...], mu: [...], Sigma: [...]}]
+    vertical_transitions: [{from: constant_height, to: climb, L: [...], mu: [...], Sigma: [...]}]
     imm_rates: {HH_DT: {TN_DT: 0.01}}    # optional, 1/s, for the constant-rate IMM
     noise:
       P0: {position: [25, 25, 25], psi: 0.01, turn_rate: 3e-3, velocity_bias: [0.0025, 0.0025, 0.0025],
@@ -31,9 +36,14 @@ A new procedure is a new file, not new code. Format (``data/base_turn.yaml`` is 
 
 Guard rows act on the features ``(n, e, down, psi [deg], turn_rate [deg/s], climb_rate [m/s])``
 (a row may give only the first four): ``down`` is the geodetic depth below the datum
-``h0 - h`` (so a procedure's height guards mean the same 40 km out), ``turn_rate`` and
-``climb_rate`` come from the bias-corrected inputs. A row with a nonzero psi coefficient has
-its ``L f - mu`` wrapped to (-180, 180] deg.
+``h0 - h`` (so a procedure's height guards mean the same 40 km out), ``turn_rate`` is the
+turn-rate state (or, without one, the inputs'), ``climb_rate`` the bias-corrected vertical
+input. A row with a nonzero psi coefficient has its ``L f - mu`` wrapped to (-180, 180] deg.
+Several guards between the same pair add up (they must describe disjoint events, e.g. a turn
+to the left and one to the right).
+
+The loader checks the mode graph: every mode can be reached from the initial mode (unless
+listed in ``unused_modes``) and every mode can be left (unless listed in ``terminal_modes``).
 """
 from __future__ import annotations
 
@@ -88,6 +98,24 @@ class Guard:
 
 
 @dataclass(frozen=True)
+class AxisGuard:
+    """A guard between sub-modes of one axis (lateral or vertical): ``src``/``dst`` index
+    ``LATERAL`` or ``VERTICAL``; L, mu, Sigma, a, b as in :class:`Guard`."""
+
+    src: int
+    dst: int
+    L: np.ndarray
+    mu: np.ndarray
+    Sigma: np.ndarray
+    a: float
+    b: float
+
+    @property
+    def angle_rows(self) -> np.ndarray:
+        return self.L[:, 3] != 0
+
+
+@dataclass(frozen=True)
 class ProcessNoise:
     """Model-error spectral densities (per second) added to the inputs' noise (noise.py)."""
 
@@ -114,6 +142,8 @@ class HybridModel:
     layout: StateLayout
     track_measurement: bool
     guards: tuple[Guard, ...]
+    lateral_guards: tuple[AxisGuard, ...]
+    vertical_guards: tuple[AxisGuard, ...]
     imm_rates: np.ndarray | None  # (M, M) generator [1/s], rows sum to 0
     P0: np.ndarray  # (n,) initial variances, layout order
     velocity_var: np.ndarray  # (3,) velocity input noise per sample [m^2/s^2], local N, E, D
@@ -122,6 +152,7 @@ class HybridModel:
     r_max: np.ndarray  # (4,) ceilings of the adaptive R, may be inf
     process: ProcessNoise
     terminal_modes: tuple[int, ...] = ()
+    unused_modes: tuple[int, ...] = ()
     alpha: float = 1.0
     beta: float = 2.0
     kappa: float = 0.0
@@ -142,6 +173,14 @@ class HybridModel:
     @property
     def level(self) -> np.ndarray:  # (M,) bool
         return np.array([m.vertical == "constant_height" for m in self.modes])
+
+    @property
+    def lateral_index(self) -> np.ndarray:  # (M,) index into LATERAL
+        return np.array([LATERAL.index(m.lateral) for m in self.modes])
+
+    @property
+    def vertical_index(self) -> np.ndarray:  # (M,) index into VERTICAL
+        return np.array([VERTICAL.index(m.vertical) for m in self.modes])
 
 
 def data_path(name: str) -> Path:
@@ -181,8 +220,10 @@ def parse_model(doc: dict) -> HybridModel:
     if not isinstance(doc, dict):
         raise ModelFileError("top level must be a mapping")
     _no_unknown(doc, {"name", "datum", "projection", "dt_nominal", "states", "track_measurement", "modes",
-                      "initial_mode", "terminal_modes", "transitions", "imm_rates", "noise", "filter"},
-                "top level")
+                      "initial_mode", "terminal_modes", "unused_modes", "transitions", "lateral_transitions",
+                      "vertical_transitions", "imm_rates", "noise", "filter"}, "top level")
+    if doc.get("transitions") and (doc.get("lateral_transitions") or doc.get("vertical_transitions")):
+        raise ModelFileError("transitions: give either mode transitions or lateral/vertical ones, not both")
     modes = _modes(doc.get("modes"))
     index = {m.name: i for i, m in enumerate(modes)}
     initial = _mode_index(doc.get("initial_mode", modes[0].name), index, "initial_mode")
@@ -216,7 +257,12 @@ def parse_model(doc: dict) -> HybridModel:
         dt_nominal=_positive(doc.get("dt_nominal", 0.1), "dt_nominal"),
         layout=layout,
         track_measurement=_bool(doc.get("track_measurement", True), "track_measurement"),
-        guards=tuple(_guard(g, index, k) for k, g in enumerate(doc.get("transitions") or [])),
+        guards=tuple(_guard(g, index, f"transitions[{k}]") for k, g in enumerate(doc.get("transitions") or [])),
+        lateral_guards=tuple(_guard(g, {n: i for i, n in enumerate(LATERAL)}, f"lateral_transitions[{k}]", AxisGuard)
+                             for k, g in enumerate(doc.get("lateral_transitions") or [])),
+        vertical_guards=tuple(
+            _guard(g, {n: i for i, n in enumerate(VERTICAL)}, f"vertical_transitions[{k}]", AxisGuard)
+            for k, g in enumerate(doc.get("vertical_transitions") or [])),
         imm_rates=_imm_rates(doc.get("imm_rates"), index),
         P0=_initial_variances(noise.get("P0"), layout),
         velocity_var=_variances(noise.get("velocity_var", [0.01] * 3), 3, "noise.velocity_var", zero_ok=True),
@@ -227,6 +273,7 @@ def parse_model(doc: dict) -> HybridModel:
         process=_process(noise.get("process")),
         terminal_modes=tuple(_mode_index(n, index, "terminal_modes")
                              for n in doc.get("terminal_modes") or []),
+        unused_modes=tuple(_mode_index(n, index, "unused_modes") for n in doc.get("unused_modes") or []),
         alpha=_positive(filt.get("alpha", 1.0), "filter.alpha"),
         beta=float(filt.get("beta", 2.0)),
         kappa=float(filt.get("kappa", 0.0)),
@@ -238,6 +285,7 @@ def parse_model(doc: dict) -> HybridModel:
         resampling=resampling,
     )
     _check_rows(model)
+    _check_graph(model)
     return model
 
 
@@ -348,8 +396,7 @@ def _mode_index(name, index: dict, field: str) -> int:
     return index[name]
 
 
-def _guard(g, index: dict, k: int) -> Guard:
-    where = f"transitions[{k}]"
+def _guard(g, index: dict, where: str, kind=Guard):
     if not isinstance(g, dict):
         raise ModelFileError(f"{where}: must be a mapping")
     _no_unknown(g, {"from", "to", "L", "mu", "Sigma", "a", "b"}, where)
@@ -373,7 +420,7 @@ def _guard(g, index: dict, k: int) -> Guard:
     a, b = float(g.get("a", 0.0)), float(g.get("b", 1.0))
     if not (0 <= a <= 1 and 0 <= a + b <= 1 and 0 <= b):
         raise ModelFileError(f"{where}: a and a + b must lie in [0, 1] (a={a}, b={b})")
-    return Guard(src, dst, L, mu, Sigma, a, b)
+    return kind(src, dst, L, mu, Sigma, a, b)
 
 
 def _imm_rates(value, index: dict) -> np.ndarray | None:
@@ -406,6 +453,50 @@ def _datum(value) -> Datum | None:
         raise ModelFileError(f"datum: missing {exc.args[0]}") from None
     except (TypeError, ValueError) as exc:
         raise ModelFileError(f"datum: {exc}") from None
+
+
+def transition_graph(model: HybridModel) -> np.ndarray:
+    """(M, M) bool: which mode changes the model can make (guards that can fire, rates > 0)."""
+    M = len(model.modes)
+    edge = np.zeros((M, M), bool)
+    for g in model.guards:
+        edge[g.src, g.dst] |= g.a + g.b > 0
+    lat, ver = model.lateral_index, model.vertical_index
+    lat_edge = np.eye(len(LATERAL), dtype=bool)
+    ver_edge = np.eye(len(VERTICAL), dtype=bool)
+    for g in model.lateral_guards:
+        lat_edge[g.src, g.dst] |= g.a + g.b > 0
+    for g in model.vertical_guards:
+        ver_edge[g.src, g.dst] |= g.a + g.b > 0
+    if model.lateral_guards or model.vertical_guards:
+        edge |= lat_edge[lat[:, None], lat[None, :]] & ver_edge[ver[:, None], ver[None, :]]
+    if model.imm_rates is not None:
+        edge |= model.imm_rates > 0
+    edge[np.diag_indices(M)] = False
+    return edge
+
+
+def _check_graph(model: HybridModel) -> None:
+    """Every mode reachable (unless unused) and every mode can be left (unless terminal)."""
+    edge = transition_graph(model)
+    if len(model.modes) == 1:
+        return
+    seen = {model.initial_mode}
+    todo = [model.initial_mode]
+    while todo:
+        i = todo.pop()
+        for j in np.flatnonzero(edge[i]):
+            if int(j) not in seen:
+                seen.add(int(j))
+                todo.append(int(j))
+    names = model.mode_names
+    for i in range(len(model.modes)):
+        if i not in seen and i not in model.unused_modes:
+            raise ModelFileError(f"modes: {names[i]} can never be reached from {names[model.initial_mode]} "
+                                 "(add a transition into it, or list it in unused_modes)")
+        if i in seen and not edge[i].any() and i not in model.terminal_modes:
+            raise ModelFileError(f"modes: {names[i]} can never be left (add a transition out of it, or list "
+                                 "it in terminal_modes)")
 
 
 def _check_rows(model: HybridModel) -> None:

@@ -25,12 +25,17 @@ Mean = Callable[[np.ndarray, np.ndarray, int], np.ndarray]
 def weighted_factor(D: np.ndarray, sqrt_noise: np.ndarray, w: SigmaWeights) -> tuple[np.ndarray, int]:
     """Lower factor of ``sum_i Wc_i D_i D_i^T + N N^T`` and the number of PSD fallbacks.
 
-    D: (B, 2n+1, k) deviations from the mean, sqrt_noise: (B, k, j) -> (B, k, k). QR of the
-    points 1..2n with the noise factor, then a rank-1 update (downdate when W0c < 0) with point 0.
+    D: (B, 2n+1, k) deviations from the mean, sqrt_noise: (B, k, j) -> (B, k, k). One QR of the
+    weighted points with the noise factor; when W0c < 0, point 0 is left out of the QR and
+    applied by a rank-1 downdate (van der Merwe & Wan's form).
     """
     Wc = w.Wc
-    A = np.concatenate([np.swapaxes(np.sqrt(Wc[1:])[:, None] * D[..., 1:, :], -1, -2), sqrt_noise], axis=-1)
-    return cholupdate(tria(A), np.sqrt(abs(Wc[0])) * D[..., 0, :], np.sign(Wc[0]))
+    first = 0 if Wc[0] >= 0 else 1
+    A = np.concatenate([np.swapaxes(np.sqrt(Wc[first:])[:, None] * D[..., first:, :], -1, -2), sqrt_noise],
+                       axis=-1)
+    if first == 0:
+        return tria(A), 0
+    return cholupdate(tria(A), np.sqrt(-Wc[0]) * D[..., 0, :], -1.0)
 
 
 def time_update(x: np.ndarray, S: np.ndarray, sqrtQ: np.ndarray, fx: Callable, w: SigmaWeights,
@@ -82,8 +87,11 @@ def measurement_update(x: np.ndarray, S: np.ndarray, pm: PredictedMeasurement, y
                        R_diag: np.ndarray, w: SigmaWeights, normalize: Callable):
     """Correct x (B, n), S (B, n, n) with y (m,) or (B, m) and diagonal noise R_diag (B, m).
 
-    Gain ``K = P_xz (S_y S_y^T)^-1`` by two triangular solves, ``U = K S_y``, the posterior
-    factor by successive rank-1 downdates with the columns of U; ``normalize`` wraps angles.
+    Gain ``K = P_xz (S_y S_y^T)^-1`` by two triangular solves. The posterior factor comes from
+    the sigma points themselves (the unscented Joseph form): ``P+ = sum_i Wc_i (Dx_i - K Dz_i)
+    (Dx_i - K Dz_i)^T + K R K^T``, which equals ``P- - K S_y S_y^T K^T`` and needs one QR instead
+    of the m rank-1 downdates with ``U = K S_y`` of the paper's eq. A6 (same matrix, better
+    conditioned, and no downdate can lose definiteness). ``normalize`` wraps angles.
     Returns ``(x_post, S_post, S_y (B, m, m), n_fallback)``.
     """
     sqrtR = np.sqrt(np.broadcast_to(R_diag, pm.zm.shape))[..., None] * np.eye(pm.zm.shape[-1])
@@ -91,9 +99,6 @@ def measurement_update(x: np.ndarray, S: np.ndarray, pm: PredictedMeasurement, y
     KT = np.linalg.solve(np.swapaxes(Sy, -1, -2), np.linalg.solve(Sy, np.swapaxes(pm.Pxz, -1, -2)))
     K = np.swapaxes(KT, -1, -2)  # (B, n, m)
     x_post = normalize(x + np.einsum("...nm,...m->...n", K, y - pm.zm))
-    U = K @ Sy
-    S_post = S
-    for j in range(U.shape[-1]):
-        S_post, f = cholupdate(S_post, U[..., :, j], -1.0)
-        n_fb += f
-    return x_post, S_post, Sy, n_fb
+    D_post = pm.Dx - pm.Dz @ KT  # (B, 2n+1, n)
+    S_post, f = weighted_factor(D_post, K @ sqrtR, w)
+    return x_post, S_post, Sy, n_fb + f

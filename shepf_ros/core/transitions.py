@@ -16,7 +16,7 @@ from scipy.stats import multivariate_normal
 
 from .dynamics import kinematics
 from .frames import wrap_deg
-from .model_file import FEATURES, HybridModel
+from .model_file import FEATURES, LATERAL, VERTICAL, HybridModel
 from .observation import Observer
 
 RAD2DEG = 180.0 / np.pi
@@ -93,17 +93,32 @@ def guard_features(x: np.ndarray, P: np.ndarray, u: np.ndarray, A: np.ndarray, o
 
 
 def guard_matrix(model: HybridModel, src: np.ndarray, f: np.ndarray, Cf: np.ndarray) -> np.ndarray:
-    """Transition rows (B, M) of filters in modes src (B,) with guard features f (B, 6), Cf (B, 6, 6)."""
-    B, M = src.shape[0], len(model.modes)
-    gamma = np.zeros((B, M))
-    for g in model.guards:
+    """Transition rows (B, M) of filters in modes src (B,) with guard features f (B, 6), Cf (B, 6, 6).
+
+    Mode guards act on the mode; lateral / vertical guards on the sub-modes, and a mode change's
+    probability is then the product of the two axes' (each axis's stay probability included).
+    """
+    gamma = _guard_rows(model.guards, src, len(model.modes), f, Cf)
+    if model.lateral_guards or model.vertical_guards:
+        lat, ver = model.lateral_index, model.vertical_index
+        G_lat = _guard_rows(model.lateral_guards, lat[src], len(LATERAL), f, Cf)  # (B, 2)
+        G_ver = _guard_rows(model.vertical_guards, ver[src], len(VERTICAL), f, Cf)  # (B, 3)
+        gamma = G_lat[:, lat] * G_ver[:, ver]
+        return gamma / gamma.sum(axis=1, keepdims=True)
+    return gamma
+
+
+def _guard_rows(guards, src: np.ndarray, M: int, f: np.ndarray, Cf: np.ndarray) -> np.ndarray:
+    """Rows (B, M) over M states (modes or sub-modes) of filters in src (B,), stay included."""
+    gamma = np.zeros((src.shape[0], M))
+    for g in guards:
         sel = np.flatnonzero(src == g.src)
         if sel.size == 0:
             continue
         z = f[sel] @ g.L.T - g.mu  # (K, r)
         z = np.where(g.angle_rows, wrap_deg(z), z)
         C = g.Sigma + g.L @ Cf[sel] @ g.L.T
-        gamma[sel, g.dst] = g.a + g.b * normal_cdf(z, C)
+        gamma[sel, g.dst] += g.a + g.b * normal_cdf(z, C)
     return _with_stay(gamma, src)
 
 

@@ -16,6 +16,7 @@ modes:
   - {name: TN_DT, lateral: turning, vertical: descent}                # m4
 initial_mode: HH_DT
 terminal_modes: [HH_CH]              # the procedure ends level at the FAF
+unused_modes: [TN_CH]                # defined by the paper, never entered by the procedure (Table 2)
 transitions:
   - from: HH_DT   # m3 -> m4 at WPT1: height and azimuth fall below the waypoint's
     to: TN_DT

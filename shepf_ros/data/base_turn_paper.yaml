@@ -23,6 +23,7 @@ modes:
   - {name: TN_DT, lateral: turning, vertical: descent}                # m4
 initial_mode: HH_DT
 terminal_modes: [HH_CH]
+unused_modes: [TN_CH]
 transitions:
   - {from: HH_DT, to: TN_DT, L: [[0, 0, 1, 0], [0, 0, 0, -1]], mu: [-2239.767, -108.127],
      Sigma: [[9.278116, 0.0], [0.0, 3.467044]], a: 0.0, b: 1.0}
