@@ -258,11 +258,8 @@ def parse_model(doc: dict) -> HybridModel:
         layout=layout,
         track_measurement=_bool(doc.get("track_measurement", True), "track_measurement"),
         guards=tuple(_guard(g, index, f"transitions[{k}]") for k, g in enumerate(doc.get("transitions") or [])),
-        lateral_guards=tuple(_guard(g, {n: i for i, n in enumerate(LATERAL)}, f"lateral_transitions[{k}]", AxisGuard)
-                             for k, g in enumerate(doc.get("lateral_transitions") or [])),
-        vertical_guards=tuple(
-            _guard(g, {n: i for i, n in enumerate(VERTICAL)}, f"vertical_transitions[{k}]", AxisGuard)
-            for k, g in enumerate(doc.get("vertical_transitions") or [])),
+        lateral_guards=_axis_guards(doc.get("lateral_transitions"), LATERAL, "lateral_transitions"),
+        vertical_guards=_axis_guards(doc.get("vertical_transitions"), VERTICAL, "vertical_transitions"),
         imm_rates=_imm_rates(doc.get("imm_rates"), index),
         P0=_initial_variances(noise.get("P0"), layout),
         velocity_var=_variances(noise.get("velocity_var", [0.01] * 3), 3, "noise.velocity_var", zero_ok=True),
@@ -421,6 +418,11 @@ def _guard(g, index: dict, where: str, kind=Guard):
     if not (0 <= a <= 1 and 0 <= a + b <= 1 and 0 <= b):
         raise ModelFileError(f"{where}: a and a + b must lie in [0, 1] (a={a}, b={b})")
     return kind(src, dst, L, mu, Sigma, a, b)
+
+
+def _axis_guards(value, kinds: tuple, field: str) -> tuple[AxisGuard, ...]:
+    index = {n: i for i, n in enumerate(kinds)}
+    return tuple(_guard(g, index, f"{field}[{k}]", AxisGuard) for k, g in enumerate(value or []))
 
 
 def _imm_rates(value, index: dict) -> np.ndarray | None:
