@@ -257,7 +257,8 @@ def parse_model(doc: dict) -> HybridModel:
         dt_nominal=_positive(doc.get("dt_nominal", 0.1), "dt_nominal"),
         layout=layout,
         track_measurement=_bool(doc.get("track_measurement", True), "track_measurement"),
-        guards=tuple(_guard(g, index, f"transitions[{k}]") for k, g in enumerate(doc.get("transitions") or [])),
+        guards=tuple(_guard(g, index, f"transitions[{k}]")
+                     for k, g in enumerate(doc.get("transitions") or [])),
         lateral_guards=_axis_guards(doc.get("lateral_transitions"), LATERAL, "lateral_transitions"),
         vertical_guards=_axis_guards(doc.get("vertical_transitions"), VERTICAL, "vertical_transitions"),
         imm_rates=_imm_rates(doc.get("imm_rates"), index),
