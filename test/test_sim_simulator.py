@@ -231,6 +231,11 @@ def test_scaled_flight_is_shorter_with_the_same_bank():
     ({"earth": "round"}, "earth"),
     ({"dt": float("nan")}, "dt"),
     ({"turn_direction": "up"}, "turn_direction"),
+    ({"imu_rate_hz": -1.0}, "imu_rate_hz"),
+    ({"baro_bias_sigma_m": -1.0}, "baro_bias_sigma_m"),
+    ({"gap_every_s": (30.0, 20.0)}, "gap_every_s"),
+    ({"gap_every_s": (20.0,)}, "gap_every_s"),
+    ({"gap_duration_s": (0.0, 5.0)}, "gap_duration_s"),
 ])
 def test_bad_config_is_a_clear_error(kwargs, message):
     with pytest.raises(ValueError, match=message):
@@ -240,3 +245,145 @@ def test_bad_config_is_a_clear_error(kwargs, message):
 def test_bad_seed():
     with pytest.raises(ValueError, match="seed"):
         simulate_flight(seed=-1)
+
+
+# Samples of simulate_flight(SimConfig(), seed=0) computed on main at 129ce45, before the
+# surveillance regime and the eighth random stream were added: existing flights must not move.
+MAIN_SEED0 = {
+    "counts": (706, 3530, 7060, 7060),
+    "fixes": {0: (0.0, 29.300025469846315, 90.89997845617529, 7207.942528680107),
+              123: (123.0, 29.26380682975944, 91.03937736121868, 6770.748544949036),
+              -1: (705.0, 29.28326737284056, 91.22719815097284, 5363.455415404897)},
+    "altitudes": {7: (1.4000000000000001, 7193.6608324522285), -1: (705.8000000000001, 5360.001273292356)},
+    "velocities": {5: (0.5, -32.648744946804115, 110.32373064314825, 3.342154836088448),
+                   -1: (705.9000000000001, 8.786573828805563, -99.70233144669264, -0.17466909572023076)},
+    "imu": {9: (0.9, 0.023821329432693557, -0.03646958947558634, 0.004463510159672967),
+            -1: (705.9000000000001, 0.012583850571069644, 0.04263157911667691, 0.04317864336894041)},
+    "velocity_bias_mps": [0.04025447361871178, -0.0956029608745193, -0.17483246242089878],
+    "imu_bias_mps2": [0.009337796912588993, 0.01293634306772906, -0.0034795066393722026],
+}
+
+
+SAMPLE_ROW = {  # the numbers of one sample, by the flight's list name
+    "fixes": lambda s: (s.stamp, s.lat_deg, s.lon_deg, s.alt_m),
+    "altitudes": lambda s: (s.stamp, s.alt_m),
+    "velocities": lambda s: (s.stamp, *s.v_ned),
+    "imu": lambda s: (s.stamp, *s.a_ned),
+}
+
+
+def test_default_flight_unchanged_from_main():
+    f = simulate_flight(SimConfig(), seed=0)
+    assert (len(f.fixes), len(f.altitudes), len(f.velocities), len(f.imu)) == MAIN_SEED0["counts"]
+    for name, row in SAMPLE_ROW.items():
+        for i, expected in MAIN_SEED0[name].items():
+            assert row(getattr(f, name)[i]) == pytest.approx(expected, rel=1e-13, abs=1e-13), (name, i)
+    for key in ("velocity_bias_mps", "imu_bias_mps2"):
+        assert f.true_noise[key] == pytest.approx(MAIN_SEED0[key], rel=1e-13)
+    assert f.true_noise["baro_bias_m"] == 0.0 and f.gaps == [] and f.true_noise["gaps_s"] == []
+
+
+def test_added_random_stream_leaves_the_first_seven():
+    """simulate_flight spawns 8 SeedSequence children now (the 8th for the gaps): the first 7
+    must be the children it spawned before."""
+    for seed in (0, 5, 123):
+        old = [np.random.default_rng(s).random(4) for s in np.random.SeedSequence(seed).spawn(7)]
+        new = [np.random.default_rng(s).random(4) for s in np.random.SeedSequence(seed).spawn(8)]
+        assert all(np.array_equal(a, b) for a, b in zip(old, new[:7], strict=True))
+        assert not np.array_equal(new[7], new[6])
+
+
+def test_baro_bias_sigma_draws_a_per_run_bias():
+    cfg = SimConfig(baro_bias_m=60.0, baro_bias_sigma_m=20.0).scaled(0.1)
+    biases = np.array([simulate_flight(cfg, seed=s).true_noise["baro_bias_m"] for s in range(60)])
+    assert biases.mean() == pytest.approx(60.0, abs=4 * 20.0 / math.sqrt(60))
+    assert biases.std(ddof=1) == pytest.approx(20.0, rel=4 / math.sqrt(2 * 60))
+    # the realised bias is in the samples, and the other streams do not move
+    f = simulate_flight(cfg, seed=3)
+    g = simulate_flight(SimConfig(baro_bias_m=60.0).scaled(0.1), seed=3)
+    offsets = np.array([a.alt_m - b.alt_m for a, b in zip(f.altitudes, g.altitudes, strict=True)])
+    assert offsets == pytest.approx(f.true_noise["baro_bias_m"] - 60.0, abs=1e-9)
+    assert g.true_noise["baro_bias_m"] == 60.0
+    assert [s.lat_deg for s in f.fixes] == [s.lat_deg for s in g.fixes]
+    # the draw: the bias stream (child 1), after the 3 velocity and 3 IMU bias draws
+    rng_bias = np.random.default_rng(np.random.SeedSequence(3).spawn(8)[1])
+    rng_bias.normal(size=6)
+    assert f.true_noise["baro_bias_m"] == pytest.approx(60.0 + 20.0 * rng_bias.normal(), rel=1e-12)
+
+
+@pytest.fixture(scope="module")
+def surveillance_flights():
+    return [simulate_flight(SimConfig.surveillance(), seed=s) for s in range(4)]
+
+
+def in_gap(stamps, gaps):
+    stamps = np.asarray(stamps)
+    return np.any([(stamps >= t0) & (stamps <= t1) for t0, t1 in gaps], axis=0)
+
+
+def test_surveillance_config():
+    cfg = SimConfig.surveillance()
+    assert (cfg.fix_rate_hz, cfg.velocity_rate_hz, cfg.baro_rate_hz, cfg.imu_rate_hz) == (1.0, 1.0, 1.0, 0.0)
+    assert (cfg.fix_sigma_h_m, cfg.fix_sigma_v_m, cfg.velocity_sigma_mps) == (10.0, 10.0, 0.5)
+    assert (cfg.baro_bias_m, cfg.baro_sigma_m) == (60.0, 8.0)
+    assert cfg.gap_every_s == (20.0, 60.0) and cfg.gap_duration_s == (5.0, 20.0)
+    assert cfg.randomize_switches and cfg.switch_stats == TABLE1
+    assert SimConfig.surveillance(baro_sigma_m=3.0).baro_sigma_m == 3.0
+
+
+def test_surveillance_gaps_and_rates(surveillance_flights):
+    durations, spacings = [], []
+    for f in surveillance_flights:
+        t_end = f.t[-1]
+        assert f.imu == [] and len(f.gaps) >= 5
+        assert f.true_noise["gaps_s"] == [list(g) for g in f.gaps]
+        t0s, t1s = np.array(f.gaps).T
+        durations += (t1s - t0s).tolist()
+        spacings += np.diff(np.concatenate([[0.0], t0s]))[:1].tolist() + (t0s[1:] - t1s[:-1]).tolist()
+        assert t0s[-1] < t_end
+        # 1 Hz on the whole seconds, all of them outside the gaps and none inside
+        grid = np.arange(math.floor(t_end) + 1, dtype=float)
+        expected = grid[~in_gap(grid, f.gaps)]
+        for samples in (f.fixes, f.velocities, f.altitudes):
+            stamps = np.array([s.stamp for s in samples])
+            assert np.array_equal(stamps, expected)
+            assert not in_gap(stamps, f.gaps).any()
+    assert min(durations) >= 5.0 and max(durations) <= 20.0
+    assert min(spacings) >= 20.0 and max(spacings) <= 60.0
+    # uniform draws: the mean of U(5, 20) is 12.5 (std 4.33), of U(20, 60) 40 (std 11.5)
+    assert np.mean(durations) == pytest.approx(12.5, abs=4 * 4.33 / math.sqrt(len(durations)))
+    assert np.mean(spacings) == pytest.approx(40.0, abs=4 * 11.5 / math.sqrt(len(spacings)))
+
+
+def test_surveillance_noise_levels(surveillance_flights):
+    fix_err, vel_err, baro_err = [], [], []
+    for f in surveillance_flights:
+        idx = np.round(np.array([s.stamp for s in f.fixes]) / f.config.dt).astype(int)
+        fix = np.array([[s.lat_deg, s.lon_deg, s.alt_m] for s in f.fixes])
+        fix_err.append(np.column_stack(pymap3d.geodetic2ned(*fix.T, *f.geodetic_true[idx].T)))
+        vel = np.array([s.v_ned for s in f.velocities])
+        vel_err.append(vel - f.v_true_local[idx] - f.true_noise["velocity_bias_mps"])
+        baro_err.append(np.array([s.alt_m for s in f.altitudes]) - f.geodetic_true[idx, 2])
+    fix_err, vel_err, baro_err = np.concatenate(fix_err), np.concatenate(vel_err), np.concatenate(baro_err)
+    m = len(fix_err)
+    tol = 4 / math.sqrt(2 * m)
+    assert np.allclose(fix_err.std(axis=0), 10.0, rtol=tol)
+    assert np.allclose(fix_err.mean(axis=0), 0.0, atol=4 * 10.0 / math.sqrt(m))
+    assert np.allclose(vel_err.std(axis=0), 0.5, rtol=tol)
+    assert np.allclose(vel_err.mean(axis=0), 0.0, atol=4 * 0.5 / math.sqrt(m))
+    assert baro_err.std() == pytest.approx(8.0, rel=tol)
+    assert baro_err.mean() == pytest.approx(60.0, abs=4 * 8.0 / math.sqrt(m))
+    assert all(f.true_noise["baro_bias_m"] == 60.0 for f in surveillance_flights)
+
+
+def test_gaps_only_cut_samples_out():
+    """A flight with gaps is the flight without them minus the samples in the gaps."""
+    cfg = SimConfig.surveillance().scaled(0.3)
+    f = simulate_flight(cfg, seed=2)
+    g = simulate_flight(SimConfig.surveillance(gap_every_s=None).scaled(0.3), seed=2)
+    assert f.gaps and g.gaps == [] and np.array_equal(f.x_true, g.x_true)
+    for name in ("fixes", "velocities", "altitudes"):
+        row = SAMPLE_ROW[name]
+        kept = [row(s) for s in getattr(g, name) if not in_gap([s.stamp], f.gaps)[0]]
+        assert 0 < len(kept) < len(getattr(g, name))
+        assert [row(s) for s in getattr(f, name)] == kept

@@ -33,11 +33,20 @@ Sensors (each on its own rate grid from t = 0, optional Gaussian stamp jitter):
 
 * GNSS fix: true lat/lon/h plus white noise of std ``fix_sigma_h_m`` north/east and
   ``fix_sigma_v_m`` up [m]; NavSatFix-style diagonal ENU covariance (REP 145) with those values;
-* barometric altitude: true altitude + ``baro_bias_m`` + white noise ``baro_sigma_m``;
+* barometric altitude: true altitude + a per-run bias + white noise ``baro_sigma_m``; the bias is
+  ``baro_bias_m`` plus, when ``baro_bias_sigma_m > 0``, a per-run draw ``N(0, baro_bias_sigma_m)``;
 * velocity: true local-NED ground velocity + a per-run constant bias (each axis drawn
   ``N(0, velocity_bias_sigma_mps)``) + white noise ``velocity_sigma_mps``;
 * IMU: true local-NED kinematic acceleration (gravity removed) + per-run bias
-  (``N(0, imu_bias_sigma_mps2)``) + white noise ``imu_sigma_mps2``.
+  (``N(0, imu_bias_sigma_mps2)``) + white noise ``imu_sigma_mps2``; ``imu_rate_hz = 0`` means no IMU.
+
+Reception gaps (``gap_every_s`` not None): outages of the receiver that delivers the fixes,
+velocities and baro altitudes (one source, as ADS-B messages seen from the ground; the IMU, if
+any, is on board and unaffected). From t = 0 the time to the next gap start is drawn uniformly
+from ``gap_every_s`` and each gap's duration from ``gap_duration_s``; no fix, velocity or
+altitude is recorded with a stamp in a closed gap [t0, t1]. The noise is drawn for every
+stamp before the gaps are cut out, so a flight with gaps is the same flight without them minus
+the dropped samples. :meth:`SimConfig.surveillance` gives that regime's configuration.
 
 Attitude (roll, pitch, yaw of body FRD w.r.t. local NED): yaw along the air-relative velocity,
 pitch equal to the air-relative flight-path angle (zero angle of attack), roll the coordinated
@@ -114,10 +123,13 @@ class SimConfig:
     fix_sigma_v_m: float = 5.0
     baro_sigma_m: float = 2.0
     baro_bias_m: float = 0.0
+    baro_bias_sigma_m: float = 0.0  # per-run baro bias ~ baro_bias_m + N(0, this) when > 0
     velocity_sigma_mps: float = 0.1
     velocity_bias_sigma_mps: float = 0.05
     imu_sigma_mps2: float = 0.05
     imu_bias_sigma_mps2: float = 0.01
+    gap_every_s: tuple[float, float] | None = None  # uniform range of the time between gaps [s]
+    gap_duration_s: tuple[float, float] = (5.0, 20.0)  # uniform range of a gap's duration [s]
     duration_scale: float = 1.0
 
     def __post_init__(self) -> None:
@@ -125,12 +137,13 @@ class SimConfig:
             value = getattr(self, f.name)
             if isinstance(value, float) and not math.isfinite(value):
                 raise ValueError(f"SimConfig.{f.name} must be finite, got {value!r}")
-        positive = ("dt", "fix_rate_hz", "baro_rate_hz", "velocity_rate_hz", "imu_rate_hz")
+        positive = ("dt", "fix_rate_hz", "baro_rate_hz", "velocity_rate_hz")
         for name in positive:
             if getattr(self, name) <= 0:
                 raise ValueError(f"SimConfig.{name} must be positive, got {getattr(self, name)!r}")
-        nonneg = ("stamp_jitter_s", "fix_sigma_h_m", "fix_sigma_v_m", "baro_sigma_m", "velocity_sigma_mps",
-                  "velocity_bias_sigma_mps", "imu_sigma_mps2", "imu_bias_sigma_mps2")
+        nonneg = ("imu_rate_hz", "stamp_jitter_s", "fix_sigma_h_m", "fix_sigma_v_m", "baro_sigma_m",
+                  "baro_bias_sigma_m", "velocity_sigma_mps", "velocity_bias_sigma_mps", "imu_sigma_mps2",
+                  "imu_bias_sigma_mps2")
         for name in nonneg:
             if getattr(self, name) < 0:
                 raise ValueError(f"SimConfig.{name} must be >= 0, got {getattr(self, name)!r}")
@@ -139,6 +152,33 @@ class SimConfig:
         missing = set(TABLE1) - set(self.switch_stats)
         if missing:
             raise ValueError(f"SimConfig.switch_stats lacks {sorted(missing)}")
+        for name in ("gap_every_s", "gap_duration_s"):
+            value = getattr(self, name)
+            if value is None and name == "gap_every_s":
+                continue
+            ok = isinstance(value, tuple) and len(value) == 2 and all(map(math.isfinite, value))
+            if not ok or not 0 < value[0] <= value[1]:
+                raise ValueError(f"SimConfig.{name} must be (low, high) with 0 < low <= high, got {value!r}")
+
+    @classmethod
+    def surveillance(cls, **overrides) -> SimConfig:
+        """The ``surveillance`` regime: the aircraft as a ground receiver sees it over ADS-B.
+
+        Fixes 1 Hz, 10 m noise horizontal and vertical; ground velocity from the same messages,
+        1 Hz, 0.5 m/s noise (the default per-run velocity bias kept); barometric altitude 1 Hz
+        with a 60 m bias and 8 m noise (ADS-B reports pressure altitude in 25 ft = 7.6 m steps,
+        and pressure and geometric height differ by weather: 8 m lumps both); no IMU;
+        reception gaps every 20-60 s lasting 5-20 s, dropping all three. The switch draws and
+        the flight are the default ones. ``overrides`` replace any field.
+        """
+        values = dict(
+            fix_rate_hz=1.0, fix_sigma_h_m=10.0, fix_sigma_v_m=10.0,
+            velocity_rate_hz=1.0, velocity_sigma_mps=0.5,
+            baro_rate_hz=1.0, baro_bias_m=60.0, baro_sigma_m=8.0,
+            imu_rate_hz=0.0, gap_every_s=(20.0, 60.0), gap_duration_s=(5.0, 20.0),
+        )
+        values.update(overrides)
+        return cls(**values)
 
     def scaled(self, factor: float) -> SimConfig:
         """A shorter (factor < 1) flight for tests and previews, not the paper's flight.
@@ -182,7 +222,7 @@ class SimulatedFlight:
     the true velocity / acceleration in the aircraft's local NED axes; ``switch_times`` (3,)
     [s] of m3->m4, m4->m3, m3->m1; ``waypoints`` name -> dict of ``t`` [s], ``n``, ``e``, ``d``
     [m], ``height_m`` (above the aerodrome) and ``psi_deg`` at IAF, WPT1, WPT2, LEVEL (level-off)
-    and FAF (end of the run).
+    and FAF (end of the run); ``gaps`` the reception gaps (t0, t1) [s] (closed; empty without).
     """
 
     config: SimConfig
@@ -206,6 +246,7 @@ class SimulatedFlight:
     switch_times: np.ndarray
     waypoints: dict
     mode_names: tuple[str, ...] = MODE_NAMES
+    gaps: list[tuple[float, float]] = field(default_factory=list)
 
     def samples(self) -> list[Sample]:
         """All samples merged and sorted by stamp; at equal stamps inputs (velocity, IMU) come
@@ -278,6 +319,26 @@ def _stamps(rate_hz: float, t_end: float, jitter: float, rng: np.random.Generato
     return base
 
 
+def _draw_gaps(cfg: SimConfig, t_end: float, rng: np.random.Generator) -> list[tuple[float, float]]:
+    """Reception gaps (t0, t1) [s] starting before ``t_end`` (see the module docstring)."""
+    gaps: list[tuple[float, float]] = []
+    if cfg.gap_every_s is None:
+        return gaps
+    t = 0.0
+    while (t0 := t + rng.uniform(*cfg.gap_every_s)) < t_end:
+        t = t0 + rng.uniform(*cfg.gap_duration_s)
+        gaps.append((float(t0), float(t)))
+    return gaps
+
+
+def _outside(stamps: np.ndarray, gaps) -> np.ndarray:
+    """Mask (S,) of the stamps lying in no closed gap."""
+    keep = np.ones(stamps.size, dtype=bool)
+    for t0, t1 in gaps:
+        keep &= (stamps < t0) | (stamps > t1)
+    return keep
+
+
 def _interp(times, t, values) -> np.ndarray:
     """Linear interpolation of the columns of ``values`` (K, C) at ``times`` (S,) -> (S, C)."""
     return np.column_stack([np.interp(times, t, values[:, i]) for i in range(values.shape[1])])
@@ -287,14 +348,15 @@ def simulate_flight(config: SimConfig | None = None, seed: int = 0) -> Simulated
     """Simulate one base-turn approach; the same (config, seed) gives the same flight.
 
     Independent random streams (numpy SeedSequence children) are used for the switch draws,
-    the sensor biases, each sensor's noise and the stamp jitter, so that changing e.g. a
-    sensor rate does not change the trajectory.
+    the sensor biases, each sensor's noise, the stamp jitter and the reception gaps, so that
+    changing e.g. a sensor rate does not change the trajectory. (The gap stream is the eighth
+    child: adding it left the first seven, and so every flight without gaps, unchanged.)
     """
     cfg = config or SimConfig()
     if int(seed) != seed or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    streams = [np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(7)]
-    rng_switch, rng_bias, rng_fix, rng_baro, rng_vel, rng_imu, rng_jit = streams
+    streams = [np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(8)]
+    rng_switch, rng_bias, rng_fix, rng_baro, rng_vel, rng_imu, rng_jit, rng_gap = streams
     datum = cfg.datum
     sw = _draw_switches(cfg, rng_switch)
     plan = plan_profile(
@@ -342,10 +404,15 @@ def simulate_flight(config: SimConfig | None = None, seed: int = 0) -> Simulated
     jit = cfg.stamp_jitter_s
     vel_bias = rng_bias.normal(0.0, cfg.velocity_bias_sigma_mps, 3)
     imu_bias = rng_bias.normal(0.0, cfg.imu_bias_sigma_mps2, 3)
+    baro_bias = cfg.baro_bias_m
+    if cfg.baro_bias_sigma_m > 0:  # the stream's 7th draw, only then (flights without it unchanged)
+        baro_bias += float(rng_bias.normal(0.0, cfg.baro_bias_sigma_m))
+    gaps = _draw_gaps(cfg, t_end, rng_gap)
 
     ts = _stamps(cfg.fix_rate_hz, t_end, jit, rng_jit)
     geo = _interp(ts, t, geodetic_true)
     noise = rng_fix.normal(0.0, 1.0, (ts.size, 3)) * [cfg.fix_sigma_h_m, cfg.fix_sigma_h_m, cfg.fix_sigma_v_m]
+    keep = _outside(ts, gaps)
     dlat, dlon = geodesy.metres_to_geodetic_residual(noise[:, 0], noise[:, 1], geo[:, 0], geo[:, 2])
     cov_enu = np.diag([cfg.fix_sigma_h_m**2, cfg.fix_sigma_h_m**2, cfg.fix_sigma_v_m**2])
     fixes = [
@@ -354,25 +421,31 @@ def simulate_flight(config: SimConfig | None = None, seed: int = 0) -> Simulated
         for s, la, lo, hh in zip(ts, geo[:, 0] + dlat, geodesy.wrap_lon_deg(geo[:, 1] + dlon),
                                  geo[:, 2] + noise[:, 2], strict=True)
     ]
+    fixes = [s for s, k in zip(fixes, keep, strict=True) if k]
 
     ts = _stamps(cfg.baro_rate_hz, t_end, jit, rng_jit)
-    alt = np.interp(ts, t, h) + cfg.baro_bias_m + rng_baro.normal(0.0, cfg.baro_sigma_m, ts.size)
+    alt = np.interp(ts, t, h) + baro_bias + rng_baro.normal(0.0, cfg.baro_sigma_m, ts.size)
     var = cfg.baro_sigma_m**2
-    altitudes = [AltitudeSample(float(s), float(a), var) for s, a in zip(ts, alt, strict=True)]
+    keep = _outside(ts, gaps)
+    altitudes = [AltitudeSample(float(s), float(a), var) for s, a in zip(ts[keep], alt[keep], strict=True)]
 
     ts = _stamps(cfg.velocity_rate_hz, t_end, jit, rng_jit)
     vel = _interp(ts, t, v_loc) + vel_bias + rng_vel.normal(0.0, cfg.velocity_sigma_mps, (ts.size, 3))
-    velocities = [VelocitySample(float(s), v) for s, v in zip(ts, vel, strict=True)]
+    keep = _outside(ts, gaps)
+    velocities = [VelocitySample(float(s), v) for s, v in zip(ts[keep], vel[keep], strict=True)]
 
-    ts = _stamps(cfg.imu_rate_hz, t_end, jit, rng_jit)
-    acc = _interp(ts, t, a_loc) + imu_bias + rng_imu.normal(0.0, cfg.imu_sigma_mps2, (ts.size, 3))
-    imu = [ImuSample(float(s), a) for s, a in zip(ts, acc, strict=True)]
+    imu = []
+    if cfg.imu_rate_hz > 0:
+        ts = _stamps(cfg.imu_rate_hz, t_end, jit, rng_jit)
+        acc = _interp(ts, t, a_loc) + imu_bias + rng_imu.normal(0.0, cfg.imu_sigma_mps2, (ts.size, 3))
+        imu = [ImuSample(float(s), a) for s, a in zip(ts, acc, strict=True)]
 
     true_noise = {
         "fix_sigma_h_m": cfg.fix_sigma_h_m,
         "fix_sigma_v_m": cfg.fix_sigma_v_m,
         "baro_sigma_m": cfg.baro_sigma_m,
-        "baro_bias_m": cfg.baro_bias_m,
+        "baro_bias_m": baro_bias,
+        "baro_bias_sigma_m": cfg.baro_bias_sigma_m,
         "velocity_sigma_mps": cfg.velocity_sigma_mps,
         "velocity_bias_mps": vel_bias.tolist(),
         "velocity_bias_sigma_mps": cfg.velocity_bias_sigma_mps,
@@ -380,6 +453,7 @@ def simulate_flight(config: SimConfig | None = None, seed: int = 0) -> Simulated
         "imu_bias_mps2": imu_bias.tolist(),
         "imu_bias_sigma_mps2": cfg.imu_bias_sigma_mps2,
         "stamp_jitter_s": jit,
+        "gaps_s": [list(g) for g in gaps],
     }
     switch_times = np.array(plan.switch_times)
     idx = {"IAF": 0, "WPT1": 0, "WPT2": 0, "LEVEL": 0, "FAF": t.size - 1}
@@ -395,5 +469,5 @@ def simulate_flight(config: SimConfig | None = None, seed: int = 0) -> Simulated
         a_true_ned=a_ned, v_true_local=v_loc, a_true_local=a_loc, geodetic_true=geodetic_true,
         attitude_rpy=attitude, mode_true=kin.mode, fixes=fixes, altitudes=altitudes,
         velocities=velocities, imu=imu, true_noise=true_noise, switch_times=switch_times,
-        waypoints=waypoints,
+        waypoints=waypoints, gaps=gaps,
     )
