@@ -31,8 +31,8 @@ from dataclasses import replace  # noqa: E402
 import numpy as np  # noqa: E402
 
 from shepf_ros.core.model_file import load_model  # noqa: E402
-from shepf_ros.io.params import EstimatorParams  # noqa: E402
-from shepf_ros.io.pipeline import EstimationPipeline  # noqa: E402
+from shepf_ros.estimation.params import EstimatorParams  # noqa: E402
+from shepf_ros.estimation.pipeline import EstimationPipeline  # noqa: E402
 from shepf_ros.sim.simulator import SimConfig, simulate_flight  # noqa: E402
 
 

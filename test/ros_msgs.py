@@ -17,8 +17,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, Imu, NavSatFix
 from std_msgs.msg import Float64MultiArray, String
 
+from shepf_ros.estimation.samples import AltitudeSample, FixSample, ImuSample, VelocitySample
 from shepf_ros.io import convert
-from shepf_ros.io.samples import AltitudeSample, FixSample, ImuSample, VelocitySample
 
 TYPES = convert.MessageTypes.ros()
 INPUT_TOPICS = {"fix": NavSatFix, "velocity": TwistStamped, "imu": Imu, "altitude": PointStamped,

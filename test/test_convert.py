@@ -5,8 +5,7 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
-from shepf_ros.io import convert
-from shepf_ros.io.samples import (
+from shepf_ros.estimation.samples import (
     COVARIANCE_TYPE_DIAGONAL_KNOWN,
     COVARIANCE_TYPE_UNKNOWN,
     AltitudeSample,
@@ -14,6 +13,7 @@ from shepf_ros.io.samples import (
     ImuSample,
     VelocitySample,
 )
+from shepf_ros.io import convert
 
 G = convert.STANDARD_GRAVITY
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)

@@ -21,9 +21,9 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
 from shepf_ros.core.model_file import load_model  # noqa: E402
+from shepf_ros.estimation.params import EstimatorParams  # noqa: E402
+from shepf_ros.estimation.pipeline import EstimationPipeline  # noqa: E402
 from shepf_ros.io import replay  # noqa: E402
-from shepf_ros.io.params import EstimatorParams  # noqa: E402
-from shepf_ros.io.pipeline import EstimationPipeline  # noqa: E402
 from shepf_ros.ros.estimator_node import EstimatorNode  # noqa: E402
 from shepf_ros.ros.mavlink_bridge_node import MavlinkBridgeNode  # noqa: E402
 from shepf_ros.sim import record  # noqa: E402

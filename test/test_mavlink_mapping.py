@@ -9,9 +9,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mav2
 from scipy.spatial.transform import Rotation
 
-from shepf_ros.io import mavlink as mv
-from shepf_ros.io.convert import rpy_to_matrix
-from shepf_ros.io.samples import (
+from shepf_ros.estimation.samples import (
     COVARIANCE_TYPE_APPROXIMATED,
     COVARIANCE_TYPE_DIAGONAL_KNOWN,
     COVARIANCE_TYPE_UNKNOWN,
@@ -20,6 +18,8 @@ from shepf_ros.io.samples import (
     FixSample,
     VelocitySample,
 )
+from shepf_ros.io import mavlink as mv
+from shepf_ros.io.convert import rpy_to_matrix
 
 G = 9.80665
 

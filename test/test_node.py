@@ -26,10 +26,10 @@ from ros_msgs import (  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from shepf_ros.core.geodesy import Datum, geodetic_to_ned  # noqa: E402
+from shepf_ros.estimation.params import EstimatorParams  # noqa: E402
+from shepf_ros.estimation.pipeline import EstimationPipeline  # noqa: E402
+from shepf_ros.estimation.samples import FixSample, VelocitySample  # noqa: E402
 from shepf_ros.io.convert import sec_to_sec_nanosec  # noqa: E402
-from shepf_ros.io.params import EstimatorParams  # noqa: E402
-from shepf_ros.io.pipeline import EstimationPipeline  # noqa: E402
-from shepf_ros.io.samples import FixSample, VelocitySample  # noqa: E402
 from shepf_ros.ros.estimator_node import EstimatorNode  # noqa: E402
 from shepf_ros.sim.simulator import SimConfig, simulate_flight  # noqa: E402
 
@@ -207,8 +207,8 @@ def test_invalid_parameter_refused_naming_it(ros, name, value):
 def test_nothing_published_before_fix_and_velocity_then_ned_frames_and_pressure(ros):
     """Fixes alone publish nothing (diagnostics say why); then velocity and IMU in NED axes and
     the height from FluidPressure (ISA, QNH parameter) give a pose that follows the truth."""
+    from shepf_ros.estimation.samples import AltitudeSample, ImuSample
     from shepf_ros.io import convert as conv
-    from shepf_ros.io.samples import AltitudeSample, ImuSample
 
     types = conv.MessageTypes.ros()
     context, spinner = ros

@@ -17,14 +17,14 @@ from ros_msgs import Peer, Spinner, diag_values, play, wait_for  # noqa: E402
 from sensor_msgs.msg import NavSatFix  # noqa: E402
 
 from shepf_ros.core.geodesy import Datum, ned_to_geodetic  # noqa: E402
-from shepf_ros.io import convert  # noqa: E402
-from shepf_ros.io.samples import (  # noqa: E402
+from shepf_ros.estimation.samples import (  # noqa: E402
     STATUS_NO_FIX,
     AltitudeSample,
     FixSample,
     ImuSample,
     VelocitySample,
 )
+from shepf_ros.io import convert  # noqa: E402
 from shepf_ros.ros.estimator_node import EstimatorNode  # noqa: E402
 
 T0 = 1000.0

@@ -19,7 +19,7 @@ rclpy = pytest.importorskip("rclpy")
 from ros_msgs import Peer, Spinner, pose_row, wait_for  # noqa: E402
 
 from shepf_ros.core.geodesy import Datum, ned_to_geodetic  # noqa: E402
-from shepf_ros.io.samples import AltitudeSample, FixSample, ImuSample, VelocitySample  # noqa: E402
+from shepf_ros.estimation.samples import AltitudeSample, FixSample, ImuSample, VelocitySample  # noqa: E402
 
 DATUM = Datum(29.3, 90.9, 3567.5)
 V = np.array([20.0, 100.0, -2.0])  # ground velocity, local NED [m/s]: track 78.7 deg, climbing

@@ -13,9 +13,9 @@ import pytest
 from shepf_ros.core.geodesy import Datum
 from shepf_ros.core.model_file import load_model
 from shepf_ros.core.types import Estimate
-from shepf_ros.io.params import EstimatorParams
-from shepf_ros.io.pipeline import EstimationPipeline
-from shepf_ros.io.samples import (
+from shepf_ros.estimation.params import EstimatorParams
+from shepf_ros.estimation.pipeline import EstimationPipeline
+from shepf_ros.estimation.samples import (
     COVARIANCE_TYPE_APPROXIMATED,
     COVARIANCE_TYPE_DIAGONAL_KNOWN,
     COVARIANCE_TYPE_KNOWN,

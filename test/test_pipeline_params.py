@@ -1,10 +1,10 @@
-"""io.params: defaults equal the packaged parameter file, ROS params-file reading, validation."""
+"""estimation.params: defaults equal the packaged parameter file, ROS params-file reading, validation."""
 import os
 from pathlib import Path
 
 import pytest
 
-from shepf_ros.io.params import EstimatorParams
+from shepf_ros.estimation.params import EstimatorParams
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -62,6 +62,6 @@ def test_every_parameter_has_a_description():
 
 def test_methods_match_the_core():
     from shepf_ros.core.estimators import METHODS
-    from shepf_ros.io.params import METHODS as PARAM_METHODS
+    from shepf_ros.estimation.params import METHODS as PARAM_METHODS
 
     assert PARAM_METHODS == METHODS

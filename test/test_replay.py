@@ -11,10 +11,10 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 from shepf_ros.core.model_file import load_model
+from shepf_ros.estimation.params import EstimatorParams
+from shepf_ros.estimation.pipeline import EstimationPipeline
 from shepf_ros.io import convert, replay
 from shepf_ros.io.bag import BagReader, jazzy_typestore, stamp_to_ns
-from shepf_ros.io.params import EstimatorParams
-from shepf_ros.io.pipeline import EstimationPipeline
 from shepf_ros.sim import record
 from shepf_ros.sim.simulator import SimConfig, simulate_flight
 

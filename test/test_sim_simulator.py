@@ -6,7 +6,7 @@ import numpy as np
 import pymap3d
 import pytest
 
-from shepf_ros.io.samples import AltitudeSample, FixSample, ImuSample, VelocitySample
+from shepf_ros.estimation.samples import AltitudeSample, FixSample, ImuSample, VelocitySample
 from shepf_ros.sim.simulator import TABLE1, SimConfig, simulate_flight
 
 H0 = 3567.5  # aerodrome elevation [m]

@@ -1,6 +1,6 @@
 # Parameters of the shepf_ros estimator node (ROS 2 parameter-file format).
 #   ros2 run shepf_ros estimator --ros-args --params-file config/estimator.yaml
-# The values here are the built-in defaults (shepf_ros/io/params.py); units in brackets.
+# The values here are the built-in defaults (shepf_ros/estimation/params.py); units in brackets.
 # MAVROS remapping:
 #   -r fix:=/mavros/global_position/raw/fix -r velocity:=/mavros/global_position/raw/gps_vel
 #   -r imu:=/mavros/imu/data

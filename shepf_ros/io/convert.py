@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .samples import (
+from ..estimation.samples import (
     COVARIANCE_TYPE_KNOWN,
     COVARIANCE_TYPE_UNKNOWN,
     AltitudeSample,

@@ -36,8 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from shepf_ros.io.convert import quaternion_to_matrix, rpy_to_matrix
-from shepf_ros.io.samples import (
+from shepf_ros.estimation.samples import (
     COVARIANCE_TYPE_APPROXIMATED,
     COVARIANCE_TYPE_DIAGONAL_KNOWN,
     COVARIANCE_TYPE_UNKNOWN,
@@ -48,6 +47,7 @@ from shepf_ros.io.samples import (
     ImuSample,
     VelocitySample,
 )
+from shepf_ros.io.convert import quaternion_to_matrix, rpy_to_matrix
 
 GRAVITY = 9.80665  # standard gravity [m/s^2]; also the mG scale of SCALED_IMU
 UINT16_UNKNOWN = 65535
@@ -87,7 +87,7 @@ def ned_frd_to_enu_flu(r_ned_frd) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------
-# Samples the bridge produces beyond io.samples
+# Samples the bridge produces beyond estimation.samples
 # ---------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class AttitudeImuSample:
@@ -411,7 +411,7 @@ class MavlinkMapper:
 
 
 def estimator_samples(mapped: list) -> list:
-    """The subset of mapped samples the estimator consumes, as :mod:`shepf_ros.io.samples` types."""
+    """The subset of mapped samples the estimator consumes, as :mod:`shepf_ros.estimation.samples` types."""
     out = []
     for s in mapped:
         if isinstance(s, AttitudeImuSample):

@@ -6,7 +6,7 @@ INPUT is a rosbag2 (directory, ``.db3`` or ``.mcap``), a ROS 1 ``.bag`` or a MAV
 without INPUT the embedded simulated recording (``shepf_ros/data/demo_flight``) is replayed.
 No rclpy: messages are read with ``rosbags`` (or pymavlink for ``.tlog``), turned into samples
 by :mod:`shepf_ros.io.convert` (or :mod:`shepf_ros.io.mavlink`) and fed to the same
-:class:`~shepf_ros.io.pipeline.EstimationPipeline` as the estimator node, with the node's
+:class:`~shepf_ros.estimation.pipeline.EstimationPipeline` as the estimator node, with the node's
 parameter file. The replay clock is the newest header stamp seen (like
 :meth:`EstimationPipeline.run`), so the result does not depend on record times or wall time.
 
@@ -38,11 +38,11 @@ from pathlib import Path
 import numpy as np
 
 from shepf_ros.core import geodesy
+from shepf_ros.estimation.params import EstimatorParams
+from shepf_ros.estimation.samples import FixSample, VelocitySample
 from shepf_ros.io import convert
 from shepf_ros.io.bag import BagError, BagReader, BagWriter, jazzy_typestore, seconds_to_ns, stamp_to_ns
 from shepf_ros.io.mavlink import AttitudeImuSample, MavlinkMapper, PressureSample, TlogError, read_tlog
-from shepf_ros.io.params import EstimatorParams
-from shepf_ros.io.samples import FixSample, VelocitySample
 
 ROLE_TYPES = {
     "fix": "sensor_msgs/msg/NavSatFix",
@@ -461,7 +461,7 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
            progress: bool = True, plot: bool = True, model=None) -> ReplayResult:
     """Run the pipeline over ``source`` events and write every output into ``out_dir``."""
     from shepf_ros.core.model_file import load_model
-    from shepf_ros.io.pipeline import EstimationPipeline
+    from shepf_ros.estimation.pipeline import EstimationPipeline
 
     model = model if model is not None else load_model(params.model_file or None)
     pipeline = EstimationPipeline(params, model)

@@ -1,6 +1,6 @@
 """ROS 2 estimator node: asynchronous sensor topics in, NED pose and flight-mode probabilities out.
 
-A thin shell around :class:`shepf_ros.io.pipeline.EstimationPipeline` (the same buffer and
+A thin shell around :class:`shepf_ros.estimation.pipeline.EstimationPipeline` (the same buffer and
 scheduler the offline replay uses, so both give identical estimates for the same messages).
 
 Subscriptions (relative names, remappable; best-effort sensor-data QoS):
@@ -44,9 +44,9 @@ from sensor_msgs.msg import FluidPressure, Imu, NavSatFix
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
+from ..estimation.params import NODE_NAME, EstimatorParams
+from ..estimation.pipeline import EstimationPipeline
 from ..io import convert
-from ..io.params import NODE_NAME, EstimatorParams
-from ..io.pipeline import EstimationPipeline
 from .lifecycle import run_node
 from .qos import sensor_qos
 

@@ -33,6 +33,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure, Imu, NavSatFix
 from std_msgs.msg import Header
 
+from ..estimation.samples import AltitudeSample, FixSample, VelocitySample
 from ..io import convert
 from ..io.mavlink import (
     ALTITUDE_SOURCES,
@@ -46,7 +47,6 @@ from ..io.mavlink import (
     frd_to_flu,
     ned_frd_to_enu_flu,
 )
-from ..io.samples import AltitudeSample, FixSample, VelocitySample
 from .lifecycle import run_node
 from .qos import sensor_qos
 

@@ -36,10 +36,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from shepf_ros.estimation.samples import AltitudeSample, FixSample, ImuSample, VelocitySample
 from shepf_ros.io import convert
 from shepf_ros.io.bag import BagError, BagWriter, jazzy_typestore, stamp_to_ns
 from shepf_ros.io.mavlink import GRAVITY, UINT16_UNKNOWN
-from shepf_ros.io.samples import AltitudeSample, FixSample, ImuSample, VelocitySample
 from shepf_ros.sim.simulator import SimConfig, SimulatedFlight, simulate_flight
 
 DEFAULT_START_TIME = 1_700_000_000.0  # [s] UNIX time of t = 0 (2023-11-14), deterministic output

@@ -24,7 +24,7 @@ from shepf_ros.core.estimators import make_estimator
 from shepf_ros.core.geodesy import geodetic_to_ned, great_circle_geodetic_to_ned, rotate_local_ned_to_datum
 from shepf_ros.core.model_file import HybridModel
 from shepf_ros.core.types import Measurement
-from shepf_ros.io.samples import AltitudeSample, FixSample, ImuSample, VelocitySample
+from shepf_ros.estimation.samples import AltitudeSample, FixSample, ImuSample, VelocitySample
 from shepf_ros.sim import metrics
 from shepf_ros.sim.regimes import FilterNoise
 from shepf_ros.sim.simulator import SimulatedFlight

@@ -52,7 +52,7 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 
 from shepf_ros.core import geodesy
-from shepf_ros.io.samples import (
+from shepf_ros.estimation.samples import (
     COVARIANCE_TYPE_DIAGONAL_KNOWN,
     AltitudeSample,
     FixSample,

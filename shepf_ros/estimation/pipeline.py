@@ -1,6 +1,6 @@
 """Time-ordered input buffer and tick scheduler shared by the estimator node and the replay.
 
-:class:`EstimationPipeline` turns asynchronous, time-stamped samples (``io/samples.py``) into
+:class:`EstimationPipeline` turns asynchronous, time-stamped samples (``estimation/samples.py``) into
 estimator steps. It never looks at arrival times, only at header stamps, so the node and the
 offline replay produce identical estimates for the same samples and seed, whatever the tick
 times, as long as no sample arrives late (see below). No rclpy import.
