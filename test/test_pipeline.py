@@ -181,6 +181,32 @@ def test_same_samples_same_calls_whatever_arrival_order_and_tick_times(model):
             np.testing.assert_array_equal(ca[2].values, cb[2].values)
 
 
+def test_iter_run_streams_in_the_given_order_and_flushes_at_the_end(model):
+    """iter_run (the replay's driver) yields what run yields for samples in stamp order; in
+    record order, a sample older than the horizon is late; an exception raised by the samples
+    (Ctrl-C) ends the run without the flush."""
+    samples = sorted(flight_samples(), key=lambda s: s.stamp)
+    a, fa = make(model, latency_s=0.5)
+    b, fb = make(model, latency_s=0.5)
+    out_a = a.run(samples)
+    out_b = list(b.iter_run(iter(samples)))
+    assert len(out_a) > 50 and [e.t for e in out_b] == [e.t for e in out_a]
+    assert [c[:2] for c in fb.calls] == [c[:2] for c in fa.calls]
+    c, _ = make(model, latency_s=0.5)
+    list(c.iter_run(samples[:30] + [VelocitySample(samples[29].stamp - 1.0, np.zeros(3))]))
+    assert c.stats["late"] == 1
+
+    def interrupted():
+        yield from samples[:40]
+        raise KeyboardInterrupt
+
+    d, _ = make(model, latency_s=0.5)
+    with pytest.raises(KeyboardInterrupt):
+        for _ in d.iter_run(interrupted()):
+            pass
+    assert d.horizon == max(s.stamp for s in samples[:40]) - 0.5  # not flushed
+
+
 def test_late_future_and_bad_stamps_are_counted(model):
     pl, _ = make(model, latency_s=0.2, future_tolerance_s=1.0)
     pl.tick(5.0)  # horizon 4.8

@@ -47,6 +47,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections import Counter
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -317,19 +318,26 @@ class EstimationPipeline:
             self.last_estimate = out[-1]
         return out
 
-    def run(self, samples) -> list[Estimate]:
+    def run(self, samples: Iterable[Sample]) -> list[Estimate]:
         """Offline: push ``samples`` in stamp order, ticking at each stamp (so the buffer stays
         small), then flush. Gives the estimates a live run of the same samples gives."""
-        out: list[Estimate] = []
+        return list(self.iter_run(sorted(samples, key=lambda s: s.stamp)))
+
+    def iter_run(self, samples: Iterable[Sample]) -> Iterator[Estimate]:
+        """The offline driver, streaming: push ``samples`` in the order given, ticking at each
+        new newest stamp (the replay clock) before the sample is pushed, and yield the
+        estimates as they come; when ``samples`` is exhausted, flush with
+        ``tick(newest stamp + latency_s)``. A sample stamped at or before the horizon is late,
+        as it would be live. An exception raised by ``samples`` (Ctrl-C) ends the run there,
+        without the flush."""
         last = -math.inf
-        for sample in sorted(samples, key=lambda s: s.stamp):
+        for sample in samples:
             if sample.stamp > last:
-                out.extend(self.tick(sample.stamp))
+                yield from self.tick(sample.stamp)
                 last = sample.stamp
             self.push(sample)
         if math.isfinite(last):
-            out.extend(self.tick(last + self.params.latency_s))
-        return out
+            yield from self.tick(last + self.params.latency_s)
 
     def _step(self, t: float, item: _Pending | None) -> Estimate | None:
         """One estimator step to ``t`` with the measurement ``item`` (or none)."""

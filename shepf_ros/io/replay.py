@@ -7,8 +7,9 @@ without INPUT the embedded simulated recording (``shepf_ros/data/demo_flight``) 
 No rclpy: messages are read with ``rosbags`` (or pymavlink for ``.tlog``), turned into samples
 by :mod:`shepf_ros.io.convert` (or :mod:`shepf_ros.io.mavlink`) and fed to the same
 :class:`~shepf_ros.estimation.pipeline.EstimationPipeline` as the estimator node, with the node's
-parameter file. The replay clock is the newest header stamp seen (like
-:meth:`EstimationPipeline.run`), so the result does not depend on record times or wall time.
+parameter file, and driven by the pipeline's own offline loop
+(:meth:`EstimationPipeline.iter_run`, in record order): the replay clock is the newest header
+stamp seen, so the result does not depend on record times or wall time.
 
 Topics: each input role (fix, altitude, pressure, velocity, imu) is looked up by
 ``--topic-map`` (``role=/topic,...``), else by the node's default name (``/fix``, ...), else as
@@ -479,52 +480,47 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
     warnings: list[str] = []
     interrupted = False
     wall0 = time.perf_counter()
-    last = -math.inf
     bar = _progress_bar(source.total, progress)
 
-    def emit(estimates, bag):
-        for est in estimates:
-            log.add(est)
-            for topic, msg in builder.build(est):
-                bag.write(topic, seconds_to_ns(est.t), msg)
+    def samples(bag):
+        """The recording's estimator inputs, in record order; copies every message to ``bag``
+        and keeps the truth and the fixes on the way."""
+        for ev in source.events():
+            bar.update(1)
+            if ev.copy is not None and ev.copy[0] not in uncopied:
+                if ev.copy[0] in OUTPUT_TOPICS:  # a previous replay's estimates
+                    uncopied.add(ev.copy[0])
+                    warnings.append(f"{ev.copy[0]} of the input not copied: replaced by "
+                                    f"this replay's")
+                else:
+                    _copy(bag, ev, uncopied, warnings)
+            if ev.role == "truth":
+                kind, t, value = ev.sample
+                if kind == "pose":
+                    truth_t.append(t)
+                    truth_x.append(value)
+                else:
+                    mode_t.append(t)
+                    mode_v.append(value)
+                continue
+            if ev.role is None or ev.sample is None:
+                continue
+            read[ev.role] += 1
+            if isinstance(ev.sample, FixSample):
+                fixes.append((ev.sample.stamp, ev.sample.lat_deg, ev.sample.lon_deg, ev.sample.alt_m))
+                if derive is not None:
+                    v = derive.update(ev.sample)
+                    if v is not None:
+                        yield v
+            yield ev.sample
 
     try:
         with BagWriter(out_dir / "bag", storage=storage) as bag:
             try:
-                for ev in source.events():
-                    bar.update(1)
-                    if ev.copy is not None and ev.copy[0] not in uncopied:
-                        if ev.copy[0] in OUTPUT_TOPICS:  # a previous replay's estimates
-                            uncopied.add(ev.copy[0])
-                            warnings.append(f"{ev.copy[0]} of the input not copied: replaced by "
-                                            f"this replay's")
-                        else:
-                            _copy(bag, ev, uncopied, warnings)
-                    if ev.role == "truth":
-                        kind, t, value = ev.sample
-                        if kind == "pose":
-                            truth_t.append(t)
-                            truth_x.append(value)
-                        else:
-                            mode_t.append(t)
-                            mode_v.append(value)
-                        continue
-                    if ev.role is None or ev.sample is None:
-                        continue
-                    read[ev.role] += 1
-                    samples = [ev.sample]
-                    if isinstance(ev.sample, FixSample):
-                        fixes.append((ev.sample.stamp, ev.sample.lat_deg, ev.sample.lon_deg, ev.sample.alt_m))
-                        if derive is not None:
-                            v = derive.update(ev.sample)
-                            samples = ([v] if v is not None else []) + samples
-                    for s in samples:
-                        if s.stamp > last:
-                            emit(pipeline.tick(s.stamp), bag)
-                            last = s.stamp
-                        pipeline.push(s)
-                if math.isfinite(last):
-                    emit(pipeline.tick(last + params.latency_s), bag)
+                for est in pipeline.iter_run(samples(bag)):
+                    log.add(est)
+                    for topic, msg in builder.build(est):
+                        bag.write(topic, seconds_to_ns(est.t), msg)
             except KeyboardInterrupt:
                 interrupted = True
     except KeyboardInterrupt:  # a second Ctrl-C while closing: the writer's close still ran
