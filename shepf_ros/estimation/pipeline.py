@@ -58,13 +58,14 @@ from .params import EstimatorParams
 from .samples import (
     COVARIANCE_TYPE_KNOWN,
     COVARIANCE_TYPE_UNKNOWN,
-    STATUS_FIX,
     AltitudeSample,
     FixSample,
     ImuSample,
     Sample,
     VelocitySample,
+    sample_problem,
 )
+from .series import InputSeries
 
 MERGE_EPS_S = 1e-6  # a grid point this close to a measurement stamp [s] is not a separate step
 ROTATION_REUSE_M = 200.0  # local -> datum axes rotation reused within this distance [m]
@@ -77,59 +78,6 @@ class _Pending:
     stamp: float
     kind: str  # "fix" | "altitude"
     sample: FixSample | AltitudeSample
-
-
-class _Series:
-    """Time-sorted (stamp, value (3,)) input samples."""
-
-    def __init__(self) -> None:
-        self.stamps: list[float] = []
-        self.values: list[np.ndarray] = []
-
-    def insert(self, stamp: float, value: np.ndarray) -> None:
-        i = bisect.bisect_right(self.stamps, stamp)
-        self.stamps.insert(i, stamp)
-        self.values.insert(i, value)
-
-    def __len__(self) -> int:
-        return len(self.stamps)
-
-    def latest_at(self, t: float) -> float | None:
-        """Stamp of the newest sample at or before ``t``, None if none."""
-        hi = bisect.bisect_right(self.stamps, t)
-        return self.stamps[hi - 1] if hi else None
-
-    def evaluate(self, t_a: float, t_b: float, max_gap: float):
-        """Value at ``t_a`` and slope, from the samples stamped <= ``t_b`` (interpolate, else hold).
-
-        Returns (value (3,), slope (3,)) or None without samples; the slope comes from the two
-        samples around ``t_a`` (the last two when holding, zero if they are ``max_gap`` apart)."""
-        hi = bisect.bisect_right(self.stamps, t_b)
-        if hi == 0:
-            return None
-        i = bisect.bisect_right(self.stamps, t_a, 0, hi) - 1
-        if i < 0:  # t_a before the first sample: hold it backwards
-            j0, j1, value = 0, 1, self.values[0]
-        elif i + 1 < hi:
-            j0, j1 = i, i + 1
-            ds = self.stamps[j1] - self.stamps[j0]
-            frac = (t_a - self.stamps[j0]) / ds if ds > 0 else 1.0
-            value = self.values[j0] + frac * (self.values[j1] - self.values[j0])
-        else:
-            j0, j1, value = i - 1, i, self.values[i]
-        slope = np.zeros(3)
-        if 0 <= j0 and j1 < hi:
-            ds = self.stamps[j1] - self.stamps[j0]
-            if 0 < ds <= max_gap:
-                slope = (self.values[j1] - self.values[j0]) / ds
-        return np.array(value, dtype=float), slope
-
-    def prune_before(self, t: float) -> None:
-        """Drop samples no longer needed by steps starting at or after ``t`` (keeps two before)."""
-        i = bisect.bisect_right(self.stamps, t) - 2
-        if i > 0:
-            del self.stamps[:i]
-            del self.values[:i]
 
 
 class EstimationPipeline:
@@ -166,8 +114,8 @@ class EstimationPipeline:
     def _clear_buffers(self) -> None:
         self._pending: list[tuple[tuple, _Pending]] = []  # sorted by (stamp, kind rank, seq)
         self._seq = 0
-        self._velocity = _Series()
-        self._imu = _Series()
+        self._velocity = InputSeries()
+        self._imu = InputSeries()
         self._horizon = -math.inf
         self._last_now: float | None = None
         self._estimator = None
@@ -260,19 +208,8 @@ class EstimationPipeline:
             return "late"
         if self.buffered >= self.params.buffer_limit:
             return "buffer_full"
-        if isinstance(sample, FixSample):
-            return _fix_reason(sample)
-        if isinstance(sample, AltitudeSample):
-            if self.params.altitude_source == "none":
-                return "altitude_disabled"
-            if not math.isfinite(sample.alt_m) or (sample.var_m2 is not None and not sample.var_m2 >= 0):
-                return "altitude_not_finite"
-            return None
-        if isinstance(sample, VelocitySample):
-            return None if _finite3(sample.v_ned) else "velocity_not_finite"
-        if not self.params.use_imu:
-            return "imu_disabled"
-        return None if _finite3(sample.a_ned) else "imu_not_finite"
+        return sample_problem(sample, use_altitude=self.params.altitude_source != "none",
+                              use_imu=self.params.use_imu)
 
     # --------------------------------------------------------------------------- tick
     def tick(self, now: float) -> list[Estimate]:
@@ -457,18 +394,3 @@ class EstimationPipeline:
             self._velocity.prune_before(t)
             self._imu.prune_before(t)
 
-
-def _finite3(v) -> bool:
-    a = np.asarray(v, dtype=float)
-    return a.shape == (3,) and bool(np.all(np.isfinite(a)))
-
-
-def _fix_reason(fix: FixSample) -> str | None:
-    """None if the fix is usable, else the rejection reason (REP 145 validity)."""
-    if fix.status < STATUS_FIX:
-        return "fix_no_fix"
-    if not all(math.isfinite(v) for v in (fix.lat_deg, fix.lon_deg, fix.alt_m)):
-        return "fix_not_finite"
-    if abs(fix.lat_deg) > 90.0 or abs(fix.lon_deg) > 180.0:
-        return "fix_out_of_range"
-    return None

@@ -6,6 +6,7 @@ conversion from ROS's ENU convention (REP 103) happens in ``io/convert.py``.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -63,3 +64,40 @@ class ImuSample:
 
 
 Sample = FixSample | AltitudeSample | VelocitySample | ImuSample
+
+
+def sample_problem(sample: Sample, use_altitude: bool = True, use_imu: bool = True) -> str | None:
+    """Why the content of ``sample`` cannot be used (the counter name of the rejection), or None.
+
+    A fix needs REP 145 validity (``status >= STATUS_FIX``, finite, |lat| <= 90, |lon| <= 180
+    deg); an altitude a finite value and a non-negative variance; velocity and acceleration
+    three finite components. ``use_altitude`` / ``use_imu`` false refuse those kinds."""
+    if isinstance(sample, FixSample):
+        return _fix_reason(sample)
+    if isinstance(sample, AltitudeSample):
+        if not use_altitude:
+            return "altitude_disabled"
+        if not math.isfinite(sample.alt_m) or (sample.var_m2 is not None and not sample.var_m2 >= 0):
+            return "altitude_not_finite"
+        return None
+    if isinstance(sample, VelocitySample):
+        return None if _finite3(sample.v_ned) else "velocity_not_finite"
+    if not use_imu:
+        return "imu_disabled"
+    return None if _finite3(sample.a_ned) else "imu_not_finite"
+
+
+def _finite3(v) -> bool:
+    a = np.asarray(v, dtype=float)
+    return a.shape == (3,) and bool(np.all(np.isfinite(a)))
+
+
+def _fix_reason(fix: FixSample) -> str | None:
+    """None if the fix is usable, else the rejection reason (REP 145 validity)."""
+    if fix.status < STATUS_FIX:
+        return "fix_no_fix"
+    if not all(math.isfinite(v) for v in (fix.lat_deg, fix.lon_deg, fix.alt_m)):
+        return "fix_not_finite"
+    if abs(fix.lat_deg) > 90.0 or abs(fix.lon_deg) > 180.0:
+        return "fix_out_of_range"
+    return None
