@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
+from shepf_ros.core.frames import GRAVITY
 from shepf_ros.estimation.samples import (
     COVARIANCE_TYPE_DIAGONAL_KNOWN,
     COVARIANCE_TYPE_UNKNOWN,
@@ -15,7 +16,7 @@ from shepf_ros.estimation.samples import (
 )
 from shepf_ros.io import convert
 
-G = convert.STANDARD_GRAVITY
+G = GRAVITY
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 
@@ -126,20 +127,6 @@ def test_imu_builder_round_trip(types, frame):
         assert out.stamp == 5.25
         np.testing.assert_allclose(out.a_ned, a, atol=1e-9)
         assert msg.angular_velocity_covariance[0] == -1.0
-
-
-def test_rotation_helpers():
-    q2m, m2q = convert.quaternion_to_matrix, convert.matrix_to_quaternion
-    rng = np.random.default_rng(1)
-    for _ in range(50):
-        r = convert.rpy_to_matrix(*rng.uniform(-math.pi, math.pi, 3))
-        np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
-        np.testing.assert_allclose(q2m(*m2q(r)), r, atol=1e-12)
-    half_turn = np.diag([-1.0, 1.0, -1.0])  # trace -1: the non-trace branch
-    np.testing.assert_allclose(q2m(*m2q(half_turn)), half_turn, atol=1e-12)
-    # yaw 90 deg about z (down in NED) turns north (x) into east (y)
-    r = convert.quaternion_to_matrix(*convert.yaw_quaternion(math.pi / 2))
-    np.testing.assert_allclose(r @ [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], atol=1e-12)
 
 
 def test_twist_frames(types):

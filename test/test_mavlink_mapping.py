@@ -19,7 +19,6 @@ from shepf_ros.estimation.samples import (
     VelocitySample,
 )
 from shepf_ros.io import mavlink as mv
-from shepf_ros.io.convert import rpy_to_matrix
 
 G = 9.80665
 
@@ -164,18 +163,6 @@ def test_invalid_values_are_counted_not_raised():
     assert m.map(bad_p, host_s=0.0) == [] and m.counts["invalid SCALED_PRESSURE"] == 1
     with pytest.raises(ValueError, match="velocity_source"):
         mv.MavlinkMapper(velocity_source="radar")
-
-
-def test_frame_conversions_to_ros():
-    np.testing.assert_array_equal(mv.ned_to_enu([1.0, 2.0, 3.0]), [2.0, 1.0, -3.0])
-    np.testing.assert_array_equal(mv.frd_to_flu([1.0, 2.0, 3.0]), [1.0, -2.0, -3.0])
-    # Facing north, level (NED yaw 0) is ENU yaw +90 deg about up; facing east is ENU yaw 0.
-    for yaw_ned, yaw_enu in ((0.0, 90.0), (90.0, 0.0), (-45.0, 135.0)):
-        r = mv.ned_frd_to_enu_flu(rpy_to_matrix(0.0, 0.0, math.radians(yaw_ned)))
-        np.testing.assert_allclose(r, Rotation.from_euler("z", yaw_enu, degrees=True).as_matrix(), atol=1e-12)
-    # Nose up (NED pitch +10 deg) is a negative rotation about FLU y (left) in ROS, i.e. pitch -10.
-    r = mv.ned_frd_to_enu_flu(rpy_to_matrix(0.0, math.radians(10.0), math.pi / 2))
-    assert r[2, 0] == pytest.approx(math.sin(math.radians(10.0)))  # forward axis points up
 
 
 def test_boot_clock_offset_reboot_wrap_and_skew():

@@ -17,6 +17,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.frames import (
+    ENU_NED,
+    FLU_FRD,
+    GRAVITY,
+    matrix_to_quaternion,
+    ned_frd_to_enu_flu,
+    quaternion_to_matrix,
+    rpy_to_matrix,
+    yaw_quaternion,
+)
 from ..estimation.samples import (
     COVARIANCE_TYPE_KNOWN,
     COVARIANCE_TYPE_UNKNOWN,
@@ -26,18 +36,14 @@ from ..estimation.samples import (
     VelocitySample,
 )
 
-STANDARD_GRAVITY = 9.80665  # [m/s^2]
 # ISA troposphere (ICAO Doc 7488): sea-level temperature [K], lapse rate [K/m], gas constant
 # of dry air [J/(kg K)]; valid below 11 km.
 ISA_T0 = 288.15
 ISA_LAPSE = 0.0065
 ISA_R = 287.05287
-ISA_EXPONENT = ISA_R * ISA_LAPSE / STANDARD_GRAVITY  # ~0.190263 [-]
+ISA_EXPONENT = ISA_R * ISA_LAPSE / GRAVITY  # ~0.190263 [-]
 # Variance [rad^2] marking the unknown roll and pitch of the published pose.
 UNKNOWN_ANGLE_VARIANCE = 1.0e6
-# ENU <-> NED axis swap (its own inverse) and FLU <-> FRD body flip.
-_ENU_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-_FLU_FRD = np.diag([1.0, -1.0, -1.0])
 
 
 class ConversionError(ValueError):
@@ -63,57 +69,6 @@ def sec_to_sec_nanosec(t: float) -> tuple[int, int]:
     if nanosec >= 1_000_000_000:
         sec, nanosec = sec + 1, nanosec - 1_000_000_000
     return int(sec), nanosec
-
-
-# ----------------------------------------------------------------------- rotation helpers
-def quaternion_to_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
-    """Unit quaternion (x, y, z, w) -> rotation matrix (3, 3); normalised first.
-
-    Raises :class:`ConversionError` for a zero or non-finite quaternion."""
-    q = np.array([w, x, y, z], dtype=float)
-    norm = float(np.linalg.norm(q))
-    if not math.isfinite(norm) or norm < 1e-9:
-        raise ConversionError("imu_bad_orientation", f"orientation quaternion is not usable: {q[1:]}, w={w}")
-    w, x, y, z = q / norm
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-
-
-def matrix_to_quaternion(r: np.ndarray) -> tuple[float, float, float, float]:
-    """Rotation matrix (3, 3) -> unit quaternion (x, y, z, w) with w >= 0 (Shepperd's method)."""
-    r = np.asarray(r, dtype=float)
-    tr = r[0, 0] + r[1, 1] + r[2, 2]
-    if tr > 0:
-        s = 2.0 * math.sqrt(1.0 + tr)
-        q = (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, 0.25 * s
-    else:
-        i = int(np.argmax(np.diag(r)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * math.sqrt(max(1.0 + r[i, i] - r[j, j] - r[k, k], 1e-300))
-        v = [0.0, 0.0, 0.0]
-        v[i] = 0.25 * s
-        v[j] = (r[j, i] + r[i, j]) / s
-        v[k] = (r[k, i] + r[i, k]) / s
-        q = v[0], v[1], v[2], (r[k, j] - r[j, k]) / s
-    x, y, z, w = q
-    if w < 0:
-        x, y, z, w = -x, -y, -z, -w
-    return float(x), float(y), float(z), float(w)
-
-
-def rpy_to_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """Roll, pitch, yaw [rad] (Z-Y-X, aerospace) -> body-to-world rotation (3, 3)."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ])
 
 
 def _check_frame(frame: str) -> None:
@@ -179,7 +134,7 @@ def fluid_pressure_to_sample(msg, qnh_pa: float) -> AltitudeSample:
     return AltitudeSample(stamp=stamp_to_sec(msg.header.stamp), alt_m=h, var_m2=var_h)
 
 
-def imu_to_sample(msg, frame: str = "enu", gravity: float = STANDARD_GRAVITY) -> ImuSample:
+def imu_to_sample(msg, frame: str = "enu", gravity: float = GRAVITY) -> ImuSample:
     """``sensor_msgs/Imu`` -> kinematic acceleration in local NED axes, gravity removed.
 
     ``a_world = R(q) f_body + g_world`` with the specific force ``f_body`` (linear_acceleration)
@@ -191,11 +146,14 @@ def imu_to_sample(msg, frame: str = "enu", gravity: float = STANDARD_GRAVITY) ->
     if float(msg.orientation_covariance[0]) == -1.0:
         raise ConversionError("imu_no_orientation", "Imu message carries no orientation")
     q = msg.orientation
-    rot = quaternion_to_matrix(q.x, q.y, q.z, q.w)
+    try:
+        rot = quaternion_to_matrix(q.x, q.y, q.z, q.w)
+    except ValueError as exc:
+        raise ConversionError("imu_bad_orientation", str(exc)) from None
     a_world = rot @ _vec(msg.linear_acceleration)
     if frame == "enu":
         a_world[2] -= gravity
-        a_ned = _ENU_NED @ a_world
+        a_ned = ENU_NED @ a_world
     else:
         a_world[2] += gravity
         a_ned = a_world
@@ -207,16 +165,10 @@ def twist_to_sample(msg, frame: str = "enu") -> VelocitySample:
     -> :class:`VelocitySample` in local NED axes."""
     _check_frame(frame)
     v = _vec(msg.twist.linear)
-    return VelocitySample(stamp=stamp_to_sec(msg.header.stamp), v_ned=_ENU_NED @ v if frame == "enu" else v)
+    return VelocitySample(stamp=stamp_to_sec(msg.header.stamp), v_ned=ENU_NED @ v if frame == "enu" else v)
 
 
 # -------------------------------------------------------------------- output layouts
-def yaw_quaternion(psi: float) -> tuple[float, float, float, float]:
-    """Quaternion (x, y, z, w) of a rotation by ``psi`` [rad] about the z axis (down in a
-    ``*_ned`` frame, so positive = clockwise from north seen from above)."""
-    return 0.0, 0.0, math.sin(0.5 * psi), math.cos(0.5 * psi)
-
-
 def pose_covariance(P: np.ndarray) -> np.ndarray:
     """Fused (4, 4) covariance of (n, e, d, psi) -> the (36,) row-major 6x6 covariance of a
     ``geometry_msgs/PoseWithCovariance`` in a NED frame (x, y, z = n, e, d; rotation about
@@ -341,13 +293,13 @@ def velocity_to_msg(sample: VelocitySample, types: MessageTypes, frame: str = "e
     """:class:`VelocitySample` -> ``geometry_msgs/TwistStamped`` in ENU (default) or NED axes."""
     _check_frame(frame)
     v = np.asarray(sample.v_ned, float)
-    v = _ENU_NED @ v if frame == "enu" else v
+    v = ENU_NED @ v if frame == "enu" else v
     twist = types.Twist(linear=_vector3(types, v), angular=_vector3(types, (0, 0, 0)))
     return types.TwistStamped(header=_header(types, sample.stamp, frame_id), twist=twist)
 
 
 def imu_to_msg(sample: ImuSample, rpy_ned, types: MessageTypes, frame: str = "enu",
-               gravity: float = STANDARD_GRAVITY, frame_id: str = "imu_link"):
+               gravity: float = GRAVITY, frame_id: str = "imu_link"):
     """:class:`ImuSample` and the attitude ``rpy_ned`` (roll, pitch, yaw [rad] of the FRD body
     w.r.t. local NED) -> ``sensor_msgs/Imu``: orientation and specific force
     ``f_body = R^T (a - g)``; angular velocity unknown (covariance[0] = -1)."""
@@ -355,7 +307,7 @@ def imu_to_msg(sample: ImuSample, rpy_ned, types: MessageTypes, frame: str = "en
     r_nb = rpy_to_matrix(*[float(a) for a in rpy_ned])  # FRD body -> NED
     f_frd = r_nb.T @ (np.asarray(sample.a_ned, float) - np.array([0.0, 0.0, gravity]))
     if frame == "enu":
-        rot, f_body = _ENU_NED @ r_nb @ _FLU_FRD, _FLU_FRD @ f_frd  # FLU body -> ENU
+        rot, f_body = ned_frd_to_enu_flu(r_nb), FLU_FRD @ f_frd  # FLU body -> ENU
     else:
         rot, f_body = r_nb, f_frd
     x, y, z, w = matrix_to_quaternion(rot)

@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from shepf_ros.core.frames import GRAVITY, quaternion_to_matrix, rpy_to_matrix
 from shepf_ros.estimation.samples import (
     COVARIANCE_TYPE_APPROXIMATED,
     COVARIANCE_TYPE_DIAGONAL_KNOWN,
@@ -47,9 +48,7 @@ from shepf_ros.estimation.samples import (
     ImuSample,
     VelocitySample,
 )
-from shepf_ros.io.convert import quaternion_to_matrix, rpy_to_matrix
 
-GRAVITY = 9.80665  # standard gravity [m/s^2]; also the mG scale of SCALED_IMU
 UINT16_UNKNOWN = 65535
 STATUS_SBAS_FIX = 1  # sensor_msgs/NavSatStatus
 STATUS_GBAS_FIX = 2
@@ -60,31 +59,6 @@ TWO_D_FIX_VERTICAL_VAR_M2 = 1.0e6  # a 2D fix carries no altitude: sigma 1 km
 # fix_type (MAVLink GPS_FIX_TYPE) -> NavSatStatus.status
 _FIX_STATUS = {0: STATUS_NO_FIX, 1: STATUS_NO_FIX, 2: STATUS_FIX, 3: STATUS_FIX, 4: STATUS_SBAS_FIX,
                5: STATUS_GBAS_FIX, 6: STATUS_GBAS_FIX, 7: STATUS_FIX, 8: STATUS_FIX}
-
-# ---------------------------------------------------------------------------------------------
-# Frames: aerospace (NED world, FRD body) <-> ROS REP 103 / 147 (ENU world, FLU body); Euler
-# angles and quaternions are io.convert's (rpy_to_matrix: z-y-x, body -> world).
-# ---------------------------------------------------------------------------------------------
-T_ENU_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # also NED <- ENU
-T_FRD_FLU = np.diag([1.0, -1.0, -1.0])  # also FLU <- FRD
-
-
-def ned_to_enu(v_ned) -> np.ndarray:
-    """Vector(s) (..., 3) in NED axes -> ENU axes (REP 103): (e, n, -d)."""
-    v = np.asarray(v_ned, dtype=float)
-    return np.stack([v[..., 1], v[..., 0], -v[..., 2]], axis=-1)
-
-
-def frd_to_flu(v_frd) -> np.ndarray:
-    """Body vector(s) (..., 3) in FRD axes -> FLU axes (REP 103 base_link): (x, -y, -z)."""
-    v = np.asarray(v_frd, dtype=float)
-    return np.stack([v[..., 0], -v[..., 1], -v[..., 2]], axis=-1)
-
-
-def ned_frd_to_enu_flu(r_ned_frd) -> np.ndarray:
-    """Attitude FRD -> NED (3, 3) -> the same body's attitude FLU -> ENU (3, 3) (REP 103)."""
-    return T_ENU_NED @ np.asarray(r_ned_frd, dtype=float) @ T_FRD_FLU
-
 
 # ---------------------------------------------------------------------------------------------
 # Samples the bridge produces beyond estimation.samples

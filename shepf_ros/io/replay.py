@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from shepf_ros.core import geodesy
+from shepf_ros.core.frames import matrix_to_rpy, wrap_2pi
 from shepf_ros.estimation.params import EstimatorParams
 from shepf_ros.estimation.samples import FixSample, VelocitySample
 from shepf_ros.io import convert
@@ -256,10 +257,7 @@ class TlogSource:
         t, p = self._types, self.params
         if isinstance(s, AttitudeImuSample):
             imu = s.to_imu_sample()
-            r = s.r_ned_frd
-            rpy = (math.atan2(r[2, 1], r[2, 2]), -math.asin(max(-1.0, min(1.0, r[2, 0]))),
-                   math.atan2(r[1, 0], r[0, 0]))  # z-y-x Euler angles of FRD -> NED
-            msg = convert.imu_to_msg(imu, rpy, t, frame="enu")
+            msg = convert.imu_to_msg(imu, matrix_to_rpy(s.r_ned_frd), t, frame="enu")
             return Event(seconds_to_ns(s.stamp), "imu", imu, (self.roles["imu"], ROLE_TYPES["imu"], msg))
         if isinstance(s, PressureSample):
             sec, nanosec = convert.sec_to_sec_nanosec(s.stamp)
@@ -283,7 +281,7 @@ class TlogSource:
 def _truth_pose(msg):
     p, q = msg.pose.position, msg.pose.orientation
     psi = 2.0 * math.atan2(q.z, q.w)  # yaw about down (map_ned), as the simulator writes it
-    return ("pose", stamp_to_ns(msg.header.stamp) * 1e-9, (p.x, p.y, p.z, psi % (2 * math.pi)))
+    return ("pose", stamp_to_ns(msg.header.stamp) * 1e-9, (p.x, p.y, p.z, wrap_2pi(psi)))
 
 
 def _simulation_datum(path: Path) -> geodesy.Datum | None:
@@ -316,7 +314,7 @@ def truth_in_model_frame(t: np.ndarray, x_tp: np.ndarray, truth_datum: geodesy.D
     n, e, d = to_model_ned(lat, lon, h, datum, projection)
     if len(t) < 2:
         return np.column_stack([n, e, d, x_tp[:, 3]])
-    psi = np.arctan2(np.gradient(e, t), np.gradient(n, t)) % (2 * math.pi)
+    psi = wrap_2pi(np.arctan2(np.gradient(e, t), np.gradient(n, t)))
     return np.column_stack([n, e, d, psi])
 
 
@@ -397,6 +395,7 @@ def truth_metrics(est_t, est_x, est_mode, mode_names, truth_t, truth_x, mode_t, 
     ref = np.column_stack([np.interp(t, truth_t, truth_x[:, i]) for i in range(3)]
                           + [np.interp(t, truth_t, np.unwrap(truth_x[:, 3]))])
     err = est_x[keep, :3] - ref[:, :3]
+    # wrapped through the unit circle; frames.wrap_pi would change the last digit of rmse_psi_deg
     dpsi = np.degrees(np.angle(np.exp(1j * (est_x[keep, 3] - ref[:, 3]))))
     rmse = np.sqrt(np.mean(err**2, axis=0))  # (3,)
     out = {"compared": int(keep.sum()), "rmse_n_m": float(rmse[0]), "rmse_e_m": float(rmse[1]),

@@ -33,6 +33,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure, Imu, NavSatFix
 from std_msgs.msg import Header
 
+from ..core.frames import frd_to_flu, matrix_to_quaternion, ned_frd_to_enu_flu
 from ..estimation.samples import AltitudeSample, FixSample, VelocitySample
 from ..io import convert
 from ..io.mavlink import (
@@ -44,8 +45,6 @@ from ..io.mavlink import (
     LinkMonitor,
     MavlinkMapper,
     PressureSample,
-    frd_to_flu,
-    ned_frd_to_enu_flu,
 )
 from .lifecycle import run_node
 from .qos import sensor_qos
@@ -170,7 +169,7 @@ class MavlinkBridgeNode(Node):
 
     def _imu_msg(self, s: AttitudeImuSample) -> Imu:
         """REP 103 Imu: FLU body orientation in ENU, specific force and body rates in FLU."""
-        x, y, z, w = convert.matrix_to_quaternion(ned_frd_to_enu_flu(s.r_ned_frd))
+        x, y, z, w = matrix_to_quaternion(ned_frd_to_enu_flu(s.r_ned_frd))
         f, omega = frd_to_flu(s.f_frd), frd_to_flu(s.omega_frd)
         msg = Imu(header=self._header(s.stamp, self.p["imu_frame_id"]))
         msg.orientation = Quaternion(x=float(x), y=float(y), z=float(z), w=float(w))

@@ -2,7 +2,7 @@
 
 Definitions (used by the benchmark and its tables):
 
-* **state errors** ``x_est - x_true`` (T, 4); the azimuth error is wrapped to (-pi, pi].
+* **state errors** ``x_est - x_true`` (T, 4); the azimuth error is wrapped to [-pi, pi).
 * **RMSE** per state: ``sqrt(mean(err^2))`` over the evaluation times, n, e, d in m and psi
   converted to degrees. Over several runs the benchmark pools the mean squared errors
   (``sqrt(mean_runs(MSE))``), as a Monte-Carlo RMSE.
@@ -25,11 +25,7 @@ import math
 
 import numpy as np
 
-
-def wrap_angle(a):
-    """Wrap angles [rad] to (-pi, pi]."""
-    a = np.asarray(a, dtype=float)
-    return math.pi - np.mod(math.pi - a, 2 * math.pi)
+from shepf_ros.core.frames import wrap_pi
 
 
 def state_errors(x_est, x_true) -> np.ndarray:
@@ -39,7 +35,7 @@ def state_errors(x_est, x_true) -> np.ndarray:
     if x_est.shape != x_true.shape or x_est.ndim != 2 or x_est.shape[1] != 4:
         raise ValueError(f"x_est and x_true must both be (T, 4), got {x_est.shape} and {x_true.shape}")
     err = x_est - x_true
-    err[:, 3] = wrap_angle(err[:, 3])
+    err[:, 3] = wrap_pi(err[:, 3])
     return err
 
 

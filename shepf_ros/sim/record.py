@@ -36,10 +36,11 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from shepf_ros.core.frames import GRAVITY, rpy_to_matrix, wrap_pi, yaw_quaternion
 from shepf_ros.estimation.samples import AltitudeSample, FixSample, ImuSample, VelocitySample
 from shepf_ros.io import convert
 from shepf_ros.io.bag import BagError, BagWriter, jazzy_typestore, stamp_to_ns
-from shepf_ros.io.mavlink import GRAVITY, UINT16_UNKNOWN
+from shepf_ros.io.mavlink import UINT16_UNKNOWN
 from shepf_ros.sim.simulator import SimConfig, SimulatedFlight, simulate_flight
 
 DEFAULT_START_TIME = 1_700_000_000.0  # [s] UNIX time of t = 0 (2023-11-14), deterministic output
@@ -94,7 +95,7 @@ def write_rosbag(flight: SimulatedFlight, out_dir: Path, storage: str = "sqlite3
                 bag.write(topic, stamp_to_ns(msg.header.stamp), msg)  # record time = header stamp
             else:
                 x = flight.x_true[item]
-                qx, qy, qz, qw = convert.yaw_quaternion(float(x[3]))
+                qx, qy, qz, qw = yaw_quaternion(float(x[3]))
                 sec, nanosec = convert.sec_to_sec_nanosec(stamp)
                 pose = pose_t(
                     header=types.Header(stamp=types.Time(sec=sec, nanosec=nanosec), frame_id=TRUTH_FRAME),
@@ -175,9 +176,9 @@ def flight_to_mavlink(flight: SimulatedFlight, boot_time_s: float = DEFAULT_BOOT
                 round((h - flight.datum.h_m) * 1e3), *(int(round(v * 100)) for v in last_v), hdg)
         elif isinstance(s, ImuSample):
             roll, pitch, yaw = _attitude_at(flight, t)
-            yaw = (yaw + math.pi) % (2 * math.pi) - math.pi
+            yaw = wrap_pi(yaw)
             yield t, mav.MAVLink_attitude_message(boot_ms, roll, pitch, yaw, 0.0, 0.0, 0.0)
-            r_nb = convert.rpy_to_matrix(roll, pitch, yaw)
+            r_nb = rpy_to_matrix(roll, pitch, yaw)
             f = r_nb.T @ (np.asarray(s.a_ned, float) - np.array([0.0, 0.0, GRAVITY]))
             yield t, mav.MAVLink_highres_imu_message(boot_us, *f, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
                                                      0.0, 0.0, 0.0, 0.0, 0b111, 0)

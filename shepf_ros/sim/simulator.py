@@ -52,6 +52,7 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 
 from shepf_ros.core import geodesy
+from shepf_ros.core.frames import GRAVITY, wrap_2pi
 from shepf_ros.estimation.samples import (
     COVARIANCE_TYPE_DIAGONAL_KNOWN,
     AltitudeSample,
@@ -60,7 +61,7 @@ from shepf_ros.estimation.samples import (
     Sample,
     VelocitySample,
 )
-from shepf_ros.sim.trajectory import G0, ProfilePlan, kinematics, plan_profile
+from shepf_ros.sim.trajectory import ProfilePlan, kinematics, plan_profile
 
 MODE_NAMES = ("HH_CH", "TN_CH", "HH_DT", "TN_DT")  # model-file order (config/base_turn.yaml)
 
@@ -227,7 +228,7 @@ class SimulatedFlight:
         psi = np.unwrap(x[:, 3])
         for i, col in enumerate((x[:, 0], x[:, 1], x[:, 2], psi)):
             out[:, i] = np.interp(times, self.t, col)
-        out[:, 3] = np.mod(out[:, 3], 2 * math.pi)
+        out[:, 3] = wrap_2pi(out[:, 3])
         return out
 
     def x_in(self, projection: str) -> np.ndarray:
@@ -238,7 +239,7 @@ class SimulatedFlight:
             raise ValueError(f"unknown projection {projection!r}")
         lat, lon, h = self.geodetic_true.T
         n, e, d = geodesy.great_circle_geodetic_to_ned(lat, lon, h, self.datum)
-        psi = np.arctan2(np.gradient(e, self.t), np.gradient(n, self.t)) % (2 * math.pi)
+        psi = wrap_2pi(np.arctan2(np.gradient(e, self.t), np.gradient(n, self.t)))
         return np.column_stack([n, e, d, psi])
 
     def mode_at(self, times) -> np.ndarray:
@@ -317,7 +318,7 @@ def simulate_flight(config: SimConfig | None = None, seed: int = 0) -> Simulated
     corr = d + kin.H  # curvature correction of d [m] (0 for a flat earth)
     corr_dot = np.gradient(corr, t, edge_order=2)
     corr_ddot = np.gradient(corr_dot, t, edge_order=2)
-    x_true = np.column_stack([kin.n, kin.e, d, np.mod(kin.psi, 2 * math.pi)])  # (K, 4)
+    x_true = np.column_stack([kin.n, kin.e, d, wrap_2pi(kin.psi)])  # (K, 4)
     v_ned = np.column_stack([kin.V * cos_p, kin.V * sin_p, -kin.H_dot + corr_dot])  # (K, 3)
     a_ned = np.column_stack([
         kin.V_dot * cos_p - kin.V * kin.w * sin_p,
@@ -333,9 +334,9 @@ def simulate_flight(config: SimConfig | None = None, seed: int = 0) -> Simulated
     v_air = v_loc - np.array([cfg.wind_ne_mps[0], cfg.wind_ne_mps[1], 0.0])
     v_air_h = np.hypot(v_air[:, 0], v_air[:, 1])
     attitude = np.column_stack([
-        np.arctan(v_air_h * kin.w / G0),
+        np.arctan(v_air_h * kin.w / GRAVITY),
         np.arctan2(-v_air[:, 2], v_air_h),
-        np.mod(np.arctan2(v_air[:, 1], v_air[:, 0]), 2 * math.pi),
+        wrap_2pi(np.arctan2(v_air[:, 1], v_air[:, 0])),
     ])
 
     t_end = float(t[-1])

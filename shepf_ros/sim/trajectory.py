@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import cumulative_simpson
 
-G0 = 9.80665  # standard gravity [m/s^2]
+from shepf_ros.core.frames import GRAVITY
 
 # Mode indices in the model-file order ("HH_CH", "TN_CH", "HH_DT", "TN_DT").
 HH_CH, TN_CH, HH_DT, TN_DT = 0, 1, 2, 3
@@ -121,7 +121,7 @@ def plan_profile(
         raise ValueError(f"turn_direction must be 'left' or 'right', got {turn_direction!r}")
     t1 = _round_to((h0_above - h1) / outbound_rate, dt)
     r1 = (h0_above - h1) / t1
-    w_max = math.degrees(G0 * math.tan(math.radians(bank_limit_deg)) / max(v1, v2))
+    w_max = math.degrees(GRAVITY * math.tan(math.radians(bank_limit_deg)) / max(v1, v2))
     w_c = min(turn_rate_deg_s, w_max)
     delta = (eta1_deg - eta2_deg) % 360.0 if turn_direction == "left" else (eta2_deg - eta1_deg) % 360.0
     t2 = _round_to(delta / w_c + roll_s, dt)
