@@ -18,9 +18,9 @@ from sensor_msgs.msg import FluidPressure, Imu, NavSatFix
 from std_msgs.msg import Float64MultiArray, String
 
 from shepf_ros.estimation.samples import AltitudeSample, FixSample, ImuSample, VelocitySample
-from shepf_ros.io import convert
+from shepf_ros.io import convert, messages
 
-TYPES = convert.MessageTypes.ros()
+TYPES = messages.MessageTypes.ros()
 INPUT_TOPICS = {"fix": NavSatFix, "velocity": TwistStamped, "imu": Imu, "altitude": PointStamped,
                 "pressure": FluidPressure}
 
@@ -98,7 +98,7 @@ class Peer:
                  and self.node.count_publishers("pose") > 0, timeout, "the estimator's topics")
 
     def publish_clock(self, t: float) -> None:
-        sec, nanosec = convert.sec_to_sec_nanosec(t)
+        sec, nanosec = messages.sec_to_sec_nanosec(t)
         msg = Clock()
         msg.clock.sec, msg.clock.nanosec = sec, nanosec
         self.clock_pub.publish(msg)
@@ -106,13 +106,13 @@ class Peer:
     def message(self, sample, rpy=None):
         """(topic, message) of a sample; IMU samples need the attitude ``rpy`` (local NED)."""
         if isinstance(sample, FixSample):
-            return "fix", convert.fix_to_msg(sample, TYPES)
+            return "fix", messages.fix_to_msg(sample, TYPES)
         if isinstance(sample, VelocitySample):
-            return "velocity", convert.velocity_to_msg(sample, TYPES, frame=self.velocity_frame)
+            return "velocity", messages.velocity_to_msg(sample, TYPES, frame=self.velocity_frame)
         if isinstance(sample, AltitudeSample):
-            return "altitude", convert.altitude_to_msg(sample, TYPES)
+            return "altitude", messages.altitude_to_msg(sample, TYPES)
         if isinstance(sample, ImuSample):
-            return "imu", convert.imu_to_msg(sample, (0.0, 0.0, 0.0) if rpy is None else rpy, TYPES,
+            return "imu", messages.imu_to_msg(sample, (0.0, 0.0, 0.0) if rpy is None else rpy, TYPES,
                                              frame=self.imu_frame)
         raise TypeError(type(sample))
 

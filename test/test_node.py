@@ -29,7 +29,7 @@ from shepf_ros.core.geodesy import Datum, geodetic_to_ned  # noqa: E402
 from shepf_ros.estimation.params import EstimatorParams  # noqa: E402
 from shepf_ros.estimation.pipeline import EstimationPipeline  # noqa: E402
 from shepf_ros.estimation.samples import FixSample, VelocitySample  # noqa: E402
-from shepf_ros.io.convert import sec_to_sec_nanosec  # noqa: E402
+from shepf_ros.io.messages import sec_to_sec_nanosec  # noqa: E402
 from shepf_ros.ros.estimator_node import EstimatorNode  # noqa: E402
 from shepf_ros.sim.simulator import SimConfig, simulate_flight  # noqa: E402
 
@@ -208,9 +208,9 @@ def test_nothing_published_before_fix_and_velocity_then_ned_frames_and_pressure(
     """Fixes alone publish nothing (diagnostics say why); then velocity and IMU in NED axes and
     the height from FluidPressure (ISA, QNH parameter) give a pose that follows the truth."""
     from shepf_ros.estimation.samples import AltitudeSample, ImuSample
-    from shepf_ros.io import convert as conv
+    from shepf_ros.io import messages as msgs
 
-    types = conv.MessageTypes.ros()
+    types = msgs.MessageTypes.ros()
     context, spinner = ros
     datum = Datum(29.3, 90.9, 3567.5)
     qnh = 102000.0
@@ -231,7 +231,7 @@ def test_nothing_published_before_fix_and_velocity_then_ned_frames_and_pressure(
     for s in samples:
         if isinstance(s, VelocitySample):  # level flight at d = -2000 m: pressure of h0 + 2000 m
             alt = AltitudeSample(s.stamp + 0.05, datum.h_m + 2000.0)
-            messages.append((alt.stamp, "pressure", conv.altitude_to_pressure_msg(alt, types, qnh)))
+            messages.append((alt.stamp, "pressure", msgs.altitude_to_pressure_msg(alt, types, qnh)))
             imu = ImuSample(s.stamp + 0.02, np.zeros(3))
             messages.append((imu.stamp, *peer.message(imu, rpy=(0.05, 0.02, 0.0))))
     messages.sort(key=lambda m: m[0])

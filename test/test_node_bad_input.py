@@ -24,7 +24,7 @@ from shepf_ros.estimation.samples import (  # noqa: E402
     ImuSample,
     VelocitySample,
 )
-from shepf_ros.io import convert  # noqa: E402
+from shepf_ros.io import convert, messages  # noqa: E402
 from shepf_ros.ros.estimator_node import EstimatorNode  # noqa: E402
 
 T0 = 1000.0
@@ -71,28 +71,28 @@ def test_bad_input_is_counted_and_never_published():
 
         m = _good(peer, T0, T0 + 5.0)
         t = T0 + 3.0
-        types = convert.MessageTypes.ros()
+        types = messages.MessageTypes.ros()
         unknown_status = NavSatFix()  # Jazzy's default: STATUS_UNKNOWN (-2)
-        unknown_status.header = convert.fix_to_msg(FixSample(t + 0.36, 0.0, 0.0, 0.0), types).header
+        unknown_status.header = messages.fix_to_msg(FixSample(t + 0.36, 0.0, 0.0, 0.0), types).header
         fix_msgs = [
-            convert.fix_to_msg(FixSample(t + 0.31, math.nan, 90.9, 7000.0), types),
-            convert.fix_to_msg(FixSample(t + 0.32, math.inf, 90.9, 7000.0), types),
-            convert.fix_to_msg(FixSample(t + 0.33, 29.3, -math.inf, 7000.0), types),
-            convert.fix_to_msg(FixSample(t + 0.34, 999.0, 90.9, 7000.0), types),
-            convert.fix_to_msg(FixSample(t + 0.35, 29.3, 90.9, 7000.0, status=STATUS_NO_FIX), types),
+            messages.fix_to_msg(FixSample(t + 0.31, math.nan, 90.9, 7000.0), types),
+            messages.fix_to_msg(FixSample(t + 0.32, math.inf, 90.9, 7000.0), types),
+            messages.fix_to_msg(FixSample(t + 0.33, 29.3, -math.inf, 7000.0), types),
+            messages.fix_to_msg(FixSample(t + 0.34, 999.0, 90.9, 7000.0), types),
+            messages.fix_to_msg(FixSample(t + 0.35, 29.3, 90.9, 7000.0, status=STATUS_NO_FIX), types),
             unknown_status,
-            convert.fix_to_msg(FixSample(t - 10.0, 29.3, 90.9, 7000.0), types),  # stamp going backwards
-            convert.fix_to_msg(FixSample(t + 100.0, 29.3, 90.9, 7000.0), types),  # far in the future
+            messages.fix_to_msg(FixSample(t - 10.0, 29.3, 90.9, 7000.0), types),  # stamp going backwards
+            messages.fix_to_msg(FixSample(t + 100.0, 29.3, 90.9, 7000.0), types),  # far in the future
         ]
         m += [(t + 0.4, "fix", msg) for msg in fix_msgs]
-        no_orientation = convert.imu_to_msg(ImuSample(t + 0.37, np.zeros(3)), (0, 0, 0), types)
+        no_orientation = messages.imu_to_msg(ImuSample(t + 0.37, np.zeros(3)), (0, 0, 0), types)
         no_orientation.orientation_covariance[0] = -1.0
         m.append((t + 0.4, "imu", no_orientation))
         nan_velocity = VelocitySample(t + 0.38, np.array([math.nan, 0.0, 0.0]))
-        m.append((t + 0.4, "velocity", convert.velocity_to_msg(nan_velocity, types)))
+        m.append((t + 0.4, "velocity", messages.velocity_to_msg(nan_velocity, types)))
         # a burst of 1,000 fixes at once
         burst = [_fix(T0 + 4.9 + 1e-4 * k, 392.0, 98.0, -2000.0) for k in range(1000)]
-        m += [(T0 + 5.0, "fix", convert.fix_to_msg(s, types)) for s in burst]
+        m += [(T0 + 5.0, "fix", messages.fix_to_msg(s, types)) for s in burst]
         m += _good(peer, T0 + 5.0, T0 + 6.0)
         m += _good(peer, T0 + 6.0, T0 + 9.0, fixes=False)  # the fix topic goes silent for 3 s
         m += _good(peer, T0 + 9.0, T0 + 11.0, v=(0.0, 0.0, 0.0))  # zero velocity

@@ -42,7 +42,7 @@ from shepf_ros.core import geodesy
 from shepf_ros.core.frames import matrix_to_rpy, wrap_2pi
 from shepf_ros.estimation.params import EstimatorParams
 from shepf_ros.estimation.samples import FixSample, VelocitySample
-from shepf_ros.io import convert
+from shepf_ros.io import convert, messages
 from shepf_ros.io.bag import BagError, BagReader, BagWriter, jazzy_typestore, seconds_to_ns, stamp_to_ns
 from shepf_ros.io.mavlink import AttitudeImuSample, MavlinkMapper, PressureSample, TlogError, read_tlog
 
@@ -232,7 +232,7 @@ class TlogSource:
         self.total = max(1, path.stat().st_size // 60)  # rough packet count for the progress bar
         self.duration_s = 0.0
         self.rejected: Counter[str] = Counter()
-        self._types = convert.MessageTypes.rosbags(jazzy_typestore())
+        self._types = messages.MessageTypes.rosbags(jazzy_typestore())
 
     def close(self) -> None:
         pass
@@ -257,10 +257,10 @@ class TlogSource:
         t, p = self._types, self.params
         if isinstance(s, AttitudeImuSample):
             imu = s.to_imu_sample()
-            msg = convert.imu_to_msg(imu, matrix_to_rpy(s.r_ned_frd), t, frame="enu")
+            msg = messages.imu_to_msg(imu, matrix_to_rpy(s.r_ned_frd), t, frame="enu")
             return Event(seconds_to_ns(s.stamp), "imu", imu, (self.roles["imu"], ROLE_TYPES["imu"], msg))
         if isinstance(s, PressureSample):
-            sec, nanosec = convert.sec_to_sec_nanosec(s.stamp)
+            sec, nanosec = messages.sec_to_sec_nanosec(s.stamp)
             header = t.Header(stamp=t.Time(sec=sec, nanosec=nanosec), frame_id="baro")
             msg = t.FluidPressure(header=header, fluid_pressure=float(s.pressure_pa),
                                   variance=float(s.var_pa2 or 0.0))
@@ -269,11 +269,11 @@ class TlogSource:
             return Event(seconds_to_ns(s.stamp), "pressure", sample,
                          (self.roles["pressure"], ROLE_TYPES["pressure"], msg))
         if isinstance(s, FixSample):
-            role, msg = "fix", convert.fix_to_msg(s, t, frame_id="gps")
+            role, msg = "fix", messages.fix_to_msg(s, t, frame_id="gps")
         elif isinstance(s, VelocitySample):
-            role, msg = "velocity", convert.velocity_to_msg(s, t, frame="enu")
+            role, msg = "velocity", messages.velocity_to_msg(s, t, frame="enu")
         else:
-            role, msg = "altitude", convert.altitude_to_msg(s, t, frame_id="baro")
+            role, msg = "altitude", messages.altitude_to_msg(s, t, frame_id="baro")
             s = s if p.altitude_source == "altitude" else None
         return Event(stamp_to_ns(msg.header.stamp), role, s, (self.roles[role], ROLE_TYPES[role], msg))
 
@@ -339,12 +339,12 @@ class OutputMessages:
     TOPICS = {"pose": OUT_POSE, "mode_probabilities": OUT_PROBS, "mode": OUT_MODE, "odometry": OUT_ODOM}
 
     def __init__(self, params: EstimatorParams):
-        self.types = convert.MessageTypes.rosbags(jazzy_typestore())
+        self.types = messages.MessageTypes.rosbags(jazzy_typestore())
         self.params = params
 
     def build(self, est) -> list[tuple[str, object]]:
         p = self.params
-        msgs = convert.estimate_to_msgs(est, self.types, p.frame_id, p.child_frame_id, p.velocity_sigma_mps)
+        msgs = messages.estimate_to_msgs(est, self.types, p.frame_id, p.child_frame_id, p.velocity_sigma_mps)
         return [(self.TOPICS[role], msg) for role, msg in msgs.items()]
 
 

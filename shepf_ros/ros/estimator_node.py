@@ -46,7 +46,7 @@ from std_srvs.srv import Trigger
 
 from ..estimation.params import NODE_NAME, EstimatorParams
 from ..estimation.pipeline import EstimationPipeline
-from ..io import convert
+from ..io import convert, messages
 from .lifecycle import run_node
 from .qos import sensor_qos
 
@@ -70,7 +70,7 @@ class EstimatorNode(Node):
             self.create_subscription(PointStamped, "altitude", self._on_altitude, qos)
         elif p.altitude_source == "pressure":
             self.create_subscription(FluidPressure, "pressure", self._on_pressure, qos)
-        self._types = convert.MessageTypes.ros()
+        self._types = messages.MessageTypes.ros()
         self.pub_pose = self.create_publisher(PoseWithCovarianceStamped, "pose", 10)
         self.pub_probs = self.create_publisher(Float64MultiArray, "mode_probabilities", 10)
         self.pub_mode = self.create_publisher(String, "mode", 10)
@@ -198,7 +198,7 @@ class EstimatorNode(Node):
 
     def _publish(self, est) -> None:
         p = self.params
-        msgs = convert.estimate_to_msgs(est, self._types, p.frame_id, p.child_frame_id, p.velocity_sigma_mps)
+        msgs = messages.estimate_to_msgs(est, self._types, p.frame_id, p.child_frame_id, p.velocity_sigma_mps)
         self.pub_pose.publish(msgs["pose"])
         self.pub_probs.publish(msgs["mode_probabilities"])
         self.pub_mode.publish(msgs["mode"])

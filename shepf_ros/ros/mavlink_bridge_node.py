@@ -35,7 +35,7 @@ from std_msgs.msg import Header
 
 from ..core.frames import frd_to_flu, matrix_to_quaternion, ned_frd_to_enu_flu
 from ..estimation.samples import AltitudeSample, FixSample, VelocitySample
-from ..io import convert
+from ..io import messages
 from ..io.mavlink import (
     ALTITUDE_SOURCES,
     FIX_ALTITUDES,
@@ -93,7 +93,7 @@ class MavlinkBridgeNode(Node):
                                     altitude_source=p["altitude_source"], altitude_var_m2=var,
                                     clock=self.clock_map)
         self.link = LinkMonitor(p["heartbeat_timeout_s"])
-        self.types = convert.MessageTypes.ros()
+        self.types = messages.MessageTypes.ros()
         self.conn = _connect(p["url"], p["baud"])
         qos = sensor_qos(p["qos_depth"])
         self.pub = {
@@ -146,12 +146,12 @@ class MavlinkBridgeNode(Node):
     def _publish(self, s) -> None:
         t = self.types
         if isinstance(s, FixSample):
-            key, msg = "fix", convert.fix_to_msg(s, t, frame_id=self.p["fix_frame_id"])
+            key, msg = "fix", messages.fix_to_msg(s, t, frame_id=self.p["fix_frame_id"])
         elif isinstance(s, VelocitySample):
             key = "velocity"
-            msg = convert.velocity_to_msg(s, t, frame="enu", frame_id=self.p["velocity_frame_id"])
+            msg = messages.velocity_to_msg(s, t, frame="enu", frame_id=self.p["velocity_frame_id"])
         elif isinstance(s, AltitudeSample):
-            key, msg = "altitude", convert.altitude_to_msg(s, t, frame_id=self.p["altitude_frame_id"])
+            key, msg = "altitude", messages.altitude_to_msg(s, t, frame_id=self.p["altitude_frame_id"])
         elif isinstance(s, AttitudeImuSample):
             key, msg = "imu", self._imu_msg(s)
         elif isinstance(s, PressureSample):
@@ -164,7 +164,7 @@ class MavlinkBridgeNode(Node):
         self.published[key] += 1
 
     def _header(self, stamp: float, frame_id: str) -> Header:
-        sec, nanosec = convert.sec_to_sec_nanosec(stamp)
+        sec, nanosec = messages.sec_to_sec_nanosec(stamp)
         return Header(stamp=Time(sec=sec, nanosec=nanosec), frame_id=frame_id)
 
     def _imu_msg(self, s: AttitudeImuSample) -> Imu:

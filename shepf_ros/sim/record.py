@@ -38,7 +38,7 @@ import yaml
 
 from shepf_ros.core.frames import GRAVITY, rpy_to_matrix, wrap_pi, yaw_quaternion
 from shepf_ros.estimation.samples import AltitudeSample, FixSample, ImuSample, VelocitySample
-from shepf_ros.io import convert
+from shepf_ros.io import messages
 from shepf_ros.io.bag import BagError, BagWriter, jazzy_typestore, stamp_to_ns
 from shepf_ros.io.mavlink import UINT16_UNKNOWN
 from shepf_ros.sim.simulator import SimConfig, SimulatedFlight, simulate_flight
@@ -74,7 +74,7 @@ def write_rosbag(flight: SimulatedFlight, out_dir: Path, storage: str = "sqlite3
                  duration_s: float | None = None, progress=None) -> dict[str, int]:
     """Write ``flight`` as a rosbag2 at ``out_dir``; returns the message count per topic."""
     ts = jazzy_typestore()
-    types = convert.MessageTypes.rosbags(ts)
+    types = messages.MessageTypes.rosbags(ts)
     samples, steps = _truncate(flight, duration_s)
     stride = max(1, round(1.0 / (truth_rate_hz * flight.config.dt)))
     steps = steps[::stride]
@@ -96,7 +96,7 @@ def write_rosbag(flight: SimulatedFlight, out_dir: Path, storage: str = "sqlite3
             else:
                 x = flight.x_true[item]
                 qx, qy, qz, qw = yaw_quaternion(float(x[3]))
-                sec, nanosec = convert.sec_to_sec_nanosec(stamp)
+                sec, nanosec = messages.sec_to_sec_nanosec(stamp)
                 pose = pose_t(
                     header=types.Header(stamp=types.Time(sec=sec, nanosec=nanosec), frame_id=TRUTH_FRAME),
                     pose=pose_c(position=types.Point(x=float(x[0]), y=float(x[1]), z=float(x[2])),
@@ -112,16 +112,16 @@ def write_rosbag(flight: SimulatedFlight, out_dir: Path, storage: str = "sqlite3
 def _input_msg(flight: SimulatedFlight, sample, stamp: float, types):
     """(topic, message) of one simulator sample, re-stamped at ``stamp`` [s]."""
     if isinstance(sample, FixSample):
-        return INPUT_TOPICS["fix"], convert.fix_to_msg(_restamp(sample, stamp), types, frame_id="gps")
+        return INPUT_TOPICS["fix"], messages.fix_to_msg(_restamp(sample, stamp), types, frame_id="gps")
     if isinstance(sample, AltitudeSample):
-        msg = convert.altitude_to_msg(_restamp(sample, stamp), types, frame_id="baro")
+        msg = messages.altitude_to_msg(_restamp(sample, stamp), types, frame_id="baro")
         return INPUT_TOPICS["altitude"], msg
     if isinstance(sample, VelocitySample):
-        return INPUT_TOPICS["velocity"], convert.velocity_to_msg(_restamp(sample, stamp), types, frame="enu",
+        return INPUT_TOPICS["velocity"], messages.velocity_to_msg(_restamp(sample, stamp), types, frame="enu",
                                                                  frame_id="map")
     if isinstance(sample, ImuSample):
         rpy = _attitude_at(flight, sample.stamp)
-        return INPUT_TOPICS["imu"], convert.imu_to_msg(_restamp(sample, stamp), rpy, types, frame="enu",
+        return INPUT_TOPICS["imu"], messages.imu_to_msg(_restamp(sample, stamp), rpy, types, frame="enu",
                                                        frame_id="imu_link")
     raise TypeError(f"unknown sample {sample!r}")
 
