@@ -1,4 +1,5 @@
-"""shepf_ros.io.mavlink: per-field unit and frame conversions, time mapping, link monitor, .tlog."""
+"""shepf_ros.io.mavlink: per-field unit and frame conversions (mapper), time mapping (clock), link
+monitor (link), .tlog reading (tlog)."""
 from __future__ import annotations
 
 import math
@@ -18,7 +19,7 @@ from shepf_ros.estimation.samples import (
     FixSample,
     VelocitySample,
 )
-from shepf_ros.io import mavlink as mv
+from shepf_ros.io.mavlink import clock, link, mapper, tlog
 
 G = 9.80665
 
@@ -48,7 +49,7 @@ def _attitude(t_ms, roll, pitch, yaw):
 
 
 def test_gps_raw_int_units_and_dop_covariance():
-    m = mv.MavlinkMapper(uere_m=2.0)
+    m = mapper.MavlinkMapper(uere_m=2.0)
     (fix,) = m.map(_gps(), host_s=100.0)
     assert isinstance(fix, FixSample)
     assert fix.lat_deg == pytest.approx(12.3456789, abs=1e-12)
@@ -62,7 +63,7 @@ def test_gps_raw_int_units_and_dop_covariance():
 
 
 def test_gps_raw_int_accuracy_extension_and_ellipsoid_altitude():
-    m = mv.MavlinkMapper(fix_altitude="ellipsoid")
+    m = mapper.MavlinkMapper(fix_altitude="ellipsoid")
     (fix,) = m.map(_gps(h_acc=1500, v_acc=2500, alt_ellipsoid=7230000), host_s=0.0)
     np.testing.assert_allclose(fix.covariance_enu, np.diag([1.5**2, 1.5**2, 2.5**2]))
     assert fix.covariance_type == COVARIANCE_TYPE_DIAGONAL_KNOWN
@@ -71,28 +72,28 @@ def test_gps_raw_int_accuracy_extension_and_ellipsoid_altitude():
 
 @pytest.mark.parametrize("fix_type, status", [(0, None), (1, None), (2, 0), (3, 0), (4, 1), (5, 2), (6, 2)])
 def test_fix_type_to_navsat_status(fix_type, status):
-    m = mv.MavlinkMapper()
+    m = mapper.MavlinkMapper()
     out = m.map(_gps(fix_type=fix_type), host_s=0.0)
     if status is None:
         assert out == [] and m.counts["no fix"] == 1
     else:
         assert out[0].status == status
         if fix_type == 2:  # 2D fix: the altitude row gets a huge variance
-            assert out[0].covariance_enu[2, 2] == mv.TWO_D_FIX_VERTICAL_VAR_M2
+            assert out[0].covariance_enu[2, 2] == mapper.TWO_D_FIX_VERTICAL_VAR_M2
 
 
 def test_unknown_dop_gives_unknown_covariance():
-    (fix,) = mv.MavlinkMapper().map(_gps(eph=65535, epv=65535), host_s=0.0)
+    (fix,) = mapper.MavlinkMapper().map(_gps(eph=65535, epv=65535), host_s=0.0)
     assert fix.covariance_enu is None and fix.covariance_type == COVARIANCE_TYPE_UNKNOWN
 
 
 def test_velocity_sources():
     gpi = _packed(mav2.MAVLink_global_position_int_message(1000, 0, 0, 0, 0, -1500, 5025, 310, 0))
-    (v,) = mv.MavlinkMapper().map(gpi, host_s=0.0)
+    (v,) = mapper.MavlinkMapper().map(gpi, host_s=0.0)
     assert isinstance(v, VelocitySample)
     np.testing.assert_allclose(v.v_ned, [-15.0, 50.25, 3.1])
     # gps_raw: 20 m/s on course 135 deg (south-east), no vertical component.
-    m = mv.MavlinkMapper(velocity_source="gps_raw")
+    m = mapper.MavlinkMapper(velocity_source="gps_raw")
     out = m.map(_gps(vel=2000, cog=13500), host_s=0.0)
     assert m.map(gpi, host_s=0.0) == []
     vel = [s for s in out if isinstance(s, VelocitySample)][0]
@@ -101,7 +102,7 @@ def test_velocity_sources():
 
 def test_imu_from_attitude_and_accelerometers():
     """Level, heading east (yaw 90 deg): 100 mG forward is 0.98 m/s^2 east; 1 g up is gravity."""
-    m = mv.MavlinkMapper()
+    m = mapper.MavlinkMapper()
     assert m.map(_scaled_imu(1000, 100, 0, -1000), 0.0) == []
     assert m.counts["no attitude"] == 1
     m.map(_attitude(1000, 0.0, 0.0, math.pi / 2), host_s=0.0)
@@ -121,7 +122,7 @@ def test_imu_from_attitude_and_accelerometers():
 
 def test_quaternion_attitude_message_drives_imu():
     q = Rotation.from_euler("ZYX", [0.7, 0.1, -0.1]).as_quat()  # x, y, z, w
-    m = mv.MavlinkMapper()
+    m = mapper.MavlinkMapper()
     m.map(_packed(mav2.MAVLink_attitude_quaternion_message(500, q[3], q[0], q[1], q[2], 0, 0, 0,
                                                            [0, 0, 0, 0])), host_s=0.0)
     (s,) = m.map(_scaled_imu(500, 0, 0, -1000), 0.0)
@@ -131,12 +132,12 @@ def test_quaternion_attitude_message_drives_imu():
 def test_altitude_and_pressure_sources():
     hud = _packed(mav2.MAVLink_vfr_hud_message(70.0, 68.0, 107, 40, 6543.25, -5.0))
     alt = _packed(mav2.MAVLink_altitude_message(3_000_000, 0, 6500.5, 0, 0, 0, 0))
-    m = mv.MavlinkMapper(altitude_var_m2=4.0)
+    m = mapper.MavlinkMapper(altitude_var_m2=4.0)
     (a,) = m.map(hud, host_s=42.0)
     assert isinstance(a, AltitudeSample) and a.alt_m == 6543.25 and a.var_m2 == 4.0
     assert a.stamp == 42.0  # VFR_HUD has no stamp: host time
     assert m.map(alt, host_s=42.0) == []
-    m2 = mv.MavlinkMapper(altitude_source="altitude")
+    m2 = mapper.MavlinkMapper(altitude_source="altitude")
     (b,) = m2.map(alt, host_s=42.0)
     assert b.alt_m == 6500.5 and b.stamp == pytest.approx(42.0)
     assert m2.map(hud, host_s=42.0) == []
@@ -145,7 +146,7 @@ def test_altitude_and_pressure_sources():
 
 
 def test_system_lock_ignores_ground_stations_and_other_vehicles():
-    m = mv.MavlinkMapper()
+    m = mapper.MavlinkMapper()
     gcs = _packed(mav2.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3), sysid=255)
     m.map(gcs, host_s=0.0)
     assert m.system_id == 0
@@ -156,17 +157,17 @@ def test_system_lock_ignores_ground_stations_and_other_vehicles():
 
 
 def test_invalid_values_are_counted_not_raised():
-    m = mv.MavlinkMapper()
+    m = mapper.MavlinkMapper()
     assert m.map(_gps(lat=950000000), host_s=0.0) == []
     assert m.counts["invalid GPS_RAW_INT"] == 1
     bad_p = _packed(mav2.MAVLink_scaled_pressure_message(1000, -5.0, 0.0, 1500, 0))
     assert m.map(bad_p, host_s=0.0) == [] and m.counts["invalid SCALED_PRESSURE"] == 1
     with pytest.raises(ValueError, match="velocity_source"):
-        mv.MavlinkMapper(velocity_source="radar")
+        mapper.MavlinkMapper(velocity_source="radar")
 
 
 def test_boot_clock_offset_reboot_wrap_and_skew():
-    c = mv.BootClock(reboot_threshold_s=1.0, max_skew_s=5.0)
+    c = clock.BootClock(reboot_threshold_s=1.0, max_skew_s=5.0)
     assert c.to_ros(10.0, 1000.0) == 1000.0
     assert c.to_ros(10.5, 1000.9) == pytest.approx(1000.5)  # autopilot clock spaces samples
     assert c.to_ros(10.2, 1000.95) == pytest.approx(1000.2)  # small backward step: out of order
@@ -176,23 +177,23 @@ def test_boot_clock_offset_reboot_wrap_and_skew():
     assert c.to_ros(0.4, 1010.1) == pytest.approx(1010.1)
     assert c.to_ros(20.0, 1010.2) == pytest.approx(1010.2)  # 19.5 s jump forward: skew resync
     assert c.resyncs == 2
-    w = mv.BootClock()
-    near = mv.BOOT_MS_WRAP_S - 0.5
+    w = clock.BootClock()
+    near = clock.BOOT_MS_WRAP_S - 0.5
     t0 = w.to_ros(near, 5000.0)
-    t1 = w.to_ros(0.25, 5000.75, wraps_at=mv.BOOT_MS_WRAP_S)  # uint32 ms wrapped
+    t1 = w.to_ros(0.25, 5000.75, wraps_at=clock.BOOT_MS_WRAP_S)  # uint32 ms wrapped
     assert t1 - t0 == pytest.approx(0.75, abs=1e-6) and w.wraps == 1 and w.resyncs == 0
     with pytest.raises(ValueError, match="non-finite"):
         w.to_ros(float("nan"), 1.0)
 
 
 def test_epoch_time_usec_is_used_directly():
-    m = mv.MavlinkMapper()
+    m = mapper.MavlinkMapper()
     (fix,) = m.map(_gps(t_us=1_700_000_000_123_456), host_s=5.0)
     assert fix.stamp == pytest.approx(1_700_000_000.123456, abs=1e-6)
 
 
 def test_link_monitor_loss_and_recovery():
-    lm = mv.LinkMonitor(timeout_s=2.0)
+    lm = link.LinkMonitor(timeout_s=2.0)
     assert lm.state(0.0) == "waiting"
     lm.heartbeat(0.0)
     assert lm.state(1.9) == "ok"
@@ -220,8 +221,8 @@ def test_read_tlog_maps_with_log_time_and_skips_garbage(tmp_path):
     path = tmp_path / "flight.tlog"
     _tlog(path, [(t0 + 0.01, gps[0]), (t0 + 1.01, bytes(corrupt)), (t0 + 2.01, gps[2]),
                  (t0 + 3.03, gps[3])])
-    m = mv.MavlinkMapper()
-    out = [s for _, samples in mv.read_tlog(path, m) for s in samples]
+    m = mapper.MavlinkMapper()
+    out = [s for _, samples in tlog.read_tlog(path, m) for s in samples]
     stamps = [s.stamp for s in out]
     # The offset comes from the first message; the autopilot's 1 s spacing is kept (not the
     # log's 1.02 s): the last stamp is t0 + 3.01.
@@ -231,9 +232,9 @@ def test_read_tlog_maps_with_log_time_and_skips_garbage(tmp_path):
 
 
 def test_read_tlog_errors(tmp_path):
-    with pytest.raises(mv.TlogError, match="no such file"):
-        list(mv.read_tlog(tmp_path / "none.tlog"))
+    with pytest.raises(tlog.TlogError, match="no such file"):
+        list(tlog.read_tlog(tmp_path / "none.tlog"))
     junk = tmp_path / "junk.tlog"
     junk.write_bytes(b"this is not telemetry" * 50)
-    with pytest.raises(mv.TlogError, match="holds no MAVLink messages"):
-        list(mv.read_tlog(junk))
+    with pytest.raises(tlog.TlogError, match="holds no MAVLink messages"):
+        list(tlog.read_tlog(junk))

@@ -9,7 +9,8 @@ import yaml
 
 from shepf_ros.estimation.samples import AltitudeSample, FixSample, VelocitySample
 from shepf_ros.io.bag import BagReader, stamp_to_ns
-from shepf_ros.io.mavlink import AttitudeImuSample, MavlinkMapper, read_tlog
+from shepf_ros.io.mavlink.mapper import AttitudeImuSample, MavlinkMapper
+from shepf_ros.io.mavlink.tlog import read_tlog
 from shepf_ros.sim import record
 from shepf_ros.sim.simulator import SimConfig, simulate_flight
 

@@ -5,7 +5,7 @@
 INPUT is a rosbag2 (directory, ``.db3`` or ``.mcap``), a ROS 1 ``.bag`` or a MAVLink ``.tlog``;
 without INPUT the embedded simulated recording (``shepf_ros/data/demo_flight``) is replayed.
 No rclpy: messages are read with ``rosbags`` (or pymavlink for ``.tlog``), turned into samples
-by :mod:`shepf_ros.io.convert` (or :mod:`shepf_ros.io.mavlink`) and fed to the same
+by :mod:`shepf_ros.io.convert` (or :mod:`shepf_ros.io.mavlink.mapper`) and fed to the same
 :class:`~shepf_ros.estimation.pipeline.EstimationPipeline` as the estimator node, with the node's
 parameter file, and driven by the pipeline's own offline loop
 (:meth:`EstimationPipeline.iter_run`, in record order): the replay clock is the newest header
@@ -44,7 +44,8 @@ from shepf_ros.estimation.params import EstimatorParams
 from shepf_ros.estimation.samples import FixSample, VelocitySample
 from shepf_ros.io import convert, messages
 from shepf_ros.io.bag import BagError, BagReader, BagWriter, jazzy_typestore, seconds_to_ns, stamp_to_ns
-from shepf_ros.io.mavlink import AttitudeImuSample, MavlinkMapper, PressureSample, TlogError, read_tlog
+from shepf_ros.io.mavlink.mapper import AttitudeImuSample, MavlinkMapper, PressureSample
+from shepf_ros.io.mavlink.tlog import TlogError, read_tlog
 
 ROLE_TYPES = {
     "fix": "sensor_msgs/msg/NavSatFix",
@@ -220,7 +221,7 @@ class BagSource:
 
 
 class TlogSource:
-    """Events of a MAVLink ``.tlog`` through :class:`~shepf_ros.io.mavlink.MavlinkMapper`; the
+    """Events of a MAVLink ``.tlog`` through :class:`~shepf_ros.io.mavlink.mapper.MavlinkMapper`; the
     mapped samples are also written to the output bag as the node's input messages."""
 
     def __init__(self, path: Path, params: EstimatorParams):

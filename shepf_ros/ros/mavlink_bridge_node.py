@@ -2,7 +2,7 @@
 
 ``ros2 run shepf_ros mavlink_bridge --ros-args -p url:=udpin:0.0.0.0:14550`` (any pymavlink
 connection string: ``udpin:``, ``udpout:``, ``tcp:``, a serial device ``/dev/ttyACM0`` with
-``baud``, or a ``.tlog`` file). The mapping is :class:`shepf_ros.io.mavlink.MavlinkMapper` (the
+``baud``, or a ``.tlog`` file). The mapping is :class:`shepf_ros.io.mavlink.mapper.MavlinkMapper` (the
 one ``shepf-replay`` uses for ``.tlog``); this node only publishes its samples.
 
 Publications (relative names, sensor-data QoS, REP 103 / 145):
@@ -14,7 +14,7 @@ Publications (relative names, sensor-data QoS, REP 103 / 145):
   ALTITUDE.altitude_amsl [m MSL]), ``pressure`` sensor_msgs/FluidPressure (SCALED_PRESSURE,
   [Pa]), ``/diagnostics`` (link state from HEARTBEAT, message counts, clock re-syncs) every
   ``diagnostics_period_s``.
-Stamps: autopilot boot time mapped to this node's clock (:class:`~shepf_ros.io.mavlink.BootClock`).
+Stamps: autopilot boot time mapped to this node's clock (:class:`~shepf_ros.io.mavlink.clock.BootClock`).
 The default topic names match the estimator's, so both nodes in one namespace connect.
 """
 from __future__ import annotations
@@ -36,13 +36,13 @@ from std_msgs.msg import Header
 from ..core.frames import frd_to_flu, matrix_to_quaternion, ned_frd_to_enu_flu
 from ..estimation.samples import AltitudeSample, FixSample, VelocitySample
 from ..io import messages
-from ..io.mavlink import (
+from ..io.mavlink.clock import BootClock
+from ..io.mavlink.link import LinkMonitor
+from ..io.mavlink.mapper import (
     ALTITUDE_SOURCES,
     FIX_ALTITUDES,
     VELOCITY_SOURCES,
     AttitudeImuSample,
-    BootClock,
-    LinkMonitor,
     MavlinkMapper,
     PressureSample,
 )

@@ -40,7 +40,7 @@ from shepf_ros.core.frames import GRAVITY, rpy_to_matrix, wrap_pi, yaw_quaternio
 from shepf_ros.estimation.samples import AltitudeSample, FixSample, ImuSample, VelocitySample
 from shepf_ros.io import messages
 from shepf_ros.io.bag import BagError, BagWriter, jazzy_typestore, stamp_to_ns
-from shepf_ros.io.mavlink import UINT16_UNKNOWN
+from shepf_ros.io.mavlink.mapper import UINT16_UNKNOWN
 from shepf_ros.sim.simulator import SimConfig, SimulatedFlight, simulate_flight
 
 DEFAULT_START_TIME = 1_700_000_000.0  # [s] UNIX time of t = 0 (2023-11-14), deterministic output

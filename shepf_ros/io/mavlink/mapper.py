@@ -1,7 +1,4 @@
-"""MAVLink -> estimator input samples: pure mapping, time mapping, link monitoring, ``.tlog`` reading.
-
-No rclpy here: the ``mavlink_bridge`` node wraps :class:`MavlinkMapper` for live links, and
-``shepf-replay`` uses :func:`read_tlog` for telemetry logs, so both use the same code.
+"""MAVLink messages -> time-stamped samples (pure mapping: no I/O, no pymavlink import).
 
 Field units (MAVLink common.xml, as pymavlink declares them):
 
@@ -15,14 +12,7 @@ Field units (MAVLink common.xml, as pymavlink declares them):
 * ``VFR_HUD``: alt [m] MSL (no timestamp); ``ALTITUDE``: altitude_amsl [m];
   ``SCALED_PRESSURE``: press_abs [hPa].
 
-Time mapping (:class:`BootClock`): MAVLink stamps are the autopilot's time since boot
-(``time_boot_ms``, ``time_usec``). The first stamped message fixes the offset
-``ros = boot + (host - boot)_first``, where ``host`` is the receiving host's clock (live link)
-or the ``.tlog`` record time (offline). The offset is kept (so the autopilot's clock, not the
-link's jitter, spaces the samples) and re-estimated when boot time goes backwards by more than
-``reboot_threshold_s`` (a reboot), or when mapped and host time drift apart by more than
-``max_skew_s``. A ``time_boot_ms`` wrap (uint32, every 49.7 days) is recognised as a backward
-step from the last 60 s before 2^32 ms and unwrapped instead of treated as a reboot.
+Stamps: time since boot goes through :class:`~shepf_ros.io.mavlink.clock.BootClock`;
 ``time_usec`` values above 1e15 us are UNIX epoch time (MAVLink's rule "infer the base from the
 magnitude") and used as they are. Messages without a stamp (``VFR_HUD``) get the host time.
 """
@@ -30,9 +20,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Iterator
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -48,11 +36,11 @@ from shepf_ros.estimation.samples import (
     ImuSample,
     VelocitySample,
 )
+from shepf_ros.io.mavlink.clock import BOOT_MS_WRAP_S, BootClock
 
 UINT16_UNKNOWN = 65535
 STATUS_SBAS_FIX = 1  # sensor_msgs/NavSatStatus
 STATUS_GBAS_FIX = 2
-BOOT_MS_WRAP_S = 2**32 / 1000.0  # time_boot_ms wraps after this many seconds
 EPOCH_USEC_THRESHOLD = 1e15  # time_usec above this is UNIX epoch time, below it time since boot
 TWO_D_FIX_VERTICAL_VAR_M2 = 1.0e6  # a 2D fix carries no altitude: sigma 1 km
 
@@ -60,9 +48,8 @@ TWO_D_FIX_VERTICAL_VAR_M2 = 1.0e6  # a 2D fix carries no altitude: sigma 1 km
 _FIX_STATUS = {0: STATUS_NO_FIX, 1: STATUS_NO_FIX, 2: STATUS_FIX, 3: STATUS_FIX, 4: STATUS_SBAS_FIX,
                5: STATUS_GBAS_FIX, 6: STATUS_GBAS_FIX, 7: STATUS_FIX, 8: STATUS_FIX}
 
-# ---------------------------------------------------------------------------------------------
+
 # Samples the bridge produces beyond estimation.samples
-# ---------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class AttitudeImuSample:
     """Attitude plus body rates and specific force, as an IMU driver reports them.
@@ -91,94 +78,6 @@ class PressureSample:
     var_pa2: float | None = None
 
 
-# ---------------------------------------------------------------------------------------------
-# Time
-# ---------------------------------------------------------------------------------------------
-class BootClock:
-    """Autopilot time since boot [s] -> ROS time [s] (see the module docstring).
-
-    ``resyncs`` counts offset re-estimations after the first (reboots and skew resets),
-    ``wraps`` the unwrapped ``time_boot_ms`` roll-overs.
-    """
-
-    def __init__(self, reboot_threshold_s: float = 1.0, max_skew_s: float = 10.0):
-        if not reboot_threshold_s > 0 or not max_skew_s > 0:
-            raise ValueError("reboot_threshold_s and max_skew_s must be positive")
-        self.reboot_threshold_s = float(reboot_threshold_s)
-        self.max_skew_s = float(max_skew_s)
-        self.offset: float | None = None
-        self._last_boot = -math.inf  # largest unwrapped boot time seen since the last sync [s]
-        self._wrap_s = 0.0
-        self.resyncs = 0
-        self.wraps = 0
-
-    def to_ros(self, boot_s: float, host_s: float, wraps_at: float | None = None) -> float:
-        """ROS time [s] of a message stamped ``boot_s`` [s since boot], received at ``host_s``.
-
-        ``wraps_at`` is the stamp's roll-over period [s] (``BOOT_MS_WRAP_S`` for time_boot_ms).
-        """
-        if not (math.isfinite(boot_s) and math.isfinite(host_s)):
-            raise ValueError(f"non-finite time: boot {boot_s!r}, host {host_s!r}")
-        t = boot_s + self._wrap_s
-        if self.offset is not None and t < self._last_boot - self.reboot_threshold_s:
-            wrapped = wraps_at is not None and self._last_boot - self._wrap_s > wraps_at - 60.0
-            if wrapped and boot_s < 60.0:
-                self._wrap_s += wraps_at
-                self.wraps += 1
-                t = boot_s + self._wrap_s
-            else:
-                self._sync(t, host_s)
-        if self.offset is None:
-            self._sync(t, host_s, first=True)
-        elif abs(t + self.offset - host_s) > self.max_skew_s:
-            self._sync(t, host_s)
-        self._last_boot = max(self._last_boot, t)
-        return t + self.offset
-
-    def _sync(self, t: float, host_s: float, first: bool = False) -> None:
-        self.offset = host_s - t
-        self._last_boot = t
-        if not first:
-            self.resyncs += 1
-
-
-class LinkMonitor:
-    """Heartbeat bookkeeping: the link is up while heartbeats arrive within ``timeout_s``.
-
-    ``state(now)`` is ``"waiting"`` (never heard), ``"ok"`` or ``"lost"``; ``losses`` and
-    ``recoveries`` count transitions (evaluated on each ``state`` / ``heartbeat`` call).
-    """
-
-    def __init__(self, timeout_s: float = 3.0):
-        if not timeout_s > 0:
-            raise ValueError("timeout_s must be positive")
-        self.timeout_s = float(timeout_s)
-        self.last_heartbeat: float | None = None
-        self.losses = 0
-        self.recoveries = 0
-        self._lost = False
-
-    def heartbeat(self, now: float) -> None:
-        """Record a heartbeat received at ``now`` [s, host clock]."""
-        self.state(now)
-        if self._lost:
-            self._lost = False
-            self.recoveries += 1
-        self.last_heartbeat = float(now)
-
-    def state(self, now: float) -> str:
-        """Link state at ``now`` [s]; counts a loss the first time the timeout is exceeded."""
-        if self.last_heartbeat is None:
-            return "waiting"
-        if not self._lost and now - self.last_heartbeat > self.timeout_s:
-            self._lost = True
-            self.losses += 1
-        return "lost" if self._lost else "ok"
-
-
-# ---------------------------------------------------------------------------------------------
-# Mapping
-# ---------------------------------------------------------------------------------------------
 ALTITUDE_SOURCES = ("vfr_hud", "altitude", "none")
 VELOCITY_SOURCES = ("global_position", "gps_raw")
 FIX_ALTITUDES = ("msl", "ellipsoid")
@@ -393,53 +292,3 @@ def estimator_samples(mapped: list) -> list:
         elif isinstance(s, FixSample | VelocitySample | AltitudeSample | ImuSample):
             out.append(s)
     return out
-
-
-# ---------------------------------------------------------------------------------------------
-# .tlog
-# ---------------------------------------------------------------------------------------------
-class TlogError(Exception):
-    """A telemetry log that cannot be read; one-line message."""
-
-
-def read_tlog(path: str | Path, mapper: MavlinkMapper | None = None) -> Iterator[tuple[float, list]]:
-    """Yield ``(log_time_s, samples)`` for every MAVLink message of the ``.tlog`` at ``path``.
-
-    A ``.tlog`` is a sequence of (8-byte big-endian UNIX time [us], MAVLink packet); the log
-    time is the receiving ground station's clock and drives :class:`BootClock`. Corrupt bytes
-    are skipped by pymavlink and counted in ``mapper.counts["bad data"]``. Raises
-    :class:`TlogError` when the file is missing or holds no MAVLink message at all.
-    """
-    from pymavlink import mavutil  # imported here: the mapping itself needs no pymavlink
-
-    path = Path(path)
-    if not path.is_file():
-        raise TlogError(f"no such file: {path}")
-    mapper = mapper or MavlinkMapper()
-    try:
-        conn = mavutil.mavlink_connection(str(path), robust_parsing=True)
-    except OSError as exc:
-        raise TlogError(f"cannot read {path}: {exc}") from exc
-    seen = 0
-    try:
-        while True:
-            position = conn.f.tell()
-            try:
-                msg = conn.recv_match(blocking=False)
-            except Exception as exc:  # pymavlink raises plain Exceptions on garbage it cannot skip
-                mapper.counts["bad data"] += 1
-                mapper.last_error = str(exc)
-                if conn.f.tell() == position:  # no progress: give up on the rest of the file
-                    break
-                continue
-            if msg is None:
-                break
-            if msg.get_type() == "BAD_DATA":
-                mapper.counts["bad data"] += 1
-                continue
-            seen += 1
-            yield float(msg._timestamp), mapper.map(msg, msg._timestamp)
-    finally:
-        conn.close()
-    if seen == 0:
-        raise TlogError(f"{path} holds no MAVLink messages (not a .tlog, or corrupt)")
