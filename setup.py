@@ -36,8 +36,8 @@ setup(
         "console_scripts": [
             "estimator = shepf_ros.ros.estimator_node:main",
             "mavlink_bridge = shepf_ros.ros.mavlink_bridge_node:main",
-            "replay = shepf_ros.io.replay:main",
-            "shepf-replay = shepf_ros.io.replay:main",
+            "replay = shepf_ros.io.replay.cli:main",
+            "shepf-replay = shepf_ros.io.replay.cli:main",
             "shepf-bench = shepf_ros.sim.benchmark:main",
             "shepf-sim = shepf_ros.sim.record:main",
         ],

@@ -23,7 +23,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 from shepf_ros.core.model_file import load_model  # noqa: E402
 from shepf_ros.estimation.params import EstimatorParams  # noqa: E402
 from shepf_ros.estimation.pipeline import EstimationPipeline  # noqa: E402
-from shepf_ros.io import replay  # noqa: E402
+from shepf_ros.io.replay import cli  # noqa: E402
 from shepf_ros.ros.estimator_node import EstimatorNode  # noqa: E402
 from shepf_ros.ros.mavlink_bridge_node import MavlinkBridgeNode  # noqa: E402
 from shepf_ros.sim import record  # noqa: E402
@@ -172,7 +172,7 @@ def test_udp_autopilot_to_estimator_tracks_truth_and_reports_link(context, tmp_p
     record.write_tlog(flight, tlog, duration_s=DURATION_S)
     out = tmp_path / "replay"
     argv = [str(tlog), "--out", str(out), "--method", "sr_ukf", "--no-progress", "--no-plot"]
-    assert replay.main(argv) == 0
+    assert cli.main(argv) == 0
     rows = list(csv.DictReader(open(out / "estimates.csv")))
     rt = np.array([float(r["t_s"]) for r in rows]) - record.DEFAULT_START_TIME
     rx = np.array([[float(r["n_m"]), float(r["e_m"]), float(r["d_m"])] for r in rows])

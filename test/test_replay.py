@@ -13,8 +13,9 @@ from rosbags.highlevel import AnyReader
 from shepf_ros.core.model_file import load_model
 from shepf_ros.estimation.params import EstimatorParams
 from shepf_ros.estimation.pipeline import EstimationPipeline
-from shepf_ros.io import convert, replay
+from shepf_ros.io import convert
 from shepf_ros.io.bag import BagReader, jazzy_typestore, stamp_to_ns
+from shepf_ros.io.replay import cli, outputs, sources
 from shepf_ros.sim import record
 from shepf_ros.sim.simulator import SimConfig, simulate_flight
 
@@ -39,7 +40,7 @@ def _bag_samples(path):
 @pytest.fixture(scope="module")
 def demo_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo") / "out"
-    status = replay.main(["--out", str(out), "--method", "sr_ukf", "--no-progress"])
+    status = cli.main(["--out", str(out), "--method", "sr_ukf", "--no-progress"])
     return status, out, json.loads((out / "summary.json").read_text())
 
 
@@ -67,7 +68,7 @@ def test_embedded_recording_within_the_benchmark_numbers(demo_run):
 
     _, _, s = demo_run
     flight = simulate_flight(SimConfig(), seed=0)
-    with BagReader(replay.embedded_recording()) as r:  # it is this very flight
+    with BagReader(sources.embedded_recording()) as r:  # it is this very flight
         first = next(iter(r.messages(["/fix"]))).msg
     assert (first.latitude, first.longitude) == (flight.fixes[0].lat_deg, flight.fixes[0].lon_deg)
     model = load_model()
@@ -84,7 +85,7 @@ def test_replay_equals_offline_pipeline(demo_run):
     _, out, _ = demo_run
     params = EstimatorParams.from_yaml(EstimatorParams.default_yaml_path())
     params.method = "sr_ukf"
-    estimates = EstimationPipeline(params).run(_bag_samples(replay.embedded_recording()))
+    estimates = EstimationPipeline(params).run(_bag_samples(sources.embedded_recording()))
     rows = _csv(out / "estimates.csv")
     assert len(rows) == len(estimates)
     got = np.array([[float(r["t_s"]), float(r["n_m"]), float(r["e_m"]), float(r["d_m"])] for r in rows])
@@ -116,7 +117,7 @@ def test_output_bag_topics_types_counts_stamps(demo_run):
         assert np.all(np.diff(stamps[topic]) >= 0)  # a fix and an altitude may share a stamp
         assert np.mean(np.diff(stamps[topic]) > 0) > 0.9
     assert labels == {"HH_CH,TN_CH,HH_DT,TN_DT"}
-    with BagReader(replay.embedded_recording()) as r:
+    with BagReader(sources.embedded_recording()) as r:
         for topic, t in r.topics.items():  # every input topic copied, type and count kept
             assert info[topic] == (t.msgtype, t.count)
 
@@ -128,14 +129,14 @@ def test_asr_upf_replay_matches_offline_run(tmp_path):
     bag = tmp_path / "sim"
     record.write_rosbag(flight, bag, truth_rate_hz=10.0)
     out = tmp_path / "out"
-    assert replay.main([str(bag), "--out", str(out), "--particles", "40", "--seed", "7",
+    assert cli.main([str(bag), "--out", str(out), "--particles", "40", "--seed", "7",
                         "--no-progress", "--no-plot"]) == 0
     s = json.loads((out / "summary.json").read_text())
     params = EstimatorParams.from_yaml(EstimatorParams.default_yaml_path())
     params.particles, params.seed = 40, 7
     estimates = EstimationPipeline(params).run(_bag_samples(bag))
     truth = flight.x_in(load_model().projection)  # the estimator's frame
-    ref = replay.truth_metrics([e.t for e in estimates], [e.x for e in estimates],
+    ref = outputs.truth_metrics([e.t for e in estimates], [e.x for e in estimates],
                                [e.map_mode for e in estimates], estimates[0].mode_names,
                                record.DEFAULT_START_TIME + flight.t, truth, [], [])
     for key in ("rmse_n_m", "rmse_e_m", "rmse_d_m", "rmse_psi_deg"):
@@ -152,7 +153,7 @@ def test_tlog_replay_tracks_truth(tmp_path, capsys):
     out = tmp_path / "out"
     argv = [str(tlog), "--out", str(out), "--method", "sr_ukf", "--no-progress", "--no-plot",
             "--format", "mcap"]
-    assert replay.main(argv) == 0
+    assert cli.main(argv) == 0
     assert len(list((out / "bag").glob("*.mcap"))) == 1
     assert "MAVLink telemetry log" in capsys.readouterr().out
     rows = _csv(out / "estimates.csv")
@@ -167,7 +168,7 @@ def test_tlog_replay_tracks_truth(tmp_path, capsys):
 
 
 def test_ctrl_c_leaves_closed_valid_outputs(tmp_path, monkeypatch, capsys):
-    original = replay.BagSource.events
+    original = sources.BagSource.events
 
     def interrupted(self):
         for k, ev in enumerate(original(self)):
@@ -175,9 +176,9 @@ def test_ctrl_c_leaves_closed_valid_outputs(tmp_path, monkeypatch, capsys):
                 raise KeyboardInterrupt
             yield ev
 
-    monkeypatch.setattr(replay.BagSource, "events", interrupted)
+    monkeypatch.setattr(sources.BagSource, "events", interrupted)
     out = tmp_path / "out"
-    assert replay.main(["--out", str(out), "--method", "sr_ukf", "--no-progress"]) == 130
+    assert cli.main(["--out", str(out), "--method", "sr_ukf", "--no-progress"]) == 130
     assert "interrupted" in capsys.readouterr().out
     rows = _csv(out / "estimates.csv")
     with AnyReader([out / "bag"], default_typestore=jazzy_typestore()) as r:
@@ -195,8 +196,8 @@ def test_replaying_a_replay_regenerates_the_estimates(tmp_path, capsys):
     record.write_rosbag(flight, bag, duration_s=30.0)
     first, second = tmp_path / "r1", tmp_path / "r2"
     argv = ["--method", "sr_ukf", "--no-progress", "--no-plot"]
-    assert replay.main([str(bag), "--out", str(first), *argv]) == 0
-    assert replay.main([str(first / "bag"), "--out", str(second), *argv]) == 0
+    assert cli.main([str(bag), "--out", str(first), *argv]) == 0
+    assert cli.main([str(first / "bag"), "--out", str(second), *argv]) == 0
     assert "/shepf/pose of the input not copied" in capsys.readouterr().out
     a = _csv(first / "estimates.csv")
     b = _csv(second / "estimates.csv")

@@ -6,14 +6,14 @@ import json
 import numpy as np
 import pytest
 
-from shepf_ros.io import replay
 from shepf_ros.io.bag import BagWriter, jazzy_typestore, ns_to_stamp
+from shepf_ros.io.replay import cli
 from shepf_ros.sim import record
 from shepf_ros.sim.simulator import SimConfig, simulate_flight
 
 
 def _run_error(capsys, argv):
-    status = replay.main(argv)
+    status = cli.main(argv)
     err = capsys.readouterr().err.strip()
     assert status == 2, err
     assert "Traceback" not in err and len(err.splitlines()) == 1, err
@@ -76,7 +76,7 @@ def test_corrupt_messages_inside_a_good_bag_are_skipped_and_counted(tmp_path, ca
                 w.write_raw("/fix", m.msgtype, m.log_time_ns, b"\x00\x01\x00\x00garbage")
             else:
                 w.write(m.topic, m.log_time_ns, m.msg, msgtype=m.msgtype)
-    status = replay.main([str(out_bag), "--out", str(tmp_path / "o"), "--method", "sr_ukf", "--no-progress",
+    status = cli.main([str(out_bag), "--out", str(tmp_path / "o"), "--method", "sr_ukf", "--no-progress",
                           "--no-plot"])
     assert status == 0
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
@@ -105,7 +105,7 @@ def test_invalid_messages_are_rejected_and_counted(tmp_path, small_bag):
                     status=msg.status, latitude=float("nan"), longitude=msg.longitude, altitude=msg.altitude,
                     position_covariance=np.zeros(9), position_covariance_type=0)
             w.write(m.topic, m.log_time_ns, msg, msgtype=m.msgtype)
-    assert replay.main([str(bad), "--out", str(tmp_path / "o"), "--method", "sr_ukf", "--no-progress",
+    assert cli.main([str(bad), "--out", str(tmp_path / "o"), "--method", "sr_ukf", "--no-progress",
                         "--no-plot"]) == 0
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert s["rejected"].get("fix_no_fix", 0) > 0 and s["rejected"].get("fix_not_finite", 0) > 0
@@ -136,14 +136,14 @@ def test_bad_parameter_file(tmp_path, capsys, small_bag):
 def test_previous_outputs_need_force(tmp_path, capsys, small_bag):
     out = tmp_path / "o"
     argv = [str(small_bag), "--out", str(out), "--method", "sr_ukf", "--no-progress", "--no-plot"]
-    assert replay.main(argv) == 0
+    assert cli.main(argv) == 0
     assert "already holds a replay" in _run_error(capsys, argv)
-    assert replay.main([*argv, "--force"]) == 0
+    assert cli.main([*argv, "--force"]) == 0
 
 
 def test_help_exits_zero(capsys):
     with pytest.raises(SystemExit) as info:
-        replay.main(["--help"])
+        cli.main(["--help"])
     assert info.value.code == 0 and "--topic-map" in capsys.readouterr().out
 
 

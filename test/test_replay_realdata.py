@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from shepf_ros.core import geodesy
-from shepf_ros.io import replay
 from shepf_ros.io.bag import BagReader, stamp_to_ns
+from shepf_ros.io.replay import cli
 
 BAG = Path(__file__).parent / "data" / "robot_localization_test1" / "test1.bag"
 MODEL = Path(__file__).parents[1] / "shepf_ros" / "data" / "ground_vehicle.yaml"
@@ -28,7 +28,7 @@ MODEL = Path(__file__).parents[1] / "shepf_ros" / "data" / "ground_vehicle.yaml"
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("real") / "out"
-    status = replay.main([str(BAG), "--model", str(MODEL), "--out", str(out), "--particles", "50",
+    status = cli.main([str(BAG), "--model", str(MODEL), "--out", str(out), "--particles", "50",
                           "--no-progress"])
     return status, out
 

@@ -1,0 +1,106 @@
+"""``shepf-replay`` arguments and entry point (``main``); errors are one line, exit 2."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from shepf_ros.estimation.params import EstimatorParams
+from shepf_ros.io.bag import BagError
+from shepf_ros.io.replay.outputs import format_summary
+from shepf_ros.io.replay.run import replay
+from shepf_ros.io.replay.sources import ReplayError, embedded_recording, open_source, parse_topic_map
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="shepf-replay",
+        description="Replay a recording through the shepf_ros estimator (same buffer, estimator and "
+                    "parameter file as the node, no ROS runtime) and write a rosbag2 with the estimates, "
+                    "estimates.csv, track.png and summary.json.")
+    p.add_argument("input", nargs="?", type=Path,
+                   help="rosbag2 directory, .db3, .mcap, ROS 1 .bag or MAVLink .tlog "
+                        "(default: the embedded simulated base-turn recording)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="output directory (default ./shepf_replay_<input name>); must not hold a "
+                        "previous replay unless --force")
+    p.add_argument("--params", type=Path, default=None,
+                   help="estimator parameter file (ROS 2 format, as config/estimator.yaml; "
+                        "default: the packaged one)")
+    p.add_argument("--model", type=Path, default=None,
+                   help="hybrid model file (overrides the parameter file's model_file)")
+    p.add_argument("--topic-map", default=None, metavar="ROLE=TOPIC,...",
+                   help="input topics by role: fix, altitude, pressure, velocity, imu "
+                        "(e.g. fix=/gps/fix,imu=/imu/data)")
+    p.add_argument("--format", choices=("sqlite3", "mcap"), default="sqlite3", help="output bag storage")
+    p.add_argument("--method", default=None, help="override the parameter file's method")
+    p.add_argument("--particles", type=int, default=None, help="override the parameter file's particles")
+    p.add_argument("--seed", type=int, default=None, help="override the parameter file's seed")
+    p.add_argument("--force", action="store_true", help="replace the outputs of a previous replay in --out")
+    p.add_argument("--no-plot", action="store_true", help="do not draw track.png")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def _load_params(args) -> EstimatorParams:
+    try:
+        params = EstimatorParams.from_yaml(args.params or EstimatorParams.default_yaml_path())
+        if args.model is not None:
+            params.model_file = str(args.model)
+        for name in ("method", "particles", "seed"):
+            if getattr(args, name) is not None:
+                setattr(params, name, getattr(args, name))
+        params.validate()
+    except ValueError as exc:
+        raise ReplayError(" ".join(str(exc).split())) from None
+    return params
+
+
+def _prepare_out(out: Path, force: bool) -> None:
+    names = ("bag", "estimates.csv", "track.png", "summary.json")
+    if out.exists() and not out.is_dir():
+        raise ReplayError(f"--out {out} is a file, not a directory")
+    present = [n for n in names if (out / n).exists()]
+    if present and not force:
+        raise ReplayError(f"--out {out} already holds a replay ({', '.join(present)}); "
+                          f"use --force or another --out")
+    if present:
+        import shutil
+
+        for n in present:
+            target = out / n
+            shutil.rmtree(target) if target.is_dir() else target.unlink()
+
+
+def main(argv=None) -> int:
+    """Entry point of ``shepf-replay``; returns the exit status."""
+    args = _parser().parse_args(argv)
+    try:
+        params = _load_params(args)
+        from shepf_ros.core.model_file import ModelFileError, load_model
+
+        try:
+            model = load_model(params.model_file or None)
+        except ModelFileError as exc:
+            raise ReplayError(" ".join(str(exc).split())) from None
+        path = args.input if args.input is not None else embedded_recording()
+        out = args.out or Path(f"shepf_replay_{path.stem or 'input'}")
+        source = open_source(path, params, parse_topic_map(args.topic_map))
+        _prepare_out(out, args.force)
+        result = replay(source, params, out, storage=args.format, progress=not args.no_progress,
+                        plot=not args.no_plot, model=model)
+    except ReplayError as exc:
+        print(f"shepf-replay: error: {exc}", file=sys.stderr)
+        return 2
+    except BagError as exc:
+        print(f"shepf-replay: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("\nshepf-replay: interrupted before the replay started", file=sys.stderr)
+        return 130
+    print(format_summary(result.summary))
+    return 130 if result.interrupted else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,288 @@
+"""Replay inputs: a rosbag2, a ROS 1 bag or a MAVLink ``.tlog`` -> time-ordered events and samples.
+
+Each input role (fix, altitude, pressure, velocity, imu) is found by ``--topic-map``, else by
+the node's default topic name, else as the only topic of the role's type
+(:func:`resolve_topics`). Bag messages become samples through the node's converters
+(:mod:`shepf_ros.io.convert`) with the node's parameters; a ``.tlog`` goes through the
+bridge's :class:`~shepf_ros.io.mavlink.mapper.MavlinkMapper`, and its samples are also built
+into the node's input messages for the output bag. :class:`FixVelocity` derives the ground
+velocity from the fixes for recordings without one.
+"""
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from shepf_ros.core import geodesy
+from shepf_ros.core.frames import matrix_to_rpy, wrap_2pi
+from shepf_ros.estimation.params import EstimatorParams
+from shepf_ros.estimation.samples import FixSample, VelocitySample
+from shepf_ros.io import convert, messages
+from shepf_ros.io.bag import BagError, BagReader, jazzy_typestore, seconds_to_ns, stamp_to_ns
+from shepf_ros.io.mavlink.mapper import AttitudeImuSample, MavlinkMapper, PressureSample
+from shepf_ros.io.mavlink.tlog import TlogError, read_tlog
+
+ROLE_TYPES = {
+    "fix": "sensor_msgs/msg/NavSatFix",
+    "altitude": "geometry_msgs/msg/PointStamped",
+    "pressure": "sensor_msgs/msg/FluidPressure",
+    "velocity": "geometry_msgs/msg/TwistStamped",
+    "imu": "sensor_msgs/msg/Imu",
+}
+DEFAULT_TOPICS = {role: "/" + role for role in ROLE_TYPES}
+TRUTH_POSE, TRUTH_MODE = "/truth/pose", "/truth/mode"
+
+
+class ReplayError(Exception):
+    """A replay that cannot run; the message is one line for the CLI user."""
+
+
+def embedded_recording() -> Path:
+    """The packaged simulated base-turn recording (a rosbag2 directory)."""
+    return Path(str(resources.files("shepf_ros") / "data" / "demo_flight"))
+
+
+# ------------------------------------------------------------------------------ topics
+def parse_topic_map(text: str | None) -> dict[str, str]:
+    """``"fix=/gps/fix,imu=/imu/data"`` -> ``{"fix": "/gps/fix", "imu": "/imu/data"}``."""
+    out: dict[str, str] = {}
+    for item in filter(None, (part.strip() for part in (text or "").split(","))):
+        role, sep, topic = item.partition("=")
+        role, topic = role.strip(), topic.strip()
+        if not sep or not topic:
+            raise ReplayError(f"--topic-map entry {item!r} is not role=/topic")
+        if role not in ROLE_TYPES:
+            raise ReplayError(f"--topic-map: unknown role {role!r} (roles: {', '.join(ROLE_TYPES)})")
+        out[role] = topic if topic.startswith("/") else "/" + topic
+    return out
+
+
+def resolve_topics(topics: dict, topic_map: dict[str, str], describe: str
+                   ) -> tuple[dict[str, str], list[str]]:
+    """Choose the topic of each role; returns ({role: topic}, notes). ``topics``: topic ->
+    :class:`~shepf_ros.io.bag.TopicInfo`. Raises :class:`ReplayError` naming what the bag has."""
+    roles: dict[str, str] = {}
+    notes: list[str] = []
+    for role, msgtype in ROLE_TYPES.items():
+        if role in topic_map:
+            topic = topic_map[role]
+            if topic not in topics:
+                raise ReplayError(f"--topic-map {role}={topic}: no such topic; the bag has {describe}")
+            if topics[topic].msgtype != msgtype:
+                raise ReplayError(f"--topic-map {role}={topic}: type {topics[topic].msgtype}, "
+                                  f"expected {msgtype}")
+            roles[role] = topic
+            continue
+        default = DEFAULT_TOPICS[role]
+        if default in topics and topics[default].msgtype == msgtype:
+            roles[role] = default
+            continue
+        same_type = [t for t, info in topics.items()
+                     if info.msgtype == msgtype and not t.startswith("/shepf/")]
+        if len(same_type) == 1:
+            roles[role] = same_type[0]
+            notes.append(f"{role}: using {same_type[0]} (the only {msgtype})")
+        elif len(same_type) > 1:
+            notes.append(f"{role}: several {msgtype} topics ({', '.join(same_type)}); none used, "
+                         f"choose one with --topic-map {role}=TOPIC")
+    if "fix" not in roles:
+        raise ReplayError(f"no {ROLE_TYPES['fix']} topic to use as fix (see --topic-map); "
+                          f"the bag has {describe}")
+    if "velocity" not in roles:
+        notes.append("velocity: no TwistStamped topic, ground velocity derived from the fixes")
+    return roles, notes
+
+
+# -------------------------------------------------------------------- derived velocity
+class FixVelocity:
+    """Ground velocity (local NED) from the fixes, for recordings without a velocity topic.
+
+    At each fix, the least-squares slope of north, east and down [m] (tangent plane at that
+    fix) over the fixes of the last ``window_s`` seconds, stamped at the fix: causal, with a
+    lag of about ``window_s / 2``. Needs at least ``min_fixes`` fixes spanning 40 % of the window.
+    """
+
+    def __init__(self, window_s: float = 2.0, min_fixes: int = 3):
+        self.window_s = float(window_s)
+        self.min_fixes = int(min_fixes)
+        self._fixes: list[FixSample] = []
+
+    def update(self, fix: FixSample) -> VelocitySample | None:
+        if fix.status < 0 or not np.all(np.isfinite([fix.lat_deg, fix.lon_deg, fix.alt_m])):
+            return None
+        self._fixes = [f for f in self._fixes if fix.stamp - self.window_s <= f.stamp < fix.stamp]
+        self._fixes.append(fix)
+        if len(self._fixes) < self.min_fixes or fix.stamp - self._fixes[0].stamp < 0.4 * self.window_s:
+            return None
+        ref = geodesy.Datum(fix.lat_deg, fix.lon_deg, fix.alt_m)
+        t = np.array([f.stamp for f in self._fixes]) - fix.stamp  # (F,)
+        geo = np.array([(f.lat_deg, f.lon_deg, f.alt_m) for f in self._fixes])  # (F, 3)
+        ned = np.column_stack(geodesy.geodetic_to_ned(geo[:, 0], geo[:, 1], geo[:, 2], ref))  # (F, 3)
+        tc = t - t.mean()
+        slope = tc @ (ned - ned.mean(axis=0)) / (tc @ tc)  # (3,) [m/s]
+        return VelocitySample(fix.stamp, slope)
+
+
+# ---------------------------------------------------------------------------- sources
+@dataclass
+class Event:
+    """One input record: record time [ns], role (or None: copy only), sample or None, and the
+    message to copy into the output bag (topic, type, typestore message) or None."""
+
+    log_ns: int
+    role: str | None
+    sample: object | None
+    copy: tuple[str, str, object] | None
+
+
+class BagSource:
+    """Events of a bag, converted with the node's converters and parameters."""
+
+    def __init__(self, path: Path, params: EstimatorParams, topic_map: dict[str, str]):
+        self.reader = BagReader(path)
+        self.params = params
+        self.roles, self.notes = resolve_topics(self.reader.topics, topic_map, self.reader.describe())
+        self.topic_role = {topic: role for role, topic in self.roles.items()}
+        self.total = self.reader.message_count
+        self.duration_s = self.reader.duration_s
+        self.rejected: Counter[str] = Counter()
+        self.truth_datum = _simulation_datum(path)
+
+    def close(self) -> None:
+        self.reader.close()
+
+    @property
+    def corrupt(self) -> Counter:
+        return self.reader.skipped
+
+    def events(self) -> Iterator[Event]:
+        for m in self.reader.messages():
+            role = self.topic_role.get(m.topic)
+            sample = None
+            if role is not None:
+                try:
+                    sample = self._convert(role, m.msg)
+                except convert.ConversionError as exc:
+                    self.rejected[exc.reason] += 1
+                except (AttributeError, TypeError, ValueError, IndexError):
+                    self.rejected[f"{role}_unreadable"] += 1
+            elif m.topic == TRUTH_POSE:
+                sample = _truth_pose(m.msg)
+            elif m.topic == TRUTH_MODE:
+                sample = ("mode", m.log_time_ns * 1e-9, str(m.msg.data))
+            if role is None and m.topic in (TRUTH_POSE, TRUTH_MODE):
+                role = "truth"
+            yield Event(m.log_time_ns, role, sample, (m.topic, m.msgtype, m.msg))
+
+    def _convert(self, role: str, msg):
+        p = self.params
+        if role == "fix":
+            return convert.navsatfix_to_sample(msg)
+        if role == "velocity":
+            return convert.twist_to_sample(msg, p.velocity_frame)
+        if role == "imu":
+            return convert.imu_to_sample(msg, p.imu_frame)
+        if role == "altitude":
+            return convert.point_altitude_to_sample(msg) if p.altitude_source == "altitude" else None
+        if role == "pressure":
+            if p.altitude_source != "pressure":
+                return None
+            return convert.fluid_pressure_to_sample(msg, p.qnh_pa)
+        raise AssertionError(role)
+
+
+class TlogSource:
+    """Events of a MAVLink ``.tlog`` through :class:`~shepf_ros.io.mavlink.mapper.MavlinkMapper`; the
+    mapped samples are also written to the output bag as the node's input messages."""
+
+    def __init__(self, path: Path, params: EstimatorParams):
+        self.path = path
+        self.params = params
+        self.mapper = MavlinkMapper()
+        self.roles = dict(DEFAULT_TOPICS)
+        self.notes = [f"MAVLink telemetry log: {path.name} (autopilot boot time mapped to log time)"]
+        self.total = max(1, path.stat().st_size // 60)  # rough packet count for the progress bar
+        self.duration_s = 0.0
+        self.rejected: Counter[str] = Counter()
+        self._types = messages.MessageTypes.rosbags(jazzy_typestore())
+
+    def close(self) -> None:
+        pass
+
+    @property
+    def corrupt(self) -> Counter:
+        bad = self.mapper.counts["bad data"]
+        return Counter({"mavlink": bad}) if bad else Counter()
+
+    def events(self) -> Iterator[Event]:
+        first = None
+        try:
+            for log_s, samples in read_tlog(self.path, self.mapper):
+                first = log_s if first is None else first
+                self.duration_s = log_s - first
+                for s in samples:
+                    yield self._event(s)
+        except TlogError as exc:
+            raise ReplayError(str(exc)) from None
+
+    def _event(self, s) -> Event:
+        t, p = self._types, self.params
+        if isinstance(s, AttitudeImuSample):
+            imu = s.to_imu_sample()
+            msg = messages.imu_to_msg(imu, matrix_to_rpy(s.r_ned_frd), t, frame="enu")
+            return Event(seconds_to_ns(s.stamp), "imu", imu, (self.roles["imu"], ROLE_TYPES["imu"], msg))
+        if isinstance(s, PressureSample):
+            sec, nanosec = messages.sec_to_sec_nanosec(s.stamp)
+            header = t.Header(stamp=t.Time(sec=sec, nanosec=nanosec), frame_id="baro")
+            msg = t.FluidPressure(header=header, fluid_pressure=float(s.pressure_pa),
+                                  variance=float(s.var_pa2 or 0.0))
+            use = p.altitude_source == "pressure"
+            sample = convert.fluid_pressure_to_sample(msg, p.qnh_pa) if use else None
+            return Event(seconds_to_ns(s.stamp), "pressure", sample,
+                         (self.roles["pressure"], ROLE_TYPES["pressure"], msg))
+        if isinstance(s, FixSample):
+            role, msg = "fix", messages.fix_to_msg(s, t, frame_id="gps")
+        elif isinstance(s, VelocitySample):
+            role, msg = "velocity", messages.velocity_to_msg(s, t, frame="enu")
+        else:
+            role, msg = "altitude", messages.altitude_to_msg(s, t, frame_id="baro")
+            s = s if p.altitude_source == "altitude" else None
+        return Event(stamp_to_ns(msg.header.stamp), role, s, (self.roles[role], ROLE_TYPES[role], msg))
+
+
+def _truth_pose(msg):
+    p, q = msg.pose.position, msg.pose.orientation
+    psi = 2.0 * math.atan2(q.z, q.w)  # yaw about down (map_ned), as the simulator writes it
+    return ("pose", stamp_to_ns(msg.header.stamp) * 1e-9, (p.x, p.y, p.z, wrap_2pi(psi)))
+
+
+def _simulation_datum(path: Path) -> geodesy.Datum | None:
+    """The datum of the truth in a ``shepf-sim`` recording (its ``simulation.yaml``), if any."""
+    import yaml
+
+    info = (path if path.is_dir() else path.parent) / "simulation.yaml"
+    try:
+        d = yaml.safe_load(info.read_text())["datum"]
+        return geodesy.Datum(d["lat_deg"], d["lon_deg"], d["h_m"])
+    except (OSError, KeyError, TypeError, ValueError, yaml.YAMLError):
+        return None
+
+
+def open_source(path: Path, params: EstimatorParams, topic_map: dict[str, str]):
+    """A :class:`BagSource` or :class:`TlogSource` for ``path`` (by name); raises ReplayError."""
+    if not path.exists():
+        raise ReplayError(f"no such file or directory: {path}")
+    if path.suffix.lower() == ".tlog":
+        if topic_map:
+            raise ReplayError("--topic-map does not apply to a .tlog input")
+        return TlogSource(path, params)
+    try:
+        return BagSource(path, params, topic_map)
+    except BagError as exc:
+        raise ReplayError(str(exc)) from None
