@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from shepf_ros.core.model_file import load_model
-from shepf_ros.sim import benchmark, runner
+from shepf_ros.sim import benchmark, runner, tables
 from shepf_ros.sim.regimes import filter_noise, matched_noise
 from shepf_ros.sim.simulator import SimConfig, simulate_flight
 
@@ -113,7 +113,7 @@ def test_aggregate_pools_mse():
                               "delays_s": [2.0, 4.0, math.nan], "convergence_s": math.nan, "ms_per_step": 3.0,
                               "fallbacks": 2}}},
             {"scores": {"X": {"failed": "FloatingPointError: boom"}}}]
-    a = benchmark.aggregate(runs, ["X"])["X"]
+    a = tables.aggregate(runs, ["X"])["X"]
     assert a["rmse"] == pytest.approx([math.sqrt(2.0), 2.0, 3.0, math.sqrt(8.0)])
     assert a["mode_episodes"] == 2.0 and a["delay_s"] == pytest.approx(2.5)
     assert a["missed_switches"] == 2 and a["converged"] == 1 and a["convergence_s"] == 2.0

@@ -34,18 +34,11 @@ from pathlib import Path
 import numpy as np
 
 from shepf_ros.core.model_file import ModelFileError, load_model
-from shepf_ros.sim import runner
+from shepf_ros.sim import runner, tables
 from shepf_ros.sim.metrics import state_errors
 from shepf_ros.sim.regimes import REGIMES, filter_noise
 from shepf_ros.sim.simulator import SimConfig, simulate_flight
 
-# Paper Table 3 (RMSE of 50 simulations): n, e, d [m], psi [deg].
-PAPER_TABLE3 = {
-    "SR-UKF": (43.586, 29.594, 63.860, 4.862),
-    "ASR-UPF-100": (20.658, 21.395, 25.674, 4.206),
-    "ASR-UPF-300": (14.377, 12.593, 20.805, 3.551),
-    "ASR-UPF-500": (14.476, 12.203, 19.231, 3.704),
-}
 BASE_METHODS = (("raw fix", "raw", 0), ("SR-UKF", "sr_ukf", 1), ("ASR-UKF", "asr_ukf", 1),
                 ("IMM-UKF", "imm_ukf", 1))
 QUICK = {"runs": 2, "particles": [300], "duration_scale": 0.5}
@@ -92,92 +85,6 @@ def run_unit(job: dict) -> dict:
                           "switch_times": flight.switch_times, "mode_names": flight.mode_names,
                           "methods": example}
     return out
-
-
-def _nanmean(values) -> float:
-    a = np.asarray([v for v in values if v is not None], float)
-    a = a[np.isfinite(a)]
-    return float(a.mean()) if a.size else math.nan
-
-
-def aggregate(runs: list[dict], labels: list[str]) -> dict:
-    """Per-method aggregate over the runs of one regime (see the module docstring)."""
-    agg = {}
-    for label in labels:
-        ok = [r["scores"][label] for r in runs if "failed" not in r["scores"][label]]
-        failed = len(runs) - len(ok)
-        if not ok:
-            agg[label] = {"failed": failed, "runs": 0}
-            continue
-        delays = np.array([s["delays_s"] for s in ok], float)  # (R, 3)
-        conv = np.array([s["convergence_s"] for s in ok], float)
-        agg[label] = {
-            "runs": len(ok),
-            "failed": failed,
-            "rmse": np.sqrt(np.mean([s["mse"] for s in ok], axis=0)).tolist(),
-            "mode_episodes": _nanmean(s["mode_episodes"] for s in ok),
-            "mode_wrong_fraction": _nanmean(s["mode_wrong_fraction"] for s in ok),
-            "delay_s": _nanmean(delays.ravel()),
-            "delay_per_switch_s": [_nanmean(delays[:, j]) for j in range(delays.shape[1])],
-            "missed_switches": int(np.isnan(delays).sum()) if label != "raw fix" else None,
-            "convergence_s": _nanmean(conv),
-            "converged": int(np.isfinite(conv).sum()),
-            "ms_per_step": _nanmean(s["ms_per_step"] for s in ok),
-            "fallbacks": _nanmean(s["fallbacks"] for s in ok),
-        }
-    return agg
-
-
-def _fmt(v, digits: int = 3) -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "-"
-    return f"{v:.{digits}f}"
-
-
-def result_table(agg: dict, labels: list[str], runs: int) -> str:
-    """Markdown table: the paper's Table 3 columns plus the extra metrics."""
-    head = ("| method | n (m) | e (m) | d (m) | psi (deg) | wrong-mode episodes | wrong-mode time % "
-            "| mean delay (s) | missed switches | convergence (s) | converged | ms/step | failed |")
-    lines = [head, "|" + "---|" * (head.count("|") - 1)]
-    for label in labels:
-        a = agg[label]
-        if not a.get("runs"):
-            lines.append(f"| {label} | - | - | - | - | - | - | - | - | - | - | - | {a['failed']}/{runs} |")
-            continue
-        pct = 100 * a["mode_wrong_fraction"]
-        lines.append(
-            f"| {label} | " + " | ".join(_fmt(v) for v in a["rmse"])
-            + f" | {_fmt(a['mode_episodes'], 2)} | {_fmt(pct, 1)}"
-            + f" | {_fmt(a['delay_s'], 2)} | {'-' if a['missed_switches'] is None else a['missed_switches']}"
-            + f" | {_fmt(a['convergence_s'], 1)} | {a['converged']}/{a['runs']} | {_fmt(a['ms_per_step'], 2)}"
-            + f" | {a['failed']}/{runs} |"
-        )
-    return "\n".join(lines)
-
-
-def ratio_label(particles: list[int]) -> str | None:
-    """The ASR-UPF column compared with the paper's ASR-UPF-300 (300 if run, else the nearest)."""
-    if not particles:
-        return None
-    return f"ASR-UPF-{min(particles, key=lambda n: abs(n - 300))}"
-
-
-def paper_table(agg_by_regime: dict, upf_label: str | None) -> str:
-    """The paper's Table 3 and the ratio ASR-UPF / SR-UKF, the paper's beside ours."""
-    lines = ["| paper Table 3 | n (m) | e (m) | d (m) | psi (deg) |", "|---|---|---|---|---|"]
-    for label, row in PAPER_TABLE3.items():
-        lines.append(f"| {label} | " + " | ".join(f"{v:.3f}" for v in row) + " |")
-    ref = np.array(PAPER_TABLE3["ASR-UPF-300"]) / np.array(PAPER_TABLE3["SR-UKF"])
-    lines += ["", f"| ratio {upf_label or 'ASR-UPF'} / SR-UKF | n | e | d | psi |", "|---|---|---|---|---|",
-              "| paper (ASR-UPF-300 / SR-UKF) | " + " | ".join(f"{v:.3f}" for v in ref) + " |"]
-    for regime, agg in agg_by_regime.items():
-        upf, ukf = agg.get(upf_label or "", {}), agg.get("SR-UKF", {})
-        if upf.get("runs") and ukf.get("runs"):
-            ratio = np.array(upf["rmse"]) / np.array(ukf["rmse"])
-            lines.append(f"| this benchmark, {regime} | " + " | ".join(f"{v:.3f}" for v in ratio) + " |")
-        else:
-            lines.append(f"| this benchmark, {regime} | - | - | - | - |")
-    return "\n".join(lines)
 
 
 def _versions() -> dict:
@@ -287,20 +194,17 @@ def _tabulate(parser: argparse.ArgumentParser, args) -> int:
     labels = list(runs[0]["scores"])
     regimes = [r for r in REGIMES if any(run["regime"] == r for run in runs)]
     by_regime = {g: sorted((r for r in runs if r["regime"] == g), key=lambda r: r["run"]) for g in regimes}
-    aggs = {g: aggregate(by_regime[g], labels) for g in regimes}
+    aggs = {g: tables.aggregate(by_regime[g], labels) for g in regimes}
     particles = [int(lbl.rsplit("-", 1)[1]) for lbl in labels if lbl.startswith("ASR-UPF-")]
-    upf = ratio_label(particles)
-    text = [f"# shepf-bench (tabulated from {args.tabulate.name}): "
-            + ", ".join(f"{g}: {len(by_regime[g])} runs" for g in regimes)]
-    for g in regimes:
-        text += ["", f"## regime: {g}", "", result_table(aggs[g], labels, len(by_regime[g]))]
-    text += ["", "## paper Table 3 and ratios (compare ratios, not metres)", "", paper_table(aggs, upf)]
-    report = "\n".join(text)
+    title = (f"# shepf-bench (tabulated from {args.tabulate.name}): "
+             + ", ".join(f"{g}: {len(by_regime[g])} runs" for g in regimes))
+    runs_by_regime = {g: len(by_regime[g]) for g in regimes}
+    report = tables.report(title, aggs, labels, runs_by_regime, tables.ratio_label(particles))
     print(report)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "table.md").write_text(report + "\n")
-        doc = {"source": str(args.tabulate), "versions": _versions(), "paper_table3": PAPER_TABLE3,
+        doc = {"source": str(args.tabulate), "versions": _versions(), "paper_table3": tables.PAPER_TABLE3,
                "aggregate": aggs, "runs": by_regime}
         (args.out / "results.json").write_text(json.dumps(_jsonable(doc), indent=1))
     return 0
@@ -360,15 +264,12 @@ def main(argv=None) -> int:
     wall = time.time() - t0
     by_regime = {regime: sorted((r for r in results if r["regime"] == regime), key=lambda r: r["run"])
                  for regime in regimes}
-    aggs = {regime: aggregate(runs, labels) for regime, runs in by_regime.items()}
-    upf = ratio_label(args.particles)
-    text = [f"# shepf-bench: {args.runs} runs per regime, seeds {args.seed}..{args.seed + args.runs - 1}, "
-            f"earth={args.earth}, projection={model.projection}, "
-            f"wall time {wall:.0f} s on {args.workers} worker(s)"]
-    for regime in regimes:
-        text += ["", f"## regime: {regime}", "", result_table(aggs[regime], labels, args.runs)]
-    text += ["", "## paper Table 3 and ratios (compare ratios, not metres)", "", paper_table(aggs, upf)]
-    report = "\n".join(text)
+    aggs = {regime: tables.aggregate(runs, labels) for regime, runs in by_regime.items()}
+    upf = tables.ratio_label(args.particles)
+    title = (f"# shepf-bench: {args.runs} runs per regime, seeds {args.seed}..{args.seed + args.runs - 1}, "
+             f"earth={args.earth}, projection={model.projection}, "
+             f"wall time {wall:.0f} s on {args.workers} worker(s)")
+    report = tables.report(title, aggs, labels, dict.fromkeys(regimes, args.runs), upf)
     print(report)
     if args.out is not None:
         _write_outputs(args, model, sim_config, by_regime, aggs, report, wall, upf)
@@ -417,7 +318,7 @@ def _write_outputs(args, model, sim_config, by_regime, aggs, report, wall, upf) 
                    "conv_hold_s": args.conv_hold, "sim_config": dataclasses.asdict(sim_config)},
         "versions": _versions(),
         "wall_time_s": wall,
-        "paper_table3": PAPER_TABLE3,
+        "paper_table3": tables.PAPER_TABLE3,
         "aggregate": aggs,
         "runs": by_regime,
         "figures": figures,
