@@ -1,4 +1,4 @@
-"""Shared pytest set-up.
+"""Shared pytest set-up (test/unit: no rclpy or DDS; test/ros: marked ``ros``).
 
 Every test run gets its own ROS 2 domain (so that parallel runs on one machine never hear each
 other) and keeps DDS discovery on this host. This must happen before rclpy is imported by any

@@ -9,7 +9,7 @@ from rosbags.highlevel import AnyReader
 
 from shepf_ros.io.bag import BagError, BagReader, BagWriter, jazzy_typestore, ns_to_stamp, stamp_to_ns
 
-REAL_BAG = Path(__file__).parent / "data" / "robot_localization_test1" / "test1.bag"
+REAL_BAG = Path(__file__).parents[1] / "data" / "robot_localization_test1" / "test1.bag"
 
 
 def _fix_msg(t_ns: int, lat: float, lon: float, alt: float):

@@ -6,7 +6,7 @@ import pytest
 
 from shepf_ros.estimation.params import EstimatorParams
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_packaged_file_equals_the_defaults():

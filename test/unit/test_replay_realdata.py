@@ -21,8 +21,8 @@ from shepf_ros.core import geodesy
 from shepf_ros.io.bag import BagReader, stamp_to_ns
 from shepf_ros.io.replay import cli
 
-BAG = Path(__file__).parent / "data" / "robot_localization_test1" / "test1.bag"
-MODEL = Path(__file__).parents[1] / "shepf_ros" / "data" / "ground_vehicle.yaml"
+BAG = Path(__file__).parents[1] / "data" / "robot_localization_test1" / "test1.bag"
+MODEL = Path(__file__).parents[2] / "shepf_ros" / "data" / "ground_vehicle.yaml"
 
 
 @pytest.fixture(scope="module")
