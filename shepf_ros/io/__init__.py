@@ -1,0 +1,1 @@
+"""Reading and writing (no rclpy): ROS messages <-> samples, the ISA, rosbags, MAVLink, the replay."""
