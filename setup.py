@@ -29,15 +29,15 @@ setup(
     extras_require={
         # Only for machines without a ROS 2 install: a ROS machine already has rclpy.
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
-        "test": ["pytest", "filterpy", "pymap3d", "ruff"],
+        "test": ["pytest", "filterpy", "pymap3d", "ruff", "mypy"],
     },
     zip_safe=True,
     entry_points={
         "console_scripts": [
             "estimator = shepf_ros.ros.estimator_node:main",
             "mavlink_bridge = shepf_ros.ros.mavlink_bridge_node:main",
-            "replay = shepf_ros.io.replay:main",
-            "shepf-replay = shepf_ros.io.replay:main",
+            "replay = shepf_ros.io.replay.cli:main",
+            "shepf-replay = shepf_ros.io.replay.cli:main",
             "shepf-bench = shepf_ros.sim.benchmark:main",
             "shepf-sim = shepf_ros.sim.record:main",
         ],

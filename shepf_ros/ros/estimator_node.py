@@ -1,6 +1,6 @@
 """ROS 2 estimator node: asynchronous sensor topics in, NED pose and flight-mode probabilities out.
 
-A thin shell around :class:`shepf_ros.io.pipeline.EstimationPipeline` (the same buffer and
+A thin shell around :class:`shepf_ros.estimation.pipeline.EstimationPipeline` (the same buffer and
 scheduler the offline replay uses, so both give identical estimates for the same messages).
 
 Subscriptions (relative names, remappable; best-effort sensor-data QoS):
@@ -44,9 +44,9 @@ from sensor_msgs.msg import FluidPressure, Imu, NavSatFix
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from ..io import convert
-from ..io.params import NODE_NAME, EstimatorParams
-from ..io.pipeline import EstimationPipeline
+from ..estimation.params import NODE_NAME, EstimatorParams
+from ..estimation.pipeline import EstimationPipeline
+from ..io import convert, messages
 from .lifecycle import run_node
 from .qos import sensor_qos
 
@@ -70,7 +70,7 @@ class EstimatorNode(Node):
             self.create_subscription(PointStamped, "altitude", self._on_altitude, qos)
         elif p.altitude_source == "pressure":
             self.create_subscription(FluidPressure, "pressure", self._on_pressure, qos)
-        self._types = convert.MessageTypes.ros()
+        self._types = messages.MessageTypes.ros()
         self.pub_pose = self.create_publisher(PoseWithCovarianceStamped, "pose", 10)
         self.pub_probs = self.create_publisher(Float64MultiArray, "mode_probabilities", 10)
         self.pub_mode = self.create_publisher(String, "mode", 10)
@@ -198,7 +198,7 @@ class EstimatorNode(Node):
 
     def _publish(self, est) -> None:
         p = self.params
-        msgs = convert.estimate_to_msgs(est, self._types, p.frame_id, p.child_frame_id, p.velocity_sigma_mps)
+        msgs = messages.estimate_to_msgs(est, self._types, p.frame_id, p.child_frame_id, p.velocity_sigma_mps)
         self.pub_pose.publish(msgs["pose"])
         self.pub_probs.publish(msgs["mode_probabilities"])
         self.pub_mode.publish(msgs["mode"])

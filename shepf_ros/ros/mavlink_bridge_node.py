@@ -2,7 +2,7 @@
 
 ``ros2 run shepf_ros mavlink_bridge --ros-args -p url:=udpin:0.0.0.0:14550`` (any pymavlink
 connection string: ``udpin:``, ``udpout:``, ``tcp:``, a serial device ``/dev/ttyACM0`` with
-``baud``, or a ``.tlog`` file). The mapping is :class:`shepf_ros.io.mavlink.MavlinkMapper` (the
+``baud``, or a ``.tlog`` file). The mapping is :class:`shepf_ros.io.mavlink.mapper.MavlinkMapper` (the
 one ``shepf-replay`` uses for ``.tlog``); this node only publishes its samples.
 
 Publications (relative names, sensor-data QoS, REP 103 / 145):
@@ -14,7 +14,7 @@ Publications (relative names, sensor-data QoS, REP 103 / 145):
   ALTITUDE.altitude_amsl [m MSL]), ``pressure`` sensor_msgs/FluidPressure (SCALED_PRESSURE,
   [Pa]), ``/diagnostics`` (link state from HEARTBEAT, message counts, clock re-syncs) every
   ``diagnostics_period_s``.
-Stamps: autopilot boot time mapped to this node's clock (:class:`~shepf_ros.io.mavlink.BootClock`).
+Stamps: autopilot boot time mapped to this node's clock (:class:`~shepf_ros.io.mavlink.clock.BootClock`).
 The default topic names match the estimator's, so both nodes in one namespace connect.
 """
 from __future__ import annotations
@@ -33,20 +33,19 @@ from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure, Imu, NavSatFix
 from std_msgs.msg import Header
 
-from ..io import convert
-from ..io.mavlink import (
+from ..core.frames import frd_to_flu, matrix_to_quaternion, ned_frd_to_enu_flu
+from ..estimation.samples import AltitudeSample, FixSample, VelocitySample
+from ..io import messages
+from ..io.mavlink.clock import BootClock
+from ..io.mavlink.link import LinkMonitor
+from ..io.mavlink.mapper import (
     ALTITUDE_SOURCES,
     FIX_ALTITUDES,
     VELOCITY_SOURCES,
     AttitudeImuSample,
-    BootClock,
-    LinkMonitor,
     MavlinkMapper,
     PressureSample,
-    frd_to_flu,
-    ned_frd_to_enu_flu,
 )
-from ..io.samples import AltitudeSample, FixSample, VelocitySample
 from .lifecycle import run_node
 from .qos import sensor_qos
 
@@ -94,7 +93,7 @@ class MavlinkBridgeNode(Node):
                                     altitude_source=p["altitude_source"], altitude_var_m2=var,
                                     clock=self.clock_map)
         self.link = LinkMonitor(p["heartbeat_timeout_s"])
-        self.types = convert.MessageTypes.ros()
+        self.types = messages.MessageTypes.ros()
         self.conn = _connect(p["url"], p["baud"])
         qos = sensor_qos(p["qos_depth"])
         self.pub = {
@@ -147,12 +146,12 @@ class MavlinkBridgeNode(Node):
     def _publish(self, s) -> None:
         t = self.types
         if isinstance(s, FixSample):
-            key, msg = "fix", convert.fix_to_msg(s, t, frame_id=self.p["fix_frame_id"])
+            key, msg = "fix", messages.fix_to_msg(s, t, frame_id=self.p["fix_frame_id"])
         elif isinstance(s, VelocitySample):
             key = "velocity"
-            msg = convert.velocity_to_msg(s, t, frame="enu", frame_id=self.p["velocity_frame_id"])
+            msg = messages.velocity_to_msg(s, t, frame="enu", frame_id=self.p["velocity_frame_id"])
         elif isinstance(s, AltitudeSample):
-            key, msg = "altitude", convert.altitude_to_msg(s, t, frame_id=self.p["altitude_frame_id"])
+            key, msg = "altitude", messages.altitude_to_msg(s, t, frame_id=self.p["altitude_frame_id"])
         elif isinstance(s, AttitudeImuSample):
             key, msg = "imu", self._imu_msg(s)
         elif isinstance(s, PressureSample):
@@ -165,12 +164,12 @@ class MavlinkBridgeNode(Node):
         self.published[key] += 1
 
     def _header(self, stamp: float, frame_id: str) -> Header:
-        sec, nanosec = convert.sec_to_sec_nanosec(stamp)
+        sec, nanosec = messages.sec_to_sec_nanosec(stamp)
         return Header(stamp=Time(sec=sec, nanosec=nanosec), frame_id=frame_id)
 
     def _imu_msg(self, s: AttitudeImuSample) -> Imu:
         """REP 103 Imu: FLU body orientation in ENU, specific force and body rates in FLU."""
-        x, y, z, w = convert.matrix_to_quaternion(ned_frd_to_enu_flu(s.r_ned_frd))
+        x, y, z, w = matrix_to_quaternion(ned_frd_to_enu_flu(s.r_ned_frd))
         f, omega = frd_to_flu(s.f_frd), frd_to_flu(s.omega_frd)
         msg = Imu(header=self._header(s.stamp, self.p["imu_frame_id"]))
         msg.orientation = Quaternion(x=float(x), y=float(y), z=float(z), w=float(w))
