@@ -37,11 +37,11 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402
-
 from shepf_ros.core.hybrid import FilterConfig, HybridFilter  # noqa: E402
 from shepf_ros.core.measurement import MeasurementModel  # noqa: E402
-from shepf_ros.core.model_file import default_model_path, parse_model  # noqa: E402
 from shepf_ros.core.process import derived_inputs, state_residual, weighted_state_mean  # noqa: E402
+
+from shepf_ros.core.model_file import default_model_path, parse_model  # noqa: E402
 from shepf_ros.core.types import Measurement  # noqa: E402
 
 DT = 0.1  # s

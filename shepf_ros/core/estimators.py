@@ -13,7 +13,7 @@ the aircraft's local NED axes. The same seed gives bit-identical output.
 from __future__ import annotations
 
 import dataclasses
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -66,14 +66,16 @@ def step_context(model: HybridModel, observer: Observer, state: EstimatorState, 
                  dt: float) -> bank.StepContext:
     """Input maps at the step's midpoint and end, from the last estimate moved by the input."""
     x = state.x
-    A0 = input_map(model.projection, *observer.geodetic(x), observer.datum)
+    lat, lon, h = observer.geodetic(x)
+    A0 = input_map(model.projection, lat, lon, h, observer.datum)
     v = u[:3] - (x[model.layout.slice_of(("bv_n", "bv_e", "bv_d"))] if model.layout.has("bv_n") else 0.0)
     w = A0 @ v
 
     def at(frac):
         p = x.copy()
         p[:3] += frac * dt * w
-        return input_map(model.projection, *observer.geodetic(p), observer.datum)
+        lat, lon, h = observer.geodetic(p)
+        return input_map(model.projection, lat, lon, h, observer.datum)
 
     return bank.StepContext(u, dt, at(0.5) if dt > 0 else A0, at(1.0) if dt > 0 else A0)
 
@@ -89,7 +91,7 @@ def step(model: HybridModel, observer: Observer, cfg: FilterConfig, state: Estim
     if y is not None and not model.track_measurement and y.velocity is not None:
         y = dataclasses.replace(y, velocity=None)
         y = None if y.rows.size == 0 else y
-    if cfg.particles:
+    if isinstance(state.bank, rbpf.ParticleBank):
         b, ns, out = rbpf.step(model, observer, state.bank, ns, ctx, y, gate, cfg.adaptive,
                                cfg.constant_rates, cfg.particles, rng)
     else:
@@ -200,7 +202,7 @@ def make_estimator(model: HybridModel, method: str = "asr_upf", particles: int =
     datum = datum if datum is not None else model.datum
     if datum is None:
         raise ValueError("no datum: the model file has none, pass datum=Datum(lat, lon, h)")
-    changes = {}
+    changes: dict[str, Any] = {}
     if forgetting_factor is not None:
         if not 0 < forgetting_factor <= 1:
             raise ValueError(f"forgetting_factor must be in (0, 1], got {forgetting_factor}")

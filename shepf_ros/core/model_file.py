@@ -81,26 +81,10 @@ class ModeSpec:
 class Guard:
     """State-dependent transition ``src -> dst``: fires when ``L f(x, u) - mu >= 0``.
 
+    ``src``, ``dst`` index the modes (``HybridModel.guards``) or the sub-modes of one axis,
+    ``LATERAL`` / ``VERTICAL`` (``lateral_guards`` / ``vertical_guards``).
     L: (r, 6) over ``FEATURES``, mu: (r,), Sigma: (r, r) positive definite.
     """
-
-    src: int
-    dst: int
-    L: np.ndarray
-    mu: np.ndarray
-    Sigma: np.ndarray
-    a: float
-    b: float
-
-    @property
-    def angle_rows(self) -> np.ndarray:
-        return self.L[:, 3] != 0
-
-
-@dataclass(frozen=True)
-class AxisGuard:
-    """A guard between sub-modes of one axis (lateral or vertical): ``src``/``dst`` index
-    ``LATERAL`` or ``VERTICAL``; L, mu, Sigma, a, b as in :class:`Guard`."""
 
     src: int
     dst: int
@@ -142,8 +126,8 @@ class HybridModel:
     layout: StateLayout
     track_measurement: bool
     guards: tuple[Guard, ...]
-    lateral_guards: tuple[AxisGuard, ...]
-    vertical_guards: tuple[AxisGuard, ...]
+    lateral_guards: tuple[Guard, ...]
+    vertical_guards: tuple[Guard, ...]
     imm_rates: np.ndarray | None  # (M, M) generator [1/s], rows sum to 0
     P0: np.ndarray  # (n,) initial variances, layout order
     velocity_var: np.ndarray  # (3,) velocity input noise per sample [m^2/s^2], local N, E, D
@@ -342,14 +326,14 @@ def _initial_variances(value, layout: StateLayout) -> np.ndarray:
     """P0 mapping {position: (3,), psi, turn_rate, velocity_bias: (3,), baro_bias} -> (n,) layout order."""
     p0 = _mapping(value, "noise.P0")
     _no_unknown(p0, {"position", "psi", "turn_rate", "velocity_bias", "baro_bias"}, "noise.P0")
-    out = [_variances(p0.get("position", [100.0] * 3), 3, "noise.P0.position"),
-           [_positive(p0.get("psi", 0.01), "noise.P0.psi")]]
+    out: list[np.ndarray] = [_variances(p0.get("position", [100.0] * 3), 3, "noise.P0.position"),
+                             np.array([_positive(p0.get("psi", 0.01), "noise.P0.psi")])]
     if layout.has("omega"):
-        out.append([_positive(p0.get("turn_rate", 3e-3), "noise.P0.turn_rate")])
+        out.append(np.array([_positive(p0.get("turn_rate", 3e-3), "noise.P0.turn_rate")]))
     if layout.has("bv_n"):
         out.append(_variances(p0.get("velocity_bias", [0.01] * 3), 3, "noise.P0.velocity_bias"))
     if layout.has("b_baro"):
-        out.append([_positive(p0.get("baro_bias", 1.0e4), "noise.P0.baro_bias")])
+        out.append(np.array([_positive(p0.get("baro_bias", 1.0e4), "noise.P0.baro_bias")]))
     return np.concatenate(out).astype(float)
 
 
@@ -394,7 +378,7 @@ def _mode_index(name, index: dict, field: str) -> int:
     return index[name]
 
 
-def _guard(g, index: dict, where: str, kind=Guard):
+def _guard(g, index: dict, where: str) -> Guard:
     if not isinstance(g, dict):
         raise ModelFileError(f"{where}: must be a mapping")
     _no_unknown(g, {"from", "to", "L", "mu", "Sigma", "a", "b"}, where)
@@ -418,12 +402,12 @@ def _guard(g, index: dict, where: str, kind=Guard):
     a, b = float(g.get("a", 0.0)), float(g.get("b", 1.0))
     if not (0 <= a <= 1 and 0 <= a + b <= 1 and 0 <= b):
         raise ModelFileError(f"{where}: a and a + b must lie in [0, 1] (a={a}, b={b})")
-    return kind(src, dst, L, mu, Sigma, a, b)
+    return Guard(src, dst, L, mu, Sigma, a, b)
 
 
-def _axis_guards(value, kinds: tuple, field: str) -> tuple[AxisGuard, ...]:
+def _axis_guards(value, kinds: tuple, field: str) -> tuple[Guard, ...]:
     index = {n: i for i, n in enumerate(kinds)}
-    return tuple(_guard(g, index, f"{field}[{k}]", AxisGuard) for k, g in enumerate(value or []))
+    return tuple(_guard(g, index, f"{field}[{k}]") for k, g in enumerate(value or []))
 
 
 def _imm_rates(value, index: dict) -> np.ndarray | None:

@@ -53,7 +53,7 @@ class Observer:
         vehicle, the turn-rate row only with a turn-rate state."""
         rows = y.rows
         slow = speed(v_input, A) < TRACK_MIN_SPEED
-        if TRACK in rows and (slow or speed(y.velocity, A) < TRACK_MIN_SPEED):
+        if y.velocity is not None and (slow or speed(y.velocity, A) < TRACK_MIN_SPEED):
             rows = rows[rows != TRACK]
         if TURN_RATE in rows and (slow or not self.layout.has("omega")):
             rows = rows[rows != TURN_RATE]
@@ -63,35 +63,34 @@ class Observer:
                 v_input: np.ndarray) -> np.ndarray:
         """Predicted rows (..., m) of states X (..., n); A (3, 3) input map at y's time,
         v_input (3,) the step's velocity input (local NED)."""
-        need_geo = any(r in rows for r in (NORTH, GNSS_UP, BARO))
-        lat, lon, h = self.geodetic(X) if need_geo else (None, None, None)
+        if any(r in rows for r in (NORTH, GNSS_UP, BARO)):
+            lat, lon, h = self.geodetic(X)
         out = []
         for r in rows:
             if r == NORTH:
                 h_ref = y.h_m if np.isfinite(y.h_m) else self.datum.h_m
                 dn, de = geodetic_residual_to_metres(lat - y.lat_deg, lon - y.lon_deg, y.lat_deg, h_ref)
                 out += [dn, de]
-            elif r == EAST:
-                continue  # produced with the north row
             elif r == GNSS_UP:
                 out.append(h)
             elif r == BARO:
                 out.append(h + X[..., self._bb] if self._bb is not None else h)
-            elif r == TRACK:
-                v = np.broadcast_to(y.velocity, X.shape[:-1] + (3,))
-                if self._vb is not None:
-                    v = v - X[..., self._vb]
-                w = v @ A.T
+            elif r == TRACK and y.velocity is not None:
+                w = self._ground_velocity(X, y.velocity, A)
                 out.append(wrap_pi(X[..., 3] - np.arctan2(w[..., 1], w[..., 0])))
-            elif r == TURN_RATE:
-                v = np.broadcast_to(v_input, X.shape[:-1] + (3,))
-                if self._vb is not None:
-                    v = v - X[..., self._vb]
-                w = v @ A.T
+            elif r == TURN_RATE and y.acceleration is not None:
+                w = self._ground_velocity(X, v_input, A)
                 a = A @ y.acceleration
                 rate = (w[..., 0] * a[1] - w[..., 1] * a[0]) / (w[..., 0] ** 2 + w[..., 1] ** 2)
                 out.append(X[..., self.layout.index("omega")] - rate)
         return np.stack(np.broadcast_arrays(*out), axis=-1)
+
+    def _ground_velocity(self, X: np.ndarray, v_local: np.ndarray, A: np.ndarray) -> np.ndarray:
+        """Bias-corrected velocity (..., 3) of states X in the model frame [m/s]."""
+        v = np.broadcast_to(v_local, X.shape[:-1] + (3,))
+        if self._vb is not None:
+            v = v - X[..., self._vb]
+        return v @ A.T
 
     @staticmethod
     def value(y: Measurement, rows: np.ndarray) -> np.ndarray:

@@ -91,7 +91,7 @@ def step(model: HybridModel, observer: Observer, pb: ParticleBank, ns: NoiseStat
         idx, logw = _select(model, np.exp(logw), budget, rng)
         x, S, mode = x[idx], S[idx], mode[idx]
     w = np.exp(logw)
-    alpha = np.bincount(mode, weights=w, minlength=len(model.modes))
+    alpha = np.bincount(mode, weights=w, minlength=len(model.modes)).astype(float)
     alpha /= alpha.sum()
     xf, Pf = bank.mixture_moments(x, S, w, model)
     n_eff = float(1.0 / np.sum(w * w))

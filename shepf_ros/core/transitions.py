@@ -124,6 +124,8 @@ def _guard_rows(guards, src: np.ndarray, M: int, f: np.ndarray, Cf: np.ndarray) 
 
 def constant_rate_matrix(model: HybridModel, src: np.ndarray, dt: float) -> np.ndarray:
     """IMM transition rows (B, M) over dt [s] from the model's generator of rates [1/s]."""
+    if model.imm_rates is None:
+        raise ValueError(f"model {model.name!r} has no imm_rates")
     T = np.clip(expm(model.imm_rates * dt), 0.0, 1.0)
     T /= T.sum(axis=1, keepdims=True)
     return T[src]

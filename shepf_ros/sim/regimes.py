@@ -1,69 +1,80 @@
-"""Noise regimes of the benchmark: what the filters are told about the noise.
+"""Regimes of the benchmark: the sensors that are simulated, and what the filters are told.
 
 ``matched``
-    The filters start from the true noise of the simulated sensors.
-
-    * ``R0`` (4,) [m^2] = (fix_sigma_h^2, fix_sigma_h^2, fix_sigma_v^2, baro_sigma^2) for the
-      north, east, GNSS-up and barometric rows.
-    * ``Q0`` (4,) per model step ``dt_nominal`` (0.1 s): the process model dead-reckons with the
-      measured velocity and acceleration, so its per-step error is the input error times the
-      step. Position rows: ``dt^2 (sigma_v^2 + sigma_bv^2)``, the white velocity noise plus the
-      per-run velocity bias treated as white (an approximation: the bias is constant within a
-      run). Azimuth row: the turn rate ``w = (v_n a_e - v_e a_n) / V^2`` has the error
-      ``da_perp / V + w dv / V``, so ``dt^2 ((sigma_a^2 + sigma_ba^2) + w_max^2 (sigma_v^2 +
-      sigma_bv^2)) / V_min^2`` with the slowest planned speed and the largest planned turn rate.
+    The base-turn flight with the default sensors (GNSS 1 Hz 3 m / 5 m, baro 5 Hz 2 m,
+    velocity and IMU 10 Hz with per-run biases). The filters start from the true statistics:
+    ``R0`` = the fix and baro variances, ``velocity_var`` / ``acceleration_var`` = the input
+    noise, the bias states' priors = the true bias distributions, and no random walk on the
+    biases (they are constant within a run).
 
 ``misspecified``
-    The paper's setting (sec. 3.2): the filters start from the model file's ``Q0 = diag(1, 1,
-    1, 0.005)`` and ``R0 = diag(0.005, 0.005, 1)`` (baro row = the GNSS-up one) while the sensors
-    have the simulator's realistic noise (GNSS 3 m horizontal / 5 m vertical, baro 2 m by
-    default). This is the regime in which the paper claims the adaptive particle filter wins.
+    The same flights and priors, but the filters start from the paper's noise (sec. 3.2):
+    ``Q0 = diag(1, 1, 1, 0.005)`` per 0.1 s step and ``R0 = diag(0.005, 0.005, 1)`` (baro as the
+    GNSS up row). In this model the position part of Q0 is the velocity input's noise
+    (``velocity_var = Q0_pos / dt^2``: 10 m/s) and its psi part the heading model error
+    (``Q0_psi / dt`` on both lateral sub-models). ``q_scale`` / ``r_scale`` multiply Q0 / R0 (the
+    benchmark's ``--sweep``). The paper's non-adaptive SR-UKF keeps these values: it is the
+    baseline; the adaptive methods estimate their way out.
 
-In both regimes the measurements are passed *without* their own covariance (``R=None``), so
-that every filter works from its ``R0`` (fixed or adaptive); a ROS user would normally pass
-the NavSatFix covariance instead.
+``surveillance``
+    The flight as a ground receiver sees it over ADS-B (``SimConfig.surveillance``): fixes,
+    velocities and baro at 1 Hz with 5-20 s gaps, 10 m fixes, 0.5 m/s velocity, no IMU, a 60 m
+    baro bias. The filters get the true noise; the baro bias is unknown to them (prior
+    ``(100 m)^2``): no one knows the day's pressure offset.
+
+In every regime the measurements are passed *without* their own covariance, so that every
+filter works from its ``R0`` (fixed or adaptive); a ROS user would normally pass the NavSatFix
+covariance instead.
 """
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+import dataclasses
 
 import numpy as np
 
+from shepf_ros.core.model_file import HybridModel
 from shepf_ros.sim.simulator import SimConfig
 
-REGIMES = ("matched", "misspecified")
+REGIMES = ("matched", "misspecified", "surveillance")
+PAPER_Q0 = np.array([1.0, 1.0, 1.0, 0.005])  # per 0.1 s step: n, e, d [m^2], psi [rad^2]
+PAPER_R0 = np.array([0.005, 0.005, 1.0, 1.0])  # north, east, up, baro [m^2]
+UNKNOWN_BARO_BIAS_VAR = 100.0**2  # m^2
+KNOWN = 1e-12  # variance of a quantity the filter is told exactly
 
 
-@dataclass(frozen=True)
-class FilterNoise:
-    """Initial noise given to ``make_estimator``: ``Q0`` (4,) and ``R0`` (4,) variances or None
-    (None: the model file's values)."""
-
-    Q0: np.ndarray | None
-    R0: np.ndarray | None
+def sim_config(regime: str, duration_scale: float = 1.0) -> SimConfig:
+    """The simulator configuration of ``regime``."""
+    _check(regime)
+    cfg = SimConfig.surveillance() if regime == "surveillance" else SimConfig()
+    return cfg.scaled(duration_scale) if duration_scale < 1 else cfg
 
 
-def matched_noise(cfg: SimConfig, dt_nominal: float) -> FilterNoise:
-    """Q0, R0 equal to the simulator's true noise (see the module docstring)."""
-    var_v = cfg.velocity_sigma_mps**2 + cfg.velocity_bias_sigma_mps**2
-    var_a = cfg.imu_sigma_mps2**2 + cfg.imu_bias_sigma_mps2**2
-    v_min = min(cfg.outbound_speed_mps, cfg.inbound_speed_mps)
-    w_max = math.radians(cfg.turn_rate_deg_s)
-    q_pos = dt_nominal**2 * var_v
-    q_psi = dt_nominal**2 * (var_a + w_max**2 * var_v) / v_min**2
-    # zero noise would make a singular filter; keep the variances strictly positive
-    floor = 1e-12
-    Q0 = np.maximum([q_pos, q_pos, q_pos, q_psi], floor)
-    R0 = np.maximum([cfg.fix_sigma_h_m**2, cfg.fix_sigma_h_m**2, cfg.fix_sigma_v_m**2, cfg.baro_sigma_m**2],
-                    floor)
-    return FilterNoise(Q0=Q0, R0=R0)
+def regime_model(regime: str, model: HybridModel, cfg: SimConfig, q_scale: float = 1.0,
+                 r_scale: float = 1.0) -> HybridModel:
+    """``model`` with the noise the filters are told in ``regime`` (module docstring)."""
+    _check(regime)
+    layout = model.layout
+    P0 = model.P0.copy()
+    if layout.has("bv_n"):
+        P0[layout.slice_of(("bv_n", "bv_e", "bv_d"))] = max(cfg.velocity_bias_sigma_mps**2, KNOWN)
+    if layout.has("b_baro"):  # the filters' prior mean is zero: a known nonzero bias is not "known"
+        unknown = regime == "surveillance" or cfg.baro_bias_m != 0
+        known = max(cfg.baro_bias_sigma_m**2, KNOWN)
+        P0[layout.index("b_baro")] = UNKNOWN_BARO_BIAS_VAR if unknown else known
+    process = dataclasses.replace(model.process, velocity_bias=0.0, baro_bias=0.0)
+    truth = dataclasses.replace(
+        model, P0=P0, process=process,
+        velocity_var=np.full(3, cfg.velocity_sigma_mps**2),
+        acceleration_var=max(cfg.imu_sigma_mps2**2 + cfg.imu_bias_sigma_mps2**2, KNOWN),
+        R0=np.array([cfg.fix_sigma_h_m**2, cfg.fix_sigma_h_m**2, cfg.fix_sigma_v_m**2, cfg.baro_sigma_m**2]))
+    if regime != "misspecified":
+        return truth
+    dt = model.dt_nominal
+    Q0 = PAPER_Q0 * q_scale
+    process = dataclasses.replace(process, heading_hold=Q0[3] / dt, turning=Q0[3] / dt)
+    return dataclasses.replace(truth, process=process, velocity_var=Q0[:3] / dt**2, R0=PAPER_R0 * r_scale)
 
 
-def filter_noise(regime: str, cfg: SimConfig, dt_nominal: float) -> FilterNoise:
-    """The filters' initial noise for ``regime`` (one of ``REGIMES``)."""
-    if regime == "matched":
-        return matched_noise(cfg, dt_nominal)
-    if regime == "misspecified":
-        return FilterNoise(Q0=None, R0=None)
-    raise ValueError(f"regime must be one of {REGIMES}, got {regime!r}")
+def _check(regime: str) -> None:
+    if regime not in REGIMES:
+        raise ValueError(f"regime must be one of {REGIMES}, got {regime!r}")

@@ -3,12 +3,12 @@ bad input (clear ValueError, state untouched) and the azimuth wrap at 0 / 360 de
 """
 import numpy as np
 import pytest
+from shepf_ros.core.measurement import MeasurementModel
+from shepf_ros.core.process import wrap_pi
 
 from shepf_ros.core.estimators import METHODS, make_estimator
 from shepf_ros.core.geodesy import Datum
-from shepf_ros.core.measurement import MeasurementModel
 from shepf_ros.core.model_file import load_model, parse_model
-from shepf_ros.core.process import wrap_pi
 from shepf_ros.core.types import Measurement
 
 DT = 0.1

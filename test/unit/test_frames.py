@@ -4,9 +4,9 @@ import math
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+from shepf_ros.core.process import wrap_pi as core_wrap_pi
 
 from shepf_ros.core import frames
-from shepf_ros.core.process import wrap_pi as core_wrap_pi
 from shepf_ros.core.transitions import wrap_deg as core_wrap_deg
 
 
