@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from scipy.stats import chi2
 
 from . import noise
 from .dynamics import propagate
@@ -16,10 +17,11 @@ from .model_file import HybridModel
 from .noise import NoiseState
 from .observation import Observer, speed
 from .sigma_points import SigmaWeights
-from .sr_ukf import measurement_update, predict_measurement, time_update
-from .types import TRACK, TURN_RATE, Measurement
+from .sr_ukf import PredictedMeasurement, measurement_update, predict_measurement, time_update
+from .types import BARO, EAST, GNSS_UP, NORTH, TRACK, TURN_RATE, Measurement
 
 LOG_2PI = float(np.log(2.0 * np.pi))
+GATED_ROWS = (NORTH, EAST, GNSS_UP, BARO)  # rows the outlier gate may refuse
 
 
 class StepContext(NamedTuple):
@@ -34,12 +36,14 @@ class StepContext(NamedTuple):
 
 class MeasurementResult(NamedTuple):
     """Outcome of a bank's measurement update: new x, S, per-filter log likelihood (B,), the
-    fused NIS, whether the measurement was gated out, the noise state after VB, fallbacks."""
+    fused NIS over ``n_rows`` rows, whether the measurement was gated out, the noise state
+    after VB, fallbacks."""
 
     x: np.ndarray
     S: np.ndarray
     log_lik: np.ndarray
     nis: float
+    n_rows: int
     rejected: bool
     noise: NoiseState
     n_fallback: int
@@ -77,12 +81,18 @@ def update(model: HybridModel, observer: Observer, ns: NoiseState, x: np.ndarray
            gate: float | None) -> MeasurementResult:
     """Measurement update of every filter with y; VB noise update on the prior mixture.
 
-    w_prior (B,): the filters' prior weights (mixture for the NIS and the VB statistics).
+    w_prior (B,): the filters' prior weights (mixture for the NIS and the VB statistics);
+    gate: probability of rejecting a consistent position measurement, or None to fuse
+    everything. The gate acts on the position rows (fix and altitude, ``GATED_ROWS``): when
+    their NIS against the mixture exceeds the chi-square quantile ``1 - gate`` they are not
+    fused (``rejected``), and the track and turn-rate rows still are. Those two are never
+    gated: they are what tells the modes apart, and a mode switch the filter has not yet
+    made is exactly when they disagree most with its prediction.
     """
     layout = observer.layout
     rows = observer.rows(y, ctx.A_end, ctx.u[:3])
     if rows.size == 0:
-        return MeasurementResult(x, S, np.zeros(x.shape[0]), 0.0, False, ns, 0)
+        return MeasurementResult(x, S, np.zeros(x.shape[0]), 0.0, 0, False, ns, 0)
     yv = observer.value(y, rows)
     speeds = {TRACK: speed(y.velocity, ctx.A_end) if y.velocity is not None else 1.0,
               TURN_RATE: speed(ctx.u[:3], ctx.A_end)}
@@ -97,14 +107,26 @@ def update(model: HybridModel, observer: Observer, ns: NoiseState, x: np.ndarray
     spread = np.einsum("b,bij->ij", w_prior, pm.Pzz + dr[:, :, None] * dr[:, None, :])  # (m, m)
     Pyy = spread + np.diag(R)
     nis = float(rbar @ np.linalg.solve(Pyy, rbar))
-    if gate is not None and nis > gate:
-        return MeasurementResult(x, S, np.zeros(x.shape[0]), nis, True, ns, 0)
+    gated = np.isin(rows, GATED_ROWS)
+    rejected = False
+    if gate is not None and gated.any():
+        g = np.flatnonzero(gated)
+        nis_g = float(rbar[g] @ np.linalg.solve(Pyy[np.ix_(g, g)], rbar[g]))
+        rejected = nis_g > chi2.isf(gate, g.size)
+    if rejected:
+        keep = np.flatnonzero(~gated)
+        if keep.size == 0:
+            return MeasurementResult(x, S, np.zeros(x.shape[0]), nis, rows.size, True, ns, 0)
+        rows, yv, ref, R, r, rbar = rows[keep], yv[keep], ref[keep], R[keep], r[:, keep], rbar[keep]
+        spread = spread[np.ix_(keep, keep)]
+        pm = PredictedMeasurement(pm.zm[:, keep], pm.Dz[..., keep], pm.Dx, pm.Pzz[:, keep][:, :, keep],
+                                  pm.Pxz[..., keep])
     if adaptive:
         ns, R_vb = noise.vb_update(ns, model, rows, ref, reported, rbar, np.diag(spread))
         R = np.where(np.isnan(R_vb), R, R_vb)
     x_post, S_post, Sy, n_fb = measurement_update(x, S, pm, yv, R[None, :], sw, layout.normalize)
     log_lik = log_normal(r, Sy)
-    return MeasurementResult(x_post, S_post, log_lik, nis, False, ns, n_fb)
+    return MeasurementResult(x_post, S_post, log_lik, nis, rows.size, rejected, ns, n_fb)
 
 
 def log_normal(r: np.ndarray, Sy: np.ndarray) -> np.ndarray:

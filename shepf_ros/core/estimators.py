@@ -156,9 +156,11 @@ class HybridEstimator:
     def step(self, t: float, u, y: Measurement | None = None, gate: float | None = None) -> Estimate:
         """Advance to time t [s] with inputs u (6,) and an optional measurement.
 
-        ``gate``: chi-square threshold on the measurement's NIS; above it the measurement is
-        not fused (``diagnostics["rejected"]``). Raises ``ValueError`` on bad input (NaN/inf,
-        wrong shape, time going backwards, not initialised); the state is left untouched then.
+        ``gate``: probability in (0, 1) of rejecting a consistent measurement: one whose NIS
+        exceeds the chi-square quantile ``1 - gate`` of its rows is not fused
+        (``diagnostics["rejected"]``); None fuses every measurement. Raises ``ValueError`` on
+        bad input (NaN/inf, wrong shape, time going backwards, not initialised); the state is
+        left untouched then.
         """
         if self.state is None:
             raise ValueError("estimator not initialised: call initialize() or initialize_from_fix() first")
@@ -169,8 +171,8 @@ class HybridEstimator:
         u = _finite_array(u, (INPUT_DIM,), "u")
         if y is not None:
             _check_measurement(y)
-        if gate is not None and not gate > 0:
-            raise ValueError(f"gate must be > 0, got {gate}")
+        if gate is not None and not 0 < gate < 1:
+            raise ValueError(f"gate must be a probability in (0, 1), got {gate}")
         state, res = step(self.model, self.observer, self.cfg, self.state, t, u, y, gate, self.rng)
         out = res.output
         if not (np.isfinite(out.x).all() and np.isfinite(out.P).all()):
@@ -181,7 +183,7 @@ class HybridEstimator:
             mode_names=self.mode_names, state_names=self.model.layout.names, v_ned=res.v_ned,
             innovation_nis=out.nis,
             diagnostics={"n_eff": out.n_eff, "downdate_fallbacks": state.n_fallback,
-                         "rejected": out.rejected,
+                         "rejected": out.rejected, "rows": out.n_rows,
                          "particles": int(state.bank.x.shape[0]) if self.cfg.particles else 0},
         )
         return self.last

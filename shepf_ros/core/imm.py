@@ -41,6 +41,7 @@ class StepOutput(NamedTuple):
     P: np.ndarray  # (n, n)
     alpha: np.ndarray  # (M,)
     nis: float | None
+    n_rows: int  # measurement rows behind nis (0 without a measurement)
     rejected: bool
     n_eff: float
     n_fallback: int
@@ -78,11 +79,12 @@ def step(model: HybridModel, observer: Observer, gb: GaussianBank, ns: NoiseStat
         xa, Sa, n_fb = bank.predict(model, ns, x[ia], S[ia], ia, ctx, sw)
         x[ia], S[ia] = xa, Sa
     alpha = prior.copy()
-    nis, rejected = None, False
+    nis, n_rows, rejected = None, 0, False
     if y is not None:
         w_prior = prior[ia] / prior[ia].sum()
         res = bank.update(model, observer, ns, x[ia], S[ia], w_prior, y, ctx, sw, adaptive, gate)
-        nis, rejected, ns, n_fb = res.nis, res.rejected, res.noise, n_fb + res.n_fallback
+        nis, n_rows, rejected, ns = res.nis, res.n_rows, res.rejected, res.noise
+        n_fb += res.n_fallback
         if not rejected:
             x[ia], S[ia] = res.x, res.S
             lp = np.log(np.maximum(prior[ia], 1e-300)) + res.log_lik
@@ -91,7 +93,7 @@ def step(model: HybridModel, observer: Observer, gb: GaussianBank, ns: NoiseStat
     alpha = alpha / alpha.sum()
     a = alpha[ia] / alpha[ia].sum()
     xf, Pf = bank.mixture_moments(x[ia], S[ia], a, model)
-    out = StepOutput(xf, Pf, alpha, nis, rejected, 1.0, n_fb)
+    out = StepOutput(xf, Pf, alpha, nis, n_rows, rejected, 1.0, n_fb)
     return GaussianBank(x, S, alpha, active), ns, out
 
 

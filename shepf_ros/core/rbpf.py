@@ -79,10 +79,11 @@ def step(model: HybridModel, observer: Observer, pb: ParticleBank, ns: NoiseStat
     n_fb = 0
     if ctx.dt > 0:
         x, S, n_fb = bank.predict(model, ns, x, S, mode, ctx, sw)
-    nis, rejected = None, False
+    nis, n_rows, rejected = None, 0, False
     if y is not None:
         res = bank.update(model, observer, ns, x, S, np.exp(logw), y, ctx, sw, adaptive, gate)
-        nis, rejected, ns, n_fb = res.nis, res.rejected, res.noise, n_fb + res.n_fallback
+        nis, n_rows, rejected, ns = res.nis, res.n_rows, res.rejected, res.noise
+        n_fb += res.n_fallback
         if not rejected:
             x, S = res.x, res.S
             logw = logw + res.log_lik
@@ -95,7 +96,7 @@ def step(model: HybridModel, observer: Observer, pb: ParticleBank, ns: NoiseStat
     alpha /= alpha.sum()
     xf, Pf = bank.mixture_moments(x, S, w, model)
     n_eff = float(1.0 / np.sum(w * w))
-    return ParticleBank(x, S, mode, logw), ns, StepOutput(xf, Pf, alpha, nis, rejected, n_eff, n_fb)
+    return ParticleBank(x, S, mode, logw), ns, StepOutput(xf, Pf, alpha, nis, n_rows, rejected, n_eff, n_fb)
 
 
 def _select(model: HybridModel, w: np.ndarray, budget: int, rng: np.random.Generator):

@@ -9,10 +9,9 @@ estimator:
     # datum: [29.3, 90.9, 3567.5]  # [lat_deg, lon_deg, alt_m]; unset = model file's datum, else first fix
     model_file: ""                 # empty = installed base_turn.yaml
     method: asr_upf                # asr_upf | sr_ukf | asr_ukf | imm_ukf
-    particles: 300                 # per mode (asr_upf)
-    forgetting_factor: 0.9         # adaptive Q/R forgetting factor b, (0, 1)
-    resample_threshold: 0.5        # resample when N_eff < threshold * particles
-    resampling: systematic         # systematic | multinomial | stratified | residual
+    particles: 300                 # budget of mode histories (asr_upf)
+    forgetting_factor: 0.0         # adaptive R forgetting factor, (0, 1]; 0 = the model file's
+    resampling: ""                 # optimal | systematic | multinomial | stratified | residual; "" = the model file's
     seed: 0
     rate_hz: 10.0                  # [Hz] tick rate and time-update grid
     latency_s: 0.5                 # [s] samples wait this long for late, out-of-order arrivals
@@ -27,11 +26,7 @@ estimator:
     use_imu: true                  # false = acceleration from velocity differences
     altitude_source: altitude      # altitude (PointStamped z, MSL) | pressure (FluidPressure) | none
     qnh_pa: 101325.0               # [Pa] QNH for the ISA pressure altitude
-    fix_sigma_horizontal_m: 3.0    # [m] used when NavSatFix covariance is UNKNOWN
-    fix_sigma_vertical_m: 5.0      # [m] idem
-    altitude_sigma_m: 2.0          # [m] altitude noise (PointStamped has no covariance)
-    fix_rejection_threshold: 16.27     # chi-square NIS gate, 3 dof 99.9 %; 0 = off
-    altitude_rejection_threshold: 10.83  # chi-square NIS gate, 1 dof 99.9 %; 0 = off
+    rejection_probability: 0.001   # outlier gate: innovations less likely than this are not fused; 0 = off
     velocity_sigma_mps: 0.5        # [m/s] reported in odometry twist covariance
     qos_depth: 20                  # best-effort sensor subscription depth
     diagnostics_period_s: 1.0      # [s]

@@ -16,7 +16,7 @@ from pathlib import Path
 import yaml
 
 METHODS = ("asr_upf", "sr_ukf", "asr_ukf", "imm_ukf")  # must equal shepf_ros.core.estimators.METHODS
-RESAMPLING = ("systematic", "multinomial", "stratified", "residual")
+RESAMPLING = ("", "optimal", "systematic", "multinomial", "stratified", "residual")
 FRAMES = ("enu", "ned")
 ALTITUDE_SOURCES = ("altitude", "pressure", "none")
 NODE_NAME = "estimator"
@@ -40,10 +40,11 @@ class EstimatorParams:
                          "run time re-anchors the frame and restarts the filter.")
     model_file: str = _p("", "Hybrid model YAML (modes, guards, noise); empty = the installed base_turn.yaml")
     method: str = _p("asr_upf", "Estimator: asr_upf | sr_ukf | asr_ukf | imm_ukf")
-    particles: int = _p(300, "Particles per mode (asr_upf only), >= 2")
-    forgetting_factor: float = _p(0.9, "Forgetting factor b of the adaptive Q/R, in (0, 1)")
-    resample_threshold: float = _p(0.5, "Resample when N_eff < threshold * particles, in [0, 1]")
-    resampling: str = _p("systematic", "Resampling scheme: systematic | multinomial | stratified | residual")
+    particles: int = _p(300, "Budget of mode histories (particles) of asr_upf, >= 2")
+    forgetting_factor: float = _p(0.0, "Forgetting factor of the adaptive measurement noise, in (0, 1]; "
+                                       "0 = the model file's")
+    resampling: str = _p("", "Selection of the particles: optimal | systematic | multinomial | stratified | "
+                             "residual; empty = the model file's")
     seed: int = _p(0, "Random seed of the particle filter (same seed + same messages = same output)")
     rate_hz: float = _p(10.0, "Tick rate [Hz] and the stamp-time grid of time-update-only steps")
     latency_s: float = _p(0.5, "A tick at time now processes samples stamped up to now - latency_s [s] "
@@ -64,15 +65,8 @@ class EstimatorParams:
     altitude_source: str = _p("altitude", "What feeds the height besides the fix: altitude "
                                           "(PointStamped z, MSL) | pressure (FluidPressure, ISA) | none")
     qnh_pa: float = _p(101325.0, "QNH [Pa] for the ISA pressure altitude")
-    fix_sigma_horizontal_m: float = _p(3.0, "Fix 1-sigma north/east [m] when position_covariance_type "
-                                            "is UNKNOWN")
-    fix_sigma_vertical_m: float = _p(5.0, "Fix 1-sigma up [m] when position_covariance_type is UNKNOWN")
-    altitude_sigma_m: float = _p(2.0, "Altitude 1-sigma [m] (PointStamped has no covariance; also for "
-                                      "FluidPressure with variance 0)")
-    fix_rejection_threshold: float = _p(16.27, "Chi-square gate on a fix's normalised innovation squared "
-                                               "(16.27 = 99.9 %, 3 dof); 0 = never reject")
-    altitude_rejection_threshold: float = _p(10.83, "Chi-square gate on an altitude-only update "
-                                                    "(10.83 = 99.9 %, 1 dof); 0 = never reject")
+    rejection_probability: float = _p(0.001, "A measurement whose innovation is less likely than this "
+                                             "(chi-square of its rows) is not fused; 0 = fuse everything")
     velocity_sigma_mps: float = _p(0.5, "1-sigma [m/s] of the velocity input, reported in the odometry "
                                         "twist covariance")
     qos_depth: int = _p(20, "History depth of the best-effort sensor subscriptions")
@@ -158,19 +152,15 @@ class EstimatorParams:
         _integer(self, "seed", 0, 2**63 - 1)
         _integer(self, "buffer_limit", 10, 10**7)
         _integer(self, "qos_depth", 1, 10000)
-        _real(self, "forgetting_factor", 0.0, 1.0, open_low=True, open_high=True)
-        _real(self, "resample_threshold", 0.0, 1.0)
+        _real(self, "forgetting_factor", 0.0, 1.0)
+        _real(self, "rejection_probability", 0.0, 1.0, open_high=True)
         _real(self, "rate_hz", 0.0, 1000.0, open_low=True)
         _real(self, "latency_s", 0.0, 60.0)
         _real(self, "input_timeout_s", 0.0, 3600.0, open_low=True)
         _real(self, "future_tolerance_s", 0.0, 3600.0, open_low=True)
         _real(self, "max_measurement_rate_hz", 0.0, 1e6, open_low=True)
         _real(self, "qnh_pa", 80000.0, 110000.0)
-        for name in ("fix_sigma_horizontal_m", "fix_sigma_vertical_m", "altitude_sigma_m",
-                     "velocity_sigma_mps"):
-            _real(self, name, 0.0, 1e6, open_low=True)
-        for name in ("fix_rejection_threshold", "altitude_rejection_threshold"):
-            _real(self, name, 0.0, math.inf)
+        _real(self, "velocity_sigma_mps", 0.0, 1e6, open_low=True)
         _real(self, "diagnostics_period_s", 0.0, 3600.0, open_low=True)
         for name in ("frame_id", "child_frame_id"):
             if not getattr(self, name).strip():

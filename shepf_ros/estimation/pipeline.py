@@ -1,19 +1,21 @@
-"""Time-ordered input buffer and tick scheduler shared by the estimator node and the replay.
+"""Time-ordered input buffer and tick scheduler: the one driver of the estimator, shared by the
+node, the offline replay and the benchmark.
 
-:class:`EstimationPipeline` turns asynchronous, time-stamped samples (``estimation/samples.py``) into
-estimator steps. It never looks at arrival times, only at header stamps, so the node and the
-offline replay produce identical estimates for the same samples and seed, whatever the tick
+:class:`EstimationPipeline` turns asynchronous, time-stamped samples (``estimation/samples.py``)
+into estimator steps. It never looks at arrival times, only at header stamps, so the node and
+the offline replay produce identical estimates for the same samples and seed, whatever the tick
 times, as long as no sample arrives late (see below). No rclpy import.
 
 Schedule. ``tick(now)`` advances the *horizon* to ``now - latency_s`` and executes, in stamp
 order, every step with a time in (previous horizon, horizon]:
 
-* a measurement step at the stamp of each buffered fix or altitude (time update over the
-  unequal interval since the previous step, then the measurement update with the rows that
-  arrived: a fix gives lat/lon/h, an altitude gives h). A fix and an altitude with the same
-  stamp are two steps at the same time (the second with a zero interval);
-* a time-update-only step at each point of the stamp grid ``k / rate_hz`` that lies more
-  than 1 us away from any measurement, so the output is regular even when fixes are rare.
+* one measurement step per distinct stamp of the buffered fixes, altitudes and velocity
+  samples: the time update over the unequal interval since the previous step, then one
+  measurement update with every row that arrived at that stamp (a fix gives lat/lon and, when
+  it has one, the height; an altitude the baro row; a velocity sample the track row, and with
+  an IMU sample at hand the turn-rate row). So there is one estimate per stamp;
+* a time-update-only step at each point of the stamp grid ``k / rate_hz`` that lies more than
+  1 us away from any measurement, so the output is regular even when measurements are rare.
 
 Inputs. The step from ``t_a`` to ``t_b`` uses ``u = (v(t_a), a(t_a))`` built from the samples
 stamped at or before ``t_b`` only: ``v`` is linearly interpolated between the two velocity
@@ -21,26 +23,28 @@ samples around ``t_a`` and held (zero-order) after the last one; ``a`` is the IM
 interpolated and held the same way, or, without a fresh IMU (or with ``use_imu`` false), the
 slope of the velocity between the same two samples (the last two when holding). Velocity
 older than ``input_timeout_s`` at ``t_b`` is stale: the filter restarts (datum kept) from the
-next valid fix that has a fresh velocity.
+next valid fix that has a fresh velocity; every restart is counted with its reason in
+:attr:`restarts` and the reason kept in :attr:`last_restart`.
 
 Buffering. Samples may arrive out of order; those stamped after the horizon are sorted in.
 A sample stamped at or before the horizon is *late*: dropped and counted (this is the one
 way live and offline results can differ). Stamps more than ``future_tolerance_s`` after the
-clock are rejected. Fixes (altitudes) closer than ``1 / max_measurement_rate_hz`` to the
+clock are rejected. Measurements of one kind closer than ``1 / max_measurement_rate_hz`` to the
 previous one are dropped, which bounds the work of a burst.
 
-Validity. A fix needs ``status >= STATUS_FIX``, finite values, |lat| <= 90 and |lon| <= 180
-deg. Its noise: NavSatFix covariance (ENU m^2) by ``position_covariance_type``: UNKNOWN ->
-the ``fix_sigma_*`` parameters; APPROXIMATED / DIAGONAL_KNOWN / KNOWN -> the diagonal,
-reordered to the core's (north, east, up) (the core models independent rows, so KNOWN
-off-diagonal terms are not used); a non-finite or non-positive diagonal falls back to the
-parameters and is counted. Outliers: the estimator's chi-square ``gate`` with the
-``*_rejection_threshold`` parameters; a gated measurement is counted, not fused.
+Validity and noise. A fix needs ``status >= STATUS_FIX``, finite latitude and longitude,
+|lat| <= 90 and |lon| <= 180 deg; a NaN altitude (REP 145: none) makes it a horizontal-only
+measurement. Its noise: NavSatFix covariance (ENU m^2) by ``position_covariance_type``: UNKNOWN
+-> none reported (the model file's R0, adapted by the adaptive methods); APPROXIMATED /
+DIAGONAL_KNOWN / KNOWN -> the diagonal, reordered to the core's (north, east, up) (the core
+models independent rows, so KNOWN off-diagonal terms are not used); a non-finite or
+non-positive diagonal counts as not reported. Outliers: a measurement whose innovation is less
+likely than ``rejection_probability`` (chi-square of its rows) is counted, not fused.
 
 Datum: the ``datum`` parameter, else the model file's datum, else the first valid fix.
-Each estimate's ``diagnostics`` gains ``source`` ("fix" | "altitude" | "predict") and
-``v_ned``: the ground velocity (3,) [m/s] at its time, rotated into the datum's NED axes.
-Every reason a sample is refused or dropped is a key of :attr:`stats` (a Counter).
+Each estimate's ``diagnostics`` gains ``source``: the kinds fused at its stamp, joined by "+"
+("fix", "altitude", "velocity"), or "predict". Every reason a sample is refused or dropped is
+a key of :attr:`stats` (a Counter).
 """
 from __future__ import annotations
 
@@ -52,7 +56,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.geodesy import Datum, ned_to_geodetic, rotate_local_ned_to_datum
+from ..core.geodesy import Datum
 from ..core.types import Estimate, Measurement
 from .params import EstimatorParams
 from .samples import (
@@ -67,17 +71,16 @@ from .samples import (
 )
 from .series import InputSeries
 
-MERGE_EPS_S = 1e-6  # a grid point this close to a measurement stamp [s] is not a separate step
-ROTATION_REUSE_M = 200.0  # local -> datum axes rotation reused within this distance [m]
+MERGE_EPS_S = 1e-6  # stamps this close [s] are one step
 CLOCK_JUMP_BACK_S = 1.0  # a clock going back by more than this [s] (bag loop) restarts everything
-_KIND_RANK = {"fix": 0, "altitude": 1}
+KINDS = ("fix", "altitude", "velocity")
 
 
 @dataclass(frozen=True)
 class _Pending:
     stamp: float
-    kind: str  # "fix" | "altitude"
-    sample: FixSample | AltitudeSample
+    kind: str  # one of KINDS
+    sample: FixSample | AltitudeSample | VelocitySample
 
 
 class EstimationPipeline:
@@ -104,6 +107,8 @@ class EstimationPipeline:
         self._datum = self._configured_datum
         self.stats: Counter = Counter()
         self.accepted: Counter = Counter()  # samples accepted, by kind
+        self.restarts: Counter = Counter()  # filter restarts by reason
+        self.last_restart: str | None = None  # the reason of the last restart, with its time
         self.last_error: str | None = None  # message of the last estimator exception
         self.last_estimate: Estimate | None = None
         self._period = 1.0 / params.rate_hz
@@ -112,7 +117,7 @@ class EstimationPipeline:
 
     # ------------------------------------------------------------------------- state
     def _clear_buffers(self) -> None:
-        self._pending: list[tuple[tuple, _Pending]] = []  # sorted by (stamp, kind rank, seq)
+        self._pending: list[tuple[tuple, _Pending]] = []  # sorted by (stamp, seq)
         self._seq = 0
         self._velocity = InputSeries()
         self._imu = InputSeries()
@@ -120,8 +125,7 @@ class EstimationPipeline:
         self._last_now: float | None = None
         self._estimator = None
         self._t = -math.inf  # time of the last estimator step [s]
-        self._last_measurement = {"fix": -math.inf, "altitude": -math.inf}
-        self._rotation_cache = None  # ((n, e) [m], (3, 3)) of _to_datum_axes
+        self._last_measurement = dict.fromkeys(KINDS, -math.inf)
 
     def _datum_from_config(self, datum) -> Datum | None:
         if datum:
@@ -155,9 +159,7 @@ class EstimationPipeline:
     def reset(self, keep_datum: bool = True) -> None:
         """Restart the filter at the next valid fix; buffered samples are kept. With
         ``keep_datum`` false the datum returns to its configured value (or the next fix)."""
-        self._estimator = None
-        self._t = -math.inf
-        self._rotation_cache = None
+        self._stop("reset")
         if not keep_datum:
             self._datum = self._configured_datum
         self.stats["resets"] += 1
@@ -181,17 +183,16 @@ class EstimationPipeline:
         reason = self._check(sample, now)
         if reason is not None:
             return self.reject(reason)
-        if isinstance(sample, (FixSample, AltitudeSample)):
-            kind = "fix" if isinstance(sample, FixSample) else "altitude"
-            self._seq += 1
-            item = ((sample.stamp, _KIND_RANK[kind], self._seq), _Pending(sample.stamp, kind, sample))
-            bisect.insort(self._pending, item, key=lambda it: it[0])
-        elif isinstance(sample, VelocitySample):
-            kind = "velocity"
-            self._velocity.insert(sample.stamp, np.asarray(sample.v_ned, dtype=float).copy())
-        else:
+        if isinstance(sample, ImuSample):
             kind = "imu"
             self._imu.insert(sample.stamp, np.asarray(sample.a_ned, dtype=float).copy())
+        else:
+            kind = {FixSample: "fix", AltitudeSample: "altitude", VelocitySample: "velocity"}[type(sample)]
+            if kind == "velocity":
+                self._velocity.insert(sample.stamp, np.asarray(sample.v_ned, dtype=float).copy())
+            self._seq += 1
+            bisect.insort(self._pending, ((sample.stamp, self._seq), _Pending(sample.stamp, kind, sample)),
+                          key=lambda it: it[0])
         self.accepted[kind] += 1
         return None
 
@@ -220,6 +221,7 @@ class EstimationPipeline:
             raise ValueError(f"tick time must be finite, got {now!r}")
         if self._last_now is not None and now < self._last_now - CLOCK_JUMP_BACK_S:
             datum = self._datum
+            self._stop("clock_jumped_back")
             self._clear_buffers()
             self._datum = datum
             self.stats["clock_jumped_back"] += 1
@@ -230,22 +232,17 @@ class EstimationPipeline:
         self._horizon = horizon
         out: list[Estimate] = []
         while True:
-            head = self._pending[0][1] if self._pending and self._pending[0][1].stamp <= horizon else None
+            group = self._head_group(horizon)
             if self._estimator is None:
-                if head is None:
+                if not group:
                     break
-                self._pending.pop(0)
-                self._try_initialize(head)
+                self._try_initialize(group)
                 continue
             t_grid = (math.floor(self._t / self._period + 1e-6) + 1) * self._period
-            if head is not None and head.stamp <= t_grid + MERGE_EPS_S:
-                self._pending.pop(0)
-                if head.stamp < self._last_measurement[head.kind] + self._min_meas_interval:
-                    self.stats[f"{head.kind}_rate_limited"] += 1
-                    continue
-                estimate = self._step(head.stamp, head)
+            if group and group[0].stamp <= t_grid + MERGE_EPS_S:
+                estimate = self._measurement_step(group)
             elif t_grid <= horizon:
-                estimate = self._step(t_grid, None)
+                estimate = self._step(t_grid, None, ())
             else:
                 break
             if estimate is not None:
@@ -276,121 +273,163 @@ class EstimationPipeline:
         if math.isfinite(last):
             yield from self.tick(last + self.params.latency_s)
 
-    def _step(self, t: float, item: _Pending | None) -> Estimate | None:
-        """One estimator step to ``t`` with the measurement ``item`` (or none)."""
-        inputs = self._inputs(self._t, t)
-        if inputs is None:
-            self.stats["input_timeout"] += 1
-            if item is not None:
-                self.stats[f"{item.kind}_stale_input"] += 1
-            self._estimator = None
+    # -------------------------------------------------------------------------- steps
+    def _head_group(self, horizon: float) -> list[_Pending]:
+        """The pending measurements of the earliest stamp at or before the horizon (peeked)."""
+        if not self._pending or self._pending[0][1].stamp > horizon:
+            return []
+        t0 = self._pending[0][1].stamp
+        group = []
+        for _, item in self._pending:
+            if item.stamp > t0 + MERGE_EPS_S:
+                break
+            group.append(item)
+        return group
+
+    def _pop(self, group: list[_Pending]) -> list[_Pending]:
+        """Remove ``group`` from the buffer; returns the items not rate-limited, counting the others."""
+        del self._pending[:len(group)]
+        kept = []
+        for item in group:
+            if item.stamp < self._last_measurement[item.kind] + self._min_meas_interval:
+                self.stats[f"{item.kind}_rate_limited"] += 1
+            else:
+                kept.append(item)
+        return kept
+
+    def _measurement_step(self, group: list[_Pending]) -> Estimate | None:
+        stamp = group[0].stamp
+        items = self._pop(group)
+        if not items:
             return None
-        u, v_now = inputs
-        y, gate = (None, None) if item is None else self._measurement(item)
+        return self._step(stamp, self._measurement(stamp, items), tuple(it.kind for it in items))
+
+    def _step(self, t: float, y: Measurement | None, kinds: tuple[str, ...]) -> Estimate | None:
+        """One estimator step to ``t`` with the measurement ``y`` (or none) of ``kinds``."""
+        u = self._inputs(self._t, t)
+        if u is None:
+            self.stats["input_timeout"] += 1
+            for kind in kinds:
+                self.stats[f"{kind}_stale_input"] += 1
+            self._stop("input_timeout", t)
+            return None
+        gate = self.params.rejection_probability or None
         try:
             estimate = self._estimator.step(t, u, y, gate=gate)
         except (ValueError, ArithmeticError) as exc:
-            return self._fail("estimator_error", str(exc))
+            return self._fail("estimator_error", str(exc), t)
         if not (np.all(np.isfinite(estimate.x)) and np.all(np.isfinite(estimate.P))):
-            return self._fail("non_finite_estimate", f"estimate at t={t:.3f} s is not finite")
+            return self._fail("non_finite_estimate", f"estimate at t={t:.3f} s is not finite", t)
         self._t = t
-        if item is not None:
-            self._last_measurement[item.kind] = t
-            if estimate.diagnostics.get("rejected"):
-                self.stats[f"{item.kind}_gated"] += 1
-        estimate.diagnostics["source"] = "predict" if item is None else item.kind
-        estimate.diagnostics["v_ned"] = self._to_datum_axes(v_now, estimate.x)
+        for kind in kinds:
+            self._last_measurement[kind] = t
+        if estimate.diagnostics.get("rejected"):
+            self.stats["+".join(kinds) + "_gated"] += 1
+        estimate.diagnostics["source"] = "+".join(kinds) if kinds else "predict"
         return estimate
 
-    def _to_datum_axes(self, v_local: np.ndarray, x: np.ndarray) -> np.ndarray:
-        """Velocity (3,) in the local NED axes at the estimated position -> the datum's axes.
+    def _stop(self, reason: str, t: float | None = None) -> None:
+        """Stop the running filter (it restarts at the next valid fix), recording why."""
+        if self._estimator is not None:
+            self.restarts[reason] += 1
+            self.last_restart = reason if t is None else f"{reason} at t={t:.3f} s"
+        self._estimator = None
+        self._t = -math.inf
 
-        The rotation (the meridian convergence, ~1e-5 rad per 100 m) is recomputed when the
-        estimate has moved more than ``ROTATION_REUSE_M`` from where it was last computed."""
-        cached = self._rotation_cache
-        if cached is None or math.hypot(x[0] - cached[0][0], x[1] - cached[0][1]) > ROTATION_REUSE_M:
-            lat, lon, _ = ned_to_geodetic(x[0], x[1], x[2], self._datum)
-            rot = rotate_local_ned_to_datum(np.eye(3), lat, lon, self._datum).T  # (3, 3) local -> datum
-            cached = self._rotation_cache = (np.array(x[:2], dtype=float), rot)
-        return cached[1] @ v_local
-
-    def _fail(self, reason: str, message: str) -> None:
+    def _fail(self, reason: str, message: str, t: float) -> None:
         self.stats[reason] += 1
         self.last_error = message
-        self._estimator = None
+        self._stop(reason, t)
         return None
 
-    def _try_initialize(self, item: _Pending) -> None:
-        if item.kind != "fix":
-            self.stats["altitude_before_init"] += 1
+    def _try_initialize(self, group: list[_Pending]) -> None:
+        """Start the filter at the head group if it holds a fix with a height and a velocity is at hand."""
+        items = self._pop(group)
+        fix = next((it.sample for it in items if it.kind == "fix"), None)
+        if fix is None:
+            for it in items:
+                self.stats[f"{it.kind}_before_init"] += 1
             return
-        fix = item.sample
-        inputs = self._inputs(fix.stamp, fix.stamp)
-        if inputs is None:
+        if not math.isfinite(fix.alt_m):
+            self.stats["fix_without_height_before_init"] += 1
+            return
+        u = self._inputs(fix.stamp, fix.stamp)
+        if u is None:
             self.stats["fix_waiting_for_velocity"] += 1
             return
         if self._datum is None:
             self._datum = Datum(fix.lat_deg, fix.lon_deg, fix.alt_m)
         p = self.params
         try:
-            estimator = self._factory(
-                self.model, method=p.method, particles=p.particles, seed=p.seed, datum=self._datum,
-                forgetting_factor=p.forgetting_factor, resample_threshold=p.resample_threshold,
-                resampling=p.resampling,
-            )
-            y, _ = self._measurement(item)
-            estimator.initialize_from_fix(fix.stamp, y, inputs[0])
+            estimator = self._factory(self.model, method=p.method, particles=p.particles, seed=p.seed,
+                                      datum=self._datum, forgetting_factor=p.forgetting_factor or None,
+                                      resampling=p.resampling or None)
+            estimator.initialize_from_fix(fix.stamp, self._fix_measurement(fix), u)
         except (ValueError, ArithmeticError) as exc:
-            self._fail("init_failed", str(exc))
+            self._fail("init_failed", str(exc), fix.stamp)
             return
         self._estimator = estimator
         self._t = fix.stamp
-        self._last_measurement = {"fix": fix.stamp, "altitude": -math.inf}
+        self._last_measurement = dict.fromkeys(KINDS, -math.inf)
+        self._last_measurement["fix"] = fix.stamp
         self.stats["initializations"] += 1
 
-    def _inputs(self, t_a: float, t_b: float):
-        """(u (6,), v(t_b) (3,)) for the step t_a -> t_b, or None when the velocity is stale."""
+    def _inputs(self, t_a: float, t_b: float) -> np.ndarray | None:
+        """u (6,) for the step t_a -> t_b, or None when the velocity is stale."""
         timeout = self.params.input_timeout_s
         latest = self._velocity.latest_at(t_b)
         if latest is None or t_b - latest > timeout:
             return None
         v_a, v_slope = self._velocity.evaluate(t_a, t_b, timeout)
-        v_b, _ = self._velocity.evaluate(t_b, t_b, timeout)
-        accel = v_slope
-        latest_imu = self._imu.latest_at(t_b)
-        if self.params.use_imu and latest_imu is not None and t_b - latest_imu <= timeout:
-            accel = self._imu.evaluate(t_a, t_b, timeout)[0]
-        return np.concatenate([v_a, accel]), v_b
+        accel = self._imu_at(t_a, t_b)
+        return np.concatenate([v_a, v_slope if accel is None else accel])
 
-    def _measurement(self, item: _Pending) -> tuple[Measurement, float | None]:
-        p = self.params
-        if item.kind == "fix":
-            fix = item.sample
-            gate = p.fix_rejection_threshold or None
-            return Measurement.fix(fix.lat_deg, fix.lon_deg, fix.alt_m, self._fix_variances(fix)), gate
-        alt = item.sample
-        var = alt.var_m2 if alt.var_m2 is not None and alt.var_m2 > 0 else p.altitude_sigma_m**2
-        return Measurement.height(alt.alt_m, var), (p.altitude_rejection_threshold or None)
+    def _imu_at(self, t: float, t_b: float) -> np.ndarray | None:
+        """IMU acceleration (3,) at t from the samples stamped <= t_b, None without a fresh one."""
+        latest = self._imu.latest_at(t_b)
+        if not self.params.use_imu or latest is None or t_b - latest > self.params.input_timeout_s:
+            return None
+        return self._imu.evaluate(t, t_b, self.params.input_timeout_s)[0]
 
-    def _fix_variances(self, fix: FixSample) -> np.ndarray:
-        """(3,) variances [m^2] (north, east, up) from the fix covariance (module docstring)."""
-        p = self.params
-        fallback = np.array([p.fix_sigma_horizontal_m**2] * 2 + [p.fix_sigma_vertical_m**2])
+    # --------------------------------------------------------------------- measurements
+    def _measurement(self, stamp: float, items: list[_Pending]) -> Measurement:
+        """One Measurement with every row that arrived at ``stamp``."""
+        y = Measurement()
+        for it in items:
+            if it.kind == "fix":
+                part = self._fix_measurement(it.sample)
+            elif it.kind == "altitude":
+                var = it.sample.var_m2
+                part = Measurement.height(it.sample.alt_m, var if var is not None and var > 0 else None)
+            else:
+                part = Measurement.track(it.sample.v_ned)
+                accel = self._imu_at(stamp, stamp)
+                if accel is not None:
+                    part = part.merge(Measurement.imu(accel))
+            y = y.merge(part)
+        return y
+
+    def _fix_measurement(self, fix: FixSample) -> Measurement:
+        return Measurement.fix(fix.lat_deg, fix.lon_deg, fix.alt_m, self._fix_variances(fix))
+
+    def _fix_variances(self, fix: FixSample) -> np.ndarray | None:
+        """(3,) reported variances [m^2] (north, east, up), or None (module docstring)."""
         cov_type = fix.covariance_type
         if cov_type is None:
             cov_type = COVARIANCE_TYPE_KNOWN if fix.covariance_enu is not None else COVARIANCE_TYPE_UNKNOWN
         if cov_type == COVARIANCE_TYPE_UNKNOWN or fix.covariance_enu is None:
-            return fallback
+            return None
         cov = np.asarray(fix.covariance_enu, dtype=float).reshape(3, 3)
         variances = np.array([cov[1, 1], cov[0, 0], cov[2, 2]])  # ENU -> NEU
-        if not (np.all(np.isfinite(variances)) and np.all(variances > 0)):
+        ok = np.isfinite(variances) & (variances > 0)
+        if not ok.all():
             self.stats["fix_covariance_invalid"] += 1
-            return fallback
-        return variances
+            if not ok.any():
+                return None
+        return np.where(ok, variances, np.nan)
 
     def _prune(self) -> None:
         t = self._t if self._estimator is not None else self._horizon
         if math.isfinite(t):
             self._velocity.prune_before(t)
             self._imu.prune_before(t)
-

@@ -69,9 +69,10 @@ Sample = FixSample | AltitudeSample | VelocitySample | ImuSample
 def sample_problem(sample: Sample, use_altitude: bool = True, use_imu: bool = True) -> str | None:
     """Why the content of ``sample`` cannot be used (the counter name of the rejection), or None.
 
-    A fix needs REP 145 validity (``status >= STATUS_FIX``, finite, |lat| <= 90, |lon| <= 180
-    deg); an altitude a finite value and a non-negative variance; velocity and acceleration
-    three finite components. ``use_altitude`` / ``use_imu`` false refuse those kinds."""
+    A fix needs REP 145 validity (``status >= STATUS_FIX``, finite latitude and longitude,
+    |lat| <= 90, |lon| <= 180 deg; a NaN altitude means none, infinity is refused); an
+    altitude a finite value and a non-negative variance; velocity and acceleration three
+    finite components. ``use_altitude`` / ``use_imu`` false refuse those kinds."""
     if isinstance(sample, FixSample):
         return _fix_reason(sample)
     if isinstance(sample, AltitudeSample):
@@ -96,8 +97,8 @@ def _fix_reason(fix: FixSample) -> str | None:
     """None if the fix is usable, else the rejection reason (REP 145 validity)."""
     if fix.status < STATUS_FIX:
         return "fix_no_fix"
-    if not all(math.isfinite(v) for v in (fix.lat_deg, fix.lon_deg, fix.alt_m)):
-        return "fix_not_finite"
+    if not (math.isfinite(fix.lat_deg) and math.isfinite(fix.lon_deg)) or math.isinf(fix.alt_m):
+        return "fix_not_finite"  # a NaN altitude is allowed: REP 145's "no altitude"
     if abs(fix.lat_deg) > 90.0 or abs(fix.lon_deg) > 180.0:
         return "fix_out_of_range"
     return None

@@ -52,10 +52,11 @@ def sec_to_sec_nanosec(t: float) -> tuple[int, int]:
 
 # -------------------------------------------------------------------- output layouts
 def pose_covariance(P: np.ndarray) -> np.ndarray:
-    """Fused (4, 4) covariance of (n, e, d, psi) -> the (36,) row-major 6x6 covariance of a
-    ``geometry_msgs/PoseWithCovariance`` in a NED frame (x, y, z = n, e, d; rotation about
-    z = psi); roll and pitch are unknown: variance :data:`UNKNOWN_ANGLE_VARIANCE`, no correlation."""
-    P = np.asarray(P, dtype=float)
+    """Fused covariance (n, n) whose first four states are (n, e, d, psi) -> the (36,) row-major
+    6x6 covariance of a ``geometry_msgs/PoseWithCovariance`` in a NED frame (x, y, z = n, e, d;
+    rotation about z = psi); roll and pitch are unknown: variance :data:`UNKNOWN_ANGLE_VARIANCE`,
+    no correlation."""
+    P = np.asarray(P, dtype=float)[:4, :4]
     idx = [0, 1, 2, 5]  # pose rows of n, e, d, psi
     cov = np.zeros((6, 6))
     cov[np.ix_(idx, idx)] = 0.5 * (P + P.T)
@@ -224,7 +225,7 @@ def estimate_to_msgs(est, types: MessageTypes, frame_id: str, child_frame_id: st
     dim = types.MultiArrayDimension(label=",".join(est.mode_names), size=m, stride=m)
     probs = types.Float64MultiArray(layout=types.MultiArrayLayout(dim=[dim], data_offset=0),
                                     data=np.asarray(est.mode_probabilities, dtype=np.float64))
-    v = track_frame_velocity(est.diagnostics.get("v_ned", np.zeros(3)), float(est.x[3]))
+    v = track_frame_velocity(est.v_ned, float(est.x[3]))
     twist = types.TwistWithCovariance(
         twist=types.Twist(linear=_vector3(types, v), angular=_vector3(types, (0, 0, 0))),
         covariance=twist_covariance(velocity_sigma_mps))

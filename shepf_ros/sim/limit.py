@@ -55,8 +55,8 @@ from itertools import groupby
 import numpy as np
 
 from shepf_ros.core import geodesy
-from shepf_ros.io.samples import AltitudeSample, FixSample, ImuSample, VelocitySample
-from shepf_ros.sim.trajectory import G0
+from shepf_ros.core.frames import GRAVITY as G0
+from shepf_ros.estimation.samples import AltitudeSample, FixSample, ImuSample, VelocitySample
 
 STATE_NAMES = ("n", "e", "d", "vn", "ve", "vd", "bv_n", "bv_e", "bv_d", "ba_n", "ba_e", "ba_d", "b_h")
 NX = len(STATE_NAMES)

@@ -1,142 +1,203 @@
-"""Drive one estimator (or the raw fix conversion) over one simulated flight, and score it.
+"""Run one method (or the raw fixes, or the limit) over one simulated flight, and score it.
 
-The estimator is stepped at every distinct input/measurement stamp, in stamp order: the
-velocity and acceleration samples update the latest input ``u`` (6,) (local NED axes), a fix
-becomes ``Measurement.fix``, a barometric altitude ``Measurement.height``; a stamp without a
-measurement gives one time-update-only step, a stamp with both a fix and an altitude two steps
-(the second with dt = 0). It is initialised from the first
-fix with ``initialize_from_fix``. One estimate per distinct stamp (the last step's) is kept.
+The estimators run through :class:`shepf_ros.estimation.pipeline.EstimationPipeline`, the same
+driver as the node and the replay: one step per sample stamp with every measurement of that
+stamp, time updates on the 10 Hz grid between. The samples are passed without their own
+covariance (see :mod:`shepf_ros.sim.regimes`).
 
-The raw fix conversion (no filter) converts each fix to NED with the model's projection and
-takes the azimuth from the latest velocity sample rotated into the datum's axes; it is scored
-at the fix times only (it has no estimate in between).
+The raw fix conversion (no filter) converts each fix to NED and takes the azimuth from the
+velocity sample of the same stamp; it is scored at the fix times only. The limit rows come from
+:mod:`shepf_ros.sim.limit` (an independent Kalman filter and RTS smoother from the true
+statistics) on the same samples.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
-from itertools import groupby
 
 import numpy as np
 
-from shepf_ros.core.estimators import make_estimator
 from shepf_ros.core.geodesy import geodetic_to_ned, great_circle_geodetic_to_ned, rotate_local_ned_to_datum
 from shepf_ros.core.model_file import HybridModel
-from shepf_ros.core.types import Measurement
-from shepf_ros.estimation.samples import AltitudeSample, FixSample, ImuSample, VelocitySample
-from shepf_ros.sim import metrics
-from shepf_ros.sim.regimes import FilterNoise
+from shepf_ros.estimation.params import EstimatorParams
+from shepf_ros.estimation.pipeline import EstimationPipeline
+from shepf_ros.estimation.samples import (
+    COVARIANCE_TYPE_UNKNOWN,
+    AltitudeSample,
+    FixSample,
+    Sample,
+    VelocitySample,
+)
+from shepf_ros.sim import limit, metrics
 from shepf_ros.sim.simulator import SimulatedFlight
+
+DIVERGED_M = 50.0  # a run whose 3-D position error ever exceeds this has diverged
+SETTLE_S = 60.0  # "after the first 60 s"
+INPUT_TIMEOUT_S = 30.0  # the surveillance gaps (<= 20 s) are predicted through, not restarted
 
 
 @dataclass
 class Trace:
-    """Estimates of one method on one flight: ``t`` (T,) [s], ``x`` (T, 4), ``alpha`` (T, M) mode
-    probabilities (None for the raw conversion), ``map_mode`` (T,) (None likewise), the wall
-    time of all ``step`` calls [s], their number, and the estimator's downdate fallbacks."""
+    """Estimates of one method on one flight, at its step times ``t`` (T,) [s]:
+    ``x`` (T, 4) n, e, d [m], psi [rad]; ``P`` (T, 4, 4) or None; ``alpha`` (T, M) mode
+    probabilities, ``map_mode`` (T,) (None without modes); ``nis`` (T,) NIS per measured row
+    (NaN without a measurement); ``n_eff`` / ``particles`` (T,) of the particle method; the
+    wall time of the run [s], the number of steps, fallbacks and filter restarts."""
 
     t: np.ndarray
     x: np.ndarray
-    alpha: np.ndarray | None
-    map_mode: np.ndarray | None
-    wall_s: float
-    steps: int
+    P: np.ndarray | None = None
+    alpha: np.ndarray | None = None
+    map_mode: np.ndarray | None = None
+    nis: np.ndarray | None = None
+    n_eff: np.ndarray | None = None
+    particles: np.ndarray | None = None
+    wall_s: float = 0.0
+    steps: int = 0
     fallbacks: int = 0
+    restarts: int = 0
 
 
-def _ticks(flight: SimulatedFlight):
-    """Yield (stamp, u (6,) or None, measurements) per distinct stamp, in stamp order.
-
-    ``u`` holds the latest velocity and acceleration (None until both have arrived);
-    ``measurements`` lists the Measurements of that stamp, a fix before an altitude.
-    """
-    v = a = None
-    for stamp, group in groupby(flight.samples(), key=lambda s: s.stamp):
-        meas = []
-        for s in group:
-            if isinstance(s, VelocitySample):
-                v = s.v_ned
-            elif isinstance(s, ImuSample):
-                a = s.a_ned
-            elif isinstance(s, FixSample):
-                meas.insert(0, Measurement.fix(s.lat_deg, s.lon_deg, s.alt_m))
-            elif isinstance(s, AltitudeSample):
-                meas.append(Measurement.height(s.alt_m))
-        u = None if v is None or a is None else np.concatenate([v, a])
-        yield stamp, u, meas
+def bare_samples(flight: SimulatedFlight) -> list[Sample]:
+    """The flight's samples with the fixes' and altitudes' reported variances removed."""
+    out: list[Sample] = []
+    for s in flight.samples():
+        if isinstance(s, FixSample):
+            s = dataclasses.replace(s, covariance_enu=None, covariance_type=COVARIANCE_TYPE_UNKNOWN)
+        elif isinstance(s, AltitudeSample):
+            s = dataclasses.replace(s, var_m2=None)
+        out.append(s)
+    return out
 
 
 def run_estimator(flight: SimulatedFlight, model: HybridModel, method: str, particles: int, seed: int,
-                  noise: FilterNoise) -> Trace:
-    """Run ``method`` on ``flight`` (see the module docstring)."""
-    est = make_estimator(model, method, particles, seed=seed, datum=flight.datum, Q0=noise.Q0, R0=noise.R0)
-    ts, xs, alphas = [], [], []
-    wall, steps = 0.0, 0
-    for stamp, u, meas in _ticks(flight):
-        if u is None:
-            continue
-        if not est.initialized:
-            if meas and meas[0].present.all():
-                est.initialize_from_fix(stamp, meas[0], u)
-            continue
-        t0 = time.perf_counter()
-        for y in meas or [None]:
-            e = est.step(stamp, u, y)
-            steps += 1
-        wall += time.perf_counter() - t0
-        ts.append(stamp)
-        xs.append(e.x)
-        alphas.append(e.mode_probabilities)
-    if not ts:
-        raise ValueError("the flight has no fix after its first inputs: nothing to estimate")
-    alpha = np.array(alphas)  # (T, M)
-    return Trace(np.array(ts), np.array(xs), alpha, np.argmax(alpha, axis=1), wall, steps,
-                 est.downdate_fallbacks)
+                  estimator_factory=None) -> Trace:
+    """Run ``method`` on ``flight`` through the pipeline (module docstring)."""
+    d = flight.datum
+    params = EstimatorParams(datum=[d.lat_deg, d.lon_deg, d.h_m], method=method, particles=max(particles, 2),
+                             seed=seed, rate_hz=10.0, input_timeout_s=INPUT_TIMEOUT_S,
+                             future_tolerance_s=3600.0, buffer_limit=10**6)
+    pipe = EstimationPipeline(params, model=model, estimator_factory=estimator_factory)
+    samples = bare_samples(flight)
+    t0 = time.perf_counter()
+    estimates = pipe.run(samples)
+    wall = time.perf_counter() - t0
+    if not estimates:
+        raise ValueError(f"{method}: no estimate ({dict(pipe.stats)})")
+    alpha = np.array([e.mode_probabilities for e in estimates])
+    nis = np.array([np.nan if e.innovation_nis is None else e.innovation_nis for e in estimates])
+    rows = np.array([e.diagnostics.get("rows", 0) for e in estimates], float)
+    return Trace(
+        t=np.array([e.t for e in estimates]), x=np.array([e.x[:4] for e in estimates]),
+        P=np.array([e.P[:4, :4] for e in estimates]), alpha=alpha, map_mode=np.argmax(alpha, axis=1),
+        nis=np.where(rows > 0, nis / np.maximum(rows, 1), np.nan),
+        n_eff=np.array([e.diagnostics.get("n_eff", 1.0) for e in estimates]),
+        particles=np.array([e.diagnostics.get("particles", 0) for e in estimates]),
+        wall_s=wall, steps=len(estimates),
+        fallbacks=int(estimates[-1].diagnostics.get("downdate_fallbacks", 0)),
+        restarts=int(sum(pipe.restarts.values())))
 
 
 def run_raw(flight: SimulatedFlight, projection: str) -> Trace:
-    """The raw fix conversion (see the module docstring)."""
+    """The raw fix conversion (module docstring)."""
     to_ned = geodetic_to_ned if projection == "tangent_plane" else great_circle_geodetic_to_ned
+    velocity = {s.stamp: s.v_ned for s in flight.samples() if isinstance(s, VelocitySample)}
     ts, xs = [], []
     t0 = time.perf_counter()
-    for stamp, u, meas in _ticks(flight):
-        if u is None or not meas or not meas[0].present.all():
+    for s in flight.samples():
+        if not isinstance(s, FixSample) or s.stamp not in velocity:
             continue
-        lat, lon, h = meas[0].values
-        n, e, d = to_ned(lat, lon, h, flight.datum)
-        v = rotate_local_ned_to_datum(u[:3], lat, lon, flight.datum)
-        ts.append(stamp)
+        n, e, d = to_ned(s.lat_deg, s.lon_deg, s.alt_m, flight.datum)
+        v = rotate_local_ned_to_datum(velocity[s.stamp], s.lat_deg, s.lon_deg, flight.datum)
+        ts.append(s.stamp)
         xs.append([n, e, d, math.atan2(v[1], v[0]) % (2 * math.pi)])
+    return Trace(np.array(ts), np.array(xs, float), wall_s=time.perf_counter() - t0, steps=len(ts))
+
+
+def run_limits(flight: SimulatedFlight) -> dict[str, Trace]:
+    """The limit filter and smoother (sim/limit.py) as traces, position and psi."""
+    t0 = time.perf_counter()
+    res = limit.run_limit(flight, smoother=True)
     wall = time.perf_counter() - t0
-    return Trace(np.array(ts), np.array(xs, float), None, None, wall, len(ts))
+    out = {}
+    for label, smoothed in (("limit: filter", False), ("limit: smoother", True)):
+        psi, var_psi = res.psi(smoothed)
+        P = np.zeros((res.t.size, 4, 4))
+        P[:, :3, :3] = res.position_cov(smoothed)
+        P[:, 3, 3] = var_psi
+        out[label] = Trace(res.t, np.column_stack([res.position(smoothed), psi]), P=P, wall_s=wall,
+                           steps=res.t.size)
+    return out
 
 
-def score(trace: Trace, flight: SimulatedFlight, projection: str, conv_threshold_m: float,
-          conv_hold_s: float) -> dict:
-    """Metrics of one trace (see :mod:`shepf_ros.sim.metrics`); JSON-ready floats and lists.
+def mode_kinds(names) -> np.ndarray:
+    """(M, 2) bool (turning, level) of mode names: the simulator's base-turn names, or a model's
+    modes given as ModeSpec-like objects with ``lateral`` / ``vertical``."""
+    out = []
+    for m in names:
+        if hasattr(m, "lateral"):
+            out.append((m.lateral == "turning", m.vertical == "constant_height"))
+        else:
+            out.append((m.startswith("TN"), m.endswith("CH")))
+    return np.array(out, bool)
 
-    Convergence uses the 3-D position error. Mode metrics are NaN for the raw conversion.
+
+def score(trace: Trace, flight: SimulatedFlight, projection: str, model: HybridModel | None,
+          conv_threshold_m: float, conv_hold_s: float) -> dict:
+    """Metrics of one trace against the flight's truth; JSON-ready floats and lists.
+
+    ``mse`` / ``rmse`` over the whole run, ``mse_settled`` after the first 60 s, ``mse_turns``
+    over the true turning modes after 60 s; ``nees`` mean position NEES (3 dof), ``nis`` mean
+    NIS per measured row; ``divergent`` if the 3-D error ever exceeds 50 m; mode metrics by the
+    modes' kinds (turning x level), so any model can be scored against the base-turn truth.
     """
     x_true = flight.truth_at(trace.t, projection)
     err = metrics.state_errors(trace.x, x_true)
+    settled = trace.t >= trace.t[0] + SETTLE_S if trace.t.size else trace.t
+    true_kinds = mode_kinds(flight.mode_names)[flight.mode_at(trace.t)]
+    turns = settled & true_kinds[:, 0]
+    e3 = np.linalg.norm(err[:, :3], axis=1)
     out = {
         "mse": metrics.mse_per_state(err).tolist(),
-        "rmse": metrics.rmse_per_state(err).tolist(),
-        "convergence_s": metrics.convergence_time(trace.t, np.linalg.norm(err[:, :3], axis=1),
-                                                  conv_threshold_m, conv_hold_s),
+        "mse_settled": _mse(err[settled]),
+        "mse_turns": _mse(err[turns]),
+        "nees": math.nan if trace.P is None else float(np.mean(np.einsum(
+            "ti,tij,tj->t", err[:, :3], np.linalg.inv(trace.P[:, :3, :3]), err[:, :3]))),
+        "nis": math.nan if trace.nis is None else _nanmean(trace.nis),
+        "divergent": bool(e3.max() > DIVERGED_M),
+        "max_error_m": float(e3.max()),
+        "convergence_s": metrics.convergence_time(trace.t, e3, conv_threshold_m, conv_hold_s),
         "ms_per_step": 1000.0 * trace.wall_s / max(trace.steps, 1),
         "steps": trace.steps,
         "fallbacks": trace.fallbacks,
+        "restarts": trace.restarts,
     }
-    if trace.map_mode is None:
+    if trace.n_eff is not None and trace.particles is not None and trace.particles.max() > 0:
+        out.update(ess_mean=float(np.mean(trace.n_eff)), ess_min=float(np.min(trace.n_eff)),
+                   particles_mean=float(np.mean(trace.particles)))
+    if trace.map_mode is None or model is None:
         out.update(mode_episodes=math.nan, mode_wrong_fraction=math.nan,
                    delays_s=[math.nan] * len(flight.switch_times))
-    else:
-        true_mode = flight.mode_at(trace.t)
-        out.update(
-            mode_episodes=metrics.wrong_mode_episodes(trace.map_mode, true_mode),
-            mode_wrong_fraction=metrics.wrong_mode_fraction(trace.map_mode, true_mode),
-            delays_s=metrics.transition_delays(trace.t, trace.map_mode, flight.t, flight.mode_true).tolist(),
-        )
+        return out
+    est_kinds = mode_kinds(model.modes)[trace.map_mode]
+    wrong = (est_kinds != true_kinds).any(axis=1)
+    code = est_kinds @ np.array([2, 1])  # the kind pair as one integer, for the delay metric
+    true_code = mode_kinds(flight.mode_names)[flight.mode_true] @ np.array([2, 1])
+    out.update(
+        mode_episodes=len(metrics._runs(wrong)),
+        mode_wrong_fraction=float(np.mean(wrong)),
+        delays_s=metrics.transition_delays(trace.t, code, flight.t, true_code).tolist(),
+    )
     return out
+
+
+def _mse(err: np.ndarray) -> list[float]:
+    return metrics.mse_per_state(err).tolist() if err.shape[0] else [math.nan] * 4
+
+
+def _nanmean(a: np.ndarray) -> float:
+    a = a[np.isfinite(a)]
+    return float(a.mean()) if a.size else math.nan
+

@@ -1,9 +1,15 @@
-"""The benchmark's numbers over runs and its printed tables: per-method aggregates of one regime
-(the pooled RMSE ``sqrt(mean_runs(MSE))`` and the means of the other metrics, NaN-aware), the
-result table, and the paper's Table 3 with the ASR-UPF / SR-UKF ratios beside ours."""
+"""The benchmark's numbers over runs and its printed tables.
+
+Per (regime, sweep point) and method: the pooled RMSE ``sqrt(mean_runs(MSE))`` over the whole
+run, after the first 60 s (``settled``) and in the true turns; its ratio to the regime's limit
+("limit: filter", or "limit: known mode" in surveillance); the means of NEES, NIS, wrong-mode
+time, transition delays, ESS and step time; divergent runs. The ordering check compares paired
+per-run 3-D position RMSEs (mean difference and its standard error over the runs).
+"""
 from __future__ import annotations
 
 import math
+from collections import defaultdict
 
 import numpy as np
 
@@ -14,6 +20,12 @@ PAPER_TABLE3 = {
     "ASR-UPF-300": (14.377, 12.593, 20.805, 3.551),
     "ASR-UPF-500": (14.476, 12.203, 19.231, 3.704),
 }
+GUARDS = ("WPT1", "WPT2", "level-off")
+ORDER = (("ASR-UPF-300", "ASR-UKF"), ("ASR-UKF", "SR-UKF"))
+
+
+def limit_label(regime: str) -> str:
+    return "limit: known mode" if regime == "surveillance" else "limit: filter"
 
 
 def _nanmean(values) -> float:
@@ -22,91 +34,170 @@ def _nanmean(values) -> float:
     return float(a.mean()) if a.size else math.nan
 
 
-def aggregate(runs: list[dict], labels: list[str]) -> dict:
-    """Per-method aggregate over the runs of one regime (see :mod:`shepf_ros.sim.benchmark`)."""
+def _pooled(ok: list[dict], key: str) -> list[float]:
+    m = np.array([s[key] for s in ok], float)  # (R, 4)
+    return np.sqrt(np.nanmean(m, axis=0)).tolist() if m.size else [math.nan] * 4
+
+
+def aggregate(runs: list[dict]) -> dict:
+    """Per-label aggregate over the runs of one group (same regime and sweep point)."""
+    labels = list(dict.fromkeys(lbl for r in runs for lbl in r["scores"]))
     agg = {}
     for label in labels:
-        ok = [r["scores"][label] for r in runs if "failed" not in r["scores"][label]]
-        failed = len(runs) - len(ok)
-        if not ok:
-            agg[label] = {"failed": failed, "runs": 0}
-            continue
-        delays = np.array([s["delays_s"] for s in ok], float)  # (R, 3)
-        conv = np.array([s["convergence_s"] for s in ok], float)
-        agg[label] = {
-            "runs": len(ok),
-            "failed": failed,
-            "rmse": np.sqrt(np.mean([s["mse"] for s in ok], axis=0)).tolist(),
-            "mode_episodes": _nanmean(s["mode_episodes"] for s in ok),
-            "mode_wrong_fraction": _nanmean(s["mode_wrong_fraction"] for s in ok),
-            "delay_s": _nanmean(delays.ravel()),
-            "delay_per_switch_s": [_nanmean(delays[:, j]) for j in range(delays.shape[1])],
-            "missed_switches": int(np.isnan(delays).sum()) if label != "raw fix" else None,
-            "convergence_s": _nanmean(conv),
-            "converged": int(np.isfinite(conv).sum()),
-            "ms_per_step": _nanmean(s["ms_per_step"] for s in ok),
-            "fallbacks": _nanmean(s["fallbacks"] for s in ok),
-        }
+        scored = [r["scores"][label] for r in runs if label in r["scores"]]
+        ok = [s for s in scored if "failed" not in s]
+        a = {"runs": len(ok), "failed": len(scored) - len(ok)}
+        if ok:
+            delays = np.array([s["delays_s"] for s in ok], float)  # (R, 3)
+            a.update(
+                rmse=_pooled(ok, "mse"), rmse_settled=_pooled(ok, "mse_settled"),
+                rmse_turns=_pooled(ok, "mse_turns"),
+                run_pos_rmse=[float(np.sqrt(sum(s["mse"][:3]))) for s in ok],
+                nees=_nanmean(s["nees"] for s in ok), nis=_nanmean(s["nis"] for s in ok),
+                divergent=int(sum(bool(s["divergent"]) for s in ok)),
+                max_error_m=max(s["max_error_m"] for s in ok),
+                mode_wrong_fraction=_nanmean(s["mode_wrong_fraction"] for s in ok),
+                mode_episodes=_nanmean(s["mode_episodes"] for s in ok),
+                delay_per_switch_s=[_nanmean(delays[:, j]) for j in range(delays.shape[1])],
+                missed_switches=int(np.isnan(delays).sum()),
+                ess_mean=_nanmean(s.get("ess_mean") for s in ok),
+                ess_min=min((s["ess_min"] for s in ok if "ess_min" in s), default=math.nan),
+                particles_mean=_nanmean(s.get("particles_mean") for s in ok),
+                ms_per_step=_nanmean(s["ms_per_step"] for s in ok),
+                restarts=_nanmean(s["restarts"] for s in ok),
+                convergence_s=_nanmean(s["convergence_s"] for s in ok))
+        agg[label] = a
     return agg
 
 
-def _fmt(v, digits: int = 3) -> str:
+def _fmt(v, digits: int = 2) -> str:
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "-"
     return f"{v:.{digits}f}"
 
 
-def result_table(agg: dict, labels: list[str], runs: int) -> str:
-    """Markdown table: the paper's Table 3 columns plus the extra metrics."""
-    head = ("| method | n (m) | e (m) | d (m) | psi (deg) | wrong-mode episodes | wrong-mode time % "
-            "| mean delay (s) | missed switches | convergence (s) | converged | ms/step | failed |")
+def _ratio(a: dict, ref: dict, key: str) -> list[float]:
+    if not (a.get("runs") and ref.get("runs")):
+        return [math.nan] * 3
+    return (np.array(a[key][:3]) / np.array(ref[key][:3])).tolist()
+
+
+def accuracy_table(agg: dict, regime: str) -> str:
+    ref = agg.get(limit_label(regime), {})
+    head = ("| method | n | e | d (m) | psi (deg) | n, e, d / limit | after 60 s: n, e, d / limit "
+            "| NEES | NIS | diverged | wrong mode % | ms/step | failed |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
-    for label in labels:
-        a = agg[label]
+    for label, a in agg.items():
         if not a.get("runs"):
-            lines.append(f"| {label} | - | - | - | - | - | - | - | - | - | - | - | {a['failed']}/{runs} |")
+            lines.append(f"| {label} | " + " | ".join(["-"] * 11) + f" | {a['failed']} |")
             continue
-        pct = 100 * a["mode_wrong_fraction"]
+        r, rs = _ratio(a, ref, "rmse"), _ratio(a, ref, "rmse_settled")
         lines.append(
-            f"| {label} | " + " | ".join(_fmt(v) for v in a["rmse"])
-            + f" | {_fmt(a['mode_episodes'], 2)} | {_fmt(pct, 1)}"
-            + f" | {_fmt(a['delay_s'], 2)} | {'-' if a['missed_switches'] is None else a['missed_switches']}"
-            + f" | {_fmt(a['convergence_s'], 1)} | {a['converged']}/{a['runs']} | {_fmt(a['ms_per_step'], 2)}"
-            + f" | {a['failed']}/{runs} |"
-        )
+            f"| {label} | " + " | ".join(_fmt(v) for v in a["rmse"][:3]) + f" | {_fmt(a['rmse'][3], 3)}"
+            + " | " + " / ".join(_fmt(v) for v in r) + " | " + " / ".join(_fmt(v) for v in rs)
+            + f" | {_fmt(a['nees'])} | {_fmt(a['nis'])} | {a['divergent']}/{a['runs']}"
+            + f" | {_fmt(100 * a['mode_wrong_fraction'], 1)} | {_fmt(a['ms_per_step'])} | {a['failed']} |")
     return "\n".join(lines)
 
 
-def ratio_label(particles: list[int]) -> str | None:
-    """The ASR-UPF column compared with the paper's ASR-UPF-300 (300 if run, else the nearest)."""
-    if not particles:
-        return None
-    return f"ASR-UPF-{min(particles, key=lambda n: abs(n - 300))}"
+def modes_table(agg: dict) -> str:
+    head = ("| method | delay " + " | delay ".join(GUARDS) + " (s) | missed | wrong-mode episodes "
+            "| ESS mean | ESS min | particles (mean) |")
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for label, a in agg.items():
+        if not a.get("runs") or not math.isfinite(a["mode_wrong_fraction"]):
+            continue
+        lines.append(f"| {label} | " + " | ".join(_fmt(v) for v in a["delay_per_switch_s"])
+                     + f" | {a['missed_switches']} | {_fmt(a['mode_episodes'])} | {_fmt(a['ess_mean'], 1)}"
+                     + f" | {_fmt(a['ess_min'], 1)} | {_fmt(a['particles_mean'], 1)} |")
+    return "\n".join(lines)
 
 
-def paper_table(agg_by_regime: dict, upf_label: str | None) -> str:
-    """The paper's Table 3 and the ratio ASR-UPF / SR-UKF, the paper's beside ours."""
-    lines = ["| paper Table 3 | n (m) | e (m) | d (m) | psi (deg) |", "|---|---|---|---|---|"]
-    for label, row in PAPER_TABLE3.items():
-        lines.append(f"| {label} | " + " | ".join(f"{v:.3f}" for v in row) + " |")
+def turns_table(agg: dict) -> str:
+    """Surveillance: horizontal RMSE in the true turns (after 60 s), against the best single mode."""
+    def horiz(a):
+        return math.hypot(a["rmse_turns"][0], a["rmse_turns"][1]) if a.get("runs") else math.nan
+    singles = {k: horiz(a) for k, a in agg.items() if k.startswith("single:")}
+    best = min(singles, key=lambda k: singles[k]) if singles else None
+    lines = ["| method | horizontal RMSE in turns (m) | vs the best single mode |", "|---|---|---|"]
+    for label, a in agg.items():
+        h = horiz(a)
+        gain = 1 - h / singles[best] if best and math.isfinite(h) else math.nan
+        lines.append(f"| {label} | {_fmt(h)} | {_fmt(100 * gain, 0)} % better |")
+    if best:
+        lines.append(f"\nbest single-mode filter in the turns: {best}")
+    return "\n".join(lines)
+
+
+def order_table(agg_by_group: dict) -> str:
+    """Paired comparison of 3-D position RMSE per run: ``a <= b`` within two standard errors."""
+    lines = ["| regime | a vs b | mean RMSE difference a - b (m) | standard error | a <= b within 2 SE |",
+             "|---|---|---|---|---|"]
+    for (regime, point), agg in agg_by_group.items():
+        if point is not None:
+            continue
+        for a_lbl, b_lbl in ORDER:
+            a, b = agg.get(a_lbl, {}), agg.get(b_lbl, {})
+            if not (a.get("runs") and b.get("runs")) or len(a["run_pos_rmse"]) != len(b["run_pos_rmse"]):
+                continue
+            d = np.array(a["run_pos_rmse"]) - np.array(b["run_pos_rmse"])
+            se = float(d.std(ddof=1) / math.sqrt(d.size)) if d.size > 1 else math.nan
+            ok = bool(d.mean() <= 2 * se) if math.isfinite(se) else bool(d.mean() <= 0)
+            lines.append(f"| {regime} | {a_lbl} vs {b_lbl} | {d.mean():.3f} | {_fmt(se, 3)} | "
+                         f"{'yes' if ok else 'NO'} |")
+    return "\n".join(lines)
+
+
+def sweep_table(agg_by_group: dict) -> str:
+    lines = ["| point | method | after 60 s: n / limit | e / limit | d / limit | diverged |",
+             "|---|---|---|---|---|---|"]
+    for (_regime, point), agg in agg_by_group.items():
+        if point is None:
+            continue
+        ref = agg.get("limit: filter", {})
+        for label, a in agg.items():
+            if label.startswith("limit") or not a.get("runs"):
+                continue
+            r = _ratio(a, ref, "rmse_settled")
+            lines.append(f"| {point} | {label} | " + " | ".join(_fmt(v) for v in r)
+                         + f" | {a['divergent']}/{a['runs']} |")
+    return "\n".join(lines)
+
+
+def paper_table(agg_by_group: dict) -> str:
+    """The paper's Table 3 and the ratio ASR-UPF-300 / SR-UKF, the paper's beside ours."""
     ref = np.array(PAPER_TABLE3["ASR-UPF-300"]) / np.array(PAPER_TABLE3["SR-UKF"])
-    lines += ["", f"| ratio {upf_label or 'ASR-UPF'} / SR-UKF | n | e | d | psi |", "|---|---|---|---|---|",
-              "| paper (ASR-UPF-300 / SR-UKF) | " + " | ".join(f"{v:.3f}" for v in ref) + " |"]
-    for regime, agg in agg_by_regime.items():
-        upf, ukf = agg.get(upf_label or "", {}), agg.get("SR-UKF", {})
-        if upf.get("runs") and ukf.get("runs"):
+    lines = ["| ratio ASR-UPF-300 / SR-UKF | n | e | d | psi |", "|---|---|---|---|---|",
+             "| paper Table 3 | " + " | ".join(f"{v:.3f}" for v in ref) + " |"]
+    for (regime, point), agg in agg_by_group.items():
+        upf, ukf = agg.get("ASR-UPF-300", {}), agg.get("SR-UKF", {})
+        if point is None and upf.get("runs") and ukf.get("runs"):
             ratio = np.array(upf["rmse"]) / np.array(ukf["rmse"])
             lines.append(f"| this benchmark, {regime} | " + " | ".join(f"{v:.3f}" for v in ratio) + " |")
-        else:
-            lines.append(f"| this benchmark, {regime} | - | - | - | - |")
     return "\n".join(lines)
 
 
-def report(title: str, aggs: dict, labels: list[str], runs: dict[str, int], upf_label: str | None) -> str:
-    """The printed report: ``title``, a result table per regime (``runs`` per regime), then the
-    paper's Table 3 and the ratios."""
+def report(title: str, results: list[dict]) -> tuple[str, dict]:
+    """The printed report and the aggregates, keyed ``"regime"`` or ``"regime / point"``."""
+    groups: dict = defaultdict(list)
+    for r in results:
+        groups[(r["regime"], r.get("point"))].append(r)
+    order = {"matched": 0, "misspecified": 1, "surveillance": 2}
+    keys = sorted(groups, key=lambda k: (k[1] is not None, order.get(k[0], 9), str(k[1])))
+    agg_by_group = {k: aggregate(groups[k]) for k in keys}
     text = [title]
-    for regime, agg in aggs.items():
-        text += ["", f"## regime: {regime}", "", result_table(agg, labels, runs[regime])]
-    text += ["", "## paper Table 3 and ratios (compare ratios, not metres)", "", paper_table(aggs, upf_label)]
-    return "\n".join(text)
+    for (regime, point), agg in agg_by_group.items():
+        if point is not None:
+            continue
+        n = len(groups[(regime, point)])
+        text += ["", f"## {regime} ({n} runs)", "", accuracy_table(agg, regime), "",
+                 "Mode transitions and particles:", "", modes_table(agg)]
+        if regime == "surveillance":
+            text += ["", "In the turns:", "", turns_table(agg)]
+    text += ["", "## ordering (paired per-run 3-D position RMSE)", "", order_table(agg_by_group)]
+    if any(p is not None for _, p in keys):
+        text += ["", "## sweep: misspecified regime, the paper's Q0 / R0 scaled", "",
+                 sweep_table(agg_by_group)]
+    text += ["", "## paper Table 3 ratio (compare ratios, not metres)", "", paper_table(agg_by_group)]
+    aggs = {(g if p is None else f"{g} / {p}"): a for (g, p), a in agg_by_group.items()}
+    return "\n".join(text), aggs

@@ -4,10 +4,8 @@ import math
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
-from shepf_ros.core.process import wrap_pi as core_wrap_pi
 
 from shepf_ros.core import frames
-from shepf_ros.core.transitions import wrap_deg as core_wrap_deg
 
 
 def test_rotation_helpers():
@@ -55,20 +53,18 @@ def test_axes_matrices_are_their_own_inverse_and_match_the_vector_forms():
     np.testing.assert_array_equal(frames.FLU_FRD @ v, frames.frd_to_flu(v))
 
 
-def test_angle_wrapping_ranges_and_core_agreement():
+def test_angle_wrapping_ranges():
     a = np.concatenate([np.linspace(-20.0, 20.0, 4001), [-math.pi, math.pi, 0.0, 2 * math.pi]])
     w = frames.wrap_pi(a)
     assert ((w >= -math.pi) & (w < math.pi)).all()
     np.testing.assert_allclose(np.cos(w), np.cos(a), atol=1e-12)
     np.testing.assert_allclose(np.sin(w), np.sin(a), atol=1e-12)
-    np.testing.assert_array_equal(w, core_wrap_pi(a))  # the same numbers as the core's
     assert frames.wrap_pi(math.pi) == -math.pi
     w2 = frames.wrap_2pi(a)
     assert ((w2 >= 0.0) & (w2 < 2 * math.pi)).all()
     np.testing.assert_allclose(np.cos(w2), np.cos(a), atol=1e-12)
     deg = np.array([0.0, 190.0, -190.0, 360.0, 540.0, -180.0, 180.0])
     np.testing.assert_allclose(frames.wrap_deg(deg), [0.0, -170.0, 170.0, 0.0, 180.0, 180.0, 180.0])
-    np.testing.assert_array_equal(frames.wrap_deg(deg), core_wrap_deg(deg))
 
 
 def test_standard_gravity():

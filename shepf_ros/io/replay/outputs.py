@@ -58,7 +58,7 @@ class EstimateLog:
                             "" if est.innovation_nis is None else f"{est.innovation_nis:.4f}",
                             est.diagnostics.get("source", "")])
         self.t.append(float(est.t))
-        self.x.append(np.array(est.x, dtype=float))
+        self.x.append(np.array(est.x[:4], dtype=float))  # n, e, d, psi
         self.probs.append(np.array(est.mode_probabilities, dtype=float))
         self.map_mode.append(int(est.map_mode))
 
