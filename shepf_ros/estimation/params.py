@@ -49,8 +49,14 @@ class EstimatorParams:
     rate_hz: float = _p(10.0, "Tick rate [Hz] and the stamp-time grid of time-update-only steps")
     latency_s: float = _p(0.5, "A tick at time now processes samples stamped up to now - latency_s [s] "
                                "(GNSS fixes arrive 0.1-0.3 s after their stamp); later arrivals are dropped")
-    input_timeout_s: float = _p(2.0, "Velocity older than this [s] is stale: the filter restarts at the "
-                                     "next valid fix; a fix silent this long is reported in diagnostics")
+    input_timeout_s: float = _p(30.0, "Velocity older than this [s] is stale: the filter restarts at the "
+                                      "next valid fix (until then it predicts with the last velocity and "
+                                      "the mode model, through a reception gap); a fix silent this long "
+                                      "is reported in diagnostics")
+    track_loss_fixes: int = _p(5, "Consecutive fixes refused by the outlier gate after which the track "
+                                  "counts as lost and the filter restarts from the next fix; 0 = never")
+    max_datum_distance_km: float = _p(500.0, "A model file's datum further than this [km] from the first "
+                                             "fix is an error (the model is for another place)")
     future_tolerance_s: float = _p(1.0, "Samples stamped more than this [s] after the clock are rejected")
     max_measurement_rate_hz: float = _p(25.0, "Fixes (or altitudes) closer than 1/rate [s] to the previous "
                                               "one are dropped (bounds the work of a message burst)")
@@ -152,11 +158,13 @@ class EstimatorParams:
         _integer(self, "seed", 0, 2**63 - 1)
         _integer(self, "buffer_limit", 10, 10**7)
         _integer(self, "qos_depth", 1, 10000)
+        _integer(self, "track_loss_fixes", 0, 10**6)
         _real(self, "forgetting_factor", 0.0, 1.0)
         _real(self, "rejection_probability", 0.0, 1.0, open_high=True)
         _real(self, "rate_hz", 0.0, 1000.0, open_low=True)
         _real(self, "latency_s", 0.0, 60.0)
         _real(self, "input_timeout_s", 0.0, 3600.0, open_low=True)
+        _real(self, "max_datum_distance_km", 0.0, 20040.0, open_low=True)
         _real(self, "future_tolerance_s", 0.0, 3600.0, open_low=True)
         _real(self, "max_measurement_rate_hz", 0.0, 1e6, open_low=True)
         _real(self, "qnh_pa", 80000.0, 110000.0)

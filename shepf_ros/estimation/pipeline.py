@@ -23,8 +23,9 @@ samples around ``t_a`` and held (zero-order) after the last one; ``a`` is the IM
 interpolated and held the same way, or, without a fresh IMU (or with ``use_imu`` false), the
 slope of the velocity between the same two samples (the last two when holding). Velocity
 older than ``input_timeout_s`` at ``t_b`` is stale: the filter restarts (datum kept) from the
-next valid fix that has a fresh velocity; every restart is counted with its reason in
-:attr:`restarts` and the reason kept in :attr:`last_restart`.
+next valid fix that has a fresh velocity. A track is *lost* when ``track_loss_fixes`` fixes in
+a row are refused by the outlier gate: the filter restarts from the next fix. Every restart is
+counted with its reason in :attr:`restarts` and the reason kept in :attr:`last_restart`.
 
 Buffering. Samples may arrive out of order; those stamped after the horizon are sorted in.
 A sample stamped at or before the horizon is *late*: dropped and counted (this is the one
@@ -38,10 +39,16 @@ measurement. Its noise: NavSatFix covariance (ENU m^2) by ``position_covariance_
 -> none reported (the model file's R0, adapted by the adaptive methods); APPROXIMATED /
 DIAGONAL_KNOWN / KNOWN -> the diagonal, reordered to the core's (north, east, up) (the core
 models independent rows, so KNOWN off-diagonal terms are not used); a non-finite or
-non-positive diagonal counts as not reported. Outliers: a measurement whose innovation is less
-likely than ``rejection_probability`` (chi-square of its rows) is counted, not fused.
+non-positive diagonal counts as not reported. Outliers: fix and altitude rows whose innovation
+is less likely than ``rejection_probability`` (chi-square of those rows) are counted, not fused
+(the track and turn-rate rows of the same stamp still are).
 
-Datum: the ``datum`` parameter, else the model file's datum, else the first valid fix.
+Start. The filter starts at a fix with a fresh velocity; its height comes from the fix, or,
+for a fix without altitude, from a baro altitude within ``input_timeout_s`` (with no GNSS height
+at all, baro is the height and its bias cannot be observed). Datum: the ``datum`` parameter,
+else the model file's datum, else the first valid fix. A model file's datum further than
+``max_datum_distance_km`` from the first fix is fatal: :attr:`fatal` says why and nothing is
+estimated (the model was made for another place).
 Each estimate's ``diagnostics`` gains ``source``: the kinds fused at its stamp, joined by "+"
 ("fix", "altitude", "velocity"), or "predict". Every reason a sample is refused or dropped is
 a key of :attr:`stats` (a Counter).
@@ -58,10 +65,9 @@ import numpy as np
 
 from ..core.geodesy import Datum
 from ..core.types import Estimate, Measurement
+from .measurements import altitude_measurement, fix_variances, velocity_measurement
 from .params import EstimatorParams
 from .samples import (
-    COVARIANCE_TYPE_KNOWN,
-    COVARIANCE_TYPE_UNKNOWN,
     AltitudeSample,
     FixSample,
     ImuSample,
@@ -110,6 +116,7 @@ class EstimationPipeline:
         self.restarts: Counter = Counter()  # filter restarts by reason
         self.last_restart: str | None = None  # the reason of the last restart, with its time
         self.last_error: str | None = None  # message of the last estimator exception
+        self.fatal: str | None = None  # why nothing can be estimated (a datum for another place)
         self.last_estimate: Estimate | None = None
         self._period = 1.0 / params.rate_hz
         self._min_meas_interval = 1.0 / params.max_measurement_rate_hz
@@ -126,6 +133,8 @@ class EstimationPipeline:
         self._estimator = None
         self._t = -math.inf  # time of the last estimator step [s]
         self._last_measurement = dict.fromkeys(KINDS, -math.inf)
+        self._gated_fixes = 0  # consecutive fixes refused by the gate
+        self._last_altitude: tuple[float, float] | None = None  # (stamp, alt) for a start without height
 
     def _datum_from_config(self, datum) -> Datum | None:
         if datum:
@@ -227,7 +236,7 @@ class EstimationPipeline:
             self.stats["clock_jumped_back"] += 1
         self._last_now = now
         horizon = now - self.params.latency_s
-        if horizon <= self._horizon:
+        if horizon <= self._horizon or self.fatal is not None:
             return []
         self._horizon = horizon
         out: list[Estimate] = []
@@ -326,6 +335,11 @@ class EstimationPipeline:
         if estimate.diagnostics.get("rejected"):
             self.stats["+".join(kinds) + "_gated"] += 1
         estimate.diagnostics["source"] = "+".join(kinds) if kinds else "predict"
+        if "fix" in kinds:
+            self._gated_fixes = self._gated_fixes + 1 if estimate.diagnostics.get("rejected") else 0
+            if self.params.track_loss_fixes and self._gated_fixes >= self.params.track_loss_fixes:
+                self.stats["track_lost"] += 1
+                self._stop("track_lost", t)
         return estimate
 
     def _stop(self, reason: str, t: float | None = None) -> None:
@@ -335,6 +349,7 @@ class EstimationPipeline:
             self.last_restart = reason if t is None else f"{reason} at t={t:.3f} s"
         self._estimator = None
         self._t = -math.inf
+        self._gated_fixes = 0
 
     def _fail(self, reason: str, message: str, t: float) -> None:
         self.stats[reason] += 1
@@ -345,26 +360,44 @@ class EstimationPipeline:
     def _try_initialize(self, group: list[_Pending]) -> None:
         """Start the filter at the head group if it holds a fix with a height and a velocity is at hand."""
         items = self._pop(group)
+        for it in items:
+            if it.kind == "altitude":
+                self._last_altitude = (it.stamp, it.sample.alt_m)
         fix = next((it.sample for it in items if it.kind == "fix"), None)
         if fix is None:
             for it in items:
                 self.stats[f"{it.kind}_before_init"] += 1
             return
-        if not math.isfinite(fix.alt_m):
-            self.stats["fix_without_height_before_init"] += 1
-            return
+        height = fix.alt_m
+        if not math.isfinite(height):
+            alt = self._last_altitude
+            if alt is None or fix.stamp - alt[0] > self.params.input_timeout_s:
+                self.stats["fix_without_height_before_init"] += 1
+                return
+            height = alt[1]
+            self.stats["started_on_baro_height"] += 1
         u = self._inputs(fix.stamp, fix.stamp)
         if u is None:
             self.stats["fix_waiting_for_velocity"] += 1
             return
         if self._datum is None:
-            self._datum = Datum(fix.lat_deg, fix.lon_deg, fix.alt_m)
+            self._datum = Datum(fix.lat_deg, fix.lon_deg, height)
+        elif self._configured_datum is not None and not self.params.datum:
+            far = _distance_km(self._datum, fix.lat_deg, fix.lon_deg)
+            if far > self.params.max_datum_distance_km:
+                d = self._datum
+                self.fatal = (f"the model file's datum ({d.lat_deg:.4f}, {d.lon_deg:.4f}) is {far:.0f} km "
+                              "from the first fix: that model is for another place; give a datum, or a "
+                              "model without one")
+                self.stats["datum_too_far"] += 1
+                return
         p = self.params
         try:
             estimator = self._factory(self.model, method=p.method, particles=p.particles, seed=p.seed,
                                       datum=self._datum, forgetting_factor=p.forgetting_factor or None,
                                       resampling=p.resampling or None)
-            estimator.initialize_from_fix(fix.stamp, self._fix_measurement(fix), u)
+            start = Measurement.fix(fix.lat_deg, fix.lon_deg, height, fix_variances(fix)[0])
+            estimator.initialize_from_fix(fix.stamp, start, u)
         except (ValueError, ArithmeticError) as exc:
             self._fail("init_failed", str(exc), fix.stamp)
             return
@@ -399,37 +432,29 @@ class EstimationPipeline:
             if it.kind == "fix":
                 part = self._fix_measurement(it.sample)
             elif it.kind == "altitude":
-                var = it.sample.var_m2
-                part = Measurement.height(it.sample.alt_m, var if var is not None and var > 0 else None)
+                self._last_altitude = (it.stamp, it.sample.alt_m)
+                part = altitude_measurement(it.sample)
             else:
-                part = Measurement.track(it.sample.v_ned)
-                accel = self._imu_at(stamp, stamp)
-                if accel is not None:
-                    part = part.merge(Measurement.imu(accel))
+                part = velocity_measurement(it.sample, self._imu_at(stamp, stamp))
             y = y.merge(part)
         return y
 
     def _fix_measurement(self, fix: FixSample) -> Measurement:
-        return Measurement.fix(fix.lat_deg, fix.lon_deg, fix.alt_m, self._fix_variances(fix))
-
-    def _fix_variances(self, fix: FixSample) -> np.ndarray | None:
-        """(3,) reported variances [m^2] (north, east, up), or None (module docstring)."""
-        cov_type = fix.covariance_type
-        if cov_type is None:
-            cov_type = COVARIANCE_TYPE_KNOWN if fix.covariance_enu is not None else COVARIANCE_TYPE_UNKNOWN
-        if cov_type == COVARIANCE_TYPE_UNKNOWN or fix.covariance_enu is None:
-            return None
-        cov = np.asarray(fix.covariance_enu, dtype=float).reshape(3, 3)
-        variances = np.array([cov[1, 1], cov[0, 0], cov[2, 2]])  # ENU -> NEU
-        ok = np.isfinite(variances) & (variances > 0)
-        if not ok.all():
+        variances, invalid = fix_variances(fix)
+        if invalid:
             self.stats["fix_covariance_invalid"] += 1
-            if not ok.any():
-                return None
-        return np.where(ok, variances, np.nan)
+        return Measurement.fix(fix.lat_deg, fix.lon_deg, fix.alt_m, variances)
 
     def _prune(self) -> None:
         t = self._t if self._estimator is not None else self._horizon
         if math.isfinite(t):
             self._velocity.prune_before(t)
             self._imu.prune_before(t)
+
+
+def _distance_km(datum: Datum, lat_deg: float, lon_deg: float) -> float:
+    """Great-circle distance [km] from the datum to (lat, lon) (haversine, mean earth radius)."""
+    p1, p2 = math.radians(datum.lat_deg), math.radians(lat_deg)
+    dlon = math.radians(lon_deg - datum.lon_deg)
+    a = math.sin(0.5 * (p2 - p1)) ** 2 + math.cos(p1) * math.cos(p2) * math.sin(0.5 * dlon) ** 2
+    return 2.0 * 6371.0088 * math.asin(min(1.0, math.sqrt(a)))
