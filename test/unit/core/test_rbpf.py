@@ -1,0 +1,141 @@
+"""The hybrid particle step (core.rbpf: particles over mode histories, each with an SR-UKF).
+
+Oracles: (a) the single SR-UKF (the Gaussian bank with one mode) for a one-mode model;
+(b) the exact enumeration of all 2^6 mode histories of a linear two-mode model, one FilterPy
+``KalmanFilter`` chain per history, weighted by the product of the transition probabilities
+(``expm(G dt)``, scipy) and the measurement likelihoods (scipy's multivariate normal): with a
+budget above the number of histories the particle step *is* that enumeration; (c) a property:
+the weights do not collapse onto one history at the fixes of a base-turn flight.
+"""
+from __future__ import annotations
+
+import dataclasses
+import itertools
+
+import numpy as np
+from core_helpers import (
+    DT_LIN,
+    H_LIN,
+    P0_LIN,
+    X0_LIN,
+    LinearObserver,
+    flight,
+    kalman_filter,
+    linear_context,
+    linear_model,
+    metric_fix,
+    run_estimator,
+    switching_truth,
+)
+from scipy.linalg import expm
+from scipy.stats import multivariate_normal
+
+from shepf_ros.core import noise, rbpf
+from shepf_ros.core.estimators import make_estimator
+from shepf_ros.core.linalg import chol_psd
+from shepf_ros.core.model_file import load_model
+
+MODES = ("LEVEL", "DESC")
+
+
+def one_mode(model, name="HH_DT"):
+    q = model.mode_names.index(name)
+    return dataclasses.replace(model, modes=(model.modes[q],), initial_mode=0, guards=(), imm_rates=None,
+                               terminal_modes=())
+
+
+def test_one_mode_particle_filter_is_the_single_sr_ukf():
+    """No transitions: the particle step keeps one history and equals the adaptive SR-UKF."""
+    model = one_mode(load_model())
+    fl = flight(0.5, 0)
+    a = make_estimator(model, "asr_upf", particles=16, seed=0)
+    b = make_estimator(model, "asr_ukf")
+    ea = run_estimator(a, fl, t_end=60.0)
+    eb = run_estimator(b, fl, t_end=60.0)
+    assert len(ea) == len(eb) > 500
+    for x, y in zip(ea, eb, strict=True):
+        np.testing.assert_allclose(x.x, y.x, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(x.P, y.P, rtol=1e-12, atol=1e-15)
+        assert x.diagnostics["particles"] == 1 and x.diagnostics["n_eff"] == 1.0
+
+
+def enumerate_histories(model, steps):
+    """Brute force: every mode history (m_1..m_K) after the initial mode, one KF chain each."""
+    T = expm(model.imm_rates * DT_LIN)
+    hists = []
+    for seq in itertools.product(range(len(MODES)), repeat=len(steps)):
+        kf = None
+        logw, prev = 0.0, model.initial_mode
+        x, P = X0_LIN.copy(), np.diag(P0_LIN)
+        for (u, z), m in zip(steps, seq, strict=True):
+            kf = kalman_filter(MODES[m], x, P)
+            kf.predict(u)
+            S = H_LIN @ kf.P @ H_LIN.T + kf.R
+            logw += np.log(T[prev, m]) + multivariate_normal(H_LIN @ kf.x, S).logpdf(z)
+            kf.update(z)
+            x, P, prev = kf.x.copy(), kf.P.copy(), m
+        hists.append((seq, logw, x, P))
+    logw = np.array([h[1] for h in hists])
+    w = np.exp(logw - logw.max())
+    w /= w.sum()
+    X = np.array([h[2] for h in hists])
+    Ps = np.array([h[3] for h in hists])
+    last = np.array([h[0][-1] for h in hists])
+    alpha = np.array([w[last == q].sum() for q in range(len(MODES))])
+    mean = w @ X
+    dev = X - mean
+    P = np.einsum("h,hij->ij", w, Ps + dev[:, :, None] * dev[:, None, :])
+    return alpha, mean, P, w
+
+
+def test_particles_with_room_for_every_history_are_the_exact_enumeration():
+    model = linear_model({"LEVEL": {"DESC": 0.8}, "DESC": {"LEVEL": 0.5}})
+    observer = LinearObserver(model.layout)
+    steps = switching_truth(7, steps=6, descent=(2, 5))
+    pb = rbpf.initial(model, X0_LIN, chol_psd(np.diag(P0_LIN)))
+    ns = noise.initial_noise(model)
+    rng = np.random.default_rng(0)
+    for u, z in steps:
+        pb, ns, out = rbpf.step(model, observer, pb, ns, linear_context(u), metric_fix(z), None,
+                                adaptive=False, constant_rates=True, budget=64, rng=rng)
+    assert pb.x.shape[0] == 2 ** 6  # every history is alive: none was pruned or resampled
+    alpha, mean, P, w = enumerate_histories(model, steps)
+    assert w.min() > 1e-9 and 0.05 < alpha[1] < 0.95  # an informative, unpruned case
+    np.testing.assert_allclose(out.alpha, alpha, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(out.x, mean, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(out.P, P, rtol=1e-9, atol=1e-12)
+    # the particle weights are the histories' posterior probabilities
+    np.testing.assert_allclose(np.sort(np.exp(pb.logw)), np.sort(w), rtol=1e-8, atol=1e-14)
+    np.testing.assert_allclose(out.n_eff, 1.0 / np.sum(w * w), rtol=1e-8)
+
+
+def test_weights_do_not_collapse_at_the_fixes_of_a_base_turn(record_property):
+    """ESS over time around the first guard (WPT1), where many mode histories are alive.
+
+    A fix must not collapse the weights onto one history: at every fix with >= 10 histories
+    alive and an ESS of at least 2 just before it, the ESS stays above half its previous value.
+    The ESS over time is printed (pytest -s) and recorded as a property of the test.
+    """
+    fl = flight(0.5, 0)
+    t_switch = fl.switch_times[0]
+    est = make_estimator(load_model(), "asr_upf", particles=64, seed=0)
+    rows = []
+
+    def on_step(t, e, y):
+        rows.append((t, e.diagnostics["n_eff"], e.diagnostics["particles"], y is not None and y.has_fix))
+
+    run_estimator(est, fl, t_start=t_switch - 25.0, t_end=t_switch + 25.0, on_step=on_step)
+    ess = np.array([r[1] for r in rows])
+    n = np.array([r[2] for r in rows])
+    fix = np.array([r[3] for r in rows])
+    timeline = [(round(t, 1), round(e, 2), p) for t, e, p, f in rows if f]
+    print("ESS at the fixes (t, ESS, histories):", timeline)
+    record_property("ess_at_fixes", timeline)
+    checked = 0
+    for k in range(1, len(rows)):
+        if fix[k] and n[k] >= 10 and ess[k - 1] >= 2.0:
+            checked += 1
+            assert ess[k] >= 0.5 * ess[k - 1], \
+                f"ESS collapsed at t={rows[k][0]:.1f}: {ess[k - 1]:.2f} -> {ess[k]:.2f}"
+    assert checked >= 10, "too few fixes with many histories alive: the check was vacuous"
+    assert n.max() >= 10
