@@ -1,0 +1,224 @@
+"""Noise estimation (core.noise): the velocity-noise estimator and variational-Bayes R.
+
+Oracles: (a) white noise of known variance (seeded Monte Carlo over independent channels, a
+z-test on their mean); (b) the true R of simulated fixes, and a reference variational-Bayes
+Kalman filter (Sarkka & Nummenmaa 2009) written here for a scalar linear model; (c) the
+monotonicity of the Riccati recursion in R: a filter whose R never goes below the reported
+variance has a posterior covariance never below that of the filter that uses the reported
+variance itself.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pymap3d
+import pytest
+
+from shepf_ros.core import noise
+from shepf_ros.core.estimators import make_estimator
+from shepf_ros.core.model_file import load_model, parse_model
+from shepf_ros.core.noise import VB_ITERATIONS, VB_TOLERANCE, NoiseState
+from shepf_ros.core.types import BARO, Measurement
+
+DATUM = {"lat_deg": 29.3, "lon_deg": 90.9, "h_m": 3567.5}
+
+
+# ------------------------------------------------------------------ (a) velocity noise
+@pytest.mark.parametrize("intervals", ["equal", "unequal"])
+def test_velocity_noise_estimator_is_unbiased(intervals):
+    """K independent channels of a smooth velocity plus white noise of variance var; a huge
+    window makes each channel's estimate the plain mean of its d_k^2 / gain_k (plus the prior's
+    weight 0.01, accounted for exactly). The channels are independent, so their mean has the
+    standard error std / sqrt(K); |z| < 4 fails a correct estimator with probability 6e-5.
+    Per channel the relative spread is ~11 % (about 300 correlated terms), so with K = 20000 the
+    standard error is ~0.08 %: a 1 % error in the variance factor is a ~12-sigma shift."""
+    model = dataclasses.replace(load_model(), velocity_noise_window=1e12)
+    rng = np.random.default_rng(4)
+    K, N, var, prior = 20000, 300, 0.04, 0.01
+    h = np.full(N - 1, 0.1) if intervals == "equal" else rng.uniform(0.05, 0.25, N - 1)
+    t = np.concatenate([[0.0], np.cumsum(h)]) + 3.0
+    phase = rng.uniform(0, 2 * np.pi, K)
+    ns = NoiseState(np.full(4, 2.0), np.full(4, 2.0), np.full(K, prior), noise.VELOCITY_PRIOR_WEIGHT, 0.1,
+                    np.full((3, K + 1), np.nan))
+    for tk in t:
+        v = 30.0 + 5.0 * np.sin(0.05 * tk + phase) + rng.normal(0.0, np.sqrt(var), K)
+        ns = noise.observe_velocity(ns, float(tk), v, model, adaptive=True)
+    # expected value of the EWMA with rho = 1 - 1/window, from the prior weight w0
+    rho = 1.0 - 1.0 / model.velocity_noise_window
+    n_dd = N - 2
+    w0 = noise.VELOCITY_PRIOR_WEIGHT
+    w_end = w0 * rho**n_dd + np.sum(rho ** np.arange(n_dd))
+    assert abs(ns.w_v - w_end) < 1e-9 * w_end
+    expected = (w0 * rho**n_dd * prior + (w_end - w0 * rho**n_dd) * var) / w_end
+    se = ns.var_v.std(ddof=1) / np.sqrt(K)
+    z = (ns.var_v.mean() - expected) / se
+    assert abs(z) < 4.0, f"biased: mean {ns.var_v.mean():.6f}, expected {expected:.6f}, z={z:.1f}"
+    assert se < 0.002 * var  # the test resolves a 1 % error
+
+
+def test_velocity_noise_skips_repeated_and_old_samples():
+    model = load_model()
+    ns = noise.initial_noise(model)
+    ns = noise.observe_velocity(ns, 1.0, np.array([1.0, 2.0, 3.0]), model, True)
+    assert noise.observe_velocity(ns, 1.1, np.array([1.0, 2.0, 3.0]), model, True) is ns  # stale copy
+    assert noise.observe_velocity(ns, 0.9, np.array([1.5, 2.0, 3.0]), model, True) is ns  # older
+
+
+# ------------------------------------------------------------------ (b) VB R recovers the true R
+R_TRUE = np.array([9.0, 4.0, 25.0, 2.25])  # north, east, up, baro [m^2]
+
+
+def rest_model(R0, forgetting=0.998):
+    return parse_model({
+        "datum": DATUM, "projection": "tangent_plane", "track_measurement": False,
+        "modes": [{"name": "HH_CH", "lateral": "heading_hold", "vertical": "constant_height"}],
+        "noise": {"P0": {"position": [25.0, 25.0, 25.0], "psi": 0.01}, "velocity_var": [0.0, 0.0, 0.0],
+                  "R0": R0[:3].tolist(), "R0_baro": float(R0[3]),
+                  "process": {"horizontal": 1e-6, "level": 1e-6, "heading_hold": 1e-8}},
+        "filter": {"forgetting_factor": forgetting},
+    })
+
+
+def rest_position():
+    return pymap3d.ned2geodetic(300.0, -200.0, -1000.0, DATUM["lat_deg"], DATUM["lon_deg"], DATUM["h_m"])
+
+
+def noisy_fix(rng, lat, lon, h, R, reported=None):
+    """A fix and a baro altitude of a vehicle at (lat, lon, h), noise R (4,) in local N, E, U."""
+    dn, de, du, db = rng.normal(0.0, np.sqrt(R))
+    la, lo, hh = pymap3d.ned2geodetic(dn, de, -du, lat, lon, h)
+    return Measurement.fix(la, lo, hh, reported).merge(Measurement.height(h + db))
+
+
+@pytest.mark.parametrize("scale", [0.01, 100.0])
+def test_vb_recovers_a_100x_misspecified_R(scale):
+    """At rest, perfect (zero) inputs, fixes with noise R_TRUE; R0 = scale * R_TRUE. With
+    forgetting rho = 0.997 the estimate is an exponentially weighted mean of chi-square(1)
+    terms: its relative spread is sqrt(2 (1 - rho) / (1 + rho)) = 5.5 %, so 20 % is a
+    3.6-sigma bound per row (the state's own error is negligible: P << R after 1200 fixes)."""
+    model = rest_model(scale * R_TRUE, forgetting=0.997)
+    est = make_estimator(model, "asr_ukf")
+    rng = np.random.default_rng(8)
+    lat, lon, h = rest_position()
+    est.initialize_from_fix(0.0, Measurement.fix(lat, lon, h), np.zeros(6))
+    for k in range(1, 1201):
+        est.step(float(k), np.zeros(6), noisy_fix(rng, lat, lon, h, R_TRUE))
+    ns = est.state.noise
+    R_est = ns.beta / ns.alpha * model.R0
+    np.testing.assert_allclose(R_est, R_TRUE, rtol=0.2, err_msg=f"R0 = {scale} x true: R estimate {R_est}")
+
+
+GC_DATUM = {"lat_deg": 29.3, "lon_deg": 90.9, "h_m": 3567.5}
+
+
+def scalar_model():
+    """Great-circle map, vehicle at rest, baro only: h = h0 - d exactly, so the d marginal is a
+    scalar linear random walk observed with noise (n, e, psi are untouched by it)."""
+    return parse_model({
+        "datum": GC_DATUM, "projection": "great_circle", "track_measurement": False,
+        "modes": [{"name": "HH_CH", "lateral": "heading_hold", "vertical": "constant_height"}],
+        "noise": {"P0": {"position": [25.0, 25.0, 36.0], "psi": 0.01}, "velocity_var": [0.0, 0.0, 0.0],
+                  "R0": [9.0, 9.0, 25.0], "R0_baro": 4.0, "process": {"level": 0.5}},
+        "filter": {"forgetting_factor": 0.95, "prior_strength": 3.0},
+    })
+
+
+class ReferenceVBKF:
+    """Scalar variational-Bayes adaptive Kalman filter (Sarkka & Nummenmaa 2009, alg. 1), on
+    the scale s of a reference variance r_ref (R = s r_ref, s ~ IG(a, b)), z = h0 - d.
+
+    Conventions of the core (noise.py): IG started at a0, a0 max(1, P0 / r_ref); forgetting
+    a <- rho a, b <- rho b at each update; the fixed-point iteration starts from the previous
+    step's b / a and stops when R changes by at most VB_TOLERANCE relatively (or after
+    VB_ITERATIONS); the state is then updated with the final R.
+    """
+
+    def __init__(self, m, P, r_ref, a0, rho, h0):
+        self.m, self.P, self.r_ref, self.rho, self.h0 = m, P, r_ref, rho, h0
+        self.a, self.b = a0, a0 * max(1.0, P / r_ref)
+
+    def predict(self, q):
+        self.P = self.P + q
+
+    def update(self, y):
+        a = self.rho * self.a + 0.5
+        b_prior = self.rho * self.b
+        Pm, mm = self.P, self.m
+        R = self.b / self.a * self.r_ref
+        b = self.b
+        for _ in range(VB_ITERATIONS):
+            S = Pm + R
+            K = -Pm / S  # H = -1
+            m_post = mm + K * (y - (self.h0 - mm))
+            P_post = Pm - K * K * S
+            b = b_prior + 0.5 * ((y - (self.h0 - m_post)) ** 2 + P_post) / self.r_ref
+            R_new = b / a * self.r_ref
+            done = abs(R_new - R) <= VB_TOLERANCE * R
+            R = R_new
+            if done:
+                break
+        S = Pm + R
+        K = -Pm / S
+        self.m = mm + K * (y - (self.h0 - mm))
+        self.P = Pm - K * K * S
+        self.a, self.b = a, b
+
+
+def test_vb_step_by_step_equals_reference_vb_kalman_filter():
+    model = scalar_model()
+    est = make_estimator(model, "asr_ukf")
+    h0 = GC_DATUM["h_m"]
+    d0 = -1500.0
+    x0 = np.array([0.0, 0.0, d0, 1.0])
+    est.initialize(0.0, x0)
+    ref = ReferenceVBKF(d0, model.P0[2], model.R0[BARO], model.prior_strength, model.forgetting_factor, h0)
+    rng = np.random.default_rng(3)
+    d_true = d0 + rng.normal(0, 6.0)
+    t = 0.0
+    worst = 0.0
+    for k in range(300):
+        dt = float(rng.uniform(0.2, 1.0))
+        t += dt
+        d_true += rng.normal(0.0, np.sqrt(model.process.level * dt))
+        sigma = 4.0 if k < 150 else 0.7  # the noise changes: R must follow it
+        y = h0 - d_true + rng.normal(0.0, sigma)
+        e = est.step(t, np.zeros(6), Measurement.height(y))
+        ref.predict(model.process.level * dt)
+        ref.update(y)
+        ns = est.state.noise
+        got = np.array([e.x[2], e.P[2, 2], ns.beta[BARO] / ns.alpha[BARO]])
+        want = np.array([ref.m, ref.P, ref.b / ref.a])
+        worst = max(worst, float(np.max(np.abs(got - want) / np.abs(want))))
+    assert worst <= 1e-9, f"largest relative difference from the reference VB-KF: {worst:.3e}"
+    # non-vacuous: R moved far from its prior in both directions
+    assert ref.b / ref.a * model.R0[BARO] < 1.0
+
+
+# ------------------------------------------------------------------ (c) a reported variance is a floor
+def test_reported_variance_is_a_floor_of_the_adapted_R():
+    """Fixes that report 4 / 4 / 9 m^2 but are ten times better: the VB scale runs far below
+    one, yet the adaptive filter must not trust them beyond the report. Since the posterior
+    covariance is monotone in R (Riccati), the adaptive filter's P never goes below that of
+    the non-adaptive filter that uses the reported variances."""
+    reported = np.array([4.0, 4.0, 9.0])
+    model = rest_model(np.array([9.0, 9.0, 25.0, 4.0]), forgetting=0.98)
+    adaptive = make_estimator(model, "asr_ukf")
+    fixed = make_estimator(model, "sr_ukf")
+    rng = np.random.default_rng(1)
+    lat, lon, h = rest_position()
+    for est in (adaptive, fixed):
+        est.initialize_from_fix(0.0, Measurement.fix(lat, lon, h), np.zeros(6))
+    R_actual = np.r_[reported / 100.0, 1e-4]
+    for k in range(1, 301):
+        y = noisy_fix(rng, lat, lon, h, R_actual, reported)
+        y = Measurement.fix(y.lat_deg, y.lon_deg, y.h_m, reported)  # fix only
+        ea = adaptive.step(float(k), np.zeros(6), y)
+        ef = fixed.step(float(k), np.zeros(6), y)
+        assert np.all(np.diag(ea.P)[:3] >= np.diag(ef.P)[:3] * (1 - 1e-9)), f"step {k}: P below the floor's"
+        ns = adaptive.state.noise
+        R = noise.measurement_variances(ns, model, y.rows, reported, np.r_[reported, np.nan, np.nan, np.nan],
+                                        {}, True)
+        assert np.all(R >= reported)
+    ns = adaptive.state.noise
+    assert np.all(ns.beta[:3] / ns.alpha[:3] < 0.2)  # the data alone would have trusted them more
