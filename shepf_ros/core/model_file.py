@@ -203,7 +203,7 @@ def parse_model(doc: dict) -> HybridModel:
     resampling = filt.get("resampling", "optimal")
     if resampling not in RESAMPLING:
         raise ModelFileError(f"filter.resampling: {resampling!r} is not one of {RESAMPLING}")
-    b = float(filt.get("forgetting_factor", 0.99))
+    b = _number(filt.get("forgetting_factor", 0.99), "filter.forgetting_factor")
     if not 0 < b <= 1:
         raise ModelFileError(f"filter.forgetting_factor: must be in (0, 1], got {b}")
     R0 = _variances(noise.get("R0"), 3, "noise.R0")
@@ -228,8 +228,8 @@ def parse_model(doc: dict) -> HybridModel:
         terminal_modes=tuple(_mode_index(n, index, "terminal_modes")
                              for n in doc.get("terminal_modes") or []),
         alpha=_positive(filt.get("alpha", 1.0), "filter.alpha"),
-        beta=float(filt.get("beta", 2.0)),
-        kappa=float(filt.get("kappa", 0.0)),
+        beta=_number(filt.get("beta", 2.0), "filter.beta"),
+        kappa=_number(filt.get("kappa", 0.0), "filter.kappa"),
         forgetting_factor=b,
         prior_strength=_positive(filt.get("prior_strength", 2.0), "filter.prior_strength"),
         velocity_noise_window=_positive(filt.get("velocity_noise_window", 100.0),
@@ -238,6 +238,10 @@ def parse_model(doc: dict) -> HybridModel:
         resampling=resampling,
     )
     _check_rows(model)
+    lam = model.alpha**2 * (layout.dim + model.kappa) - layout.dim
+    if not layout.dim + lam > 0:
+        raise ModelFileError(f"filter.alpha, filter.kappa: n + lambda = alpha^2 (n + kappa) must be > 0 "
+                             f"for the {layout.dim} states (alpha={model.alpha}, kappa={model.kappa})")
     return model
 
 
@@ -259,6 +263,16 @@ def _no_unknown(d: dict, allowed: set, where: str) -> None:
     extra = set(d) - allowed
     if extra:
         raise ModelFileError(f"{where}: unknown field(s) {sorted(extra)} (allowed: {sorted(allowed)})")
+
+
+def _number(value, field: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ModelFileError(f"{field}: must be a number, got {value!r}") from None
+    if not np.isfinite(v):
+        raise ModelFileError(f"{field}: must be finite, got {value!r}")
+    return v
 
 
 def _positive(value, field: str, zero_ok: bool = False) -> float:
@@ -370,7 +384,7 @@ def _guard(g, index: dict, k: int) -> Guard:
     Sigma = _array(np.atleast_2d(np.array(g.get("Sigma"), dtype=float)), (r, r), f"{where}.Sigma")
     if not np.allclose(Sigma, Sigma.T) or np.linalg.eigvalsh(Sigma).min() <= 0:
         raise ModelFileError(f"{where}.Sigma: must be symmetric positive definite")
-    a, b = float(g.get("a", 0.0)), float(g.get("b", 1.0))
+    a, b = _number(g.get("a", 0.0), f"{where}.a"), _number(g.get("b", 1.0), f"{where}.b")
     if not (0 <= a <= 1 and 0 <= a + b <= 1 and 0 <= b):
         raise ModelFileError(f"{where}: a and a + b must lie in [0, 1] (a={a}, b={b})")
     return Guard(src, dst, L, mu, Sigma, a, b)
@@ -388,9 +402,10 @@ def _imm_rates(value, index: dict) -> np.ndarray | None:
             raise ModelFileError(f"imm_rates.{src}: must be a mapping {{to: rate_per_s}}")
         for dst, rate in row.items():
             j = _mode_index(dst, index, f"imm_rates.{src}")
-            if i == j or not (np.isfinite(float(rate)) and float(rate) >= 0):
+            rate = _number(rate, f"imm_rates.{src}.{dst}")
+            if i == j or not rate >= 0:
                 raise ModelFileError(f"imm_rates.{src}.{dst}: must be a rate >= 0 to another mode")
-            G[i, j] = float(rate)
+            G[i, j] = rate
     G[np.diag_indices_from(G)] = -G.sum(axis=1)
     return G
 
