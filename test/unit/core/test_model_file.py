@@ -136,3 +136,29 @@ def test_load_model_names_the_file(tmp_path):
     with pytest.raises(ModelFileError) as exc:
         load_model(p)
     assert str(p) in str(exc.value) and "modes" in str(exc.value)
+
+
+@pytest.mark.parametrize("path, value, fragment", [
+    (("imm_rates", "HH_DT", "TN_DT"), "fast", "imm_rates.HH_DT.TN_DT"),
+    (("transitions", 0, "a"), "x", "transitions[0].a"),
+    (("transitions", 1, "b"), None, "transitions[1].b"),
+    (("filter", "beta"), "x", "filter.beta"),
+    (("filter", "beta"), float("nan"), "filter.beta"),
+    (("filter", "kappa"), None, "filter.kappa"),
+    (("filter", "forgetting_factor"), "x", "filter.forgetting_factor"),
+])
+def test_non_numeric_values_are_named(doc, path, value, fragment):
+    """A value that is not a finite number is a ModelFileError naming its field (not a bare
+    ValueError / TypeError from float(), which load_model would not even attribute to the file)."""
+    node = doc
+    for p in path[:-1]:
+        node = node[p]
+    node[path[-1]] = value
+    _fails(doc, fragment)
+
+
+def test_sigma_point_spread_that_cannot_work_is_named(doc):
+    """kappa <= -n gives n + lambda <= 0: no sigma points exist. The model file must say so at
+    load time, naming the filter field, rather than the first filter step failing."""
+    doc["filter"]["kappa"] = -10.0  # the base-turn layout has n = 9 states
+    _fails(doc, "filter", "kappa")
