@@ -30,11 +30,15 @@ def biased_run():
     est = make_estimator(model, "sr_ukf")
     out = run_estimator(est, fl, t_end=300.0)
     true_v_bias = np.asarray(fl.true_noise["velocity_bias_mps"]) + ADDED_V_BIAS
-    return model, out[-1], true_v_bias
+    truth = fl.truth_at([e.t for e in out])
+    nees = np.array([d @ np.linalg.solve(e.P[:3, :3], d) for d, e in
+                     zip(np.array([e.x[:3] for e in out]) - truth[:, :3], out, strict=True)])
+    t = np.array([e.t for e in out])
+    return model, out[-1], true_v_bias, nees[t >= 60.0]
 
 
 def test_velocity_bias_is_estimated_within_3_sigma_after_300s(biased_run):
-    model, e, true_b = biased_run
+    model, e, true_b, _ = biased_run
     assert e.t >= 299.0
     idx = model.layout.slice_of(("bv_n", "bv_e", "bv_d"))
     b, sd = e.x[idx], np.sqrt(np.diag(e.P)[idx])
@@ -46,8 +50,18 @@ def test_velocity_bias_is_estimated_within_3_sigma_after_300s(biased_run):
 
 
 def test_baro_bias_is_learned_against_the_gnss_height(biased_run):
-    model, e, _ = biased_run
+    model, e, _, _ = biased_run
     i = model.layout.index("b_baro")
     b, sd = e.x[i], np.sqrt(e.P[i, i])
     assert abs(b - BARO_BIAS) < 3 * sd, f"b_baro = {b:.2f} +- {sd:.2f} m, true {BARO_BIAS}"
     assert BARO_BIAS > 3 * sd
+
+
+def test_position_error_is_consistent_with_the_covariance(biased_run):
+    """NEES of the 3 position states after the first 60 s. For a consistent filter each NEES is
+    chi-square(3), mean 3; consecutive values are strongly correlated (the error changes over
+    tens of seconds), so the ~2400 steps count as ~50 independent samples: the mean's standard
+    error is ~sqrt(2 * 3 / 50) = 0.35, and [2, 4.5] is a ~3-sigma band around 3 (the issue's
+    own target for the benchmark is [2, 5])."""
+    *_, nees = biased_run
+    assert 2.0 <= nees.mean() <= 4.5, f"mean NEES {nees.mean():.2f}"
