@@ -60,11 +60,14 @@ def optimal_selection(w: np.ndarray, n: int, rng: np.random.Generator) -> tuple[
     ws = w[order]
     tail = np.cumsum(ws[::-1])[::-1]  # tail[k] = sum of ws[k:]
     k = 0
-    while True:  # the k largest are kept whole; c from the rest
+    while k < n and tail[k] > 0:  # the k largest are kept whole; c from the rest
         c = (n - k) / tail[k]
         if c * ws[k] < 1.0:
             break
         k += 1
+    else:  # all that is left has zero weight (or no place): the k kept whole are the selection
+        kept = order[:k]
+        return kept, w[kept].copy()
     kept = order[:k]
     rest = order[k:]
     p = c * w[rest]  # (C - k,) each < 1, sum = n - k
