@@ -139,3 +139,22 @@ def test_weights_do_not_collapse_at_the_fixes_of_a_base_turn(record_property):
                 f"ESS collapsed at t={rows[k][0]:.1f}: {ess[k - 1]:.2f} -> {ess[k]:.2f}"
     assert checked >= 10, "too few fixes with many histories alive: the check was vacuous"
     assert n.max() >= 10
+
+
+def test_selection_survives_candidates_whose_weight_underflows():
+    """Budget 2, four candidates of which the two in the descent mode get a likelihood of
+    ~exp(-4000) (the vertical input jumps to 3 km/s): their weights are exactly zero, the
+    two level ones must survive with all the weight (the selection must not fail)."""
+    model = linear_model({"LEVEL": {"DESC": 0.8}, "DESC": {"LEVEL": 0.5}})
+    observer = LinearObserver(model.layout)
+    pb = rbpf.initial(model, X0_LIN, chol_psd(np.diag(P0_LIN)))
+    ns = noise.initial_noise(model)
+    rng = np.random.default_rng(0)
+    z = H_LIN @ X0_LIN
+    for v_d in (1.0, 3000.0):
+        u = np.array([0.0, 0.0, v_d, 0.0, 0.0, 0.0])
+        pb, ns, out = rbpf.step(model, observer, pb, ns, linear_context(u), metric_fix(z), None,
+                                adaptive=False, constant_rates=True, budget=2, rng=rng)
+    assert pb.x.shape[0] == 2 and np.all(pb.mode == 0)
+    np.testing.assert_allclose(out.alpha, [1.0, 0.0], atol=1e-300)
+    assert np.isfinite(out.x).all()

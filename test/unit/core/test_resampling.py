@@ -85,3 +85,20 @@ def test_classical_schemes_are_unbiased_for_any_count(scheme, n):
             assert np.all(counts[r] >= np.floor(n * w))
     z = z_scores(counts, n * w)
     assert np.abs(z).max() < Z_MAX, f"{scheme}: biased counts, |z| = {np.abs(z).max():.2f}"
+
+
+@pytest.mark.parametrize("w, n", [
+    ([0.6, 0.4, 0.0], 2),  # as many non-zero weights as places
+    ([0.5, 0.3, 0.2, 0.0, 0.0], 4),  # fewer non-zero weights than places
+    ([0.5, 0.3, 0.2, 0.0, 0.0], 3),
+    ([0.0, 0.7, 0.0, 0.3, 0.0, 0.0], 5),
+])
+def test_optimal_selection_with_underflowed_weights_keeps_every_nonzero_candidate(w, n):
+    """Candidates whose weight underflowed to zero (exp of a very negative log weight in
+    rbpf.step) while at most n others are non-zero: every non-zero candidate has c w >= 1 for
+    any admissible c, so all of them must be kept with their own weight, and no zero one."""
+    w = np.asarray(w, float)
+    idx, wn = optimal_selection(w, n, np.random.default_rng(0))
+    nz = np.flatnonzero(w)
+    np.testing.assert_array_equal(np.sort(idx), nz)
+    np.testing.assert_array_equal(wn[np.argsort(idx)], w[nz])
