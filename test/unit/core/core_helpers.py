@@ -105,7 +105,10 @@ X0_LIN = np.array([10.0, -20.0, -1500.0, 1.0])
 
 
 class LinearObserver:
-    """What bank.update uses of an Observer (layout, rows, value, predict), linear."""
+    """What bank.update (layout, rows, value, predict) and the guard features (projection)
+    use of an Observer, linear."""
+
+    projection = "great_circle"  # guard feature "down" is then the state's d itself
 
     def __init__(self, layout):
         self.layout = layout
@@ -123,7 +126,7 @@ class LinearObserver:
         return X @ H_LIN[: rows.size].T
 
 
-def linear_model(rates=None, modes=("LEVEL", "DESC")):
+def linear_model(rates=None, modes=("LEVEL", "DESC"), transitions=None):
     from shepf_ros.core.model_file import parse_model
 
     vertical = {"LEVEL": "constant_height", "DESC": "descent"}
@@ -139,6 +142,8 @@ def linear_model(rates=None, modes=("LEVEL", "DESC")):
     }
     if rates is not None:
         doc["imm_rates"] = rates
+    if transitions is not None:
+        doc["transitions"] = transitions
     return parse_model(doc)
 
 

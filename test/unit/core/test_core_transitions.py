@@ -9,10 +9,14 @@ from __future__ import annotations
 
 import numpy as np
 import pymap3d
+import pytest
+from core_helpers import P0_LIN, X0_LIN, LinearObserver, linear_context, linear_model
 from scipy.special import ndtr
 from scipy.stats import multivariate_normal
 
+from shepf_ros.core import imm, noise
 from shepf_ros.core.dynamics import input_map
+from shepf_ros.core.linalg import chol_psd
 from shepf_ros.core.model_file import load_model, parse_model
 from shepf_ros.core.observation import Observer
 from shepf_ros.core.transitions import (
@@ -142,3 +146,34 @@ def test_constant_rate_matrix_is_the_two_state_chain():
     want = np.array([[b + a * E, a - a * E], [b - b * E, a + b * E]]) / s
     got = constant_rate_matrix(model, np.array([0, 1, 1, 0]), dt)
     np.testing.assert_allclose(got, want[[0, 1, 1, 0]], atol=1e-14)
+
+
+GUARD_DT_REASON = (
+    "model_file says dt_nominal is 'the step the guard probabilities refer to', but "
+    "guard_matrix never sees dt: a guard's a + b Phi(.) is applied once per filter step "
+    "whatever its length, so the switching hazard per second scales with the number of "
+    "distinct sample stamps (with 10 ms stamp jitter the simulated sensors give 26 distinct "
+    "stamps a second, 2.6x the steps of the 0.1 s grid). Here the same second cut into 50 "
+    "steps switches with probability 0.64 instead of 0.18. Fix not obvious (e.g. "
+    "1 - (1 - gamma)^(dt / dt_nominal) per row changes the guard's meaning): for the lead.")
+
+
+@pytest.mark.xfail(strict=True, reason=GUARD_DT_REASON)
+def test_switching_over_an_interval_does_not_depend_on_the_step_size():
+    """A guard held at its mean (a + b/2 = 0.02 per 0.1 s step) for 1 s without measurements:
+    the probability of having switched must not depend on cutting the second into 10 or 50
+    steps (for a per-0.1 s probability p the oracle is 1 - (1 - p)^10 either way)."""
+    model = linear_model(transitions=[{"from": "LEVEL", "to": "DESC", "L": [[0, 0, 1, 0]],
+                                       "mu": [float(X0_LIN[2])], "Sigma": [[1.0]], "a": 0.0, "b": 0.04}])
+    observer = LinearObserver(model.layout)
+    switched = []
+    for steps in (10, 50):
+        gb = imm.initial(model, X0_LIN, chol_psd(np.diag(P0_LIN)))
+        gb = gb._replace(S=gb.S * 1e-6)  # a sharp state: the guard sits exactly at its mean
+        ns = noise.initial_noise(model)
+        for _ in range(steps):
+            gb, ns, out = imm.step(model, observer, gb, ns, linear_context(np.zeros(6), 1.0 / steps), None,
+                                   None, adaptive=False, constant_rates=False)
+        switched.append(out.alpha[1])
+    np.testing.assert_allclose(switched[0], 1 - 0.98**10, rtol=1e-3)  # the 0.1 s grid is right
+    np.testing.assert_allclose(switched[1], switched[0], rtol=0.05)
