@@ -126,7 +126,7 @@ class LinearObserver:
         return X @ H_LIN[: rows.size].T
 
 
-def linear_model(rates=None, modes=("LEVEL", "DESC"), transitions=None):
+def linear_model(rates=None, modes=("LEVEL", "DESC"), transitions=None, terminal=None):
     from shepf_ros.core.model_file import parse_model
 
     vertical = {"LEVEL": "constant_height", "DESC": "descent"}
@@ -144,6 +144,8 @@ def linear_model(rates=None, modes=("LEVEL", "DESC"), transitions=None):
         doc["imm_rates"] = rates
     if transitions is not None:
         doc["transitions"] = transitions
+    if terminal is not None:
+        doc["terminal_modes"] = list(terminal)
     return parse_model(doc)
 
 

@@ -6,6 +6,7 @@ same seed) that never sees the bad input or the outlier.
 """
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -16,7 +17,17 @@ from shepf_ros.core.estimators import METHODS, make_estimator
 from shepf_ros.core.model_file import load_model
 from shepf_ros.core.types import Measurement
 
-GATE = 30.0  # chi-square threshold on the NIS (a 1 km outlier is far beyond it)
+
+def gate_for(est, t, u):
+    """The outlier gate in this core's convention, found by asking a copy of ``est``: a
+    chi-square threshold on the NIS (30; older API, any value > 0), or a probability of
+    rejecting a consistent measurement (1e-6; newer API, values in (0, 1) only). Either way a
+    1 km outlier is far beyond it and a consistent fix well inside it."""
+    try:
+        copy.deepcopy(est).step(t, u, None, gate=30.0)
+        return 30.0
+    except ValueError:
+        return 1e-6
 
 
 @pytest.mark.parametrize("model_name", ["base_turn", "base_turn_paper"])
@@ -125,6 +136,7 @@ def test_gated_outlier_leaves_the_run_identical(method):
         outs = []
         u_prev = None
         k_fix = 0
+        gate = None
         for t, u, y in ticks(fl):
             if t > 22.0:
                 break
@@ -137,7 +149,8 @@ def test_gated_outlier_leaves_the_run_identical(method):
                 k_fix += 1
                 if k_fix == 15:  # an outlier instead of the whole measurement of this step
                     y = Measurement.fix(y.lat_deg + 0.01, y.lon_deg, y.h_m) if with_outlier else None
-            e = est.step(t, u_prev, y, gate=GATE)
+            gate = gate_for(est, t, u_prev) if gate is None else gate
+            e = est.step(t, u_prev, y, gate=gate)
             if k_fix == 15 and with_outlier and y is not None and y.has_fix:
                 rejected.append(e.diagnostics["rejected"])
             outs.append(e)

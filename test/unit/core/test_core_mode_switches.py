@@ -29,7 +29,7 @@ def test_turn_is_recognised_within_3s_of_wpt1():
     assert -1.0 <= delay <= 3.0, f"TN_DT recognised {delay:.1f} s after WPT1"
 
 
-@pytest.mark.xfail(strict=True, reason=(
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
     "base_turn.yaml's level-off guard has mu = -1783.758 (fires at 1783.758 m above the "
     "aerodrome) but the flight levels at Table 1's H ~ N(1786.758, 1.653) (here 1788.2 m), so "
     "the aircraft never crosses the guard and HH_CH only leaks in through the guard's Phi tail "

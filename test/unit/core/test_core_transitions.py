@@ -89,7 +89,7 @@ def _one_guard_model(a, b):
                   {"name": "LEVEL", "lateral": "heading_hold", "vertical": "constant_height"}],
         "transitions": [{"from": "DESC", "to": "LEVEL", "L": [[0, 0, 1, 0]], "mu": [-1783.758],
                          "Sigma": [[2.732409]], "a": a, "b": b}],
-        "noise": {"R0": [9, 9, 25]},
+        "terminal_modes": ["LEVEL"], "noise": {"R0": [9, 9, 25]},
     })
 
 
@@ -158,13 +158,14 @@ GUARD_DT_REASON = (
     "1 - (1 - gamma)^(dt / dt_nominal) per row changes the guard's meaning): for the lead.")
 
 
-@pytest.mark.xfail(strict=True, reason=GUARD_DT_REASON)
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=GUARD_DT_REASON)
 def test_switching_over_an_interval_does_not_depend_on_the_step_size():
     """A guard held at its mean (a + b/2 = 0.02 per 0.1 s step) for 1 s without measurements:
     the probability of having switched must not depend on cutting the second into 10 or 50
     steps (for a per-0.1 s probability p the oracle is 1 - (1 - p)^10 either way)."""
     model = linear_model(transitions=[{"from": "LEVEL", "to": "DESC", "L": [[0, 0, 1, 0]],
-                                       "mu": [float(X0_LIN[2])], "Sigma": [[1.0]], "a": 0.0, "b": 0.04}])
+                                       "mu": [float(X0_LIN[2])], "Sigma": [[1.0]], "a": 0.0, "b": 0.04}],
+                         terminal=["DESC"])
     observer = LinearObserver(model.layout)
     switched = []
     for steps in (10, 50):
