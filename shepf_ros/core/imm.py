@@ -65,7 +65,7 @@ def step(model: HybridModel, observer: Observer, gb: GaussianBank, ns: NoiseStat
         gamma = constant_rate_matrix(model, modes, ctx.dt)
     else:
         f, Cf = guard_features(gb.x, P_prev, ctx.u, ctx.A_mid, observer)
-        gamma = guard_matrix(model, modes, f, Cf)
+        gamma = guard_matrix(model, modes, f, Cf, ctx.dt)
     gamma = np.where(gb.active[:, None], gamma, 0.0)  # stale modes lead nowhere
     prior = gamma.T @ gb.alpha  # (M,) eq. 22
     active = prior > model.mode_epsilon

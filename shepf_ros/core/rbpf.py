@@ -67,7 +67,7 @@ def step(model: HybridModel, observer: Observer, pb: ParticleBank, ns: NoiseStat
         gamma = constant_rate_matrix(model, pb.mode, ctx.dt)  # (N, M)
     else:
         f, Cf = guard_features(pb.x, pb.S @ np.swapaxes(pb.S, -1, -2), ctx.u, ctx.A_mid, observer)
-        gamma = guard_matrix(model, pb.mode, f, Cf)
+        gamma = guard_matrix(model, pb.mode, f, Cf, ctx.dt)
     with np.errstate(divide="ignore"):
         logc = pb.logw[:, None] + np.log(gamma)  # (N, M)
     keep = logc > logc.max() + np.log(PRUNE)

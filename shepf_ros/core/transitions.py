@@ -2,10 +2,11 @@
 
 ``gamma[b, j]`` is the probability that filter ``b``, in mode ``src[b]`` at step k-1, is in mode
 ``j`` at step k; rows sum to one. A guard ``src -> dst`` fires when ``L f(x, u) - mu >= 0`` on
-the features ``f`` (model_file.FEATURES); its probability is
-``a + b Phi(L f(xhat) - mu; Sigma + L J P J^T L^T)`` with ``J`` the features' Jacobian, per
-filter step (the paper's step is 0.1 s). The stay probability is ``1 - sum``, clipped to [0, 1],
-and the row renormalised.
+the features ``f`` (model_file.FEATURES); its probability per ``dt_nominal`` (the paper's step,
+0.1 s) is ``p = a + b Phi(L f(xhat) - mu; Sigma + L J P J^T L^T)`` with ``J`` the features'
+Jacobian. Over a step of ``dt`` it is ``1 - (1 - p)^(dt / dt_nominal)``, so that the switching
+hazard per second does not depend on how many samples (steps) the data happen to have. The
+stay probability is ``1 - sum``, clipped to [0, 1], and the row renormalised.
 """
 from __future__ import annotations
 
@@ -92,24 +93,28 @@ def guard_features(x: np.ndarray, P: np.ndarray, u: np.ndarray, A: np.ndarray, o
     return f, J @ P @ np.swapaxes(J, -1, -2)
 
 
-def guard_matrix(model: HybridModel, src: np.ndarray, f: np.ndarray, Cf: np.ndarray) -> np.ndarray:
-    """Transition rows (B, M) of filters in modes src (B,) with guard features f (B, 6), Cf (B, 6, 6).
+def guard_matrix(model: HybridModel, src: np.ndarray, f: np.ndarray, Cf: np.ndarray,
+                 dt: float) -> np.ndarray:
+    """Transition rows (B, M) over dt [s] of filters in modes src (B,) with guard features
+    f (B, 6), Cf (B, 6, 6).
 
     Mode guards act on the mode; lateral / vertical guards on the sub-modes, and a mode change's
     probability is then the product of the two axes' (each axis's stay probability included).
     """
-    gamma = _guard_rows(model.guards, src, len(model.modes), f, Cf)
+    k = dt / model.dt_nominal
+    gamma = _guard_rows(model.guards, src, len(model.modes), f, Cf, k)
     if model.lateral_guards or model.vertical_guards:
         lat, ver = model.lateral_index, model.vertical_index
-        G_lat = _guard_rows(model.lateral_guards, lat[src], len(LATERAL), f, Cf)  # (B, 2)
-        G_ver = _guard_rows(model.vertical_guards, ver[src], len(VERTICAL), f, Cf)  # (B, 3)
+        G_lat = _guard_rows(model.lateral_guards, lat[src], len(LATERAL), f, Cf, k)  # (B, 2)
+        G_ver = _guard_rows(model.vertical_guards, ver[src], len(VERTICAL), f, Cf, k)  # (B, 3)
         gamma = G_lat[:, lat] * G_ver[:, ver]
         return gamma / gamma.sum(axis=1, keepdims=True)
     return gamma
 
 
-def _guard_rows(guards, src: np.ndarray, M: int, f: np.ndarray, Cf: np.ndarray) -> np.ndarray:
-    """Rows (B, M) over M states (modes or sub-modes) of filters in src (B,), stay included."""
+def _guard_rows(guards, src: np.ndarray, M: int, f: np.ndarray, Cf: np.ndarray, k: float) -> np.ndarray:
+    """Rows (B, M) over M states (modes or sub-modes) of filters in src (B,), stay included,
+    over k nominal steps."""
     gamma = np.zeros((src.shape[0], M))
     for g in guards:
         sel = np.flatnonzero(src == g.src)
@@ -118,7 +123,8 @@ def _guard_rows(guards, src: np.ndarray, M: int, f: np.ndarray, Cf: np.ndarray) 
         z = f[sel] @ g.L.T - g.mu  # (K, r)
         z = np.where(g.angle_rows, wrap_deg(z), z)
         C = g.Sigma + g.L @ Cf[sel] @ g.L.T
-        gamma[sel, g.dst] += g.a + g.b * normal_cdf(z, C)
+        p = np.clip(g.a + g.b * normal_cdf(z, C), 0.0, 1.0)
+        gamma[sel, g.dst] += 1.0 - (1.0 - p) ** k
     return _with_stay(gamma, src)
 
 

@@ -1,5 +1,8 @@
 # Base-turn approach of the paper (Aerospace 2024, 11, 413, section 3.1, Tables 1-2), read as in
-# docs/design.md. Guard rows act on (n, e, down [m], psi [deg]); "down" is the geodetic depth
+# docs/design.md. The guards' mu are Table 1's means (the heights and azimuths measured at the
+# switches); the paper's text prints values 2-3 m lower with no reason given (kept in
+# base_turn_paper.yaml). With the printed level-off value an aircraft that levels at Table 1's
+# 1786.758 m never crosses the guard: the SR-UKF never switched to HH_CH, the ASR-UPF 35 s late. Guard rows act on (n, e, down [m], psi [deg]); "down" is the geodetic depth
 # below the datum, h0 - h, and the datum is the VOR/IAF with h0 = the aerodrome elevation
 # 3567.5 m, so -down is the height above the aerodrome, 40 km out as at the datum.
 # The datum's latitude/longitude are illustrative (the paper does not give them).
@@ -21,21 +24,21 @@ transitions:
   - from: HH_DT   # m3 -> m4 at WPT1: height and azimuth fall below the waypoint's
     to: TN_DT
     L: [[0, 0, 1, 0], [0, 0, 0, -1]]
-    mu: [-2239.767, -108.127]
+    mu: [-2241.767, -108.127]               # Table 1: WPT1 H, eta
     Sigma: [[9.278116, 0.0], [0.0, 3.467044]]     # diag(3.046^2, 1.862^2)
     a: 0.0
     b: 1.0
   - from: TN_DT   # m4 -> m3 at WPT2
     to: HH_DT
     L: [[0, 0, 1, 0], [0, 0, 0, -1]]
-    mu: [-2084.072, -274.845]
+    mu: [-2086.072, -274.845]               # Table 1: WPT2 H, eta
     Sigma: [[6.431296, 0.0], [0.0, 1.923769]]     # diag(2.536^2, 1.387^2)
     a: 0.0
     b: 1.0
   - from: HH_DT   # m3 -> m1 at level-off
     to: HH_CH
     L: [[0, 0, 1, 0]]
-    mu: [-1783.758]
+    mu: [-1786.758]                         # Table 1: level-flight H
     Sigma: [[2.732409]]                           # 1.653^2
     a: 0.0
     b: 1.0

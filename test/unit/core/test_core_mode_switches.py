@@ -7,7 +7,6 @@ probable one shortly after each switch.
 from __future__ import annotations
 
 import numpy as np
-import pytest
 from core_helpers import flight, run_estimator
 
 from shepf_ros.core.estimators import make_estimator
@@ -29,13 +28,6 @@ def test_turn_is_recognised_within_3s_of_wpt1():
     assert -1.0 <= delay <= 3.0, f"TN_DT recognised {delay:.1f} s after WPT1"
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "base_turn.yaml's level-off guard has mu = -1783.758 (fires at 1783.758 m above the "
-    "aerodrome) but the flight levels at Table 1's H ~ N(1786.758, 1.653) (here 1788.2 m), so "
-    "the aircraft never crosses the guard and HH_CH only leaks in through the guard's Phi tail "
-    "(P(HH_CH) 0.46 after 35 s; sr_ukf never switches in the flight). The WPT1 / WPT2 guards "
-    "sit 2 m below their Table-1 heights, which a descending aircraft crosses at once. Model "
-    "data, not core code: for the lead to decide."))
 def test_level_off_is_recognised_within_10s():
     fl = flight(0.5, 0)
     t_wpt2, t_level = fl.switch_times[1], fl.switch_times[2]

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import numpy as np
 import pymap3d
-import pytest
 from core_helpers import P0_LIN, X0_LIN, LinearObserver, linear_context, linear_model
 from scipy.special import ndtr
 from scipy.stats import multivariate_normal
@@ -74,7 +73,7 @@ def test_guard_matrix_rows_are_distributions():
                          rng.uniform(0, 360, B), rng.normal(0, 2, B), rng.normal(0, 5, B)])
     C = rng.normal(size=(B, 6, 6))
     Cf = C @ np.swapaxes(C, -1, -2)
-    gamma = guard_matrix(model, src, f, Cf)
+    gamma = guard_matrix(model, src, f, Cf, model.dt_nominal)
     np.testing.assert_allclose(gamma.sum(axis=1), 1.0, atol=1e-12)
     assert (gamma >= 0).all() and (gamma <= 1).all()
     # modes with no guard out of them stay with probability one
@@ -98,14 +97,15 @@ def test_guard_at_its_mean_fires_with_a_plus_half_b():
     model = _one_guard_model(a, b)
     f = np.zeros((3, 6))
     f[:, 2] = [-1783.758, -1783.758 - 10 * 1.653, -1783.758 + 10 * 1.653]  # at, far below, far above mu
-    gamma = guard_matrix(model, np.zeros(3, int), f, np.zeros((3, 6, 6)))
+    gamma = guard_matrix(model, np.zeros(3, int), f, np.zeros((3, 6, 6)), model.dt_nominal)
     np.testing.assert_allclose(gamma[:, 1], [a + b / 2, a, a + b], atol=1e-12)
     np.testing.assert_allclose(gamma[:, 0], 1 - gamma[:, 1], atol=1e-15)
     # the feature uncertainty widens the guard: Phi(z / sqrt(Sigma + var_f))
     Cf = np.zeros((1, 6, 6))
     Cf[0, 2, 2] = 3.0
     z = 2.0
-    g = guard_matrix(model, np.zeros(1, int), np.array([[0, 0, -1783.758 + z, 0, 0, 0]]), Cf)
+    g = guard_matrix(model, np.zeros(1, int), np.array([[0, 0, -1783.758 + z, 0, 0, 0]]), Cf,
+                         model.dt_nominal)
     np.testing.assert_allclose(g[0, 1], a + b * ndtr(z / np.sqrt(2.732409 + 3.0)), atol=1e-12)
 
 
@@ -148,17 +148,6 @@ def test_constant_rate_matrix_is_the_two_state_chain():
     np.testing.assert_allclose(got, want[[0, 1, 1, 0]], atol=1e-14)
 
 
-GUARD_DT_REASON = (
-    "model_file says dt_nominal is 'the step the guard probabilities refer to', but "
-    "guard_matrix never sees dt: a guard's a + b Phi(.) is applied once per filter step "
-    "whatever its length, so the switching hazard per second scales with the number of "
-    "distinct sample stamps (with 10 ms stamp jitter the simulated sensors give 26 distinct "
-    "stamps a second, 2.6x the steps of the 0.1 s grid). Here the same second cut into 50 "
-    "steps switches with probability 0.64 instead of 0.18. Fix not obvious (e.g. "
-    "1 - (1 - gamma)^(dt / dt_nominal) per row changes the guard's meaning): for the lead.")
-
-
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=GUARD_DT_REASON)
 def test_switching_over_an_interval_does_not_depend_on_the_step_size():
     """A guard held at its mean (a + b/2 = 0.02 per 0.1 s step) for 1 s without measurements:
     the probability of having switched must not depend on cutting the second into 10 or 50
