@@ -125,6 +125,7 @@ class EstimationPipeline:
     # ------------------------------------------------------------------------- state
     def _clear_buffers(self) -> None:
         self._pending: list[tuple[tuple, _Pending]] = []  # sorted by (stamp, seq)
+        self._pending_velocity = 0  # velocity samples among them
         self._seq = 0
         self._velocity = InputSeries()
         self._imu = InputSeries()
@@ -153,8 +154,9 @@ class EstimationPipeline:
 
     @property
     def buffered(self) -> int:
-        """Number of samples waiting in the buffer (measurements and inputs)."""
-        return len(self._pending) + len(self._velocity) + len(self._imu)
+        """Number of samples held (measurements waiting, and the inputs kept for interpolation);
+        a velocity sample is both a pending measurement and an input, and counts once."""
+        return len(self._pending) - self._pending_velocity + len(self._velocity) + len(self._imu)
 
     @property
     def horizon(self) -> float:
@@ -199,6 +201,7 @@ class EstimationPipeline:
             kind = {FixSample: "fix", AltitudeSample: "altitude", VelocitySample: "velocity"}[type(sample)]
             if kind == "velocity":
                 self._velocity.insert(sample.stamp, np.asarray(sample.v_ned, dtype=float).copy())
+                self._pending_velocity += 1
             self._seq += 1
             bisect.insort(self._pending, ((sample.stamp, self._seq), _Pending(sample.stamp, kind, sample)),
                           key=lambda it: it[0])
@@ -298,6 +301,7 @@ class EstimationPipeline:
     def _pop(self, group: list[_Pending]) -> list[_Pending]:
         """Remove ``group`` from the buffer; returns the items not rate-limited, counting the others."""
         del self._pending[:len(group)]
+        self._pending_velocity -= sum(1 for item in group if item.kind == "velocity")
         kept = []
         for item in group:
             if item.stamp < self._last_measurement[item.kind] + self._min_meas_interval:
@@ -311,7 +315,8 @@ class EstimationPipeline:
         items = self._pop(group)
         if not items:
             return None
-        return self._step(stamp, self._measurement(stamp, items), tuple(it.kind for it in items))
+        present = {it.kind for it in items}
+        return self._step(stamp, self._measurement(stamp, items), tuple(k for k in KINDS if k in present))
 
     def _step(self, t: float, y: Measurement | None, kinds: tuple[str, ...]) -> Estimate | None:
         """One estimator step to ``t`` with the measurement ``y`` (or none) of ``kinds``."""
@@ -396,7 +401,7 @@ class EstimationPipeline:
             estimator = self._factory(self.model, method=p.method, particles=p.particles, seed=p.seed,
                                       datum=self._datum, forgetting_factor=p.forgetting_factor or None,
                                       resampling=p.resampling or None)
-            start = Measurement.fix(fix.lat_deg, fix.lon_deg, height, fix_variances(fix)[0])
+            start = Measurement.fix(fix.lat_deg, fix.lon_deg, height, self._reported_variances(fix))
             estimator.initialize_from_fix(fix.stamp, start, u)
         except (ValueError, ArithmeticError) as exc:
             self._fail("init_failed", str(exc), fix.stamp)
@@ -440,10 +445,13 @@ class EstimationPipeline:
         return y
 
     def _fix_measurement(self, fix: FixSample) -> Measurement:
+        return Measurement.fix(fix.lat_deg, fix.lon_deg, fix.alt_m, self._reported_variances(fix))
+
+    def _reported_variances(self, fix: FixSample) -> np.ndarray | None:
         variances, invalid = fix_variances(fix)
         if invalid:
             self.stats["fix_covariance_invalid"] += 1
-        return Measurement.fix(fix.lat_deg, fix.lon_deg, fix.alt_m, variances)
+        return variances
 
     def _prune(self) -> None:
         t = self._t if self._estimator is not None else self._horizon

@@ -181,7 +181,8 @@ def report(title: str, results: list[dict]) -> tuple[str, dict]:
     """The printed report and the aggregates, keyed ``"regime"`` or ``"regime / point"``."""
     groups: dict = defaultdict(list)
     for r in results:
-        groups[(r["regime"], r.get("point"))].append(r)
+        point = r.get("point")
+        groups[(r["regime"], None if isinstance(point, float) and math.isnan(point) else point)].append(r)
     order = {"matched": 0, "misspecified": 1, "surveillance": 2}
     keys = sorted(groups, key=lambda k: (k[1] is not None, order.get(k[0], 9), str(k[1])))
     agg_by_group = {k: aggregate(groups[k]) for k in keys}

@@ -48,11 +48,31 @@ class Recorder:
         self.calls.append(("step", t, y, np.array(u), gate))
         if self.fail_at is not None and t >= self.fail_at:
             raise ValueError("boom")
-        rejected = y is not None and self.reject_above is not None and y.values[2] > self.reject_above
+        rejected = y is not None and self.reject_above is not None and y.h_m > self.reject_above
         m = len(self.mode_names)
         x = np.array([t, 0.0, 0.0, 0.0]) if self.x is None else np.array(self.x, dtype=float)
         return Estimate(t=t, x=x, P=np.eye(4), mode_probabilities=np.ones(m) / m,
                         map_mode=0, mode_names=self.mode_names, diagnostics={"rejected": rejected})
+
+
+def kinds_of(y):
+    """The rows of a Measurement as the pipeline's kinds, for schedule checks."""
+    if y is None:
+        return None
+    return "+".join(k for k, present in (("fix", y.has_fix), ("alt", not math.isnan(y.baro_m)),
+                                          ("vel", y.velocity is not None)) if present)
+
+
+def same_measurement(a, b) -> bool:
+    if a is None or b is None:
+        return a is b
+    arrays = ("fix_var", "velocity", "acceleration")
+    scalars = ("lat_deg", "lon_deg", "h_m", "baro_m", "baro_var")
+    def eq(u, v):
+        return np.array_equal(np.asarray(u, float), np.asarray(v, float), equal_nan=True)
+    return (all(eq(getattr(a, k), getattr(b, k)) for k in scalars)
+            and all((getattr(a, k) is None) == (getattr(b, k) is None)
+                    and (getattr(a, k) is None or eq(getattr(a, k), getattr(b, k))) for k in arrays))
 
 
 class Factory:
@@ -101,19 +121,23 @@ def steps(factory):
 
 
 def test_schedule_grid_and_measurement_steps(model):
+    """One step per measurement stamp (fix, altitude, velocity sample), every row of a stamp in
+    one step, and the 10 Hz grid in between."""
     pl, f = make(model, rate_hz=10.0, latency_s=0.0)
-    for s in velocities(0.0, 3.0, 0.05):
+    for s in velocities(0.0, 3.0, 0.25):
         pl.push(s)
     for s in (fix(1.0), AltitudeSample(1.53, 7001.0), fix(2.0), AltitudeSample(2.0, 7002.0)):
         pl.push(s)
     out = pl.tick(2.25)
     assert f.calls[0][0] == "init" and f.calls[0][1] == 1.0
     times = [c[1] for c in steps(f)]
-    expected = [1.1, 1.2, 1.3, 1.4, 1.5, 1.53, 1.6, 1.7, 1.8, 1.9, 2.0, 2.0, 2.1, 2.2]
+    expected = [1.1, 1.2, 1.25, 1.3, 1.4, 1.5, 1.53, 1.6, 1.7, 1.75, 1.8, 1.9, 2.0, 2.1, 2.2, 2.25]
     np.testing.assert_allclose(times, expected, atol=1e-9)
-    kinds = [None if c[2] is None else ("fix" if c[2].present.all() else "alt") for c in steps(f)]
-    assert kinds == [None] * 5 + ["alt"] + [None] * 4 + ["fix", "alt", None, None]
-    assert [e.diagnostics["source"] for e in out][5] == "altitude"
+    kinds = [kinds_of(c[2]) for c in steps(f)]
+    assert kinds == [None, None, "vel", None, None, "vel", "alt", None, None, "vel", None, None,
+                     "fix+alt+vel", None, None, "vel"]
+    assert [e.diagnostics["source"] for e in out][6] == "altitude"
+    assert [e.diagnostics["source"] for e in out][12] == "fix+altitude+velocity"
     assert len(out) == len(expected) and [e.t for e in out] == times
 
 
@@ -128,8 +152,11 @@ def test_inputs_interpolated_at_interval_start_from_samples_up_to_its_end(model)
     by_t = {round(c[1], 6): c[3] for c in steps(f)}
     # step 0.6 -> 0.7: no sample in (0.5, 0.7]: hold the 0.5 sample
     np.testing.assert_allclose(by_t[0.7], np.r_[linear_velocity(0.5), 1.0, 2.0, 0.0])
-    # step 0.7 -> 0.8: the 0.75 sample is <= 0.8, so v(0.7) is interpolated (exact for linear v)
-    np.testing.assert_allclose(by_t[0.8], np.r_[linear_velocity(0.7), 1.0, 2.0, 0.0])
+    # step 0.7 -> 0.75 (the velocity sample's own step): the 0.75 sample is <= 0.75, so v(0.7)
+    # is interpolated (exact for linear v)
+    np.testing.assert_allclose(by_t[0.75], np.r_[linear_velocity(0.7), 1.0, 2.0, 0.0])
+    # step 0.75 -> 0.8: from the 0.75 sample, held (the slope of the last two)
+    np.testing.assert_allclose(by_t[0.8], np.r_[linear_velocity(0.75), 1.0, 2.0, 0.0])
 
 
 def test_velocity_held_after_the_last_sample_and_imu_used_when_present(model):
@@ -177,8 +204,7 @@ def test_same_samples_same_calls_whatever_arrival_order_and_tick_times(model):
     for ca, cb in zip(fa.calls, fb.calls[:len(fa.calls)], strict=True):
         assert ca[0] == cb[0] and ca[1] == cb[1]
         np.testing.assert_array_equal(ca[3], cb[3])
-        if ca[2] is not None:
-            np.testing.assert_array_equal(ca[2].values, cb[2].values)
+        assert same_measurement(ca[2], cb[2])
 
 
 def test_iter_run_streams_in_the_given_order_and_flushes_at_the_end(model):
@@ -225,7 +251,7 @@ def test_late_future_and_bad_stamps_are_counted(model):
     (fix(1.0, status=-2), "fix_no_fix"),  # Jazzy's default-constructed NavSatStatus
     (fix(1.0, lat=math.nan), "fix_not_finite"),
     (fix(1.0, lon=math.inf), "fix_not_finite"),
-    (fix(1.0, alt=-math.inf), "fix_not_finite"),
+    (fix(1.0, alt=-math.inf), "fix_not_finite"),  # (a NaN altitude is "none": accepted)
     (fix(1.0, lat=999.0), "fix_out_of_range"),
     (fix(1.0, lon=-180.5), "fix_out_of_range"),
     (AltitudeSample(1.0, math.nan), "altitude_not_finite"),
@@ -241,35 +267,37 @@ def test_invalid_samples_rejected(model, sample, reason):
 def test_edge_fix_accepted(model):
     pl, _ = make(model)
     assert pl.push(fix(1.0, lat=-90.0, lon=180.0)) is None
+    assert pl.push(fix(1.5, alt=math.nan)) is None  # REP 145: no altitude, a horizontal fix
 
 
 def fix_variances(model, sample, **params):
-    pl, f = make(model, latency_s=0.0, fix_sigma_horizontal_m=3.0, fix_sigma_vertical_m=5.0, **params)
+    pl, f = make(model, latency_s=0.0, **params)
     pl.push(VelocitySample(0.0, np.array([100.0, 0.0, 0.0])))
     pl.push(sample)
     pl.tick(2.0)
-    return f.calls[0][2].R, pl
+    return f.calls[0][2].fix_var, pl
 
 
 def test_fix_noise_by_covariance_type(model):
     cov = np.array([[1.0, 0.5, 0.1], [0.5, 4.0, 0.2], [0.1, 0.2, 9.0]])  # ENU m^2
     r, _ = fix_variances(model, fix(1.0, covariance_enu=cov, covariance_type=COVARIANCE_TYPE_UNKNOWN))
-    np.testing.assert_array_equal(r, [9.0, 9.0, 25.0])
+    assert r is None  # not reported: the model file's R0 serves
     r, _ = fix_variances(model, fix(1.0))
-    np.testing.assert_array_equal(r, [9.0, 9.0, 25.0])
+    assert r is None
     known = (COVARIANCE_TYPE_APPROXIMATED, COVARIANCE_TYPE_DIAGONAL_KNOWN, COVARIANCE_TYPE_KNOWN, None)
     for cov_type in known:
         r, _ = fix_variances(model, fix(1.0, covariance_enu=cov, covariance_type=cov_type))
         np.testing.assert_array_equal(r, [4.0, 1.0, 9.0])  # north = ENU y, east = ENU x, up
     r, pl = fix_variances(model, fix(1.0, covariance_enu=np.diag([math.nan, 1.0, 1.0])))
-    np.testing.assert_array_equal(r, [9.0, 9.0, 25.0])
+    np.testing.assert_array_equal(r, [1.0, math.nan, 1.0])  # the bad east entry is "not reported"
     assert pl.stats["fix_covariance_invalid"] == 1
+    r, _ = fix_variances(model, fix(1.0, covariance_enu=np.diag([-1.0, 0.0, math.inf])))
+    assert r is None
 
 
-def test_altitude_noise_and_gate_thresholds(model):
+def test_altitude_noise_and_gate(model):
     f = Factory(reject_above=7100.0)
-    pl, _ = make(model, f, latency_s=0.0, altitude_sigma_m=2.0, fix_rejection_threshold=16.27,
-                 altitude_rejection_threshold=0.0)
+    pl, _ = make(model, f, latency_s=0.0, rejection_probability=0.001)
     for s in velocities(0.0, 3.0, 0.1):
         pl.push(s)
     pl.push(fix(0.5))
@@ -277,11 +305,17 @@ def test_altitude_noise_and_gate_thresholds(model):
     pl.push(AltitudeSample(1.25, 7000.0, var_m2=0.25))
     pl.push(fix(2.05, alt=7200.0))  # "gated" by the recorder
     pl.tick(3.0)
-    meas = [c for c in steps(f) if c[2] is not None]
-    assert meas[0][2].R[2] == 4.0 and meas[0][4] is None  # altitude gate 0 = off
-    assert meas[1][2].R[2] == 0.25
-    assert meas[2][4] == 16.27
+    meas = [c for c in steps(f) if c[2] is not None and c[2].velocity is None]
+    assert meas[0][2].baro_var is None and meas[0][4] == 0.001  # PointStamped: no variance reported
+    assert meas[1][2].baro_var == 0.25
+    assert meas[2][2].has_fix and meas[2][4] == 0.001
     assert pl.stats["fix_gated"] == 1 and pl.stats["altitude_gated"] == 0
+    pl2, f2 = make(model, latency_s=0.0, rejection_probability=0.0)
+    for s in velocities(0.0, 1.0, 0.1):
+        pl2.push(s)
+    pl2.push(fix(0.5))
+    pl2.tick(1.0)
+    assert all(c[4] is None for c in steps(f2))  # 0 = fuse everything
 
 
 def test_burst_rate_limited(model):
@@ -293,7 +327,7 @@ def test_burst_rate_limited(model):
     for s in burst:
         assert pl.push(s) is None
     pl.tick(4.0)
-    fused = [c[1] for c in steps(f) if c[2] is not None]
+    fused = [c[1] for c in steps(f) if c[2] is not None and c[2].has_fix]
     np.testing.assert_allclose(fused, [3.0, 3.04, 3.08], atol=1e-9)
     assert pl.stats["fix_rate_limited"] == 997
 
@@ -360,32 +394,20 @@ def test_datum_priority_parameter_model_first_fix(model):
     assert pl.datum == Datum(10.0, 20.0, 30.0) and pl.stats["resets"] == 1
 
 
-def test_velocity_reported_in_datum_axes(model):
-    from shepf_ros.core.geodesy import ned_to_geodetic, rotate_local_ned_to_datum
-
-    x = (1000.0, 60000.0, -3000.0, 0.0)  # 60 km east of the datum: convergence ~0.27 deg
-    pl, _ = make(model, Factory(x=x), latency_s=0.0)
-    v = np.array([100.0, 0.0, 2.0])
-    for t in np.arange(0.0, 2.0, 0.1):
-        pl.push(VelocitySample(t, v))
-    pl.push(fix(0.5))
-    out = pl.tick(1.5)
-    lat, lon, _ = ned_to_geodetic(*x[:3], model.datum)
-    expected = rotate_local_ned_to_datum(v, lat, lon, model.datum)
-    assert abs(expected[1]) > 0.3  # the rotation matters
-    for e in out:
-        np.testing.assert_allclose(e.diagnostics["v_ned"], expected, atol=1e-9)
-
-
 def test_factory_receives_the_parameters(model):
-    pl, f = make(model, method="sr_ukf", particles=77, seed=5, forgetting_factor=0.8, resample_threshold=0.3,
-                 resampling="residual", latency_s=0.0)
+    pl, f = make(model, method="sr_ukf", particles=77, seed=5, forgetting_factor=0.8, resampling="residual",
+                 latency_s=0.0)
     pl.push(VelocitySample(0.9, np.array([1.0, 0.0, 0.0])))
     pl.push(fix(1.0))
     pl.tick(1.0)
     kw = f.made[0].kwargs
-    assert (kw["method"], kw["particles"], kw["seed"], kw["forgetting_factor"], kw["resample_threshold"],
-            kw["resampling"]) == ("sr_ukf", 77, 5, 0.8, 0.3, "residual")
+    assert (kw["method"], kw["particles"], kw["seed"], kw["forgetting_factor"], kw["resampling"]) == (
+        "sr_ukf", 77, 5, 0.8, "residual")
+    pl, f = make(model, latency_s=0.0)  # defaults: the model file's
+    pl.push(VelocitySample(0.9, np.array([1.0, 0.0, 0.0])))
+    pl.push(fix(1.0))
+    pl.tick(1.0)
+    assert f.made[0].kwargs["forgetting_factor"] is None and f.made[0].kwargs["resampling"] is None
 
 
 def test_clock_jump_back_clears(model):

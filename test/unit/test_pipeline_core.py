@@ -51,8 +51,8 @@ def test_real_core_through_the_pipeline_matches_a_direct_drive(model):
     (so buffering, interpolation and noise handling add no error), and the 10 Hz grid is there."""
     from shepf_ros.sim.simulator import SimConfig, simulate_flight
 
-    flight = simulate_flight(replace(SimConfig().scaled(0.2), stamp_jitter_s=0.02), seed=4)
-    params = EstimatorParams(method="sr_ukf", fix_rejection_threshold=0.0, altitude_rejection_threshold=0.0)
+    flight = simulate_flight(replace(SimConfig().scaled(0.3), stamp_jitter_s=0.02), seed=4)
+    params = EstimatorParams(method="sr_ukf", rejection_probability=0.0)
     out = EstimationPipeline(params, model=model).run(flight.samples())
     measured = [e for e in out if e.diagnostics["source"] != "predict"]
     direct = _rmse(_direct_drive(flight, model), flight)

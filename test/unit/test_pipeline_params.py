@@ -35,7 +35,7 @@ def test_wildcard_section_and_node_section_override(tmp_path):
     ("estimator:\n  ros__parameters:\n    particles: ten\n", "'particles' must be an integer"),
     ("estimator:\n  ros__parameters:\n    rate_hz: true\n", "'rate_hz' must be a finite number"),
     ("estimator:\n  ros__parameters:\n    latency_s: -1.0\n", "'latency_s' must be in"),
-    ("estimator:\n  ros__parameters:\n    forgetting_factor: 1.0\n", "'forgetting_factor' must be in (0, 1)"),
+    ("estimator:\n  ros__parameters:\n    forgetting_factor: 1.5\n", "'forgetting_factor' must be in [0, 1]"),
     ("estimator:\n  ros__parameters:\n    altitude_source: gps\n", "'altitude_source' must be one of"),
     ("estimator:\n  ros__parameters:\n    datum: [29.0, 190.0, 0.0]\n", "'datum' needs"),
     ("estimator:\n  ros__parameters:\n    use_imu: 1\n", "'use_imu' must be true or false"),

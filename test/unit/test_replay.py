@@ -60,11 +60,10 @@ def test_embedded_recording_accuracy(demo_run):
 
 
 def test_embedded_recording_within_the_benchmark_numbers(demo_run):
-    """The benchmark's runner (sim.runner: the estimator stepped directly, no buffer, no ROS
-    messages) on the same flight (the recording is shepf-sim --seed 0) with the same method and
-    the model file's noise ("misspecified" regime): the replay is within 25 % + 1 m (1 deg)."""
+    """The benchmark's runner (sim.runner: the samples straight from the simulator, no bag, no
+    ROS messages) on the same flight (the recording is shepf-sim --seed 0) with the same method
+    and the model file's noise: the replay is within 25 % + 1 m (1 deg)."""
     from shepf_ros.sim import runner
-    from shepf_ros.sim.regimes import filter_noise
 
     _, _, s = demo_run
     flight = simulate_flight(SimConfig(), seed=0)
@@ -72,9 +71,8 @@ def test_embedded_recording_within_the_benchmark_numbers(demo_run):
         first = next(iter(r.messages(["/fix"]))).msg
     assert (first.latitude, first.longitude) == (flight.fixes[0].lat_deg, flight.fixes[0].lon_deg)
     model = load_model()
-    trace = runner.run_estimator(flight, model, "sr_ukf", 2, 0,
-                                 filter_noise("misspecified", flight.config, model.dt_nominal))
-    bench = runner.score(trace, flight, model.projection, 50.0, 10.0)["rmse"]  # n, e, d [m], psi [deg]
+    trace = runner.run_estimator(flight, model, "sr_ukf", 0, 0)
+    bench = np.sqrt(runner.score(trace, flight, model.projection, model, 50.0, 10.0)["mse"])  # m, m, m, deg
     got = [s["truth"][k] for k in ("rmse_n_m", "rmse_e_m", "rmse_d_m", "rmse_psi_deg")]
     for value, ref in zip(got, bench, strict=True):
         assert value <= 1.25 * ref + 1.0, (got, bench)

@@ -1,4 +1,4 @@
-"""Tests of the noise regimes, the estimator runner and the shepf-bench CLI (smoke run)."""
+"""Tests of the benchmark's regimes, runner, tables and the shepf-bench CLI (smoke run)."""
 import json
 import math
 
@@ -7,28 +7,47 @@ import pytest
 
 from shepf_ros.core.model_file import load_model
 from shepf_ros.sim import benchmark, runner, tables
-from shepf_ros.sim.regimes import filter_noise, matched_noise
+from shepf_ros.sim.regimes import PAPER_Q0, PAPER_R0, regime_model, sim_config
 from shepf_ros.sim.simulator import SimConfig, simulate_flight
-
-
-def test_matched_noise_hand_computed():
-    cfg = SimConfig(velocity_sigma_mps=0.1, velocity_bias_sigma_mps=0.0, imu_sigma_mps2=0.05,
-                    imu_bias_sigma_mps2=0.0, outbound_speed_mps=115.0, inbound_speed_mps=100.0,
-                    turn_rate_deg_s=1.2, fix_sigma_h_m=3.0, fix_sigma_v_m=5.0, baro_sigma_m=2.0)
-    noise = matched_noise(cfg, dt_nominal=0.1)
-    w = math.radians(1.2)
-    q_psi = 0.01 * (0.05**2 + w**2 * 0.1**2) / 100.0**2
-    assert noise.Q0 == pytest.approx([1e-4, 1e-4, 1e-4, q_psi], rel=1e-12)
-    assert noise.R0 == pytest.approx([9.0, 9.0, 25.0, 4.0])
-    mis = filter_noise("misspecified", cfg, 0.1)
-    assert mis.Q0 is None and mis.R0 is None
-    with pytest.raises(ValueError, match="regime"):
-        filter_noise("optimistic", cfg, 0.1)
 
 
 @pytest.fixture(scope="module")
 def short_flight():
-    return simulate_flight(SimConfig().scaled(0.1), seed=4)
+    # scaled(0.3): a 200 s flight; scaled(0.1) would turn at 12 deg/s with 0.5 s roll-ins, a
+    # drone rather than the airliner base_turn.yaml models (its turn-rate random walk lags)
+    return simulate_flight(SimConfig().scaled(0.3), seed=4)
+
+
+def test_regime_models_hand_computed():
+    base = load_model()
+    cfg = SimConfig()
+    m = regime_model("matched", base, cfg)
+    assert m.R0 == pytest.approx([9.0, 9.0, 25.0, 4.0])
+    assert m.velocity_var == pytest.approx([0.01] * 3)
+    assert m.acceleration_var == pytest.approx(0.05**2 + 0.01**2)
+    lay = base.layout
+    assert m.P0[lay.slice_of(("bv_n", "bv_e", "bv_d"))] == pytest.approx([0.05**2] * 3)
+    assert m.P0[lay.index("b_baro")] <= 1e-9  # the simulated baro is unbiased and the filters know it
+    assert m.process.velocity_bias == 0.0 and m.process.baro_bias == 0.0
+    mis = regime_model("misspecified", base, cfg, q_scale=10.0, r_scale=0.1)
+    assert mis.velocity_var == pytest.approx(PAPER_Q0[:3] * 10.0 / 0.1**2)  # 1 m^2 per 0.1 s step = 10 m/s
+    assert mis.process.heading_hold == pytest.approx(PAPER_Q0[3] * 10.0 / 0.1)
+    assert mis.process.turning == pytest.approx(PAPER_Q0[3] * 10.0 / 0.1)
+    assert mis.R0 == pytest.approx(PAPER_R0 * 0.1)
+    surv = regime_model("surveillance", base, sim_config("surveillance"))
+    assert surv.R0 == pytest.approx([100.0, 100.0, 100.0, 64.0])
+    assert surv.P0[lay.index("b_baro")] == pytest.approx(100.0**2)  # the 60 m bias is unknown to them
+    with pytest.raises(ValueError, match="regime"):
+        regime_model("optimistic", base, cfg)
+
+
+def test_sweep_points_cover_each_scale_alone_and_together():
+    pts = benchmark.sweep_points()
+    assert pts[0] == ("Q0, R0", 1.0, 1.0)
+    scales = {(q, r) for _, q, r in pts[1:]}
+    for s in benchmark.SWEEP_SCALES:
+        assert {(s, 1.0), (1.0, s), (s, s)} <= scales
+    assert len(pts) == 1 + 3 * len(benchmark.SWEEP_SCALES)
 
 
 def test_raw_conversion_error_is_the_fix_noise():
@@ -36,88 +55,75 @@ def test_raw_conversion_error_is_the_fix_noise():
     model = load_model()
     trace = runner.run_raw(f, model.projection)
     assert trace.t.tolist() == [s.stamp for s in f.fixes]
-    s = runner.score(trace, f, model.projection, conv_threshold_m=15.0, conv_hold_s=10.0)
+    s = runner.score(trace, f, model.projection, None, conv_threshold_m=15.0, conv_hold_s=10.0)
     tol = 4 / math.sqrt(2 * len(f.fixes))
-    assert s["rmse"][:3] == pytest.approx([3.0, 3.0, 5.0], rel=tol + 0.02)
-    # azimuth from the velocity sample: error ~ velocity noise / ground speed, well under a degree
-    assert s["rmse"][3] < 0.3
+    assert np.sqrt(s["mse"][:3]) == pytest.approx([3.0, 3.0, 5.0], rel=tol + 0.02)
+    assert math.sqrt(s["mse"][3]) < 0.3  # azimuth from the velocity sample, deg
     assert math.isnan(s["mode_episodes"])
 
 
-def test_runner_steps_every_stamp(short_flight):
-    model = load_model()
-    noise = filter_noise("misspecified", short_flight.config, model.dt_nominal)
-    trace = runner.run_estimator(short_flight, model, "sr_ukf", 1, 0, noise)
-    stamps = sorted({s.stamp for s in short_flight.samples()} - {0.0})
-    fix_t = {s.stamp for s in short_flight.fixes}
-    both = [t for t in stamps if t in fix_t and t in {a.stamp for a in short_flight.altitudes}]
-    assert trace.t.tolist() == stamps
-    assert trace.steps == len(stamps) + len(both)
-    assert trace.alpha.shape == (len(stamps), 4)
+def test_runner_gives_one_estimate_per_stamp(short_flight):
+    model = regime_model("matched", load_model(), short_flight.config)
+    trace = runner.run_estimator(short_flight, model, "sr_ukf", 0, 0)
+    stamps = sorted({s.stamp for s in short_flight.samples()})
+    # one step per distinct sample stamp after the start (the grid points coincide with them)
+    assert trace.t.tolist() == stamps[stamps.index(trace.t[0]):]
+    assert trace.alpha.shape == (trace.t.size, 4)
     assert np.allclose(trace.alpha.sum(axis=1), 1.0)
-    assert np.isfinite(trace.x).all()
+    assert np.isfinite(trace.x).all() and trace.restarts == 0
 
 
-def test_smoke_run_writes_results_and_figures(tmp_path, capsys):
-    argv = ["--runs", "2", "--particles", "50", "--out", str(tmp_path), "--duration-scale", "0.1"]
-    rc = benchmark.main(argv)
-    assert rc == 0
+def test_score_of_a_known_error(short_flight):
+    """A trace equal to the truth plus a constant 2 m north error: RMSE 2 m, NEES 4 / var."""
+    t = np.arange(1.0, 40.0, 0.1)
+    x = short_flight.truth_at(t)
+    x[:, 0] += 2.0
+    P = np.broadcast_to(np.eye(4), (t.size, 4, 4)).copy()
+    trace = runner.Trace(t, x, P=P, wall_s=1.0, steps=t.size)
+    s = runner.score(trace, short_flight, "tangent_plane", None, 15.0, 10.0)
+    assert s["mse"][:3] == pytest.approx([4.0, 0.0, 0.0], abs=1e-9)
+    assert s["nees"] == pytest.approx(4.0)
+    assert not s["divergent"] and s["max_error_m"] == pytest.approx(2.0)
+    x[5, 1] += 60.0
+    assert runner.score(runner.Trace(t, x, P=P), short_flight, "tangent_plane", None, 15.0, 10.0)["divergent"]
+
+
+def test_aggregate_pools_mse_and_ratios():
+    def sc(mse, **kw):
+        base = {"mse": mse, "mse_settled": mse, "mse_turns": mse, "nees": 3.0, "nis": 1.0,
+                "divergent": False, "max_error_m": 1.0, "mode_wrong_fraction": 0.1, "mode_episodes": 1,
+                "delays_s": [1.0, 2.0, 3.0], "ms_per_step": 1.0, "restarts": 0, "convergence_s": 1.0}
+        return {**base, **kw}
+    runs = [{"regime": "matched", "point": None, "scores": {"X": sc([1.0, 4.0, 9.0, 16.0]),
+                                                             "limit: filter": sc([1.0, 1.0, 1.0, 1.0])}},
+            {"regime": "matched", "point": None, "scores": {"X": sc([3.0, 4.0, 9.0, 0.0], divergent=True),
+                                                             "limit: filter": sc([1.0, 1.0, 1.0, 1.0])}},
+            {"regime": "matched", "point": None, "scores": {"X": {"failed": "FloatingPointError: boom"},
+                                                             "limit: filter": sc([1.0, 1.0, 1.0, 1.0])}}]
+    a = tables.aggregate(runs)["X"]
+    assert a["rmse"] == pytest.approx([math.sqrt(2.0), 2.0, 3.0, math.sqrt(8.0)])
+    assert a["failed"] == 1 and a["runs"] == 2 and a["divergent"] == 1
+    text, aggs = tables.report("# t", runs)
+    assert "| X | 1.41 | 2.00 | 3.00 |" in text and "1.41 / 2.00 / 3.00" in text  # ratios to the limit
+
+
+def test_smoke_run_and_tabulate(tmp_path, capsys):
+    argv = ["--runs", "1", "--particles", "20", "--out", str(tmp_path), "--duration-scale", "0.3",
+            "--regime", "matched", "--workers", "1"]
+    assert benchmark.main(argv) == 0
     doc = json.loads((tmp_path / "results.json").read_text())
-    labels = ["raw fix", "SR-UKF", "ASR-UKF", "IMM-UKF", "ASR-UPF-50"]
-    for regime in ("matched", "misspecified"):
-        agg = doc["aggregate"][regime]
-        assert sorted(agg) == sorted(labels)
-        for label in labels:
-            a = agg[label]
-            assert a["runs"] == 2 and a["failed"] == 0, (regime, label)
-            assert len(a["rmse"]) == 4 and all(v is not None and math.isfinite(v) for v in a["rmse"])
-            assert a["ms_per_step"] is not None and a["ms_per_step"] > 0
-            if label != "raw fix":
-                assert a["mode_episodes"] is not None and a["mode_wrong_fraction"] is not None
-        assert len(doc["runs"][regime]) == 2
-        assert doc["runs"][regime][0]["seed"] == 0 and doc["runs"][regime][1]["seed"] == 1
-    assert doc["config"]["runs"] == 2 and doc["versions"]["numpy"] == np.__version__
-    assert len(doc["figures"]) == 10
-    for name in doc["figures"]:
-        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    table = (tmp_path / "table.md").read_text()
-    assert "ratio ASR-UPF-50 / SR-UKF" in table and "paper (ASR-UPF-300 / SR-UKF) | 0.330" in table
-    assert "regime: matched" in capsys.readouterr().out
-    # re-tabulating the streamed runs gives the same aggregate as the finished benchmark
-    assert len((tmp_path / "runs.jsonl").read_text().splitlines()) == 4
+    agg = doc["aggregate"]["matched"]
+    labels = ["raw fix", "SR-UKF", "ASR-UKF", "IMM-UKF", "ASR-UPF-20", "limit: filter", "limit: smoother"]
+    assert sorted(agg) == sorted(labels)
+    for label in labels:
+        assert agg[label]["runs"] == 1 and agg[label]["failed"] == 0, label
+        assert all(v is not None and math.isfinite(v) for v in agg[label]["rmse"])
+    out = capsys.readouterr().out
+    assert "## matched (1 runs)" in out and "limit: smoother" in out
     assert benchmark.main(["--tabulate", str(tmp_path / "runs.jsonl"), "--out", str(tmp_path / "tab")]) == 0
     again = json.loads((tmp_path / "tab" / "results.json").read_text())
-    for regime in ("matched", "misspecified"):
-        for label in labels:
-            expected = doc["aggregate"][regime][label]["rmse"]
-            assert again["aggregate"][regime][label]["rmse"] == pytest.approx(expected)
-
-
-def test_same_data_for_every_method_and_regime(short_flight):
-    """Both regimes of run r fly seed S + r; the jobs differ only in the regime."""
-    job = {"regime": "matched", "run": 0, "seed": 4, "sim_config": SimConfig().scaled(0.1),
-           "model_path": None, "projection": "model", "particles": [], "conv_threshold": 15.0,
-           "conv_hold": 10.0, "keep_example": False}
-    a = benchmark.run_unit(job)
-    b = benchmark.run_unit({**job, "regime": "misspecified"})
-    assert a["switch_times"] == b["switch_times"] == short_flight.switch_times.tolist()
-    assert a["scores"]["raw fix"]["rmse"] == b["scores"]["raw fix"]["rmse"]  # same fixes
-    assert a["scores"]["SR-UKF"]["rmse"] != b["scores"]["SR-UKF"]["rmse"]  # different filter noise
-
-
-def test_aggregate_pools_mse():
-    runs = [{"scores": {"X": {"mse": [1.0, 4.0, 9.0, 16.0], "mode_episodes": 1, "mode_wrong_fraction": 0.1,
-                              "delays_s": [1.0, None, 3.0], "convergence_s": 2.0, "ms_per_step": 1.0,
-                              "fallbacks": 0}}},
-            {"scores": {"X": {"mse": [3.0, 4.0, 9.0, 0.0], "mode_episodes": 3, "mode_wrong_fraction": 0.3,
-                              "delays_s": [2.0, 4.0, math.nan], "convergence_s": math.nan, "ms_per_step": 3.0,
-                              "fallbacks": 2}}},
-            {"scores": {"X": {"failed": "FloatingPointError: boom"}}}]
-    a = tables.aggregate(runs, ["X"])["X"]
-    assert a["rmse"] == pytest.approx([math.sqrt(2.0), 2.0, 3.0, math.sqrt(8.0)])
-    assert a["mode_episodes"] == 2.0 and a["delay_s"] == pytest.approx(2.5)
-    assert a["missed_switches"] == 2 and a["converged"] == 1 and a["convergence_s"] == 2.0
-    assert a["failed"] == 1 and a["runs"] == 2
+    for label in labels:
+        assert again["aggregate"]["matched"][label]["rmse"] == pytest.approx(agg[label]["rmse"])
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -141,4 +147,4 @@ def test_help(capsys):
     with pytest.raises(SystemExit) as exc:
         benchmark.main(["--help"])
     assert exc.value.code == 0
-    assert "--quick" in capsys.readouterr().out
+    assert "--sweep" in capsys.readouterr().out

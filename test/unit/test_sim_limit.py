@@ -7,9 +7,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pytest
 from scipy import linalg, stats
-from shepf_ros.estimation.samples import AltitudeSample, FixSample, ImuSample, VelocitySample
 
 from shepf_ros.core.geodesy import Datum, geodetic_to_ned, ned_to_geodetic
+from shepf_ros.estimation.samples import AltitudeSample, FixSample, ImuSample, VelocitySample
 from shepf_ros.sim.limit import (
     LimitResult,
     kf_predict,
