@@ -15,7 +15,10 @@ Per step, with particles ``p`` (mode ``m_p``, weight ``w_p``):
 
 1. candidates: every (particle, next mode) pair ``(p, q)`` with prior weight
    ``w_p gamma_{m_p q}(x_p, P_p)`` (guards from the particle's own estimate, or constant rates),
-   pruned below ``PRUNE`` of the largest;
+   pruned below ``PRUNE`` of the largest; when more than ``PRESELECT`` times the budget remain
+   (models where every mode can always switch, such as aircraft.yaml), they are first thinned
+   to that many by the same optimal selection on their prior weights (unbiased, so the
+   two-stage selection is too), which bounds the cost of a step;
 2. each candidate's SR-UKF time update in mode q;
 3. with a measurement: each candidate's SR-UKF update and its weight times the likelihood
    ``N(r; 0, S_y S_y^T)`` (the exact marginal likelihood of the mode history's Gaussian);
@@ -43,6 +46,7 @@ from .transitions import constant_rate_matrix, guard_features, guard_matrix
 from .types import Measurement
 
 PRUNE = 1e-12  # candidates with a prior weight below this fraction of the largest are dropped
+PRESELECT = 2  # at most this many times the budget of candidates get an SR-UKF update
 
 
 class ParticleBank(NamedTuple):
@@ -74,6 +78,9 @@ def step(model: HybridModel, observer: Observer, pb: ParticleBank, ns: NoiseStat
     parent, mode = np.nonzero(keep)
     logw = logc[parent, mode]
     logw -= _logsumexp(logw)
+    if logw.size > PRESELECT * budget:  # many live switches: thin the candidates by their prior first
+        idx, w_pre = optimal_selection(np.exp(logw), PRESELECT * budget, rng)
+        parent, mode, logw = parent[idx], mode[idx], np.log(w_pre / w_pre.sum())
     x, S = pb.x[parent], pb.S[parent]
     sw = bank.sigma_weights(model)
     n_fb = 0

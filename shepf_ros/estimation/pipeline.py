@@ -93,17 +93,15 @@ class EstimationPipeline:
     """Buffer, validate and schedule samples into an estimator (see the module docstring).
 
     ``params``: validated :class:`EstimatorParams`; ``model``: a loaded ``HybridModel`` (default:
-    ``load_model(params.model_file or None)``); ``estimator_factory``: callable with the
-    signature of ``core.estimators.make_estimator`` (default: that function).
+    :func:`load_configured_model`); ``estimator_factory``: callable with the signature of
+    ``core.estimators.make_estimator`` (default: that function).
     """
 
     def __init__(self, params: EstimatorParams, model=None, estimator_factory=None):
         params.validate()
         self.params = params
         if model is None:
-            from ..core.model_file import load_model
-
-            model = load_model(params.model_file or None)
+            model = load_configured_model(params)
         if estimator_factory is None:
             from ..core.estimators import make_estimator as estimator_factory
         self.model = model
@@ -458,6 +456,17 @@ class EstimationPipeline:
         if math.isfinite(t):
             self._velocity.prune_before(t)
             self._imu.prune_before(t)
+
+
+DEFAULT_MODEL = "aircraft"  # the general flight model, for any recording or live feed without a procedure
+
+
+def load_configured_model(params: EstimatorParams, default: str = DEFAULT_MODEL):
+    """The model file of ``params.model_file``, or the packaged ``default`` when it is empty.
+    Raises ``core.model_file.ModelFileError`` (a ValueError) naming the file and field."""
+    from ..core.model_file import load_model
+
+    return load_model(params.model_file or default)
 
 
 def _distance_km(datum: Datum, lat_deg: float, lon_deg: float) -> float:

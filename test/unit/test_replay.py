@@ -83,7 +83,9 @@ def test_replay_equals_offline_pipeline(demo_run):
     _, out, _ = demo_run
     params = EstimatorParams.from_yaml(EstimatorParams.default_yaml_path())
     params.method = "sr_ukf"
-    estimates = EstimationPipeline(params).run(_bag_samples(sources.embedded_recording()))
+    # the embedded recording replays with its procedure's model (base_turn), not the general one
+    estimates = EstimationPipeline(params, model=load_model("base_turn")).run(
+        _bag_samples(sources.embedded_recording()))
     rows = _csv(out / "estimates.csv")
     assert len(rows) == len(estimates)
     got = np.array([[float(r["t_s"]), float(r["n_m"]), float(r["e_m"]), float(r["d_m"])] for r in rows])
@@ -150,7 +152,7 @@ def test_tlog_replay_tracks_truth(tmp_path, capsys):
     record.write_tlog(flight, tlog)
     out = tmp_path / "out"
     argv = [str(tlog), "--out", str(out), "--method", "sr_ukf", "--no-progress", "--no-plot",
-            "--format", "mcap"]
+            "--format", "mcap", "--model", "base_turn"]  # the simulated flight's procedure and datum
     assert cli.main(argv) == 0
     assert len(list((out / "bag").glob("*.mcap"))) == 1
     assert "MAVLink telemetry log" in capsys.readouterr().out

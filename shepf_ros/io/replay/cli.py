@@ -1,4 +1,8 @@
-"""``shepf-replay`` arguments and entry point (``main``); errors are one line, exit 2."""
+"""``shepf-replay`` arguments and entry point (``main``).
+
+Exit status: 0 done; 2 an error (one line: bad arguments, unreadable input, a model for another
+place); 3 nothing was estimated (one line naming the dominant rejection); 130 interrupted.
+"""
 from __future__ import annotations
 
 import argparse
@@ -27,8 +31,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--params", type=Path, default=None,
                    help="estimator parameter file (ROS 2 format, as config/estimator.yaml; "
                         "default: the packaged one)")
-    p.add_argument("--model", type=Path, default=None,
-                   help="hybrid model file (overrides the parameter file's model_file)")
+    p.add_argument("--model", default=None,
+                   help="hybrid model file or packaged model name: aircraft (the general model, the "
+                        "default), base_turn (the paper's procedure; the default for the embedded "
+                        "recording), "
+                        "base_turn_paper, ground_vehicle (overrides the parameter file's model_file)")
     p.add_argument("--topic-map", default=None, metavar="ROLE=TOPIC,...",
                    help="input topics by role: fix, altitude, pressure, velocity, imu "
                         "(e.g. fix=/gps/fix,imu=/imu/data)")
@@ -46,7 +53,7 @@ def _load_params(args) -> EstimatorParams:
     try:
         params = EstimatorParams.from_yaml(args.params or EstimatorParams.default_yaml_path())
         if args.model is not None:
-            params.model_file = str(args.model)
+            params.model_file = str(_model_path(args.model))
         for name in ("method", "particles", "seed"):
             if getattr(args, name) is not None:
                 setattr(params, name, getattr(args, name))
@@ -54,6 +61,15 @@ def _load_params(args) -> EstimatorParams:
     except ValueError as exc:
         raise ReplayError(" ".join(str(exc).split())) from None
     return params
+
+
+def _model_path(name: str) -> Path:
+    """A model file path, or the packaged model of that name (``aircraft``, ``base_turn``, ...)."""
+    from shepf_ros.core.model_file import data_path
+
+    packaged = data_path(f"{name}.yaml")
+    return packaged if "/" not in name and not name.endswith((".yaml", ".yml")) and packaged.is_file() \
+        else Path(name)
 
 
 def _prepare_out(out: Path, force: bool) -> None:
@@ -77,10 +93,13 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     try:
         params = _load_params(args)
-        from shepf_ros.core.model_file import ModelFileError, load_model
+        from shepf_ros.core.model_file import ModelFileError
+        from shepf_ros.estimation.pipeline import DEFAULT_MODEL, load_configured_model
 
+        # the embedded recording is the simulated base turn: its procedure model by default
+        default = DEFAULT_MODEL if args.input is not None else "base_turn"
         try:
-            model = load_model(params.model_file or None)
+            model = load_configured_model(params, default)
         except ModelFileError as exc:
             raise ReplayError(" ".join(str(exc).split())) from None
         path = args.input if args.input is not None else embedded_recording()
@@ -98,8 +117,35 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("\nshepf-replay: interrupted before the replay started", file=sys.stderr)
         return 130
-    print(format_summary(result.summary))
-    return 130 if result.interrupted else 0
+    summary = result.summary
+    if summary.get("fatal"):
+        print(f"shepf-replay: error: {summary['fatal']}", file=sys.stderr)
+        return 2
+    print(format_summary(summary))
+    if result.interrupted:
+        return 130
+    if not summary["estimates"]:
+        print(f"shepf-replay: error: no estimate: {nothing_estimated_reason(summary)}", file=sys.stderr)
+        return EXIT_NOTHING_ESTIMATED
+    return 0
+
+
+EXIT_NOTHING_ESTIMATED = 3
+
+
+def nothing_estimated_reason(summary: dict) -> str:
+    """One line naming why a replay gave no estimate: the dominant rejection, or what was missing."""
+    rejected = summary["rejected"]
+    used = summary["messages_used"]
+    if "fix" not in used:
+        why = ", ".join(f"{k} {v}" for k, v in rejected.items()) or "no fix topic"
+        return f"no usable fix ({why})"
+    if "velocity" not in used:
+        return "no velocity (no velocity topic, and none could be derived from the fixes)"
+    if rejected:
+        reason, count = max(rejected.items(), key=lambda kv: kv[1])
+        return f"mostly {reason} ({count} samples)"
+    return "the recording ended before the filter could start"
 
 
 if __name__ == "__main__":

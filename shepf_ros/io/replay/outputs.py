@@ -188,8 +188,9 @@ def format_summary(s: dict) -> str:
     if s["corrupt_skipped"]:
         corrupt = ", ".join(f"{k} {v}" for k, v in s["corrupt_skipped"].items())
         lines.append("  corrupt messages skipped: " + corrupt)
-    lines.append(f"  estimates: {s['estimates']} (filter started {s['initializations']} time(s)); "
-                 f"datum {s['datum']}")
+    restarts = ", ".join(f"{k} {v}" for k, v in s.get("restarts", {}).items())
+    lines.append(f"  estimates: {s['estimates']} (filter started {s['initializations']} time(s)"
+                 + (f"; restarts: {restarts}" if restarts else "") + f"); datum {s['datum']}")
     m = s["truth"]
     if "rmse_n_m" in m:
         modes = f"; MAP mode correct {100 * m['mode_accuracy']:.1f} %" if "mode_accuracy" in m else ""

@@ -104,10 +104,9 @@ class RecordingPass:
 def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlite3",
            progress: bool = True, plot: bool = True, model=None) -> ReplayResult:
     """Run the pipeline over ``source`` events and write every output into ``out_dir``."""
-    from shepf_ros.core.model_file import load_model
-    from shepf_ros.estimation.pipeline import EstimationPipeline
+    from shepf_ros.estimation.pipeline import EstimationPipeline, load_configured_model
 
-    model = model if model is not None else load_model(params.model_file or None)
+    model = model if model is not None else load_configured_model(params)
     pipeline = EstimationPipeline(params, model)
     builder = OutputMessages(params)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -152,7 +151,7 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
         est_x = np.asarray(log.x)
         metrics["fix_follow_rms_m"] = fix_follow_rms(np.asarray(log.t), est_x, fixes_ned)
     duration = source.duration_s
-    not_rejections = ("initializations", "resets")
+    not_rejections = ("initializations", "resets", "started_on_baro_height", "track_lost")
     rejected = Counter(source.rejected) + Counter({k: v for k, v in pipeline.stats.items()
                                                    if k not in not_rejections})
     summary = {
@@ -162,11 +161,13 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
         "duration_s": duration,
         "wall_s": wall,
         "speedup": duration / wall if wall > 0 else None,
-        "messages_used": dict(rec.read),
-        "samples_accepted": dict(pipeline.accepted),
+        "messages_read": dict(rec.read),
+        "messages_used": dict(pipeline.accepted),
         "rejected": {k: int(v) for k, v in sorted(rejected.items())},
         "corrupt_skipped": {k: int(v) for k, v in source.corrupt.items()},
         "initializations": int(pipeline.stats.get("initializations", 0)),
+        "restarts": {k: int(v) for k, v in sorted(pipeline.restarts.items())},
+        "fatal": pipeline.fatal,
         "estimates": len(log.t),
         "method": params.method,
         "particles": params.particles,
