@@ -13,6 +13,7 @@ from scipy.stats import chi2
 
 from . import noise
 from .dynamics import propagate
+from .linalg import chol_psd
 from .model_file import HybridModel
 from .noise import NoiseState
 from .observation import Observer, speed
@@ -21,6 +22,8 @@ from .sr_ukf import PredictedMeasurement, measurement_update, predict_measuremen
 from .types import BARO, EAST, GNSS_UP, NORTH, TRACK, TURN_RATE, Measurement
 
 LOG_2PI = float(np.log(2.0 * np.pi))
+PSI_MAX_SD = np.radians(45.0)  # psi is never more uncertain: its sigma points must not wrap around
+PSI_RESET_SD = np.radians(20.0)  # psi more uncertain than this is set by a track row, not corrected
 GATED_ROWS = (NORTH, EAST, GNSS_UP, BARO)  # rows the outlier gate may refuse
 
 
@@ -58,13 +61,49 @@ def predict(model: HybridModel, ns: NoiseState, x: np.ndarray, S: np.ndarray, mo
     """Time update of every filter in its own mode: returns (x (B, n), S (B, n, n), fallbacks)."""
     turning, level = model.turning[mode], model.level[mode]
     layout = model.layout
-    q = noise.process_noise(ns, model, turning, level, ctx.dt)  # (B, n)
+    q = noise.process_noise(ns, model, turning, level, ctx.dt, speed(ctx.u[:3], ctx.A_mid))  # (B, n)
     sqrtQ = np.sqrt(q)[..., None] * np.eye(layout.dim)
 
     def fx(X):  # (B, 2n+1, n)
         return propagate(X, ctx.u, ctx.dt, ctx.A_mid, layout, turning, level)
 
-    return time_update(x, S, sqrtQ, fx, w, layout.residual, layout.mean)
+    x, S, n_fb = time_update(x, S, sqrtQ, fx, w, layout.residual, layout.mean)
+    return x, _cap_angle_spread(S, layout.index("psi")), n_fb
+
+
+def _cap_angle_spread(S: np.ndarray, k: int) -> np.ndarray:
+    """Factors (B, n, n) whose component k has a standard deviation above ``PSI_MAX_SD`` get
+    its row scaled down to it (D P D with D diagonal: still a covariance). A vehicle at rest has
+    no track; the unscented transform of an angle spread over more than +-180 deg is wrong."""
+    sd = np.sqrt(np.sum(S[:, k, :] ** 2, axis=-1))  # (B,)
+    wide = sd > PSI_MAX_SD
+    if not wide.any():
+        return S
+    S = S.copy()
+    S[wide, k, :] *= (PSI_MAX_SD / sd[wide])[:, None]
+    return S
+
+
+def _set_psi_from_track(x: np.ndarray, S: np.ndarray, y: Measurement, ctx: StepContext,
+                        observer: Observer, var: float):
+    """Filters whose psi is more uncertain than ``PSI_RESET_SD`` take the track row's direction
+    (their own bias-corrected velocity) as psi, with the row's variance and no correlation: an
+    angle that uncertain (after a stop, or at the start) is not corrected through a wrapped
+    residual of up to 180 deg, which no unscented update handles."""
+    k = observer.layout.index("psi")
+    P = S @ np.swapaxes(S, -1, -2)
+    lost = P[:, k, k] > PSI_RESET_SD**2
+    if not lost.any() or y.velocity is None:
+        return x, S
+    x, P = x.copy(), P[lost]
+    w = observer._ground_velocity(x[lost], y.velocity, ctx.A_end)  # noqa: SLF001 (one model, one place)
+    x[lost, k] = np.mod(np.arctan2(w[:, 1], w[:, 0]), 2.0 * np.pi)
+    P[:, k, :] = 0.0
+    P[:, :, k] = 0.0
+    P[:, k, k] = var
+    S = S.copy()
+    S[lost] = chol_psd(P)
+    return x, S
 
 
 def mixture_moments(x: np.ndarray, S: np.ndarray, w: np.ndarray, model: HybridModel):
@@ -101,6 +140,12 @@ def update(model: HybridModel, observer: Observer, ns: NoiseState, x: np.ndarray
     reported = y.reported_variances()
     ref = noise.reference_variances(model, reported, rows)
     R = noise.measurement_variances(ns, model, rows, ref, reported, speeds, adaptive)
+    if TRACK in rows:
+        x2, S2 = _set_psi_from_track(x, S, y, ctx, observer, float(R[list(rows).index(TRACK)]))
+        if x2 is not x:
+            x, S = x2, S2
+            pm = predict_measurement(x, S, lambda X: observer.predict(X, y, rows, ctx.A_end, ctx.u[:3]), sw,
+                                     layout.residual)
     r = yv - pm.zm  # (B, m)
     rbar = w_prior @ r
     dr = r - rbar

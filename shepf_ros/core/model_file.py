@@ -29,7 +29,7 @@ A new procedure is a new file, not new code. Format (``data/base_turn.yaml`` is 
       R0_baro: 4.0                       # barometric altitude [m^2]
       process:                           # model-error spectral densities, per second
         {horizontal: 1e-4, vertical: 1e-4, level: 1e-4, heading_hold: 1e-6, turning: 1e-5,
-         turn_rate: 1e-6, velocity_bias: 1e-8, baro_bias: 1e-3}
+         turn_rate: 1e-6, lateral_acceleration: 0.0, velocity_bias: 1e-8, baro_bias: 1e-3}
       r_max: [1.0e4, 1.0e4, 1.0e4, 1.0e4]  # ceilings of the adaptive R: north, east, up, baro
     filter: {alpha: 1.0, beta: 2.0, kappa: 0.0, forgetting_factor: 0.99, prior_strength: 2.0,
              velocity_noise_window: 100, mode_epsilon: 1.0e-6, resampling: optimal}
@@ -62,8 +62,8 @@ VERTICAL = ("constant_height", "descent", "climb")  # descent and climb follow t
 PROJECTIONS = ("tangent_plane", "great_circle")
 RESAMPLING = ("optimal", "systematic", "multinomial", "stratified", "residual")
 FEATURES = ("n", "e", "down", "psi_deg", "turn_rate_deg_s", "climb_rate_mps")
-PROCESS_KEYS = ("horizontal", "vertical", "level", "heading_hold", "turning", "turn_rate", "velocity_bias",
-                "baro_bias")
+PROCESS_KEYS = ("horizontal", "vertical", "level", "heading_hold", "turning", "turn_rate",
+                "lateral_acceleration", "velocity_bias", "baro_bias")
 
 
 class ModelFileError(ValueError):
@@ -109,6 +109,7 @@ class ProcessNoise:
     heading_hold: float = 1e-6  # rad^2/s on psi
     turning: float = 1e-5  # rad^2/s on psi
     turn_rate: float = 1e-6  # rad^2/s^3 on omega (a random walk)
+    lateral_acceleration: float = 0.0  # m/s^2: unpredictable lateral acceleration, psi noise (a/V)^2
     velocity_bias: float = 1e-8  # (m/s)^2/s on each velocity bias
     baro_bias: float = 1e-3  # m^2/s on the baro bias
 

@@ -8,7 +8,10 @@ the model file (``ProcessNoise``). Per step of ``dt`` and per filter:
   sample (mean of north and east) and ``T_v`` the velocity sample period: a sample's error is
   held for ``T_v``, so position error grows as a random walk of ``var_v T_v`` per second;
 * d: climb / descent modes ``(var_vd T_v + q_vertical) dt``; level modes ``q_level dt``;
-* psi: ``q_heading_hold dt`` or ``q_turning dt``; biases ``q_velocity_bias dt``, ``q_baro_bias dt``;
+* psi: ``(q_heading_hold + (a_lat / V)^2) dt`` or ``(q_turning + (a_lat / V)^2) dt``, with
+  ``a_lat`` the model's unpredictable lateral acceleration [m/s^2] and V the ground speed: a
+  vehicle that slows down (a multicopter stopping at a corner) can leave on any track, and its
+  ``psi`` is then free to follow the track row; biases ``q_velocity_bias dt``, ``q_baro_bias dt``;
 * omega (the optional turn-rate state): ``q_turn_rate dt`` in every mode (a random walk).
 
 **Adapting Q where it is identifiable.** The adaptive methods estimate the velocity noise
@@ -37,6 +40,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .dynamics import V_MIN
 from .model_file import HybridModel
 from .types import TRACK, TURN_RATE
 
@@ -102,15 +106,17 @@ def observe_velocity(ns: NoiseState, t: float, v: np.ndarray, model: HybridModel
 
 
 def process_noise(ns: NoiseState, model: HybridModel, turning: np.ndarray, level: np.ndarray,
-                  dt: float) -> np.ndarray:
-    """Process noise variances (B, n) over dt [s] for filters with sub-model flags (B,)."""
+                  dt: float, speed: float) -> np.ndarray:
+    """Process noise variances (B, n) over dt [s] for filters with sub-model flags (B,);
+    ``speed`` [m/s] is the ground speed of the step's input."""
     p, layout = model.process, model.layout
     B = turning.shape[0]
     q = np.zeros((B, layout.dim))
     var_vh = 0.5 * (ns.var_v[0] + ns.var_v[1])
     q[:, 0] = q[:, 1] = (var_vh * ns.t_v + p.horizontal) * dt
     q[:, 2] = np.where(level, p.level, ns.var_v[2] * ns.t_v + p.vertical) * dt
-    q[:, 3] = np.where(turning, p.turning, p.heading_hold) * dt
+    lateral = (p.lateral_acceleration / max(speed, V_MIN)) ** 2  # a slow vehicle turns at will
+    q[:, 3] = (np.where(turning, p.turning, p.heading_hold) + lateral) * dt
     if layout.has("omega"):
         q[:, layout.index("omega")] = p.turn_rate * dt
     if layout.has("bv_n"):
