@@ -1,125 +1,340 @@
-"""Parameters of the estimator node and of the offline replay, with validation.
+"""The settings schema, and the parameters of the estimator node and of the offline replay.
 
-One dataclass, :class:`EstimatorParams`, holds every ROS parameter of the ``estimator`` node;
-its defaults equal ``config/estimator.yaml`` (packaged as ``shepf_ros/data/estimator.yaml``).
-The node declares one ROS parameter per field (the field's ``description`` metadata becomes the
-parameter description); the replay reads the same file with :meth:`EstimatorParams.from_yaml`.
-No ROS import here.
+Each setting is declared once, as a field of a settings dataclass made with :func:`setting`:
+its type (the default's), unit, range or choices, description and default. That one record
+(:class:`Setting`) feeds
+
+* the dataclass itself: construction coerces (an integer given for a real becomes a float, a
+  datum sequence a list of floats); :meth:`Settings.validate` only checks, it never changes a
+  value;
+* the ROS parameter descriptors of the nodes (``shepf_ros/ros/parameters.py``: description,
+  ``FloatingPointRange`` / ``IntegerRange``, ``read_only`` unless a change at run time is
+  supported);
+* the command-line options that expose the same settings (:meth:`Setting.cli_type`,
+  :meth:`Setting.help`);
+* the packaged parameter file ``shepf_ros/data/estimator.yaml`` (``config/estimator.yaml``),
+  which holds exactly the defaults (a test checks).
+
+:class:`EstimatorParams` holds every ROS parameter of the ``estimator`` node; the replay reads
+the same file with :meth:`EstimatorParams.from_yaml`. No ROS import here.
 """
 from __future__ import annotations
 
+import argparse
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields
+from functools import cache
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import yaml
 
-METHODS = ("asr_upf", "sr_ukf", "asr_ukf", "imm_ukf")  # must equal shepf_ros.core.estimators.METHODS
-RESAMPLING = ("", "optimal", "systematic", "multinomial", "stratified", "residual")
+from ..core.estimators import METHODS
+from ..core.model_file import RESAMPLING as MODEL_RESAMPLING
+
+RESAMPLING = ("", *MODEL_RESAMPLING)  # "" = the model file's
 FRAMES = ("enu", "ned")
 ALTITUDE_SOURCES = ("altitude", "pressure", "none")
 NODE_NAME = "estimator"
 # Parameters that rclpy itself owns; accepted in a parameter file and ignored here.
 ROS_OWNED = ("use_sim_time",)
+KINDS = (bool, int, float, str, list)  # list = a list of reals
 
 
-def _p(default, description: str):
-    """A dataclass field carrying its ROS parameter description."""
+@dataclass(frozen=True)
+class Setting:
+    """One setting: name, default (whose type is the setting's), description, unit, limits.
+
+    ``low`` / ``high`` bound numbers (``open_low`` / ``open_high`` exclude the bound);
+    ``choices`` lists the allowed strings; ``non_empty`` refuses a blank string; ``extra`` is a
+    further check (value -> problem text or None); ``read_only``: no change at run time.
+    """
+
+    name: str
+    default: Any
+    description: str
+    unit: str = ""
+    low: float | None = None
+    high: float | None = None
+    open_low: bool = False
+    open_high: bool = False
+    choices: tuple[str, ...] = ()
+    non_empty: bool = False
+    read_only: bool = True
+    extra: Callable[[Any], str | None] | None = None
+    constraints: str = ""  # what ``extra`` checks, in words (ROS additional_constraints)
+
+    @property
+    def kind(self) -> type:
+        """bool, int, float, str or list (a list of reals)."""
+        return type(self.default)
+
+    # ------------------------------------------------------------------ values
+    def coerce(self, value: Any) -> Any:
+        """The value in this setting's type when that is lossless (int -> float for a real,
+        a sequence of reals -> list of floats, None -> [] for a list); else unchanged."""
+        if self.kind is float and _is_int(value):
+            return float(value)
+        if self.kind is list:
+            if value is None:
+                return []
+            if isinstance(value, (list, tuple)) or hasattr(value, "tolist"):
+                items = value.tolist() if hasattr(value, "tolist") else list(value)
+                if all(_is_int(v) or isinstance(v, float) for v in items):
+                    return [float(v) for v in items]
+        return value
+
+    def problem(self, value: Any) -> str | None:
+        """Why ``value`` is not valid for this setting (a sentence naming it), or None."""
+        name = f"parameter '{self.name}'"
+        kind = self.kind
+        if kind is bool and not isinstance(value, bool):
+            return f"{name} must be true or false, got {value!r}"
+        if kind is int and not _is_int(value):
+            return f"{name} must be an integer, got {value!r}"
+        if kind is float and not _is_real(value):
+            return f"{name} must be a finite number, got {value!r}"
+        if kind is str and not isinstance(value, str):
+            return f"{name} must be a string, got {value!r}"
+        if kind is list and not (isinstance(value, (list, tuple)) and all(_is_real(v) for v in value)):
+            return f"{name} must be a list of finite numbers, got {value!r}"
+        if kind in (int, float) and not self._in_range(value):
+            shown = f"{value:g}" if kind is float else str(value)
+            return f"{name} must be in {self.range_text()}, got {shown}"
+        if self.choices and value not in self.choices:
+            return f"{name} must be one of {', '.join(repr(c) if not c else c for c in self.choices)}; " \
+                   f"got {value!r}"
+        if self.non_empty and not value.strip():
+            return f"{name} must not be empty"
+        if self.extra is not None:
+            return self.extra(value)
+        return None
+
+    def check(self, value: Any) -> None:
+        """Raise ``ValueError`` (one sentence naming the setting) unless ``value`` is valid."""
+        problem = self.problem(value)
+        if problem is not None:
+            raise ValueError(problem)
+
+    def _in_range(self, value) -> bool:
+        if self.low is not None and (value <= self.low if self.open_low else value < self.low):
+            return False
+        return not (self.high is not None and (value >= self.high if self.open_high else value > self.high))
+
+    # ------------------------------------------------------------------- texts
+    def range_text(self) -> str:
+        """``[2, 100000]``, ``(0, 1000]`` ... ("" without bounds)."""
+        if self.low is None and self.high is None:
+            return ""
+        lo = "-inf" if self.low is None else _number(self.low, self.kind)
+        hi = "inf" if self.high is None else _number(self.high, self.kind)
+        return f"{'(' if self.open_low else '['}{lo}, {hi}{')' if self.open_high else ']'}"
+
+    def constraints_text(self) -> str:
+        """What is allowed, in words: range, choices and the further rule."""
+        parts = []
+        if self.range_text():
+            parts.append(f"in {self.range_text()}")
+        if self.choices:
+            parts.append("one of " + ", ".join(c or '""' for c in self.choices))
+        if self.non_empty:
+            parts.append("not empty")
+        if self.constraints:
+            parts.append(self.constraints)
+        return "; ".join(parts)
+
+    def describe(self) -> str:
+        """The description with the unit: the ROS parameter description."""
+        return f"{self.description} [{self.unit}]" if self.unit else self.description
+
+    def help(self) -> str:
+        """Command-line help: description, unit, what is allowed, default."""
+        allowed = self.constraints_text()
+        default = yaml.safe_dump(self.default, default_flow_style=True).strip().removesuffix("...").strip()
+        return f"{self.describe()}; {allowed + '; ' if allowed else ''}default {default}"
+
+    def cli_type(self) -> Callable[[str], Any]:
+        """An argparse ``type=``: text -> checked value (``ArgumentTypeError`` with the problem)."""
+        def parse(text: str):
+            try:
+                value = self.coerce(yaml.safe_load(text)) if self.kind is not str else text
+            except yaml.YAMLError:
+                value = text
+            problem = self.problem(value)
+            if problem is not None:
+                raise argparse.ArgumentTypeError(problem.replace(f"parameter '{self.name}' ", ""))
+            return value
+        parse.__name__ = self.name
+        return parse
+
+
+def _number(value: float, kind: type) -> str:
+    return str(int(value)) if kind is int else f"{value:g}"
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_real(value) -> bool:
+    """A finite int or float (not a bool)."""
+    return _is_int(value) or (isinstance(value, float) and math.isfinite(value))
+
+
+def setting(default, description: str, **spec):
+    """A dataclass field declaring a :class:`Setting` (its name is the field's)."""
+    meta = {"setting": (default, description, spec)}
     if isinstance(default, list):
-        return field(default_factory=lambda: list(default), metadata={"description": description})
-    return field(default=default, metadata={"description": description})
+        return field(default_factory=lambda: list(default), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@cache
+def settings_of(cls) -> dict[str, Setting]:
+    """The :class:`Setting` of every field of a settings dataclass, in declaration order."""
+    out = {}
+    for f in fields(cls):
+        default, description, spec = f.metadata["setting"]
+        assert type(default) in KINDS, f.name
+        out[f.name] = Setting(f.name, default, description, **spec)
+    return out
+
+
+class Settings:
+    """Base of a settings dataclass: coercion at construction, non-mutating validation."""
+
+    def __post_init__(self) -> None:
+        for s in settings_of(type(self)).values():
+            setattr(self, s.name, s.coerce(getattr(self, s.name)))
+
+    @classmethod
+    def settings(cls) -> dict[str, Setting]:
+        return settings_of(cls)
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the first bad setting; changes nothing."""
+        for s in settings_of(type(self)).values():
+            s.check(getattr(self, s.name))
+
+    @classmethod
+    def from_dict(cls, values: dict, ignore: tuple[str, ...] = ()):
+        """Build from ``{name: value}``; unknown names (except ``ignore``) raise ``ValueError``.
+        Validated."""
+        known = settings_of(cls)
+        for name in values:
+            if name not in known and name not in ignore:
+                raise ValueError(f"unknown parameter '{name}'")
+        params = cls(**{k: v for k, v in values.items() if k in known})
+        params.validate()
+        return params
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def description(cls, name: str) -> str:
+        return settings_of(cls)[name].describe()
+
+
+# --------------------------------------------------------------------------------------------
+def _datum_problem(value: list) -> str | None:
+    if len(value) not in (0, 3):
+        return f"parameter 'datum' must be 3 finite numbers [lat_deg, lon_deg, alt_m] or empty, got {value!r}"
+    if value and (abs(value[0]) > 90.0 or abs(value[1]) > 180.0):
+        return f"parameter 'datum' needs |lat| <= 90 and |lon| <= 180 deg, got {value!r}"
+    return None
+
+
+def _model_file_problem(value: str) -> str | None:
+    if value and not Path(value).is_file():
+        return f"parameter 'model_file': no such file {value!r}"
+    return None
 
 
 @dataclass
-class EstimatorParams:
-    """Every parameter of the estimator node (units in each description)."""
+class EstimatorParams(Settings):
+    """Every parameter of the estimator node."""
 
-    datum: list = _p([], "NED origin [lat_deg, lon_deg, alt_m] (alt MSL, as the altitude inputs); "
-                         "empty = the model file's datum, else the first valid fix. Setting it at "
-                         "run time re-anchors the frame and restarts the filter.")
-    model_file: str = _p("", "Hybrid model YAML (modes, guards, noise); empty = the installed base_turn.yaml")
-    method: str = _p("asr_upf", "Estimator: asr_upf | sr_ukf | asr_ukf | imm_ukf")
-    particles: int = _p(300, "Budget of mode histories (particles) of asr_upf, >= 2")
-    forgetting_factor: float = _p(0.0, "Forgetting factor of the adaptive measurement noise, in (0, 1]; "
-                                       "0 = the model file's")
-    resampling: str = _p("", "Selection of the particles: optimal | systematic | multinomial | stratified | "
-                             "residual; empty = the model file's")
-    seed: int = _p(0, "Random seed of the particle filter (same seed + same messages = same output)")
-    rate_hz: float = _p(10.0, "Tick rate [Hz] and the stamp-time grid of time-update-only steps")
-    latency_s: float = _p(0.5, "A tick at time now processes samples stamped up to now - latency_s [s] "
-                               "(GNSS fixes arrive 0.1-0.3 s after their stamp); later arrivals are dropped")
-    input_timeout_s: float = _p(30.0, "Velocity older than this [s] is stale: the filter restarts at the "
-                                      "next valid fix (until then it predicts with the last velocity and "
-                                      "the mode model, through a reception gap); a fix silent this long "
-                                      "is reported in diagnostics")
-    track_loss_fixes: int = _p(5, "Consecutive fixes refused by the outlier gate after which the track "
-                                  "counts as lost and the filter restarts from the next fix; 0 = never")
-    max_datum_distance_km: float = _p(500.0, "A model file's datum further than this [km] from the first "
-                                             "fix is an error (the model is for another place)")
-    future_tolerance_s: float = _p(1.0, "Samples stamped more than this [s] after the clock are rejected")
-    max_measurement_rate_hz: float = _p(25.0, "Fixes (or altitudes) closer than 1/rate [s] to the previous "
-                                              "one are dropped (bounds the work of a message burst)")
-    buffer_limit: int = _p(10000, "Maximum number of buffered samples; more are rejected")
-    frame_id: str = _p("map_ned", "frame_id of pose and odometry: the NED frame at the datum")
-    child_frame_id: str = _p("base_link", "child_frame_id of odometry: track-aligned frame "
-                                          "(x along the track azimuth, z down)")
-    velocity_frame: str = _p("enu", "Axes of the velocity TwistStamped: enu (REP 103, MAVROS) | ned")
-    imu_frame: str = _p("enu", "Conventions of the Imu message: enu (ENU world, FLU body, REP 103) | "
-                               "ned (NED world, FRD body)")
-    use_imu: bool = _p(True, "Use the Imu acceleration; false (or no Imu) = differences of velocity")
-    altitude_source: str = _p("altitude", "What feeds the height besides the fix: altitude "
-                                          "(PointStamped z, MSL) | pressure (FluidPressure, ISA) | none")
-    qnh_pa: float = _p(101325.0, "QNH [Pa] for the ISA pressure altitude")
-    rejection_probability: float = _p(0.001, "A measurement whose innovation is less likely than this "
-                                             "(chi-square of its rows) is not fused; 0 = fuse everything")
-    velocity_sigma_mps: float = _p(0.5, "1-sigma [m/s] of the velocity input, reported in the odometry "
-                                        "twist covariance")
-    qos_depth: int = _p(20, "History depth of the best-effort sensor subscriptions")
-    diagnostics_period_s: float = _p(1.0, "Period [s] of /diagnostics (steady clock)")
-    reset_keeps_datum: bool = _p(True, "~/reset keeps the datum in use (false: back to the configured "
-                                       "datum, or the next fix)")
+    datum: list = setting([], "NED origin [lat_deg, lon_deg, alt_m] (alt MSL, as the altitude inputs); empty "
+                              "= the model file's datum, else the first valid fix. Setting it at run time "
+                              "re-anchors the frame and restarts the filter.",
+                          unit="deg, deg, m", read_only=False, extra=_datum_problem,
+                          constraints="empty or 3 numbers, |lat| <= 90, |lon| <= 180")
+    model_file: str = setting("", "Hybrid model YAML (modes, guards, noise); empty = the installed "
+                                  "base_turn.yaml", extra=_model_file_problem,
+                              constraints="empty or an existing file")
+    method: str = setting("asr_upf", "Estimator: hybrid ASR-UPF, hybrid SR-UKF, adaptive SR-UKF or IMM-UKF "
+                                     "(the baseline)", choices=METHODS)
+    particles: int = setting(300, "Budget of mode histories (particles) of asr_upf", low=2, high=100000)
+    forgetting_factor: float = setting(0.0, "Forgetting factor of the adaptive measurement noise; 0 = the "
+                                            "model file's", low=0.0, high=1.0)
+    resampling: str = setting("", "Selection of the particles; empty = the model file's", choices=RESAMPLING)
+    seed: int = setting(0, "Random seed of the particle filter (same seed + same messages = same output)",
+                        low=0, high=2**63 - 1)
+    rate_hz: float = setting(10.0, "Tick rate and the stamp-time grid of time-update-only steps", unit="Hz",
+                             low=0.0, high=1000.0, open_low=True)
+    latency_s: float = setting(0.5, "A sample may arrive this long after its stamp (GNSS fixes arrive "
+                                    "0.1-0.3 s late) and still be used; later ones are dropped. With "
+                                    "use_sim_time the wait is this long in both the stamp clock and the "
+                                    "wall clock, so it holds at fast playback", unit="s", low=0.0, high=60.0)
+    input_timeout_s: float = setting(30.0, "Velocity older than this is stale: the filter restarts at the "
+                                           "next valid fix (until then it predicts with the last velocity "
+                                           "and the mode model, through a reception gap); a fix silent "
+                                           "this long is reported in diagnostics",
+                                     unit="s", low=0.0, high=3600.0, open_low=True)
+    track_loss_fixes: int = setting(5, "Consecutive fixes refused by the outlier gate after which the track "
+                                       "counts as lost and the filter restarts from the next fix; 0 = never",
+                                    low=0, high=10**6)
+    max_datum_distance_km: float = setting(500.0, "A model file's datum further than this from the first "
+                                                  "fix is an error (the model is for another place)",
+                                           unit="km", low=0.0, high=20040.0, open_low=True)
+    future_tolerance_s: float = setting(1.0, "Samples stamped more than this after the clock are rejected",
+                                        unit="s", low=0.0, high=3600.0, open_low=True)
+    max_measurement_rate_hz: float = setting(25.0, "Fixes (or altitudes) closer than 1/rate to the previous "
+                                                   "one are dropped (bounds the work of a message burst)",
+                                             unit="Hz", low=0.0, high=1e6, open_low=True)
+    buffer_limit: int = setting(10000, "Maximum number of buffered samples; more are rejected",
+                                low=10, high=10**7)
+    frame_id: str = setting("map_ned", "frame_id of pose and odometry: the NED frame at the datum",
+                            non_empty=True)
+    child_frame_id: str = setting("base_link", "child_frame_id of odometry: track-aligned frame (x along "
+                                               "the track azimuth, z down)", non_empty=True)
+    velocity_frame: str = setting("enu", "Axes of the velocity TwistStamped: enu (REP 103, MAVROS) or ned",
+                                  choices=FRAMES)
+    imu_frame: str = setting("enu", "Conventions of the Imu message: enu (ENU world, FLU body, REP 103) or "
+                                    "ned (NED world, FRD body)", choices=FRAMES)
+    use_imu: bool = setting(True, "Use the Imu acceleration; false (or no Imu) = differences of velocity")
+    altitude_source: str = setting("altitude", "What feeds the height besides the fix: altitude "
+                                               "(PointStamped z, MSL), pressure (FluidPressure, ISA) or none",
+                                   choices=ALTITUDE_SOURCES)
+    qnh_pa: float = setting(101325.0, "QNH for the ISA pressure altitude", unit="Pa",
+                            low=80000.0, high=110000.0)
+    rejection_probability: float = setting(0.001, "A measurement whose innovation is less likely than "
+                                                  "this (chi-square of its rows) is not fused; 0 = fuse "
+                                                  "everything",
+                                           low=0.0, high=1.0, open_high=True)
+    velocity_sigma_mps: float = setting(0.5, "1-sigma of the velocity input, reported in the odometry twist "
+                                             "covariance", unit="m/s", low=0.0, high=1e6, open_low=True)
+    qos_depth: int = setting(20, "History depth of the best-effort sensor subscriptions", low=1, high=10000)
+    diagnostics_period_s: float = setting(1.0, "Period of /diagnostics (steady clock)", unit="s",
+                                          low=0.0, high=3600.0, open_low=True)
+    reset_keeps_datum: bool = setting(True, "~/reset keeps the datum in use (false: back to the configured "
+                                            "datum, or the next fix)")
 
     # ----------------------------------------------------------------------------------------
     @classmethod
-    def from_dict(cls, values: dict) -> EstimatorParams:
-        """Build from a ``{name: value}`` dict; unknown names raise ``ValueError``. Validated."""
-        known = {f.name for f in fields(cls)}
-        kwargs = {}
-        for name, value in values.items():
-            if name in ROS_OWNED:
-                continue
-            if name not in known:
-                raise ValueError(f"unknown parameter '{name}'")
-            kwargs[name] = value
-        params = cls(**kwargs)
-        params.validate()
-        return params
+    def from_dict(cls, values: dict, ignore: tuple[str, ...] = ROS_OWNED) -> EstimatorParams:
+        return super().from_dict(values, ignore)
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> EstimatorParams:
         """Read a ROS 2 parameter file (``estimator: ros__parameters: {...}``, ``/**`` also
         accepted; node-specific entries override ``/**``). Raises ``ValueError`` on a bad file."""
+        values = read_parameter_file(path, NODE_NAME)
         try:
-            doc = yaml.safe_load(Path(path).read_text())
-        except OSError as exc:
-            raise ValueError(f"cannot read parameter file {path}: {exc.strerror}") from exc
-        except yaml.YAMLError as exc:
-            raise ValueError(f"parameter file {path} is not valid YAML: {exc}") from exc
-        if not isinstance(doc, dict):
-            raise ValueError(f"parameter file {path}: expected a mapping of node names")
-        merged: dict = {}
-        for key in ("/**", NODE_NAME, "/" + NODE_NAME):
-            section = doc.get(key)
-            if section is None:
-                continue
-            if not isinstance(section, dict) or not isinstance(section.get("ros__parameters", {}), dict):
-                raise ValueError(f"parameter file {path}: '{key}' needs a 'ros__parameters' mapping")
-            merged.update(section.get("ros__parameters") or {})
-        if not merged and not any(k in doc for k in ("/**", NODE_NAME, "/" + NODE_NAME)):
-            raise ValueError(f"parameter file {path}: no '{NODE_NAME}:' or '/**:' section")
-        try:
-            return cls.from_dict(merged)
+            return cls.from_dict(values)
         except ValueError as exc:
             raise ValueError(f"{path}: {exc}") from None
 
@@ -128,96 +343,29 @@ class EstimatorParams:
         """The packaged default parameter file (identical to ``config/estimator.yaml``)."""
         return Path(str(resources.files("shepf_ros") / "data" / "estimator.yaml"))
 
-    def to_dict(self) -> dict:
-        return asdict(self)
 
-    @staticmethod
-    def description(name: str) -> str:
-        for f in fields(EstimatorParams):
-            if f.name == name:
-                return f.metadata["description"]
-        raise KeyError(name)
-
-    # ----------------------------------------------------------------------------------------
-    def validate(self) -> None:
-        """Coerce numeric types and raise ``ValueError`` naming the first bad parameter."""
-        self.datum = _datum(self.datum)
-        for name in ("model_file", "method", "resampling", "frame_id", "child_frame_id",
-                     "velocity_frame", "imu_frame", "altitude_source"):
-            if not isinstance(getattr(self, name), str):
-                raise ValueError(f"parameter '{name}' must be a string, got {getattr(self, name)!r}")
-        _choice(self, "method", METHODS)
-        _choice(self, "resampling", RESAMPLING)
-        _choice(self, "velocity_frame", FRAMES)
-        _choice(self, "imu_frame", FRAMES)
-        _choice(self, "altitude_source", ALTITUDE_SOURCES)
-        for name in ("use_imu", "reset_keeps_datum"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"parameter '{name}' must be true or false, got {getattr(self, name)!r}")
-        _integer(self, "particles", 2, 100000)
-        _integer(self, "seed", 0, 2**63 - 1)
-        _integer(self, "buffer_limit", 10, 10**7)
-        _integer(self, "qos_depth", 1, 10000)
-        _integer(self, "track_loss_fixes", 0, 10**6)
-        _real(self, "forgetting_factor", 0.0, 1.0)
-        _real(self, "rejection_probability", 0.0, 1.0, open_high=True)
-        _real(self, "rate_hz", 0.0, 1000.0, open_low=True)
-        _real(self, "latency_s", 0.0, 60.0)
-        _real(self, "input_timeout_s", 0.0, 3600.0, open_low=True)
-        _real(self, "max_datum_distance_km", 0.0, 20040.0, open_low=True)
-        _real(self, "future_tolerance_s", 0.0, 3600.0, open_low=True)
-        _real(self, "max_measurement_rate_hz", 0.0, 1e6, open_low=True)
-        _real(self, "qnh_pa", 80000.0, 110000.0)
-        _real(self, "velocity_sigma_mps", 0.0, 1e6, open_low=True)
-        _real(self, "diagnostics_period_s", 0.0, 3600.0, open_low=True)
-        for name in ("frame_id", "child_frame_id"):
-            if not getattr(self, name).strip():
-                raise ValueError(f"parameter '{name}' must not be empty")
-        if self.model_file and not Path(self.model_file).is_file():
-            raise ValueError(f"parameter 'model_file': no such file {self.model_file!r}")
+SETTINGS = settings_of(EstimatorParams)
 
 
-def _datum(value) -> list:
-    if value is None:
-        return []
+def read_parameter_file(path: str | Path, node: str) -> dict:
+    """The ``{name: value}`` of ``node`` in a ROS 2 parameter file (``/**`` entries, overridden
+    by ``node:`` / ``/node:`` ones). Raises ``ValueError`` with one line."""
     try:
-        values = [float(v) for v in value]
-    except (TypeError, ValueError):
-        raise ValueError(f"parameter 'datum' must be [lat_deg, lon_deg, alt_m] or empty, got {value!r}") \
-            from None
-    if not values:
-        return []
-    if len(values) != 3 or not all(math.isfinite(v) for v in values):
-        raise ValueError(f"parameter 'datum' must be 3 finite numbers [lat_deg, lon_deg, alt_m], "
-                         f"got {value!r}")
-    if abs(values[0]) > 90.0 or abs(values[1]) > 180.0:
-        raise ValueError(f"parameter 'datum' needs |lat| <= 90 and |lon| <= 180 deg, got {value!r}")
-    return values
-
-
-def _choice(params, name: str, choices: tuple) -> None:
-    if getattr(params, name) not in choices:
-        raise ValueError(f"parameter '{name}' must be one of {', '.join(choices)}; "
-                         f"got {getattr(params, name)!r}")
-
-
-def _integer(params, name: str, low: int, high: int) -> None:
-    value = getattr(params, name)
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ValueError(f"parameter '{name}' must be an integer, got {value!r}")
-    if not low <= value <= high:
-        raise ValueError(f"parameter '{name}' must be in [{low}, {high}], got {value}")
-
-
-def _real(params, name: str, low: float, high: float,
-          open_low: bool = False, open_high: bool = False) -> None:
-    value = getattr(params, name)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ValueError(f"parameter '{name}' must be a finite number, got {value!r}")
-    value = float(value)
-    bad_low = value <= low if open_low else value < low
-    bad_high = value >= high if open_high else value > high
-    if bad_low or bad_high:
-        lo, hi = ("(" if open_low else "["), (")" if open_high else "]")
-        raise ValueError(f"parameter '{name}' must be in {lo}{low:g}, {high:g}{hi}, got {value:g}")
-    setattr(params, name, value)
+        doc = yaml.safe_load(Path(path).read_text())
+    except OSError as exc:
+        raise ValueError(f"cannot read parameter file {path}: {exc.strerror}") from exc
+    except yaml.YAMLError as exc:
+        raise ValueError(f"parameter file {path} is not valid YAML: {exc}") from exc
+    if not isinstance(doc, dict):
+        raise ValueError(f"parameter file {path}: expected a mapping of node names")
+    merged: dict = {}
+    for key in ("/**", node, "/" + node):
+        section = doc.get(key)
+        if section is None:
+            continue
+        if not isinstance(section, dict) or not isinstance(section.get("ros__parameters", {}), dict):
+            raise ValueError(f"parameter file {path}: '{key}' needs a 'ros__parameters' mapping")
+        merged.update(section.get("ros__parameters") or {})
+    if not merged and not any(k in doc for k in ("/**", node, "/" + node)):
+        raise ValueError(f"parameter file {path}: no '{node}:' or '/**:' section")
+    return merged

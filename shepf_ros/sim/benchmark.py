@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from shepf_ros.core.model_file import ModelFileError, load_model
+from shepf_ros.estimation.params import SETTINGS
 from shepf_ros.sim import runner, tables
 from shepf_ros.sim.known_mode import known_mode_factory
 from shepf_ros.sim.metrics import state_errors
@@ -171,8 +172,12 @@ def _particles(text: str) -> list[int]:
         values = [int(v) for v in text.split(",") if v.strip()]
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
-    if not values or min(values) < 2:
-        raise argparse.ArgumentTypeError(f"particle counts must be integers >= 2, got {text!r}")
+    if not values:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}")
+    for n in values:  # the estimator's particles setting (estimation/params.py) decides what is valid
+        problem = SETTINGS["particles"].problem(n)
+        if problem is not None:
+            raise argparse.ArgumentTypeError(problem)
     return values
 
 
@@ -196,7 +201,8 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="Example: shepf-bench --quick --out bench_out   |   shepf-bench --runs 50 --out results/")
     p.add_argument("--runs", type=_positive(int), default=50, help="Monte-Carlo runs per regime (default 50)")
     p.add_argument("--particles", type=_particles, default=[100, 300, 500],
-                   help="ASR-UPF particle budgets, comma-separated (default 100,300,500)")
+                   help="ASR-UPF particle budgets, comma-separated (default 100,300,500); each "
+                        f"{SETTINGS['particles'].constraints_text()}")
     p.add_argument("--regime", choices=[*REGIMES, "all"], default="all",
                    help="which regime(s) to run (default all: " + ", ".join(REGIMES) + ")")
     p.add_argument("--sweep", action="store_true",

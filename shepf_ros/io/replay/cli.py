@@ -3,13 +3,16 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
 
-from shepf_ros.estimation.params import EstimatorParams
+from shepf_ros.estimation.params import SETTINGS, EstimatorParams
 from shepf_ros.io.bag import BagError
 from shepf_ros.io.replay.outputs import format_summary
 from shepf_ros.io.replay.run import replay
 from shepf_ros.io.replay.sources import ReplayError, embedded_recording, open_source, parse_topic_map
+
+OVERRIDES = ("method", "particles", "seed")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -28,14 +31,16 @@ def _parser() -> argparse.ArgumentParser:
                    help="estimator parameter file (ROS 2 format, as config/estimator.yaml; "
                         "default: the packaged one)")
     p.add_argument("--model", type=Path, default=None,
-                   help="hybrid model file (overrides the parameter file's model_file)")
+                   help=f"hybrid model file (overrides the parameter file's model_file: "
+                        f"{SETTINGS['model_file'].description})")
     p.add_argument("--topic-map", default=None, metavar="ROLE=TOPIC,...",
                    help="input topics by role: fix, altitude, pressure, velocity, imu "
                         "(e.g. fix=/gps/fix,imu=/imu/data)")
     p.add_argument("--format", choices=("sqlite3", "mcap"), default="sqlite3", help="output bag storage")
-    p.add_argument("--method", default=None, help="override the parameter file's method")
-    p.add_argument("--particles", type=int, default=None, help="override the parameter file's particles")
-    p.add_argument("--seed", type=int, default=None, help="override the parameter file's seed")
+    for name in OVERRIDES:  # the parameter file's settings these options override (the schema's help)
+        s = SETTINGS[name]
+        p.add_argument(f"--{name}", type=s.cli_type(), default=None, metavar=name.upper(),
+                       help=f"override the parameter file's {name}: {s.help()}")
     p.add_argument("--force", action="store_true", help="replace the outputs of a previous replay in --out")
     p.add_argument("--no-plot", action="store_true", help="do not draw track.png")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -45,11 +50,10 @@ def _parser() -> argparse.ArgumentParser:
 def _load_params(args) -> EstimatorParams:
     try:
         params = EstimatorParams.from_yaml(args.params or EstimatorParams.default_yaml_path())
+        overrides = {name: getattr(args, name) for name in OVERRIDES if getattr(args, name) is not None}
         if args.model is not None:
-            params.model_file = str(args.model)
-        for name in ("method", "particles", "seed"):
-            if getattr(args, name) is not None:
-                setattr(params, name, getattr(args, name))
+            overrides["model_file"] = str(args.model)
+        params = replace(params, **overrides)
         params.validate()
     except ValueError as exc:
         raise ReplayError(" ".join(str(exc).split())) from None
