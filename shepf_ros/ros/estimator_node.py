@@ -27,7 +27,7 @@ import math
 import sys
 import time
 from collections import Counter
-from dataclasses import fields
+from dataclasses import replace
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -37,16 +37,17 @@ from geometry_msgs.msg import (
     TwistStamped,
 )
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure, Imu, NavSatFix
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from ..estimation.params import NODE_NAME, EstimatorParams
+from ..estimation.params import NODE_NAME, SETTINGS, EstimatorParams
 from ..estimation.pipeline import EstimationPipeline
 from ..io import convert, messages
+from . import parameters
 from .lifecycle import run_node
 from .qos import sensor_qos
 
@@ -91,6 +92,7 @@ class EstimatorNode(Node):
         self._tick_ms_max = 0.0
         self._rate_window = (time.monotonic(), Counter())
         self._was_initialized = False
+        self._restarts_logged: Counter = Counter()  # filter restarts already logged, by reason
         self.get_logger().info(
             f"{p.method} ({p.particles} particles) at {p.rate_hz:g} Hz, latency {p.latency_s:g} s, "
             f"datum {self._datum_text()}; waiting for a valid fix and velocity: "
@@ -98,30 +100,23 @@ class EstimatorNode(Node):
 
     # ----------------------------------------------------------------- parameters
     def _declare_parameters(self) -> EstimatorParams:
-        defaults = EstimatorParams()
-        values = {}
-        for f in fields(EstimatorParams):
-            descriptor = ParameterDescriptor(description=f.metadata["description"], dynamic_typing=True,
-                                             read_only=f.name != "datum")
-            values[f.name] = self.declare_parameter(f.name, getattr(defaults, f.name), descriptor).value
-        if isinstance(values["datum"], (bytes, bytearray)) or values["datum"] is None:
-            values["datum"] = []
-        values["datum"] = list(values["datum"])
+        values = parameters.declare(self, SETTINGS)
+        self.add_pre_set_parameters_callback(lambda params: parameters.typed(SETTINGS, params))
         return EstimatorParams.from_dict(values)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
+        """Run time: only ``datum`` is writable (re-anchors and restarts the filter)."""
         for param in params:
             if param.name != "datum":
                 continue
-            value = param.value
-            value = [] if value is None or isinstance(value, (bytes, bytearray)) else list(value)
             try:
-                candidate = EstimatorParams(**{**self.params.to_dict(), "datum": value})
+                candidate = replace(self.params, datum=parameters.to_setting(SETTINGS["datum"], param.value))
                 candidate.validate()
                 self.pipeline.set_datum(candidate.datum)
             except ValueError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
             self.params = candidate
+            self._restarts_logged = Counter(self.pipeline.restarts)  # logged here, not as a WARN
             self._was_initialized = False
             self.get_logger().info(f"datum set to {self._datum_text()}: filter restarted")
         return SetParametersResult(successful=True)
@@ -171,6 +166,7 @@ class EstimatorNode(Node):
 
     def _on_reset(self, request, response):
         self.pipeline.reset(keep_datum=self.params.reset_keeps_datum)
+        self._restarts_logged = Counter(self.pipeline.restarts)  # logged below, not as a WARN
         self._was_initialized = False
         response.success = True
         response.message = f"filter restarts at the next valid fix; datum {self._datum_text()}"
@@ -183,6 +179,7 @@ class EstimatorNode(Node):
         estimates = self.pipeline.tick(self._now())
         for est in estimates:
             self._publish(est)
+        self._log_restarts()
         if self.pipeline.initialized and not self._was_initialized:
             self.get_logger().info(f"filter started; datum {self._datum_text()}")
         self._was_initialized = self.pipeline.initialized
@@ -195,6 +192,19 @@ class EstimatorNode(Node):
         self._tick_ms_max = max(self._tick_ms_max, self._tick_ms_last)
         if elapsed > self._period:
             self._overruns += 1
+
+    def _log_restarts(self) -> None:
+        """A WARN with the reason for each filter restart the pipeline made since the last tick
+        (a requested one, ~/reset or a new datum, is logged at INFO by its handler)."""
+        new = self.pipeline.restarts - self._restarts_logged
+        if not new:
+            return
+        total = sum(self.pipeline.restarts.values())
+        reasons = ", ".join(f"{reason} {n}" for reason, n in sorted(new.items()))
+        times = f"{sum(new.values())} restarts ({reasons}), last: " if sum(new.values()) > 1 else ""
+        self.get_logger().warning(f"filter restarted: {times}{self.pipeline.last_restart}; it starts again "
+                                  f"at the next valid fix ({total} restarts so far, counted in /diagnostics)")
+        self._restarts_logged = Counter(self.pipeline.restarts)
 
     def _publish(self, est) -> None:
         p = self.params
@@ -237,6 +247,10 @@ class EstimatorNode(Node):
         values.update({f"received_{k}": str(v) for k, v in sorted(self.received.items())})
         values.update({f"accepted_{k}": str(v) for k, v in sorted(pl.accepted.items())})
         values.update({f"count_{k}": str(v) for k, v in sorted(pl.stats.items())})
+        values["restarts"] = str(sum(pl.restarts.values()))
+        values.update({f"restarts_{k}": str(v) for k, v in sorted(pl.restarts.items())})
+        if pl.last_restart:
+            values["last_restart"] = pl.last_restart
         last = pl.last_estimate
         if last is not None:
             diag = last.diagnostics

@@ -22,18 +22,19 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from dataclasses import dataclass
 
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, Quaternion, TwistStamped, Vector3
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure, Imu, NavSatFix
 from std_msgs.msg import Header
 
 from ..core.frames import frd_to_flu, matrix_to_quaternion, ned_frd_to_enu_flu
+from ..estimation.params import Settings, setting, settings_of
 from ..estimation.samples import AltitudeSample, FixSample, VelocitySample
 from ..io import messages
 from ..io.mavlink.clock import BootClock
@@ -46,33 +47,55 @@ from ..io.mavlink.mapper import (
     MavlinkMapper,
     PressureSample,
 )
+from . import parameters
 from .lifecycle import run_node
 from .qos import sensor_qos
 
 NODE_NAME = "mavlink_bridge"
-PARAMETERS = {  # name: (default, description)
-    "url": ("udpin:0.0.0.0:14550", "pymavlink connection string: udpin:/udpout:/tcp:, serial device, .tlog"),
-    "baud": (57600, "Serial baud rate (serial devices only)"),
-    "system_id": (0, "MAVLink system id of the vehicle; 0 = the first vehicle heard"),
-    "uere_m": (1.0, "User range error [m]: sigma = HDOP/VDOP x uere_m when h_acc/v_acc are absent"),
-    "fix_altitude": ("msl", "Fix altitude: msl (GPS_RAW_INT.alt) | ellipsoid (alt_ellipsoid)"),
-    "velocity_source": ("global_position", "Velocity: global_position (GLOBAL_POSITION_INT vx/vy/vz) "
-                                           "| gps_raw (GPS_RAW_INT vel/cog, horizontal only)"),
-    "altitude_source": ("vfr_hud", "Altitude topic from: vfr_hud (VFR_HUD.alt) | altitude "
-                                   "(ALTITUDE.altitude_amsl) | none"),
-    "altitude_sigma_m": (0.0, "1-sigma [m] reported with the altitude (0 = unknown); informational"),
-    "heartbeat_timeout_s": (3.0, "The link is lost when no vehicle HEARTBEAT arrives for this long [s]"),
-    "reboot_threshold_s": (1.0, "Autopilot time going back by more than this [s] is a reboot: re-sync"),
-    "max_skew_s": (10.0, "Re-sync the time offset when mapped and host time differ by more [s]"),
-    "poll_period_s": (0.005, "Period [s] of reading the MAVLink connection"),
-    "send_heartbeat": (True, "Send a 1 Hz ground-station HEARTBEAT (lets udpout / serial links know us)"),
-    "diagnostics_period_s": (1.0, "Period [s] of /diagnostics (steady clock)"),
-    "fix_frame_id": ("gps", "frame_id of fix"),
-    "imu_frame_id": ("base_link", "frame_id of imu (the FLU body)"),
-    "velocity_frame_id": ("map", "frame_id of velocity (ENU axes)"),
-    "altitude_frame_id": ("baro", "frame_id of altitude and pressure"),
-    "qos_depth": (20, "History depth of the best-effort publishers"),
-}
+
+
+@dataclass
+class BridgeParams(Settings):
+    """Every parameter of the bridge (the same kind of schema as the estimator's)."""
+
+    url: str = setting("udpin:0.0.0.0:14550", "pymavlink connection string: udpin:/udpout:/tcp:, serial "
+                                              "device, .tlog", non_empty=True)
+    baud: int = setting(57600, "Serial baud rate (serial devices only)", unit="baud", low=1, high=10**7)
+    system_id: int = setting(0, "MAVLink system id of the vehicle; 0 = the first vehicle heard",
+                             low=0, high=255)
+    uere_m: float = setting(1.0, "User range error: sigma = HDOP/VDOP x uere_m when h_acc/v_acc are absent",
+                            unit="m", low=0.0, high=1000.0, open_low=True)
+    fix_altitude: str = setting("msl", "Fix altitude: msl (GPS_RAW_INT.alt) or ellipsoid (alt_ellipsoid)",
+                                choices=FIX_ALTITUDES)
+    velocity_source: str = setting("global_position", "Velocity: global_position (GLOBAL_POSITION_INT "
+                                                      "vx/vy/vz) or gps_raw (GPS_RAW_INT vel/cog, horizontal "
+                                                      "only)", choices=VELOCITY_SOURCES)
+    altitude_source: str = setting("vfr_hud", "Altitude topic from: vfr_hud (VFR_HUD.alt), altitude "
+                                              "(ALTITUDE.altitude_amsl) or none", choices=ALTITUDE_SOURCES)
+    altitude_sigma_m: float = setting(0.0, "1-sigma reported with the altitude (0 = unknown); informational",
+                                      unit="m", low=0.0, high=1000.0)
+    heartbeat_timeout_s: float = setting(3.0, "The link is lost when no vehicle HEARTBEAT arrives for this "
+                                              "long",
+                                         unit="s", low=0.0, high=3600.0, open_low=True)
+    reboot_threshold_s: float = setting(1.0, "Autopilot time going back by more than this is a reboot: "
+                                             "re-sync",
+                                        unit="s", low=0.0, high=3600.0, open_low=True)
+    max_skew_s: float = setting(10.0, "Re-sync the time offset when mapped and host time differ by more",
+                                unit="s", low=0.0, high=1e6, open_low=True)
+    poll_period_s: float = setting(0.005, "Period of reading the MAVLink connection", unit="s",
+                                   low=0.0, high=1.0, open_low=True)
+    send_heartbeat: bool = setting(True, "Send a 1 Hz ground-station HEARTBEAT (lets udpout / serial links "
+                                         "know us)")
+    diagnostics_period_s: float = setting(1.0, "Period of /diagnostics (steady clock)", unit="s",
+                                          low=0.0, high=3600.0, open_low=True)
+    fix_frame_id: str = setting("gps", "frame_id of fix", non_empty=True)
+    imu_frame_id: str = setting("base_link", "frame_id of imu (the FLU body)", non_empty=True)
+    velocity_frame_id: str = setting("map", "frame_id of velocity (ENU axes)", non_empty=True)
+    altitude_frame_id: str = setting("baro", "frame_id of altitude and pressure", non_empty=True)
+    qos_depth: int = setting(20, "History depth of the best-effort publishers", low=1, high=10000)
+
+
+SETTINGS = settings_of(BridgeParams)
 
 
 class MavlinkBridgeNode(Node):
@@ -80,22 +103,18 @@ class MavlinkBridgeNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
-        p = {}
-        for name, (default, desc) in PARAMETERS.items():
-            descriptor = ParameterDescriptor(description=desc, read_only=True, dynamic_typing=True)
-            p[name] = self.declare_parameter(name, default, descriptor).value
-        self.p = p
-        _validate(p)
-        self.clock_map = BootClock(p["reboot_threshold_s"], p["max_skew_s"])
-        var = p["altitude_sigma_m"] ** 2 if p["altitude_sigma_m"] > 0 else None
-        self.mapper = MavlinkMapper(system_id=p["system_id"], uere_m=float(p["uere_m"]),
-                                    fix_altitude=p["fix_altitude"], velocity_source=p["velocity_source"],
-                                    altitude_source=p["altitude_source"], altitude_var_m2=var,
+        self.params = BridgeParams.from_dict(parameters.declare(self, SETTINGS))
+        p = self.p = self.params
+        self.clock_map = BootClock(p.reboot_threshold_s, p.max_skew_s)
+        var = p.altitude_sigma_m ** 2 if p.altitude_sigma_m > 0 else None
+        self.mapper = MavlinkMapper(system_id=p.system_id, uere_m=p.uere_m,
+                                    fix_altitude=p.fix_altitude, velocity_source=p.velocity_source,
+                                    altitude_source=p.altitude_source, altitude_var_m2=var,
                                     clock=self.clock_map)
-        self.link = LinkMonitor(p["heartbeat_timeout_s"])
+        self.link = LinkMonitor(p.heartbeat_timeout_s)
         self.types = messages.MessageTypes.ros()
-        self.conn = _connect(p["url"], p["baud"])
-        qos = sensor_qos(p["qos_depth"])
+        self.conn = _connect(p.url, p.baud)
+        qos = sensor_qos(p.qos_depth)
         self.pub = {
             "fix": self.create_publisher(NavSatFix, "fix", qos),
             "velocity": self.create_publisher(TwistStamped, "velocity", qos),
@@ -107,12 +126,12 @@ class MavlinkBridgeNode(Node):
         self.published = {k: 0 for k in self.pub}
         self.messages = 0
         self._link_state = "waiting"
-        self.create_timer(p["poll_period_s"], self._poll)
+        self.create_timer(p.poll_period_s, self._poll)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(p["diagnostics_period_s"], self._on_diagnostics, clock=steady)
-        if p["send_heartbeat"]:
+        self.create_timer(p.diagnostics_period_s, self._on_diagnostics, clock=steady)
+        if p.send_heartbeat:
             self.create_timer(1.0, self._send_heartbeat, clock=steady)
-        self.get_logger().info(f"listening on {p['url']}; publishing fix, velocity, imu, altitude, pressure")
+        self.get_logger().info(f"listening on {p.url}; publishing fix, velocity, imu, altitude, pressure")
 
     # ------------------------------------------------------------------------ input
     def _now(self) -> float:
@@ -146,17 +165,17 @@ class MavlinkBridgeNode(Node):
     def _publish(self, s) -> None:
         t = self.types
         if isinstance(s, FixSample):
-            key, msg = "fix", messages.fix_to_msg(s, t, frame_id=self.p["fix_frame_id"])
+            key, msg = "fix", messages.fix_to_msg(s, t, frame_id=self.p.fix_frame_id)
         elif isinstance(s, VelocitySample):
             key = "velocity"
-            msg = messages.velocity_to_msg(s, t, frame="enu", frame_id=self.p["velocity_frame_id"])
+            msg = messages.velocity_to_msg(s, t, frame="enu", frame_id=self.p.velocity_frame_id)
         elif isinstance(s, AltitudeSample):
-            key, msg = "altitude", messages.altitude_to_msg(s, t, frame_id=self.p["altitude_frame_id"])
+            key, msg = "altitude", messages.altitude_to_msg(s, t, frame_id=self.p.altitude_frame_id)
         elif isinstance(s, AttitudeImuSample):
             key, msg = "imu", self._imu_msg(s)
         elif isinstance(s, PressureSample):
             key = "pressure"
-            msg = FluidPressure(header=self._header(s.stamp, self.p["altitude_frame_id"]),
+            msg = FluidPressure(header=self._header(s.stamp, self.p.altitude_frame_id),
                                 fluid_pressure=float(s.pressure_pa), variance=float(s.var_pa2 or 0.0))
         else:
             return
@@ -171,7 +190,7 @@ class MavlinkBridgeNode(Node):
         """REP 103 Imu: FLU body orientation in ENU, specific force and body rates in FLU."""
         x, y, z, w = matrix_to_quaternion(ned_frd_to_enu_flu(s.r_ned_frd))
         f, omega = frd_to_flu(s.f_frd), frd_to_flu(s.omega_frd)
-        msg = Imu(header=self._header(s.stamp, self.p["imu_frame_id"]))
+        msg = Imu(header=self._header(s.stamp, self.p.imu_frame_id))
         msg.orientation = Quaternion(x=float(x), y=float(y), z=float(z), w=float(w))
         msg.angular_velocity = Vector3(x=float(omega[0]), y=float(omega[1]), z=float(omega[2]))
         msg.linear_acceleration = Vector3(x=float(f[0]), y=float(f[1]), z=float(f[2]))
@@ -215,7 +234,7 @@ class MavlinkBridgeNode(Node):
         age = time.monotonic() - self.link.last_heartbeat if self.link.last_heartbeat is not None else None
         offset = self.clock_map.offset
         values = {
-            "url": self.p["url"],
+            "url": self.p.url,
             "link": state,
             "system_id": str(self.mapper.system_id),
             "heartbeat_age_s": "never" if age is None else f"{age:.2f}",
@@ -231,7 +250,7 @@ class MavlinkBridgeNode(Node):
         if self.mapper.last_error:
             values["last_error"] = self.mapper.last_error
         status = DiagnosticStatus(level=level, name=f"{self.get_name()}: MAVLink link", message=message,
-                                  hardware_id=self.p["url"],
+                                  hardware_id=self.p.url,
                                   values=[KeyValue(key=k, value=v) for k, v in values.items()])
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
@@ -243,21 +262,6 @@ class MavlinkBridgeNode(Node):
         except OSError:
             pass
         return super().destroy_node()
-
-
-def _validate(p: dict) -> None:
-    for name, allowed in (("fix_altitude", FIX_ALTITUDES), ("velocity_source", VELOCITY_SOURCES),
-                          ("altitude_source", ALTITUDE_SOURCES)):
-        if p[name] not in allowed:
-            raise ValueError(f"parameter '{name}' must be one of {', '.join(allowed)}, got {p[name]!r}")
-    for name in ("uere_m", "heartbeat_timeout_s", "reboot_threshold_s", "max_skew_s", "poll_period_s",
-                 "diagnostics_period_s"):
-        if not isinstance(p[name], (int, float)) or not p[name] > 0:
-            raise ValueError(f"parameter '{name}' must be a positive number, got {p[name]!r}")
-    if not isinstance(p["system_id"], int) or not 0 <= p["system_id"] <= 255:
-        raise ValueError(f"parameter 'system_id' must be in [0, 255], got {p['system_id']!r}")
-    if not isinstance(p["url"], str) or not p["url"].strip():
-        raise ValueError("parameter 'url' must be a pymavlink connection string")
 
 
 def _connect(url: str, baud: int):

@@ -11,7 +11,8 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from rcl_interfaces.srv import SetParameters  # noqa: E402
+from rcl_interfaces.msg import ParameterType  # noqa: E402
+from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from ros_msgs import (  # noqa: E402
     Peer,
@@ -26,11 +27,12 @@ from ros_msgs import (  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from shepf_ros.core.geodesy import Datum, geodetic_to_ned  # noqa: E402
-from shepf_ros.estimation.params import EstimatorParams  # noqa: E402
+from shepf_ros.estimation.params import SETTINGS, EstimatorParams  # noqa: E402
 from shepf_ros.estimation.pipeline import EstimationPipeline  # noqa: E402
 from shepf_ros.estimation.samples import FixSample, VelocitySample  # noqa: E402
 from shepf_ros.io.messages import sec_to_sec_nanosec  # noqa: E402
 from shepf_ros.ros.estimator_node import EstimatorNode  # noqa: E402
+from shepf_ros.ros.parameters import ROS_TYPES  # noqa: E402
 from shepf_ros.sim.simulator import SimConfig, simulate_flight  # noqa: E402
 
 T0 = 1000.0  # sim-time origin of the played flight [s] (ROS time 0 means "no clock yet")
@@ -185,14 +187,61 @@ def test_reset_service_and_run_time_datum(ros):
     assert node.pipeline.stats["initializations"] == 2
 
 
-def test_parameters_are_declared_with_descriptions(ros):
+def _call(node, srv_type, name, request):
+    client = node.create_client(srv_type, name)
+    assert client.wait_for_service(timeout_sec=10.0), name
+    future = client.call_async(request)
+    wait_for(future.done, 10.0, f"the {name} response")
+    return future.result()
+
+
+def test_parameter_types_and_descriptors_over_the_parameter_services(ros):
+    """What ``ros2 param describe / get / set`` see: every parameter statically typed as in the
+    schema (datum a double array, also when empty), its description with the unit, its range,
+    read-only except datum; a string for datum is refused in one line, integers are taken."""
     context, spinner = ros
-    node, _ = start(context, spinner)
-    names = [f for f in EstimatorParams.__dataclass_fields__]
-    for name in names:
-        assert node.has_parameter(name)
-        assert node.describe_parameter(name).description
-    assert node.get_parameter("frame_id").value == "map_ned"
+    node, peer = start(context, spinner)
+    names = list(SETTINGS)
+    described = _call(peer.node, DescribeParameters, "/estimator/describe_parameters",
+                      DescribeParameters.Request(names=names)).descriptors
+    by_name = {d.name: d for d in described}
+    assert list(by_name) == names
+    for name, s in SETTINGS.items():
+        d = by_name[name]
+        assert d.type == ROS_TYPES[s.kind].value, name
+        assert d.description == s.describe() and len(d.description) > 15, name
+        assert d.read_only == (name != "datum") and not d.dynamic_typing, name
+    assert by_name["datum"].type == ParameterType.PARAMETER_DOUBLE_ARRAY
+    r = by_name["particles"].integer_range[0]
+    assert (r.from_value, r.to_value) == (2, 100000)
+    r = by_name["rate_hz"].floating_point_range[0]
+    assert (r.from_value, r.to_value) == (0.0, 1000.0)
+    assert "(0, 1000]" in by_name["rate_hz"].additional_constraints
+    assert "asr_upf" in by_name["method"].additional_constraints and "[Hz]" in by_name["rate_hz"].description
+
+    def get(name):
+        (value,) = _call(peer.node, GetParameters, "/estimator/get_parameters",
+                         GetParameters.Request(names=[name])).values
+        return value
+
+    datum = get("datum")
+    assert datum.type == ParameterType.PARAMETER_DOUBLE_ARRAY and list(datum.double_array_value) == []
+    assert get("frame_id").string_value == "map_ned"
+
+    def set_parameter(name, value):
+        request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+        (result,) = _call(peer.node, SetParameters, "/estimator/set_parameters", request).results
+        return result
+
+    refused = set_parameter("datum", "29.3, 90.9, 3567.5")
+    assert not refused.successful and "DOUBLE_ARRAY" in refused.reason and "\n" not in refused.reason
+    refused = set_parameter("particles", 100)
+    assert not refused.successful and "read-only" in refused.reason
+    assert set_parameter("datum", [29, 90, 3000]).successful  # an integer array, as ros2 param set gives
+    datum = get("datum")
+    assert datum.type == ParameterType.PARAMETER_DOUBLE_ARRAY
+    assert list(datum.double_array_value) == [29.0, 90.0, 3000.0]
+    assert node.params.datum == [29.0, 90.0, 3000.0]
 
 
 @pytest.mark.parametrize("name, value", [("particles", 1), ("method", "ekf"), ("rate_hz", 0.0),
