@@ -6,9 +6,12 @@ definitions stored in the bag are used; the ROS 2 Jazzy typestore is the default
 that cannot be deserialised is skipped and counted per topic (:attr:`BagReader.skipped`); a
 file that cannot be opened at all raises :class:`BagError` with a one-line message.
 
-Writing: rosbag2 (storage ``sqlite3`` or ``mcap``, metadata version 8, readable by the Jazzy
-``ros2 bag info`` / ``ros2 bag play``), messages built from the Jazzy typestore and serialised
-with ``typestore.serialize_cdr``. :class:`BagWriter` is a context manager that always closes
+Writing: rosbag2 (storage ``sqlite3`` or ``mcap``) with the metadata Jazzy's rosbag2 writes:
+version 9, ``ros_distro: jazzy`` and each topic's ``offered_qos_profiles`` (by default what
+``ros2 bag record`` notes for an rclpy publisher of the default profile: reliable, volatile,
+history unknown, infinite durations; a reliable publisher is heard by reliable and best-effort
+subscribers alike on ``ros2 bag play``). Messages are built from the Jazzy typestore and
+serialised with ``typestore.serialize_cdr``. :class:`BagWriter` is a context manager that always closes
 the bag (writes ``metadata.yaml``), also on ``KeyboardInterrupt``, so an interrupted run
 leaves a valid bag of what was written.
 
@@ -17,6 +20,7 @@ Times are integers in nanoseconds at this API (the bag's own unit); ``stamp_to_n
 """
 from __future__ import annotations
 
+import re
 from collections import Counter
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -25,13 +29,29 @@ from pathlib import Path
 from typing import Any
 
 from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag1 import ReaderError as Ros1ReaderError
 from rosbags.rosbag2 import ReaderError as Ros2ReaderError
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 from rosbags.typesys import Stores, get_typestore
 
 STORAGE_FORMATS = ("sqlite3", "mcap")
-ROSBAG2_VERSION = 8
+ROSBAG2_VERSION = 9  # what Jazzy's rosbag2 writes
+ROS_DISTRO = "jazzy"
+_INFINITE = QosTime(sec=9223372036, nsec=854775807)  # RMW_DURATION_INFINITE, as rosbag2 writes it
+
+
+def recorded_qos(reliability: str = "reliable", durability: str = "volatile") -> Qos:
+    """A publisher's QoS as ``ros2 bag record`` notes it from discovery (Jazzy): history unknown,
+    depth 0, the publisher's reliability and durability, infinite deadline, lifespan and lease."""
+    return Qos(history=QosHistory.UNKNOWN, depth=0, reliability=QosReliability[reliability.upper()],
+               durability=QosDurability[durability.upper()], deadline=_INFINITE, lifespan=_INFINITE,
+               liveliness=QosLiveliness.AUTOMATIC, liveliness_lease_duration=_INFINITE,
+               avoid_ros_namespace_conventions=False)
+
+
+RELIABLE_QOS = recorded_qos("reliable")  # rclpy's default publisher profile (the estimator's outputs)
+SENSOR_DATA_QOS = recorded_qos("best_effort")  # the sensor-data profile (the bridge's outputs)
 BAG_SUFFIXES = (".bag", ".db3", ".mcap")
 # Everything the storage layer raises for an unreadable, truncated or corrupt file.
 _READ_ERRORS = (AnyReaderError, Ros1ReaderError, Ros2ReaderError, OSError, ValueError, KeyError, EOFError)
@@ -186,11 +206,12 @@ class BagWriter:
     """Write a rosbag2 (``sqlite3`` or ``mcap``) with Jazzy message types.
 
     ``out_dir`` must not exist (rosbag2's rule); its parent is created. Topics are added on
-    first use with :meth:`add_topic`; :meth:`write` takes a typestore message object and the
-    record time [ns]. ``counts`` tracks messages written per topic.
+    first use with :meth:`add_topic` (offered QoS ``default_qos`` unless one is given);
+    :meth:`write` takes a typestore message object and the record time [ns]. ``counts`` tracks
+    messages written per topic.
     """
 
-    def __init__(self, out_dir: str | Path, storage: str = "sqlite3"):
+    def __init__(self, out_dir: str | Path, storage: str = "sqlite3", default_qos: Qos = RELIABLE_QOS):
         if storage not in STORAGE_FORMATS:
             raise BagError(f"unknown storage format {storage!r}: choose one of {', '.join(STORAGE_FORMATS)}")
         self.path = Path(out_dir)
@@ -199,7 +220,8 @@ class BagWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
         self.typestore = jazzy_typestore()
-        self._writer = Writer(self.path, version=ROSBAG2_VERSION, storage_plugin=plugin)
+        self.default_qos = default_qos
+        self._writer = _JazzyWriter(self.path, version=ROSBAG2_VERSION, storage_plugin=plugin)
         try:
             self._writer.open()
         except (WriterError, OSError) as exc:
@@ -221,15 +243,17 @@ class BagWriter:
             finally:
                 self._writer = None
 
-    def add_topic(self, topic: str, msgtype: str) -> None:
-        """Declare ``topic`` with the Jazzy type ``msgtype`` (e.g. ``sensor_msgs/msg/NavSatFix``)."""
+    def add_topic(self, topic: str, msgtype: str, qos: Qos | None = None) -> None:
+        """Declare ``topic`` with the Jazzy type ``msgtype`` (e.g. ``sensor_msgs/msg/NavSatFix``),
+        offered with ``qos`` (default: ``default_qos``)."""
         if topic in self._connections:
             if self._connections[topic][1] != msgtype:
                 raise BagError(f"topic {topic} already has type {self._connections[topic][1]}, not {msgtype}")
             return
         if msgtype not in self.typestore.types:
             raise BagError(f"unknown message type {msgtype} for topic {topic}")
-        conn = self._writer.add_connection(topic, msgtype, typestore=self.typestore)
+        conn = self._writer.add_connection(topic, msgtype, typestore=self.typestore,
+                                           offered_qos_profiles=[qos or self.default_qos])
         self._connections[topic] = (conn, msgtype)
 
     def write(self, topic: str, log_time_ns: int, msg: Any, msgtype: str | None = None) -> None:
@@ -246,6 +270,27 @@ class BagWriter:
         conn, _ = self._connections[topic]
         self._writer.write(conn, int(log_time_ns), bytes(data))
         self.counts[topic] += 1
+
+
+class _JazzyWriter(Writer):
+    """rosbags' writer with ``ros_distro: jazzy`` (rosbags writes its own name there) in both
+    copies of the metadata: ``metadata.yaml`` and the one inside the storage file."""
+
+    def close(self) -> None:
+        storage = self.storage
+        if storage is not None:
+            close_storage = storage.close
+            storage.close = lambda version, metadata: close_storage(version, _jazzy(metadata))
+        super().close()
+        self.metapath.write_text(_jazzy(self.metapath.read_text()))
+
+
+def _jazzy(metadata: str) -> str:
+    text, n = re.subn(r"^(\s*)ros_distro: rosbags$", rf"\1ros_distro: {ROS_DISTRO}", metadata, flags=re.M)
+    if n != 1:
+        raise BagError("cannot set ros_distro in the bag metadata (a rosbags version this code does not "
+                       "know)")
+    return text
 
 
 def read_topics(path: str | Path) -> dict[str, TopicInfo]:
