@@ -222,10 +222,12 @@ class EstimationPipeline:
                               use_imu=self.params.use_imu)
 
     # --------------------------------------------------------------------------- tick
-    def tick(self, now: float) -> list[Estimate]:
+    def tick(self, now: float, horizon: float | None = None) -> list[Estimate]:
         """Process every step up to ``now - latency_s`` [s] (module docstring) and return the
         estimates, in time order. A clock that jumps back by more than 1 s clears the buffer
-        and restarts the filter (datum kept). ``tick(last stamp + latency_s)`` flushes a replay."""
+        and restarts the filter (datum kept). ``tick(last stamp + latency_s)`` flushes a replay.
+        ``horizon`` [s], when given, holds processing further back (never beyond ``now -
+        latency_s``): the node's wall-clock wait under a fast simulated clock."""
         if not math.isfinite(now):
             raise ValueError(f"tick time must be finite, got {now!r}")
         if self._last_now is not None and now < self._last_now - CLOCK_JUMP_BACK_S:
@@ -235,7 +237,8 @@ class EstimationPipeline:
             self._datum = datum
             self.stats["clock_jumped_back"] += 1
         self._last_now = now
-        horizon = now - self.params.latency_s
+        limit = now - self.params.latency_s
+        horizon = limit if horizon is None else min(horizon, limit)
         if horizon <= self._horizon or self.fatal is not None:
             return []
         self._horizon = horizon

@@ -15,7 +15,9 @@ Publications:
   ``odometry`` nav_msgs/Odometry (twist in the track-aligned ``child_frame_id``),
   ``/diagnostics`` diagnostic_msgs/DiagnosticArray every ``diagnostics_period_s`` (steady clock).
 Service ``~/reset`` (std_srvs/Trigger). Setting ``datum`` at run time re-anchors and restarts.
-The tick timer runs on the node clock, so ``use_sim_time`` (``ros2 bag play --clock``) works.
+The tick timer runs on the node clock, so ``use_sim_time`` (``ros2 bag play --clock``) works;
+under sim time a sample also gets ``latency_s`` of wall-clock time to arrive
+(``ros/wall_horizon.py``), so fast playback on a busy machine drops none as late.
 
 MAVROS: ``--ros-args -r fix:=/mavros/global_position/raw/fix
 -r velocity:=/mavros/global_position/raw/gps_vel -r imu:=/mavros/imu/data``.
@@ -50,6 +52,7 @@ from ..io import convert, messages
 from . import parameters
 from .lifecycle import run_node
 from .qos import sensor_qos
+from .wall_horizon import WallClockHorizon
 
 HARDWARE_ID = "shepf_ros"
 
@@ -82,6 +85,8 @@ class EstimatorNode(Node):
         self._period = 1.0 / p.rate_hz
         self.create_timer(self._period, self._on_tick)  # node clock: sim time when use_sim_time
         steady = Clock(clock_type=ClockType.STEADY_TIME)
+        # under sim time the wall-clock wait (wall_horizon.py) ends also while /clock is paused
+        self.create_timer(self._period, self._on_wall_tick, clock=steady)
         self.create_timer(p.diagnostics_period_s, self._on_diagnostics, clock=steady)
         self._warned: set[str] = set()
         self.received: Counter = Counter()  # messages received, by input
@@ -93,6 +98,7 @@ class EstimatorNode(Node):
         self._rate_window = (time.monotonic(), Counter())
         self._was_initialized = False
         self._restarts_logged: Counter = Counter()  # filter restarts already logged, by reason
+        self._wall_horizon = WallClockHorizon(p.latency_s)
         self.get_logger().info(
             f"{p.method} ({p.particles} particles) at {p.rate_hz:g} Hz, latency {p.latency_s:g} s, "
             f"datum {self._datum_text()}; waiting for a valid fix and velocity: "
@@ -176,7 +182,13 @@ class EstimatorNode(Node):
     # ------------------------------------------------------------------------ tick
     def _on_tick(self) -> None:
         start = time.perf_counter()
-        estimates = self.pipeline.tick(self._now())
+        now = self._now()
+        horizon = None
+        if self.get_clock().ros_time_is_active:  # sim time: wait latency_s of wall time too
+            wall = time.monotonic()
+            self._wall_horizon.observe(wall, now)
+            horizon = self._wall_horizon.sim_at(wall)
+        estimates = self.pipeline.tick(now, horizon=horizon)
         for est in estimates:
             self._publish(est)
         self._log_restarts()
@@ -192,6 +204,10 @@ class EstimatorNode(Node):
         self._tick_ms_max = max(self._tick_ms_max, self._tick_ms_last)
         if elapsed > self._period:
             self._overruns += 1
+
+    def _on_wall_tick(self) -> None:
+        if self.get_clock().ros_time_is_active:
+            self._on_tick()
 
     def _log_restarts(self) -> None:
         """A WARN with the reason for each filter restart the pipeline made since the last tick
@@ -242,6 +258,7 @@ class EstimatorNode(Node):
             "tick_duration_max_ms": f"{self._tick_ms_max:.3f}",
             "tick_overruns": str(self._overruns),
             "fix_age_s": f"{fix_age:.2f}" if math.isfinite(fix_age) else "never",
+            "horizon_lag_s": f"{self._now() - pl.horizon:.3f}" if math.isfinite(pl.horizon) else "none",
         }
         values.update({f"rate_{k}_hz": f"{v:.2f}" for k, v in rates.items()})
         values.update({f"received_{k}": str(v) for k, v in sorted(self.received.items())})
