@@ -27,8 +27,9 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import replace
 
 import numpy as np
@@ -40,6 +41,7 @@ from geometry_msgs.msg import (
 )
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure, Imu, NavSatFix
@@ -66,28 +68,39 @@ class EstimatorNode(Node):
         self.pipeline = EstimationPipeline(self.params)
         p = self.params
         qos = sensor_qos(p.qos_depth)
-        self.create_subscription(NavSatFix, "fix", self._on_fix, qos)
-        self.create_subscription(TwistStamped, "velocity", self._on_velocity, qos)
+        # Inputs have their own callback group: with a multi-threaded executor (the console
+        # script) messages are taken, converted and queued in the inbox while a tick runs; the
+        # tick pushes the inbox into the pipeline before it moves the horizon, so a long tick
+        # cannot make a sample that had arrived late.
+        self._inbox: deque = deque()  # (kind, what, payload, clock at arrival)
+        inputs = MutuallyExclusiveCallbackGroup()
+        self.create_subscription(NavSatFix, "fix", self._on_fix, qos, callback_group=inputs)
+        self.create_subscription(TwistStamped, "velocity", self._on_velocity, qos, callback_group=inputs)
         if p.use_imu:
-            self.create_subscription(Imu, "imu", self._on_imu, qos)
+            self.create_subscription(Imu, "imu", self._on_imu, qos, callback_group=inputs)
         if p.altitude_source == "altitude":
-            self.create_subscription(PointStamped, "altitude", self._on_altitude, qos)
+            self.create_subscription(PointStamped, "altitude", self._on_altitude, qos, callback_group=inputs)
         elif p.altitude_source == "pressure":
-            self.create_subscription(FluidPressure, "pressure", self._on_pressure, qos)
+            self.create_subscription(FluidPressure, "pressure", self._on_pressure, qos, callback_group=inputs)
         self._types = messages.MessageTypes.ros()
         self.pub_pose = self.create_publisher(PoseWithCovarianceStamped, "pose", 10)
         self.pub_probs = self.create_publisher(Float64MultiArray, "mode_probabilities", 10)
         self.pub_mode = self.create_publisher(String, "mode", 10)
         self.pub_odom = self.create_publisher(Odometry, "odometry", 10)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_service(Trigger, "~/reset", self._on_reset)
+        # Ticks, ~/reset and diagnostics: one group (serialised); /clock (rclpy's TimeSource) and
+        # the parameter services stay in the default group, so the clock keeps up during a
+        # long tick; a run-time datum takes the lock the tick holds.
+        work = MutuallyExclusiveCallbackGroup()
+        self._lock = threading.Lock()
+        self.create_service(Trigger, "~/reset", self._on_reset, callback_group=work)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._period = 1.0 / p.rate_hz
-        self.create_timer(self._period, self._on_tick)  # node clock: sim time when use_sim_time
+        self.create_timer(self._period, self._on_tick, callback_group=work)  # node clock (sim time or not)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         # under sim time the wall-clock wait (wall_horizon.py) ends also while /clock is paused
-        self.create_timer(self._period, self._on_wall_tick, clock=steady)
-        self.create_timer(p.diagnostics_period_s, self._on_diagnostics, clock=steady)
+        self.create_timer(self._period, self._on_wall_tick, clock=steady, callback_group=work)
+        self.create_timer(p.diagnostics_period_s, self._on_diagnostics, clock=steady, callback_group=work)
         self._warned: set[str] = set()
         self.received: Counter = Counter()  # messages received, by input
         self._published = 0
@@ -112,6 +125,10 @@ class EstimatorNode(Node):
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         """Run time: only ``datum`` is writable (re-anchors and restarts the filter)."""
+        with self._lock:
+            return self._set_parameters(params)
+
+    def _set_parameters(self, params) -> SetParametersResult:
         for param in params:
             if param.name != "datum":
                 continue
@@ -138,15 +155,23 @@ class EstimatorNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _push(self, convert_fn, msg, what: str) -> None:
+        """A subscription callback (inputs group): convert and queue; the tick pushes."""
         self.received[what] += 1
         try:
-            sample = convert_fn(msg)
+            self._inbox.append(("sample", what, convert_fn(msg), self._now()))
         except convert.ConversionError as exc:
-            self._note_rejection(self.pipeline.reject(exc.reason), what, str(exc))
-            return
-        reason = self.pipeline.push(sample, now=self._now())
-        if reason is not None:
-            self._note_rejection(reason, what, None)
+            self._inbox.append(("rejected", what, exc, None))
+
+    def _drain_inbox(self) -> None:
+        """Into the pipeline, in arrival order, everything the subscriptions queued."""
+        while self._inbox:
+            kind, what, payload, now = self._inbox.popleft()
+            if kind == "rejected":
+                self._note_rejection(self.pipeline.reject(payload.reason), what, str(payload))
+                continue
+            reason = self.pipeline.push(payload, now=now)
+            if reason is not None:
+                self._note_rejection(reason, what, None)
 
     def _note_rejection(self, reason: str, what: str, detail: str | None) -> None:
         if reason not in self._warned:  # once per reason; all are counted in /diagnostics
@@ -181,7 +206,12 @@ class EstimatorNode(Node):
 
     # ------------------------------------------------------------------------ tick
     def _on_tick(self) -> None:
+        with self._lock:
+            self._tick()
+
+    def _tick(self) -> None:
         start = time.perf_counter()
+        self._drain_inbox()
         now = self._now()
         horizon = None
         if self.get_clock().ros_time_is_active:  # sim time: wait latency_s of wall time too
@@ -210,16 +240,19 @@ class EstimatorNode(Node):
             self._on_tick()
 
     def _log_restarts(self) -> None:
-        """A WARN with the reason for each filter restart the pipeline made since the last tick
-        (a requested one, ~/reset or a new datum, is logged at INFO by its handler)."""
+        """One WARN with its reason for each filter restart the pipeline made since the last
+        tick (a requested one, ~/reset or a new datum, is logged at INFO by its handler)."""
         new = self.pipeline.restarts - self._restarts_logged
         if not new:
             return
         total = sum(self.pipeline.restarts.values())
-        reasons = ", ".join(f"{reason} {n}" for reason, n in sorted(new.items()))
-        times = f"{sum(new.values())} restarts ({reasons}), last: " if sum(new.values()) > 1 else ""
-        self.get_logger().warning(f"filter restarted: {times}{self.pipeline.last_restart}; it starts again "
-                                  f"at the next valid fix ({total} restarts so far, counted in /diagnostics)")
+        last = self.pipeline.last_restart or ""
+        lines = [reason for reason, n in sorted(new.items()) for _ in range(n)]
+        lines.sort(key=lambda reason: last.startswith(reason))  # the last restart (with its time) last
+        for k, reason in enumerate(lines):
+            text = last if k == len(lines) - 1 and last.startswith(reason) else reason
+            self.get_logger().warning(f"filter restarted: {text}; it starts again at the next valid fix "
+                                      f"({total} restarts so far, counted in /diagnostics)")
         self._restarts_logged = Counter(self.pipeline.restarts)
 
     def _publish(self, est) -> None:
@@ -304,7 +337,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the node until SIGINT / SIGTERM / shutdown (exit 0); a bad parameter exits 2 with one line."""
-    return run_node("estimator", EstimatorNode, _parser(), argv)
+    return run_node("estimator", EstimatorNode, _parser(), argv, threads=3)
 
 
 if __name__ == "__main__":

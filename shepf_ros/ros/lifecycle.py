@@ -10,7 +10,7 @@ from collections.abc import Callable
 
 import rclpy
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -18,14 +18,15 @@ from rclpy.utilities import remove_ros_args
 
 
 def run_node(name: str, make_node: Callable[[], Node], parser: argparse.ArgumentParser,
-             argv: list[str] | None = None) -> int:
+             argv: list[str] | None = None, threads: int = 1) -> int:
     """Run ``make_node()`` until SIGINT / SIGTERM / shutdown (exit 0); bad arguments (ROS ones
     too: a malformed ``-p`` / ``-r`` rule, a missing or malformed ``--params-file``) or
     parameters exit 2 with one line on stderr.
 
     SIGINT and SIGTERM only set a flag: the executor finishes its callback, then the node is
     destroyed and rclpy shut down, so that an interrupt never lands inside a message take
-    (rclpy's own handler did, about one run in three, with a traceback).
+    (rclpy's own handler did, about one run in three, with a traceback). ``threads`` > 1:
+    a multi-threaded executor (callback groups of the node decide what runs concurrently).
     """
     argv = list(sys.argv[1:] if argv is None else argv)
     try:  # rcl parses the ROS arguments (and reads --params-file) here and in init
@@ -41,7 +42,7 @@ def run_node(name: str, make_node: Callable[[], Node], parser: argparse.Argument
     node = None
     try:
         node = make_node()
-        executor = SingleThreadedExecutor()
+        executor = SingleThreadedExecutor() if threads == 1 else MultiThreadedExecutor(num_threads=threads)
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)

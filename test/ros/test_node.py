@@ -152,7 +152,9 @@ def test_reset_service_and_run_time_datum(ros):
     node, peer = start(context, spinner, use_sim_time=True, method="sr_ukf", latency_s=0.3)
     peer.wait_for_estimator(topics=("fix", "velocity"))
     _play_samples(peer, _straight_flight(T0, 3.0, datum))
-    wait_for(lambda: node.pipeline.initialized, 10.0, "the filter to start")
+    # every sample processed (under sim time the node also waits latency_s of wall time)
+    wait_for(lambda: node.pipeline.initialized and node.pipeline.horizon > T0 + 3.0, 10.0,
+             "the filter to start and process the segment")
 
     reset = peer.node.create_client(Trigger, "/estimator/reset")
     assert reset.wait_for_service(timeout_sec=10.0)
@@ -175,9 +177,9 @@ def test_reset_service_and_run_time_datum(ros):
     new = Datum(29.31, 90.9, 3567.5)  # 1.1 km further north
     assert set_datum([new.lat_deg, new.lon_deg, new.h_m]).successful
     assert node.pipeline.datum == new
-    n_before = len(peer.poses)
     _play_samples(peer, _straight_flight(T0 + 4.0, 3.0, datum))
-    wait_for(lambda: len(peer.poses) > n_before + 10, 10.0, "poses after the re-anchor")
+    # under sim time the node may still be working through the first segment's tail
+    wait_for(lambda: pose_row(peer.poses[-1])[0] > T0 + 6.0, 10.0, "poses of the second segment")
     with peer.lock:
         last = peer.poses[-1]
     n, e, d = geodetic_to_ned(datum.lat_deg, datum.lon_deg, datum.h_m, new)  # old origin in the new frame

@@ -114,7 +114,7 @@ def test_every_restart_is_a_warn_with_its_reason(ros):
     wait_for(lambda: len(warnings()) >= 2, 10.0, "two restart WARNs on /rosout")
     found = warnings()
     assert len(found) == 2, found
-    assert "input_timeout at t=" in found[0] and "track_lost at t=" in found[1], found
+    assert "filter restarted: input_timeout" in found[0] and "track_lost at t=" in found[1], found
     n_diag = len(peer.diags)
     wait_for(lambda: len(peer.diags) > n_diag, 10.0, "/diagnostics")
     values = diag_values(peer.diags[-1])
