@@ -25,6 +25,8 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
+  <!-- pip only (no rosdep key): rosbags (the replay's bag I/O), pymavlink (the MAVLink bridge
+       and .tlog replay); setup.py's install_requires brings them. -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>rosgraph_msgs</test_depend>
