@@ -15,8 +15,15 @@ from shepf_ros.io.replay.sources import ReplayError, embedded_recording, open_so
 OVERRIDES = ("method", "particles", "seed")
 
 
+class _Parser(argparse.ArgumentParser):
+    """Argument errors as one line (``shepf-replay: error: ...``, exit 2), like every other error."""
+
+    def error(self, message):
+        raise ReplayError(message)
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="shepf-replay",
         description="Replay a recording through the shepf_ros estimator (same buffer, estimator and "
                     "parameter file as the node, no ROS runtime) and write a rosbag2 with the estimates, "
@@ -78,8 +85,8 @@ def _prepare_out(out: Path, force: bool) -> None:
 
 def main(argv=None) -> int:
     """Entry point of ``shepf-replay``; returns the exit status."""
-    args = _parser().parse_args(argv)
     try:
+        args = _parser().parse_args(argv)
         params = _load_params(args)
         from shepf_ros.core.model_file import ModelFileError, load_model
 
