@@ -7,7 +7,7 @@
 estimator:
   ros__parameters:
     # datum: [29.3, 90.9, 3567.5]  # [lat_deg, lon_deg, alt_m]; unset = model file's datum, else first fix
-    model_file: ""                 # empty = installed base_turn.yaml
+    model_file: ""                 # a file or a packaged name; empty = aircraft (the general flight model)
     method: asr_upf                # asr_upf | sr_ukf | asr_ukf | imm_ukf
     particles: 300                 # budget of mode histories (asr_upf)
     forgetting_factor: 0.0         # adaptive R forgetting factor, (0, 1]; 0 = the model file's

@@ -15,7 +15,9 @@ Publications:
   ``odometry`` nav_msgs/Odometry (twist in the track-aligned ``child_frame_id``),
   ``/diagnostics`` diagnostic_msgs/DiagnosticArray every ``diagnostics_period_s`` (steady clock).
 Service ``~/reset`` (std_srvs/Trigger). Setting ``datum`` at run time re-anchors and restarts.
-The tick timer runs on the node clock, so ``use_sim_time`` (``ros2 bag play --clock``) works.
+The tick timer runs on the node clock, so ``use_sim_time`` (``ros2 bag play --clock``) works;
+under sim time a sample also gets ``latency_s`` of wall-clock time to arrive
+(``ros/wall_horizon.py``), so fast playback on a busy machine drops none as late.
 
 MAVROS: ``--ros-args -r fix:=/mavros/global_position/raw/fix
 -r velocity:=/mavros/global_position/raw/gps_vel -r imu:=/mavros/imu/data``.
@@ -25,9 +27,10 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import threading
 import time
-from collections import Counter
-from dataclasses import fields
+from collections import Counter, deque
+from dataclasses import replace
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -37,18 +40,21 @@ from geometry_msgs.msg import (
     TwistStamped,
 )
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import FluidPressure, Imu, NavSatFix
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from ..estimation.params import NODE_NAME, EstimatorParams
+from ..estimation.params import NODE_NAME, SETTINGS, EstimatorParams
 from ..estimation.pipeline import EstimationPipeline
 from ..io import convert, messages
+from . import parameters
 from .lifecycle import run_node
 from .qos import sensor_qos
+from .wall_horizon import WallClockHorizon
 
 HARDWARE_ID = "shepf_ros"
 
@@ -62,26 +68,39 @@ class EstimatorNode(Node):
         self.pipeline = EstimationPipeline(self.params)
         p = self.params
         qos = sensor_qos(p.qos_depth)
-        self.create_subscription(NavSatFix, "fix", self._on_fix, qos)
-        self.create_subscription(TwistStamped, "velocity", self._on_velocity, qos)
+        # Inputs have their own callback group: with a multi-threaded executor (the console
+        # script) messages are taken, converted and queued in the inbox while a tick runs; the
+        # tick pushes the inbox into the pipeline before it moves the horizon, so a long tick
+        # cannot make a sample that had arrived late.
+        self._inbox: deque = deque()  # (kind, what, payload, clock at arrival)
+        inputs = MutuallyExclusiveCallbackGroup()
+        self.create_subscription(NavSatFix, "fix", self._on_fix, qos, callback_group=inputs)
+        self.create_subscription(TwistStamped, "velocity", self._on_velocity, qos, callback_group=inputs)
         if p.use_imu:
-            self.create_subscription(Imu, "imu", self._on_imu, qos)
+            self.create_subscription(Imu, "imu", self._on_imu, qos, callback_group=inputs)
         if p.altitude_source == "altitude":
-            self.create_subscription(PointStamped, "altitude", self._on_altitude, qos)
+            self.create_subscription(PointStamped, "altitude", self._on_altitude, qos, callback_group=inputs)
         elif p.altitude_source == "pressure":
-            self.create_subscription(FluidPressure, "pressure", self._on_pressure, qos)
+            self.create_subscription(FluidPressure, "pressure", self._on_pressure, qos, callback_group=inputs)
         self._types = messages.MessageTypes.ros()
         self.pub_pose = self.create_publisher(PoseWithCovarianceStamped, "pose", 10)
         self.pub_probs = self.create_publisher(Float64MultiArray, "mode_probabilities", 10)
         self.pub_mode = self.create_publisher(String, "mode", 10)
         self.pub_odom = self.create_publisher(Odometry, "odometry", 10)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_service(Trigger, "~/reset", self._on_reset)
+        # Ticks, ~/reset and diagnostics: one group (serialised); /clock (rclpy's TimeSource) and
+        # the parameter services stay in the default group, so the clock keeps up during a
+        # long tick; a run-time datum takes the lock the tick holds.
+        work = MutuallyExclusiveCallbackGroup()
+        self._lock = threading.Lock()
+        self.create_service(Trigger, "~/reset", self._on_reset, callback_group=work)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._period = 1.0 / p.rate_hz
-        self.create_timer(self._period, self._on_tick)  # node clock: sim time when use_sim_time
+        self.create_timer(self._period, self._on_tick, callback_group=work)  # node clock (sim time or not)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(p.diagnostics_period_s, self._on_diagnostics, clock=steady)
+        # under sim time the wall-clock wait (wall_horizon.py) ends also while /clock is paused
+        self.create_timer(self._period, self._on_wall_tick, clock=steady, callback_group=work)
+        self.create_timer(p.diagnostics_period_s, self._on_diagnostics, clock=steady, callback_group=work)
         self._warned: set[str] = set()
         self.received: Counter = Counter()  # messages received, by input
         self._published = 0
@@ -91,6 +110,8 @@ class EstimatorNode(Node):
         self._tick_ms_max = 0.0
         self._rate_window = (time.monotonic(), Counter())
         self._was_initialized = False
+        self._restarts_logged: Counter = Counter()  # filter restarts already logged, by reason
+        self._wall_horizon = WallClockHorizon(p.latency_s)
         self.get_logger().info(
             f"{p.method} ({p.particles} particles) at {p.rate_hz:g} Hz, latency {p.latency_s:g} s, "
             f"datum {self._datum_text()}; waiting for a valid fix and velocity: "
@@ -98,30 +119,27 @@ class EstimatorNode(Node):
 
     # ----------------------------------------------------------------- parameters
     def _declare_parameters(self) -> EstimatorParams:
-        defaults = EstimatorParams()
-        values = {}
-        for f in fields(EstimatorParams):
-            descriptor = ParameterDescriptor(description=f.metadata["description"], dynamic_typing=True,
-                                             read_only=f.name != "datum")
-            values[f.name] = self.declare_parameter(f.name, getattr(defaults, f.name), descriptor).value
-        if isinstance(values["datum"], (bytes, bytearray)) or values["datum"] is None:
-            values["datum"] = []
-        values["datum"] = list(values["datum"])
+        values = parameters.declare(self, SETTINGS)
+        self.add_pre_set_parameters_callback(lambda params: parameters.typed(SETTINGS, params))
         return EstimatorParams.from_dict(values)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
+        """Run time: only ``datum`` is writable (re-anchors and restarts the filter)."""
+        with self._lock:
+            return self._set_parameters(params)
+
+    def _set_parameters(self, params) -> SetParametersResult:
         for param in params:
             if param.name != "datum":
                 continue
-            value = param.value
-            value = [] if value is None or isinstance(value, (bytes, bytearray)) else list(value)
             try:
-                candidate = EstimatorParams(**{**self.params.to_dict(), "datum": value})
+                candidate = replace(self.params, datum=parameters.to_setting(SETTINGS["datum"], param.value))
                 candidate.validate()
                 self.pipeline.set_datum(candidate.datum)
             except ValueError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
             self.params = candidate
+            self._restarts_logged = Counter(self.pipeline.restarts)  # logged here, not as a WARN
             self._was_initialized = False
             self.get_logger().info(f"datum set to {self._datum_text()}: filter restarted")
         return SetParametersResult(successful=True)
@@ -137,15 +155,23 @@ class EstimatorNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _push(self, convert_fn, msg, what: str) -> None:
+        """A subscription callback (inputs group): convert and queue; the tick pushes."""
         self.received[what] += 1
         try:
-            sample = convert_fn(msg)
+            self._inbox.append(("sample", what, convert_fn(msg), self._now()))
         except convert.ConversionError as exc:
-            self._note_rejection(self.pipeline.reject(exc.reason), what, str(exc))
-            return
-        reason = self.pipeline.push(sample, now=self._now())
-        if reason is not None:
-            self._note_rejection(reason, what, None)
+            self._inbox.append(("rejected", what, exc, None))
+
+    def _drain_inbox(self) -> None:
+        """Into the pipeline, in arrival order, everything the subscriptions queued."""
+        while self._inbox:
+            kind, what, payload, now = self._inbox.popleft()
+            if kind == "rejected":
+                self._note_rejection(self.pipeline.reject(payload.reason), what, str(payload))
+                continue
+            reason = self.pipeline.push(payload, now=now)
+            if reason is not None:
+                self._note_rejection(reason, what, None)
 
     def _note_rejection(self, reason: str, what: str, detail: str | None) -> None:
         if reason not in self._warned:  # once per reason; all are counted in /diagnostics
@@ -171,6 +197,7 @@ class EstimatorNode(Node):
 
     def _on_reset(self, request, response):
         self.pipeline.reset(keep_datum=self.params.reset_keeps_datum)
+        self._restarts_logged = Counter(self.pipeline.restarts)  # logged below, not as a WARN
         self._was_initialized = False
         response.success = True
         response.message = f"filter restarts at the next valid fix; datum {self._datum_text()}"
@@ -179,10 +206,22 @@ class EstimatorNode(Node):
 
     # ------------------------------------------------------------------------ tick
     def _on_tick(self) -> None:
+        with self._lock:
+            self._tick()
+
+    def _tick(self) -> None:
         start = time.perf_counter()
-        estimates = self.pipeline.tick(self._now())
+        self._drain_inbox()
+        now = self._now()
+        horizon = None
+        if self.get_clock().ros_time_is_active:  # sim time: wait latency_s of wall time too
+            wall = time.monotonic()
+            self._wall_horizon.observe(wall, now)
+            horizon = self._wall_horizon.sim_at(wall)
+        estimates = self.pipeline.tick(now, horizon=horizon)
         for est in estimates:
             self._publish(est)
+        self._log_restarts()
         if self.pipeline.initialized and not self._was_initialized:
             self.get_logger().info(f"filter started; datum {self._datum_text()}")
         self._was_initialized = self.pipeline.initialized
@@ -195,6 +234,26 @@ class EstimatorNode(Node):
         self._tick_ms_max = max(self._tick_ms_max, self._tick_ms_last)
         if elapsed > self._period:
             self._overruns += 1
+
+    def _on_wall_tick(self) -> None:
+        if self.get_clock().ros_time_is_active:
+            self._on_tick()
+
+    def _log_restarts(self) -> None:
+        """One WARN with its reason for each filter restart the pipeline made since the last
+        tick (a requested one, ~/reset or a new datum, is logged at INFO by its handler)."""
+        new = self.pipeline.restarts - self._restarts_logged
+        if not new:
+            return
+        total = sum(self.pipeline.restarts.values())
+        last = self.pipeline.last_restart or ""
+        lines = [reason for reason, n in sorted(new.items()) for _ in range(n)]
+        lines.sort(key=lambda reason: last.startswith(reason))  # the last restart (with its time) last
+        for k, reason in enumerate(lines):
+            text = last if k == len(lines) - 1 and last.startswith(reason) else reason
+            self.get_logger().warning(f"filter restarted: {text}; it starts again at the next valid fix "
+                                      f"({total} restarts so far, counted in /diagnostics)")
+        self._restarts_logged = Counter(self.pipeline.restarts)
 
     def _publish(self, est) -> None:
         p = self.params
@@ -232,11 +291,16 @@ class EstimatorNode(Node):
             "tick_duration_max_ms": f"{self._tick_ms_max:.3f}",
             "tick_overruns": str(self._overruns),
             "fix_age_s": f"{fix_age:.2f}" if math.isfinite(fix_age) else "never",
+            "horizon_lag_s": f"{self._now() - pl.horizon:.3f}" if math.isfinite(pl.horizon) else "none",
         }
         values.update({f"rate_{k}_hz": f"{v:.2f}" for k, v in rates.items()})
         values.update({f"received_{k}": str(v) for k, v in sorted(self.received.items())})
         values.update({f"accepted_{k}": str(v) for k, v in sorted(pl.accepted.items())})
         values.update({f"count_{k}": str(v) for k, v in sorted(pl.stats.items())})
+        values["restarts"] = str(sum(pl.restarts.values()))
+        values.update({f"restarts_{k}": str(v) for k, v in sorted(pl.restarts.items())})
+        if pl.last_restart:
+            values["last_restart"] = pl.last_restart
         last = pl.last_estimate
         if last is not None:
             diag = last.diagnostics
@@ -273,7 +337,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the node until SIGINT / SIGTERM / shutdown (exit 0); a bad parameter exits 2 with one line."""
-    return run_node("estimator", EstimatorNode, _parser(), argv)
+    return run_node("estimator", EstimatorNode, _parser(), argv, threads=3)
 
 
 if __name__ == "__main__":
