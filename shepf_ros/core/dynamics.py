@@ -20,7 +20,13 @@ state (zero if the layout has none):
 * turning: ``psi += theta`` with ``theta = omega dt``; the step is the chord of that arc,
   ``L1 sinc(theta / 2)`` along the mid-step heading ``psi + theta / 2`` (exact for a constant
   rate and speed);
-* vertical: ``d += w_d dt + a_d dt^2 / 2``; bias states are constant.
+* vertical: ``d += w_d dt + a_d dt^2 / 2``; bias states are constant;
+* slow vehicles (ground speed below ``CRUISE_SPEED``): the horizontal step blends towards the
+  velocity vector itself, ``w_h dt + a_h dt^2 / 2``, reached below ``SLOW_SPEED``. A track has no
+  meaning at rest: with the step along ``psi`` at the speed ``|w|``, the velocity noise of a
+  hovering multicopter (always a positive speed) drifted the position along a stale ``psi``
+  (1 m in 20 s on the PX4 log), and a vehicle leaving on a new track moved backwards until
+  ``psi`` caught up. Above ``CRUISE_SPEED`` (every aircraft in flight) the step is the paper's.
 
 With a turn-rate state ``omega`` in the layout, the turning model turns at that state's rate
 instead of the inputs': a turn is then carried through a gap in the data at the rate estimated
@@ -37,6 +43,7 @@ from .geodesy import Datum, great_circle_geodetic_to_ned, rotate_local_ned_to_da
 from .state import StateLayout
 
 V_MIN = 0.5  # m/s
+SLOW_SPEED, CRUISE_SPEED = 1.0, 3.0  # m/s: below, the step follows the velocity vector; above, psi
 NORTH_STEP_M = 1.0  # finite-difference step of the great-circle map's Jacobian [m]
 
 
@@ -101,9 +108,11 @@ def propagate(X: np.ndarray, u: np.ndarray, dt: float, A: np.ndarray, layout: St
     chord = (V * dt + 0.5 * a_t * dt * dt) * np.sinc(theta / (2.0 * np.pi))  # np.sinc(x) = sin(pi x)/(pi x)
     psi = X[..., 3]
     heading = psi + 0.5 * theta
+    beta = np.clip((V - SLOW_SPEED) / (CRUISE_SPEED - SLOW_SPEED), 0.0, 1.0)  # 0 slow .. 1 moving
     out = X.copy()
-    out[..., 0] += chord * np.cos(heading)
-    out[..., 1] += chord * np.sin(heading)
+    along = (beta * chord * np.cos(heading), beta * chord * np.sin(heading))
+    for i in (0, 1):
+        out[..., i] += along[i] + (1.0 - beta) * (w[..., i] * dt + 0.5 * a[..., i] * dt * dt)
     out[..., 2] += w[..., 2] * dt + 0.5 * a[..., 2] * dt * dt
     out[..., 3] = psi + theta
     return layout.normalize(out)

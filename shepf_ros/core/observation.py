@@ -24,7 +24,7 @@ from .geodesy import Datum, geodetic_residual_to_metres, great_circle_ned_to_geo
 from .state import StateLayout
 from .types import BARO, EAST, GNSS_UP, NORTH, TRACK, TURN_RATE, Measurement
 
-TRACK_MIN_SPEED = 2.0  # m/s: a slower velocity sample says too little about the track to be used
+TRACK_MIN_SPEED = 1.0  # m/s: a slower velocity sample says too little about the track to be used
 
 
 def speed(v_local: np.ndarray, A: np.ndarray) -> float:

@@ -19,9 +19,11 @@ order, every step with a time in (previous horizon, horizon]:
 
 Inputs. The step from ``t_a`` to ``t_b`` uses ``u = (v(t_a), a(t_a))`` built from the samples
 stamped at or before ``t_b`` only: ``v`` is linearly interpolated between the two velocity
-samples around ``t_a`` and held (zero-order) after the last one; ``a`` is the IMU acceleration,
-interpolated and held the same way, or, without a fresh IMU (or with ``use_imu`` false), the
-slope of the velocity between the same two samples (the last two when holding). Velocity
+samples around ``t_a``; after the last one it is carried on with the IMU (the last sample plus
+the IMU acceleration at the interval's midpoint times its length), or held without an IMU;
+``a`` is the IMU acceleration, interpolated and held the same way, or, without a fresh IMU (or
+with ``use_imu`` false), the slope of the velocity between the same two samples (the last two
+when holding). Velocity
 older than ``input_timeout_s`` at ``t_b`` is stale: the filter restarts (datum kept) from the
 next valid fix that has a fresh velocity. A track is *lost* when ``track_loss_fixes`` fixes in
 a row are refused by the outlier gate: the filter restarts from the next fix. Every restart is
@@ -421,6 +423,9 @@ class EstimationPipeline:
             return None
         v_a, v_slope = self._velocity.evaluate(t_a, t_b, timeout)
         accel = self._imu_at(t_a, t_b)
+        if accel is not None and t_a > latest:  # holding: carry the last sample on with the IMU
+            mid = self._imu_at(0.5 * (latest + t_a), t_b)
+            v_a = v_a + (t_a - latest) * (accel if mid is None else mid)
         return np.concatenate([v_a, v_slope if accel is None else accel])
 
     def _imu_at(self, t: float, t_b: float) -> np.ndarray | None:

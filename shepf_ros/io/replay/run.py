@@ -61,6 +61,8 @@ class RecordingPass:
         self.mode_v: list[str] = []
         self.uncopied: set[str] = set()
         self.warnings: list[str] = []
+        self.first_fix_t: float | None = None  # stamps [s] of the first fix and the last sample
+        self.last_t: float | None = None
 
     def samples(self, bag: BagWriter) -> Iterator[Sample]:
         for ev in self.source.events():
@@ -84,7 +86,10 @@ class RecordingPass:
             if ev.role is None or ev.sample is None:
                 continue
             self.read[ev.role] += 1
+            self.last_t = ev.sample.stamp if self.last_t is None else max(self.last_t, ev.sample.stamp)
             if isinstance(ev.sample, FixSample):
+                if self.first_fix_t is None:
+                    self.first_fix_t = ev.sample.stamp
                 self.fixes.append((ev.sample.stamp, ev.sample.lat_deg, ev.sample.lon_deg, ev.sample.alt_m))
                 if self.derive is not None:
                     v = self.derive.update(ev.sample)
@@ -159,6 +164,7 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
         "topics": source.roles,
         "notes": source.notes + rec.warnings,
         "duration_s": duration,
+        "span_s": [rec.first_fix_t, rec.last_t],  # first fix, last sample (stamps)
         "wall_s": wall,
         "speedup": duration / wall if wall > 0 else None,
         "messages_read": dict(rec.read),
