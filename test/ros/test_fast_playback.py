@@ -43,6 +43,7 @@ def _stop(proc, sig=signal.SIGINT, timeout=20.0):
 def test_ten_times_clock_under_cpu_load_no_late_samples_no_restarts(tmp_path):
     params = tmp_path / "params.yaml"
     params.write_text("estimator:\n  ros__parameters:\n    use_sim_time: true\n    qos_depth: 1000\n"
+                      "    model_file: base_turn\n"
                       "    diagnostics_period_s: 0.25\n")
     node = subprocess.Popen([_executable("estimator"), "--ros-args", "--params-file", str(params)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

@@ -52,6 +52,7 @@ def ros():
 
 
 def start(context, spinner, **params):
+    params = {"model_file": "base_turn", **params}  # the simulated base turn's procedure model
     overrides = [Parameter(k, value=v) for k, v in params.items()]
     node = EstimatorNode(context=context, parameter_overrides=overrides)
     peer = Peer(context)

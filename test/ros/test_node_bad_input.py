@@ -61,6 +61,7 @@ def test_bad_input_is_counted_and_never_published():
     spinner = Spinner(context)
     try:
         overrides = [Parameter("use_sim_time", value=True), Parameter("particles", value=50),
+                     Parameter("model_file", value="base_turn"),
                      Parameter("input_timeout_s", value=1.0), Parameter("latency_s", value=0.3),
                      Parameter("diagnostics_period_s", value=0.1)]
         node = EstimatorNode(context=context, parameter_overrides=overrides)

@@ -59,6 +59,7 @@ def _flight(peer, t0, t1, velocity=True, fix_offset_m=0.0):
 
 def _start(context, spinner, **params):
     overrides = [Parameter(k, value=v) for k, v in {"use_sim_time": True, "method": "sr_ukf",
+                                                     "model_file": "base_turn",
                                                      "latency_s": 0.3, "diagnostics_period_s": 0.1,
                                                      **params}.items()]
     node = EstimatorNode(context=context, parameter_overrides=overrides)

@@ -38,6 +38,7 @@ def _executable() -> str:
 def _start(tmp_path, *ros_args):
     params = tmp_path / "params.yaml"
     params.write_text("estimator:\n  ros__parameters:\n    particles: 50\n    latency_s: 0.3\n"
+                      "    model_file: base_turn\n"
                       "    diagnostics_period_s: 0.5\n    seed: 3\n")
     cmd = [_executable(), "--ros-args", "--params-file", str(params), *ros_args]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
