@@ -277,8 +277,9 @@ class EstimatorParams(Settings):
     resampling: str = setting("", "Selection of the particles; empty = the model file's", choices=RESAMPLING)
     seed: int = setting(0, "Random seed of the particle filter (same seed + same messages = same output)",
                         low=0, high=2**63 - 1)
-    rate_hz: float = setting(10.0, "Tick rate and the stamp-time grid of time-update-only steps", unit="Hz",
-                             low=0.0, high=1000.0, open_low=True)
+    rate_hz: float = setting(10.0, "Tick rate, and the least estimate rate: the stamp-time grid of "
+                                   "time-update-only steps where measurements are sparser",
+                             unit="Hz", low=0.0, high=1000.0, open_low=True)
     latency_s: float = setting(0.5, "A sample may arrive this long after its stamp (GNSS fixes arrive "
                                     "0.1-0.3 s late) and still be used; later ones are dropped. With "
                                     "use_sim_time the wait is this long in both the stamp clock and the "

@@ -14,8 +14,10 @@ order, every step with a time in (previous horizon, horizon]:
   measurement update with every row that arrived at that stamp (a fix gives lat/lon and, when
   it has one, the height; an altitude the baro row; a velocity sample the track row, and with
   an IMU sample at hand the turn-rate row). So there is one estimate per stamp;
-* a time-update-only step at each point of the stamp grid ``k / rate_hz`` that lies more than
-  1 us away from any measurement, so the output is regular even when measurements are rare.
+* a time-update-only step where measurements are further apart than ``1 / rate_hz``: at the
+  first point of the stamp grid ``k / rate_hz`` after the previous step, so the output is
+  regular when measurements are rare, and no two estimates are more than a period apart. With
+  measurements at least as frequent as the grid (10 Hz velocity), there are no such steps.
 
 Inputs. The step from ``t_a`` to ``t_b`` uses ``u = (v(t_a), a(t_a))`` built from the samples
 stamped at or before ``t_b`` only: ``v`` is linearly interpolated between the two velocity
@@ -33,7 +35,10 @@ Buffering. Samples may arrive out of order; those stamped after the horizon are 
 A sample stamped at or before the horizon is *late*: dropped and counted (this is the one
 way live and offline results can differ). Stamps more than ``future_tolerance_s`` after the
 clock are rejected. Measurements of one kind closer than ``1 / max_measurement_rate_hz`` to the
-previous one are dropped, which bounds the work of a burst.
+previous one are dropped, which bounds the work of a burst. A fix with exactly the position of
+the previous one is dropped (``fix_repeated``) when the newest velocity says the vehicle has
+since moved more than ``REPEAT_DISTANCE_M``: ADS-B receivers forward-fill a stale position,
+which 150 m/s later is far behind the aircraft (a vehicle standing still keeps its fixes).
 
 Validity and noise. A fix needs ``status >= STATUS_FIX``, finite latitude and longitude,
 |lat| <= 90 and |lon| <= 180 deg; a NaN altitude (REP 145: none) makes it a horizontal-only
@@ -81,6 +86,7 @@ from .series import InputSeries
 
 MERGE_EPS_S = 1e-6  # stamps this close [s] are one step
 CLOCK_JUMP_BACK_S = 1.0  # a clock going back by more than this [s] (bag loop) restarts everything
+REPEAT_DISTANCE_M = 0.5  # a repeated fix position is stale once the velocity says the vehicle moved this far [m]
 KINDS = ("fix", "altitude", "velocity")
 
 
@@ -126,6 +132,7 @@ class EstimationPipeline:
     def _clear_buffers(self) -> None:
         self._pending: list[tuple[tuple, _Pending]] = []  # sorted by (stamp, seq)
         self._pending_velocity = 0  # velocity samples among them
+        self._last_fix: tuple | None = None  # (stamp, (lat, lon, alt)) of the last fix accepted
         self._seq = 0
         self._velocity = InputSeries()
         self._imu = InputSeries()
@@ -186,12 +193,25 @@ class EstimationPipeline:
         self.stats[reason] += 1
         return reason
 
+    def _moved(self, t_a: float, t_b: float) -> bool:
+        """Whether the newest velocity at ``t_b`` carries the vehicle more than REPEAT_DISTANCE_M
+        in t_a -> t_b (False without a velocity): a repeated position is then stale."""
+        v = self._velocity.newest_value(t_b)
+        return v is not None and float(np.linalg.norm(v)) * (t_b - t_a) > REPEAT_DISTANCE_M
+
     # -------------------------------------------------------------------------- input
     def push(self, sample: Sample, now: float | None = None) -> str | None:
         """Buffer one sample. Returns None if buffered, else the rejection reason (counted in
         :attr:`stats`). ``now`` [s] is the current clock for the future-stamp check (default:
         the ``now`` of the last tick; no check before the first tick)."""
         reason = self._check(sample, now)
+        if reason is None and isinstance(sample, FixSample):
+            position = (sample.lat_deg, sample.lon_deg, "nan" if math.isnan(sample.alt_m) else sample.alt_m)
+            last = self._last_fix
+            if last is not None and position == last[1] and self._moved(last[0], sample.stamp):
+                reason = "fix_repeated"  # a receiver forward-filling a stale position: no new measurement
+            else:
+                self._last_fix = (sample.stamp, position)
         if reason is not None:
             return self.reject(reason)
         if isinstance(sample, ImuSample):
@@ -253,10 +273,11 @@ class EstimationPipeline:
                     break
                 self._try_initialize(group)
                 continue
-            t_grid = (math.floor(self._t / self._period + 1e-6) + 1) * self._period
-            if group and group[0].stamp <= t_grid + MERGE_EPS_S:
+            gap_end = self._t + self._period  # no two steps further apart than one period
+            if group and group[0].stamp <= gap_end + MERGE_EPS_S:
                 estimate = self._measurement_step(group)
-            elif t_grid <= horizon:
+            elif gap_end <= horizon + MERGE_EPS_S:  # every measurement up to gap_end is in: none comes before it
+                t_grid = (math.floor(self._t / self._period + 1e-6) + 1) * self._period
                 estimate = self._step(t_grid, None, ())
             else:
                 break

@@ -27,6 +27,11 @@ class InputSeries:
         hi = bisect.bisect_right(self.stamps, t)
         return self.stamps[hi - 1] if hi else None
 
+    def newest_value(self, t: float) -> np.ndarray | None:
+        """Value (3,) of the newest sample at or before ``t``, None if none."""
+        hi = bisect.bisect_right(self.stamps, t)
+        return self.values[hi - 1] if hi else None
+
     def evaluate(self, t_a: float, t_b: float, max_gap: float):
         """Value at ``t_a`` and slope, from the samples stamped <= ``t_b`` (interpolate, else hold).
 

@@ -103,7 +103,8 @@ def make(model, factory=None, **params):
 
 
 def fix(t, **kw):
-    lat, lon, alt = kw.pop("lat", LAT), kw.pop("lon", LON), kw.pop("alt", ALT)
+    """A fix at ``t``; by default a little further north each time (a repeated position is stale)."""
+    lat, lon, alt = kw.pop("lat", LAT + 1e-5 * t), kw.pop("lon", LON), kw.pop("alt", ALT)
     return FixSample(stamp=t, lat_deg=lat, lon_deg=lon, alt_m=alt, **kw)
 
 
@@ -141,6 +142,20 @@ def test_schedule_grid_and_measurement_steps(model):
     assert len(out) == len(expected) and [e.t for e in out] == times
 
 
+def test_no_time_update_steps_between_measurements_denser_than_the_grid(model):
+    """10 Hz velocity off the 10 Hz grid: a step per sample only; a 0.5 s hole is filled on the
+    grid, so no two estimates are more than a period apart."""
+    pl, f = make(model, rate_hz=10.0, latency_s=0.0)
+    stamps = [t for t in np.arange(0.05, 3.0, 0.1) if not 1.3 < t < 1.8]
+    for t in stamps:
+        pl.push(VelocitySample(t, linear_velocity(t)))
+    pl.push(fix(0.05))
+    pl.tick(2.95)
+    times = [c[1] for c in steps(f)]
+    expected = [t for t in stamps if t > 0.05] + [1.3, 1.4, 1.5, 1.6, 1.7, 1.8]
+    np.testing.assert_allclose(times, sorted(expected), atol=1e-9)
+
+
 def test_inputs_interpolated_at_interval_start_from_samples_up_to_its_end(model):
     pl, f = make(model, latency_s=0.0, use_imu=False)
     for s in velocities(0.0, 1.5, 0.25):  # 0, 0.25, ... 1.5
@@ -170,10 +185,14 @@ def test_velocity_held_after_the_last_sample_and_imu_used_when_present(model):
     by_t = {round(c[1], 6): c[3] for c in steps(f)}
     # step 0.5 -> 0.6: samples <= 0.6 only: velocity 0.5 and IMU 0.4 held
     np.testing.assert_allclose(by_t[0.6], np.r_[linear_velocity(0.5), 0.4, 0.0, -0.4])
-    # step 0.7 -> 0.8: the 0.8 IMU sample counts: IMU interpolated at 0.7; velocity still held
-    np.testing.assert_allclose(by_t[0.8], np.r_[linear_velocity(0.5), 0.7, 0.0, -0.7])
-    # step 1.4 -> 1.5: velocity held at the 1.0 sample; IMU held at its last sample
-    np.testing.assert_allclose(by_t[1.5], np.r_[linear_velocity(1.0), 0.8, 0.0, -0.8])
+    # step 0.7 -> 0.8: the 0.8 IMU sample counts: IMU interpolated at 0.7; the velocity held since
+    # 0.5 is carried on by the IMU at the midpoint 0.6 (interpolated: 0.6) for 0.2 s
+    np.testing.assert_allclose(by_t[0.8], np.r_[linear_velocity(0.5) + 0.2 * np.array([0.6, 0.0, -0.6]),
+                                               0.7, 0.0, -0.7])
+    # step 1.4 -> 1.5: velocity held at the 1.0 sample, carried on 0.4 s by the IMU held at its last
+    # sample (0.8); the input acceleration is that held IMU sample
+    np.testing.assert_allclose(by_t[1.5], np.r_[linear_velocity(1.0) + 0.4 * np.array([0.8, 0.0, -0.8]),
+                                               0.8, 0.0, -0.8])
 
 
 def flight_samples(t_end=6.0, seed=0):
@@ -316,6 +335,21 @@ def test_altitude_noise_and_gate(model):
     pl2.push(fix(0.5))
     pl2.tick(1.0)
     assert all(c[4] is None for c in steps(f2))  # 0 = fuse everything
+
+
+def test_repeated_fix_dropped_when_moving_kept_when_standing_still(model):
+    """ADS-B forward-fill: the same position again while the velocity says 13 m/s is stale."""
+    pl, f = make(model, latency_s=0.0)
+    for s in velocities(0.0, 4.0, 0.1):
+        pl.push(s)
+    assert pl.push(fix(1.0)) is None
+    assert pl.push(fix(2.0, lat=LAT + 1e-5)) == "fix_repeated"  # the 1.0 position, 1 s and 10 m later
+    assert pl.push(fix(3.0)) is None
+    assert pl.stats["fix_repeated"] == 1
+    still, _ = make(model, latency_s=0.0)
+    for t in np.arange(0.0, 4.0, 0.1):
+        still.push(VelocitySample(t, np.array([0.1, 0.0, 0.0])))  # 0.1 m/s: 0.1 m in a second
+    assert [still.push(fix(t, lat=LAT)) for t in (1.0, 2.0, 3.0)] == [None, None, None]
 
 
 def test_burst_rate_limited(model):
