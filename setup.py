@@ -25,7 +25,7 @@ setup(
         ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
         ("share/" + PACKAGE + "/launch", glob("launch/*.launch.py")),
     ],
-    install_requires=["numpy", "scipy", "pyyaml", "rosbags", "pymavlink", "matplotlib", "tqdm"],
+    install_requires=["numpy", "scipy", "numba", "pyyaml", "rosbags", "pymavlink", "matplotlib", "tqdm"],
     extras_require={
         # Only for machines without a ROS 2 install: a ROS machine already has rclpy.
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],

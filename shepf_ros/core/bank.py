@@ -11,8 +11,9 @@ from typing import NamedTuple
 import numpy as np
 from scipy.stats import chi2
 
-from . import noise
+from . import kernels, noise
 from .dynamics import propagate
+from .geodesy import MEAN_EARTH_RADIUS, _ned_rotation, geodetic_to_ecef, radii_of_curvature
 from .model_file import HybridModel
 from .noise import NoiseState
 from .observation import Observer, speed
@@ -22,6 +23,10 @@ from .types import BARO, EAST, GNSS_UP, NORTH, TRACK, TURN_RATE, Measurement
 
 LOG_2PI = float(np.log(2.0 * np.pi))
 GATED_ROWS = (NORTH, EAST, GNSS_UP, BARO)  # rows the outlier gate may refuse
+# The fix rows of a cloud of filters come from the second-order expansion of the exact geodesy
+# around the cloud's centre when its error bound (kernels.poly_error_bound) is below this [m]:
+# a few times the rounding error of the exact evaluation itself (~3e-9 m: latitudes in degrees).
+POLY_TOLERANCE_M = 1e-8
 
 
 class StepContext(NamedTuple):
@@ -57,8 +62,24 @@ def predict(model: HybridModel, ns: NoiseState, x: np.ndarray, S: np.ndarray, mo
             ctx: StepContext, w: SigmaWeights):
     """Time update of every filter in its own mode: returns (x (B, n), S (B, n, n), fallbacks)."""
     turning, level = model.turning[mode], model.level[mode]
-    layout = model.layout
     q = noise.process_noise(ns, model, turning, level, ctx.dt)  # (B, n)
+    if not kernels.enabled():
+        return _predict_numpy(model, q, x, S, turning, level, ctx, w)
+    x, S = _f64(x), _f64(S)
+    B = x.shape[0]
+    x_out, S_out, ok = np.empty_like(x), np.empty_like(S), np.empty(B, bool)
+    k_omega, k_bv, k_bb, k_psi = layout_indices(model.layout)
+    kernels.time_update(x, S, _f64(q), _f64(ctx.u), float(ctx.dt), _f64(ctx.A_mid), _bool(turning),
+                        _bool(level), k_omega, k_bv, k_psi, w.gamma, w.Wm, w.Wc, x_out, S_out, ok)
+    n_fb = 0
+    if not ok.all():  # the numpy reference redoes what the kernel could not factor
+        f = ~ok
+        x_out[f], S_out[f], n_fb = _predict_numpy(model, q[f], x[f], S[f], turning[f], level[f], ctx, w)
+    return x_out, S_out, n_fb
+
+
+def _predict_numpy(model, q, x, S, turning, level, ctx, w):
+    layout = model.layout
     sqrtQ = np.sqrt(q)[..., None] * np.eye(layout.dim)
 
     def fx(X):  # (B, 2n+1, n)
@@ -67,9 +88,29 @@ def predict(model: HybridModel, ns: NoiseState, x: np.ndarray, S: np.ndarray, mo
     return time_update(x, S, sqrtQ, fx, w, layout.residual, layout.mean)
 
 
+def layout_indices(layout) -> tuple[int, int, int, int]:
+    """(omega, bv_n, b_baro, psi) state indices for the kernels, -1 where absent."""
+    return (layout.index("omega") if layout.has("omega") else -1,
+            layout.index("bv_n") if layout.has("bv_n") else -1,
+            layout.index("b_baro") if layout.has("b_baro") else -1,
+            layout.angles[0])
+
+
+def _f64(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _bool(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.bool_)
+
+
 def mixture_moments(x: np.ndarray, S: np.ndarray, w: np.ndarray, model: HybridModel):
     """Mean (n,) and covariance (n, n) of the Gaussian mixture sum_b w_b N(x_b, S_b S_b^T)."""
     layout = model.layout
+    if kernels.enabled():
+        m, P = np.empty(layout.dim), np.empty((layout.dim, layout.dim))
+        kernels.mixture_moments(_f64(x), _f64(S), _f64(w), layout.angles[0], m, P)
+        return m, P
     m = layout.mean(x, w, axis=0)
     dev = layout.residual(x, m[None])
     P = np.einsum("b,bij->ij", w, S @ np.swapaxes(S, -1, -2) + dev[:, :, None] * dev[:, None, :])
@@ -96,8 +137,12 @@ def update(model: HybridModel, observer: Observer, ns: NoiseState, x: np.ndarray
     yv = observer.value(y, rows)
     speeds = {TRACK: speed(y.velocity, ctx.A_end) if y.velocity is not None else 1.0,
               TURN_RATE: speed(ctx.u[:3], ctx.A_end)}
-    pm = predict_measurement(x, S, lambda X: observer.predict(X, y, rows, ctx.A_end, ctx.u[:3]), sw,
-                             layout.residual)
+    compiled = kernels.enabled() and type(observer) is Observer
+    if compiled:
+        pm = _predict_measurement_kernel(observer, x, S, y, rows, ctx, sw)
+    else:
+        pm = predict_measurement(x, S, lambda X: observer.predict(X, y, rows, ctx.A_end, ctx.u[:3]), sw,
+                                 layout.residual)
     reported = y.reported_variances()
     ref = noise.reference_variances(model, reported, rows)
     R = noise.measurement_variances(ns, model, rows, ref, reported, speeds, adaptive)
@@ -124,9 +169,79 @@ def update(model: HybridModel, observer: Observer, ns: NoiseState, x: np.ndarray
     if adaptive:
         ns, R_vb = noise.vb_update(ns, model, rows, ref, reported, rbar, np.diag(spread))
         R = np.where(np.isnan(R_vb), R, R_vb)
-    x_post, S_post, Sy, n_fb = measurement_update(x, S, pm, yv, R[None, :], sw, layout.normalize)
-    log_lik = log_normal(r, Sy)
+    if compiled:
+        x_post, S_post, log_lik, n_fb = _correct_kernel(x, S, pm, yv, R, sw, layout)
+    else:
+        x_post, S_post, Sy, n_fb = measurement_update(x, S, pm, yv, R[None, :], sw, layout.normalize)
+        log_lik = log_normal(r, Sy)
     return MeasurementResult(x_post, S_post, log_lik, nis, rows.size, rejected, ns, n_fb)
+
+
+def _correct_kernel(x, S, pm: PredictedMeasurement, yv, R, sw: SigmaWeights, layout):
+    """measurement_update + log_normal by the compiled kernel; the numpy reference redoes the
+    filters it could not factor. Returns (x_post, S_post, log_lik, fallbacks)."""
+    x, S = _f64(x), _f64(S)
+    B = x.shape[0]
+    x_post, S_post = np.empty_like(x), np.empty_like(S)
+    log_lik, ok = np.empty(B), np.empty(B, bool)
+    kernels.correct(x, S, _f64(pm.zm), _f64(pm.Dz), _f64(pm.Dx), _f64(pm.Pzz), _f64(pm.Pxz), _f64(yv),
+                    _f64(R), sw.Wc, layout.angles[0], x_post, S_post, log_lik, ok)
+    n_fb = 0
+    if not ok.all():
+        f = np.flatnonzero(~ok)
+        pf = PredictedMeasurement(*(a[f] for a in pm))
+        xf, Sf, Syf, n_fb = measurement_update(x[f], S[f], pf, yv, R[None, :], sw, layout.normalize)
+        x_post[f], S_post[f], log_lik[f] = xf, Sf, log_normal(yv - pf.zm, Syf)
+    return x_post, S_post, log_lik, n_fb
+
+
+def _predict_measurement_kernel(observer: Observer, x, S, y: Measurement, rows, ctx: StepContext,
+                                sw: SigmaWeights) -> PredictedMeasurement:
+    """predict_measurement with Observer.predict by the compiled kernel (same arrays)."""
+    layout = observer.layout
+    x, S = _f64(x), _f64(S)
+    B, n = x.shape
+    P = 2 * n + 1
+    m = sum(2 if r == NORTH else 0 if r == EAST else 1 for r in rows)
+    geo_mode, geo = _geodesy(observer, y, rows, x, S, sw.gamma)
+    k_omega, k_bv, k_bb, k_psi = layout_indices(layout)
+    v_meas = _f64(y.velocity) if y.velocity is not None else np.zeros(3)
+    a_model = _f64(ctx.A_end @ y.acceleration) if y.acceleration is not None else np.zeros(3)
+    zm, Dz, Dx = np.empty((B, m)), np.empty((B, P, m)), np.empty((B, P, n))
+    Pzz, Pxz = np.empty((B, m, m)), np.empty((B, n, m))
+    kernels.predict_meas(x, S, sw.gamma, sw.Wm, sw.Wc, np.ascontiguousarray(rows, dtype=np.int64), geo_mode,
+                         geo, k_bb, k_bv, k_omega, k_psi, _f64(ctx.A_end), v_meas, _f64(ctx.u[:3]), a_model,
+                         zm, Dz, Dx, Pzz, Pxz)
+    return PredictedMeasurement(zm, Dz, Dx, Pzz, Pxz)
+
+
+def _geodesy(observer: Observer, y: Measurement, rows, x: np.ndarray, S: np.ndarray, gamma: float):
+    """The kernel's geodesy mode and parameters for this step's rows (kernels module docstring)."""
+    datum = observer.datum
+    if NORTH in rows:
+        h_ref = y.h_m if np.isfinite(y.h_m) else datum.h_m
+        m_r, n_r = radii_of_curvature(y.lat_deg)
+        fix = [y.lat_deg, y.lon_deg, float(m_r) + h_ref, (float(n_r) + h_ref) * np.cos(np.radians(y.lat_deg))]
+    else:
+        fix = [0.0, 0.0, 0.0, 0.0]
+    if observer.projection != "tangent_plane":
+        lat1, lon1 = np.radians(datum.lat_deg), np.radians(datum.lon_deg)
+        geo = np.array([lat1, lon1, np.sin(lat1), np.cos(lat1), MEAN_EARTH_RADIUS, datum.h_m] + fix)
+        return kernels.GEO_GREAT_CIRCLE, geo
+    x0 = geodetic_to_ecef(datum.lat_deg, datum.lon_deg, datum.h_m)
+    r = _ned_rotation(np.radians(datum.lat_deg), np.radians(datum.lon_deg))
+    geo = np.concatenate([np.array(x0, float), r.ravel(), fix])
+    if not any(k in rows for k in (NORTH, GNSS_UP, BARO)):
+        return kernels.GEO_TANGENT, geo
+    p0 = x[:, :3].mean(axis=0)
+    radius = (np.sqrt(((x[:, :3] - p0) ** 2).sum(axis=1)).max()
+              + gamma * np.sqrt((S[:, :3, :] ** 2).sum(axis=1)).max())
+    lat_ref = fix[0] if NORTH in rows else datum.lat_deg
+    if kernels.poly_error_bound(radius, lat_ref) > POLY_TOLERANCE_M:
+        return kernels.GEO_TANGENT, geo
+    coef = np.empty(kernels.POLY_SIZE)
+    kernels.fix_expansion(_f64(p0), geo, coef)
+    return kernels.GEO_POLY, coef
 
 
 def log_normal(r: np.ndarray, Sy: np.ndarray) -> np.ndarray:

@@ -1,0 +1,798 @@
+"""Compiled kernels (numba, float64, ``cache=True``) of the hybrid step's hot path.
+
+Each kernel is a fused, per-filter version of numpy code that stays in the package as the
+reference implementation (the oracle of the tests, and the fallback):
+
+=====================  ====================================================================
+kernel                 numpy reference
+=====================  ====================================================================
+``time_update``        ``sr_ukf.time_update`` with ``dynamics.propagate`` as the process
+                       model (sigma points, propagation, angle-aware mean, factor by QR, and
+                       the rank-1 downdate of the centre point when W0c < 0)
+``predict_meas``       ``sr_ukf.predict_measurement`` with ``Observer.predict`` (every row
+                       kind: fix north / east, GNSS height, baro, track, turn rate)
+``correct``            ``sr_ukf.measurement_update`` + ``bank.log_normal`` (S_y by Cholesky
+                       of ``P_zz + R``, the gain by two triangular solves, the unscented
+                       Joseph-form posterior factor by QR)
+``cholupdate``         ``linalg.cholupdate`` (rank-1 update / downdate, batched)
+``mixture_moments``    ``bank.mixture_moments``
+=====================  ====================================================================
+
+The QRs run on tiles of ``TILE`` filters at once, laid out with the filter index innermost
+(structure of arrays), so that every arithmetic operation of the Householder sweep is one SIMD
+instruction over the tile; everything else runs per filter. A tile is padded by repeating its
+last filter (the padded lanes are computed and discarded).
+
+A filter whose factor cannot be formed (a downdate or Cholesky that loses definiteness, a
+non-finite result) is flagged in ``ok``; the caller recomputes those filters with the numpy
+reference, so fallbacks (``linalg.chol_psd``) and their counts are the reference's own.
+
+Geodesy. The fix rows of the tangent-plane model need the exact WGS-84 ned -> geodetic map
+(an iterative latitude, ~15 transcendental calls per sigma point). ``predict_meas`` evaluates
+it either exactly (``GEO_TANGENT``, a port of ``geodesy.ned_to_geodetic``) or, for a cloud of
+filters near one point, by its second-order Taylor expansion around the step's reference point
+(``GEO_POLY``, coefficients from ``geodesy_local``, which also bounds the error); the
+great-circle projection is always evaluated exactly (``GEO_GREAT_CIRCLE``).
+
+The switch: environment variable ``SHEPF_KERNELS=numpy`` (or :func:`set_backend`) runs the
+numpy reference everywhere; the default is ``numba``, and a missing numba falls back to numpy.
+Every kernel has an explicit signature, so importing this module compiles them, or loads them
+from numba's cache (``__pycache__`` beside this file, else numba's user cache directory): an
+estimator never compiles during a step. Callers must pass C-contiguous float64 arrays.
+"""
+from __future__ import annotations
+
+import math
+import os
+import time
+import warnings
+from contextlib import contextmanager
+
+import numpy as np
+
+TILE = 8  # filters per QR tile (the SIMD width over which the Householder sweep runs)
+GEO_POLY, GEO_TANGENT, GEO_GREAT_CIRCLE = 0, 1, 2
+POLY_SIZE = 42  # GEO_POLY parameters: p0 (3), values (3), gradients (3, 3), half Hessians (3, 3, 3)
+POLY_RHO_M = 6.3e6  # below every distance from the earth's centre the filters can be at [m]
+# row kinds (types.ROW_NAMES order; repeated here so that the kernels see plain constants)
+_NORTH, _EAST, _GNSS_UP, _BARO, _TRACK, _TURN_RATE = range(6)
+_V_MIN = 0.5  # dynamics.V_MIN
+_TWO_PI = 2.0 * math.pi
+_PI = math.pi
+_D2R = math.pi / 180.0
+_R2D = 180.0 / math.pi
+_LOG_2PI = math.log(2.0 * math.pi)
+# WGS-84 (geodesy.py)
+_A = 6378137.0
+_F = 1.0 / 298.257223563
+_B = _A * (1.0 - _F)
+_E2 = _F * (2.0 - _F)
+_EP2 = _E2 / (1.0 - _E2)
+
+_requested = os.environ.get("SHEPF_KERNELS", "numba").strip().lower() or "numba"
+if _requested not in ("numba", "numpy"):
+    warnings.warn(f"SHEPF_KERNELS={_requested!r} is neither 'numba' nor 'numpy': using numba", stacklevel=1)
+    _requested = "numba"
+
+try:
+    if _requested != "numba":
+        raise ImportError
+    import numba
+
+    HAVE_NUMBA = True
+except ImportError:  # numpy reference only
+    numba = None  # type: ignore[assignment]
+    HAVE_NUMBA = False
+    if _requested == "numba":
+        warnings.warn("numba is not installed: the core runs its numpy reference (slower)", stacklevel=1)
+
+_backend = "numba" if HAVE_NUMBA else "numpy"
+COMPILE_SECONDS = 0.0  # time the import spent compiling or loading the kernels
+
+
+def enabled() -> bool:
+    """Whether the compiled kernels are in use (else the numpy reference)."""
+    return _backend == "numba"
+
+
+def backend() -> str:
+    return _backend
+
+
+def set_backend(name: str) -> None:
+    """``"numba"`` (compiled kernels) or ``"numpy"`` (the reference); numba needs to be installed."""
+    global _backend
+    if name not in ("numba", "numpy"):
+        raise ValueError(f"kernel backend must be 'numba' or 'numpy', got {name!r}")
+    if name == "numba" and not HAVE_NUMBA:
+        raise RuntimeError("numba kernels unavailable (not installed, or SHEPF_KERNELS=numpy at import)")
+    _backend = name
+
+
+@contextmanager
+def using(name: str):
+    """Context manager: run with backend ``name``, then restore the previous one."""
+    old = _backend
+    set_backend(name)
+    try:
+        yield
+    finally:
+        set_backend(old)
+
+
+def poly_error_bound(radius_m: float, lat_deg: float) -> float:
+    """Bound [m] on the error of the fix rows' second-order expansion (``GEO_POLY``) at every
+    point within ``radius_m`` of its centre, near latitude ``lat_deg``.
+
+    The third derivatives of the geodetic map scale as ``1 / (rho^2 cos^2 lat)`` (the east row's
+    ``1 / cos lat`` squared by the curvature), so the remainder is ``C r^3 / (rho^2 cos^2 lat)``;
+    ``C`` measured against the exact geodesy is at most 0.53 at 0-80 deg latitude, heights -1 to
+    10 km, 0.1-5 km from the centre (test_core_kernels.py checks it); the bound takes C = 1.
+    """
+    c = math.cos(math.radians(min(abs(lat_deg), 89.0)))
+    return radius_m**3 / (POLY_RHO_M**2 * c * c)
+
+
+# ================================================================== kernels (numba only)
+if HAVE_NUMBA:
+    _t0 = time.perf_counter()
+    _FM = {"contract", "reassoc", "nsz"}  # FMA and reassociation only: NaN / inf semantics kept
+    _jit = numba.njit(cache=True, fastmath=_FM, error_model="numpy", nogil=True)
+
+    def _sig(signature: str):
+        """Eager compilation (or a cache load) of a kernel with this exact signature."""
+        return numba.njit(signature, cache=True, fastmath=_FM, error_model="numpy", nogil=True)
+
+    # ------------------------------------------------------------ small scalar helpers
+    @_jit
+    def _wrap_pi(a):
+        """frames.wrap_pi: [-pi, pi) (an angle already there is returned as it is, where numpy
+        rounds it through a + pi - pi)."""
+        if a >= -_PI and a < _PI:
+            return a
+        return (a + _PI) % _TWO_PI - _PI
+
+    @_jit
+    def _wrap_2pi(a):
+        """np.mod(a, 2 pi), exactly."""
+        if a >= 0.0 and a < _TWO_PI:
+            return a
+        return a % _TWO_PI
+
+    @_jit
+    def _wrap_lon(a):
+        return 180.0 - (180.0 - a) % 360.0
+
+    @_jit
+    def _sinc_half(theta):
+        """np.sinc(theta / 2 pi) = sin(theta / 2) / (theta / 2)."""
+        x = theta / (2.0 * _PI)
+        if x == 0.0:
+            x = 1.0e-20
+        y = _PI * x
+        return math.sin(y) / y
+
+    # ------------------------------------------------------------ QR of a tile (SoA)
+    @_jit
+    def _qr_tile(M, nrows, n):
+        """Householder QR of the tile M (rows, n, TILE) over its first nrows rows, in place.
+
+        Afterwards row k of M holds row k of R (upper, columns >= k; R[k, k] = M[k, k]),
+        with ``R^T R = A^T A`` for each lane's A = M[:nrows, :, lane]."""
+        nrm2 = np.empty(TILE)
+        tau = np.empty(TILE)
+        sc = np.empty(TILE)
+        beta = np.empty(TILE)
+        w = np.empty(TILE)
+        for k in range(n):
+            for t in range(TILE):
+                nrm2[t] = 0.0
+            for r in range(k, nrows):
+                for t in range(TILE):
+                    nrm2[t] += M[r, k, t] * M[r, k, t]
+            for t in range(TILE):
+                a = M[k, k, t]
+                nr = math.sqrt(nrm2[t])
+                be = -nr if a >= 0.0 else nr
+                if nrm2[t] == 0.0:
+                    sc[t] = 0.0
+                    tau[t] = 0.0
+                else:
+                    sc[t] = 1.0 / (a - be)
+                    tau[t] = (be - a) / be
+                beta[t] = be
+            for r in range(k + 1, nrows):
+                for t in range(TILE):
+                    M[r, k, t] *= sc[t]
+            for j in range(k + 1, n):
+                for t in range(TILE):
+                    w[t] = M[k, j, t]
+                for r in range(k + 1, nrows):
+                    for t in range(TILE):
+                        w[t] += M[r, k, t] * M[r, j, t]
+                for t in range(TILE):
+                    w[t] *= tau[t]
+                    M[k, j, t] -= w[t]
+                for r in range(k + 1, nrows):
+                    for t in range(TILE):
+                        M[r, j, t] -= w[t] * M[r, k, t]
+            for t in range(TILE):
+                M[k, k, t] = beta[t]
+
+    @_jit
+    def _lower_from_tile(M, t, n, S):
+        """Lower factor S (n, n) with positive diagonal from the R of lane t (linalg.tria's signs)."""
+        for k in range(n):
+            sg = 1.0 if M[k, k, t] >= 0.0 else -1.0
+            if M[k, k, t] == 0.0:
+                sg = 1.0
+            for j in range(n):
+                S[j, k] = M[k, j, t] * sg if j >= k else 0.0
+
+    @_jit
+    def _cholupdate1(S, v, sign):
+        """linalg.cholupdate for one lower factor S (n, n) in place; v (n,) is overwritten.
+        Returns False when the factor lost definiteness or is not finite."""
+        n = S.shape[0]
+        good = True
+        for k in range(n):
+            skk = S[k, k]
+            r2 = skk * skk + sign * v[k] * v[k]
+            if not (r2 > 0.0) or not (skk != 0.0):
+                good = False
+                r2 = 1.0
+                skk = 1.0
+            r = math.sqrt(r2)
+            c = r / skk
+            s = v[k] / skk
+            S[k, k] = r
+            for i in range(k + 1, n):
+                col = (S[i, k] + sign * s * v[i]) / c
+                v[i] = c * v[i] - s * col
+                S[i, k] = col
+        if good:
+            for i in range(n):
+                for j in range(n):
+                    if not math.isfinite(S[i, j]):
+                        return False
+        return good
+
+    @_jit
+    def _store_factor(M, t, first, d0, sw0, S):
+        """S (n, n): the lower factor of tile lane t, then (first == 1: W0c < 0) the downdate by
+        sqrt(-W0c) d0. False when it is not positive definite or not finite."""
+        n = S.shape[0]
+        _lower_from_tile(M, t, n, S)
+        if first == 1:
+            v = d0 * sw0
+            return _cholupdate1(S, v, -1.0)
+        for i in range(n):
+            for j in range(n):
+                if not math.isfinite(S[i, j]):
+                    return False
+        return True
+
+    # ------------------------------------------------------------ the process model
+    @_jit
+    def _propagate(X, Y, u, dt, A, turning, level, k_omega, k_bv, k_psi):
+        """dynamics.propagate of the points X (P, n) -> Y (P, n) of one filter."""
+        P, n = X.shape
+        a0, a1, a2 = u[3], u[4], u[5]
+        if level:
+            a2 = 0.0
+        b0 = A[0, 0] * a0 + A[0, 1] * a1 + A[0, 2] * a2
+        b1 = A[1, 0] * a0 + A[1, 1] * a1 + A[1, 2] * a2
+        b2 = A[2, 0] * a0 + A[2, 1] * a1 + A[2, 2] * a2
+        last_heading = math.nan
+        ch = sh = 0.0
+        for i in range(P):
+            v0, v1, v2 = u[0], u[1], u[2]
+            if k_bv >= 0:
+                v0 -= X[i, k_bv]
+                v1 -= X[i, k_bv + 1]
+                v2 -= X[i, k_bv + 2]
+            if level:
+                v2 = 0.0
+            w0 = A[0, 0] * v0 + A[0, 1] * v1 + A[0, 2] * v2
+            w1 = A[1, 0] * v0 + A[1, 1] * v1 + A[1, 2] * v2
+            w2 = A[2, 0] * v0 + A[2, 1] * v1 + A[2, 2] * v2
+            V = math.sqrt(w0 * w0 + w1 * w1)
+            if V >= _V_MIN:
+                a_t = (w0 * b0 + w1 * b1) / V
+                omega = (w0 * b1 - w1 * b0) / (V * V)
+            else:
+                a_t = 0.0
+                omega = 0.0
+            if k_omega >= 0:
+                omega = X[i, k_omega]
+            theta = omega * dt if turning else 0.0
+            chord = (V * dt + 0.5 * a_t * dt * dt) * _sinc_half(theta)
+            psi = X[i, k_psi]
+            heading = psi + 0.5 * theta
+            if heading != last_heading:  # points that share the heading share its sine and cosine
+                ch = math.cos(heading)
+                sh = math.sin(heading)
+                last_heading = heading
+            for j in range(n):
+                Y[i, j] = X[i, j]
+            Y[i, 0] += chord * ch
+            Y[i, 1] += chord * sh
+            Y[i, 2] += w2 * dt + 0.5 * b2 * dt * dt
+            Y[i, k_psi] = _wrap_2pi(psi + theta)
+
+    @_jit
+    def _angle_mean(X, W, k_psi, m):
+        """StateLayout.mean over the points X (P, n) with weights W (P,) -> m (n,)."""
+        P, n = X.shape
+        for j in range(n):
+            m[j] = 0.0
+        for i in range(1, P):
+            wi = W[i]
+            for j in range(n):
+                m[j] += wi * (X[i, j] - X[0, j])
+        a = 0.0
+        for i in range(1, P):
+            a += W[i] * _wrap_pi(X[i, k_psi] - X[0, k_psi])
+        m[k_psi] = a
+        for j in range(n):
+            m[j] += X[0, j]
+        m[k_psi] = _wrap_2pi(m[k_psi])
+
+    @_jit
+    def _sigma_points(x, S, gamma, X):
+        n = x.shape[0]
+        for j in range(n):
+            X[0, j] = x[j]
+        for i in range(n):
+            for j in range(n):
+                c = gamma * S[j, i]
+                X[1 + i, j] = x[j] + c
+                X[1 + n + i, j] = x[j] - c
+
+    # ------------------------------------------------------------ time update
+    @_sig("void(f8[:, ::1], f8[:, :, ::1], f8[:, ::1], f8[::1], f8, f8[:, ::1], b1[::1], b1[::1], "
+                "i8, i8, i8, f8, f8[::1], f8[::1], f8[:, ::1], f8[:, :, ::1], b1[::1])")
+    def time_update(x, S, q, u, dt, A, turning, level, k_omega, k_bv, k_psi, gamma, Wm, Wc, x_out, S_out, ok):
+        """Fused SR-UKF time update of B filters in their modes (sr_ukf.time_update with
+        dynamics.propagate): x (B, n), S (B, n, n), q (B, n) process noise variances ->
+        x_out, S_out; ok (B,) False where the numpy reference must redo the filter."""
+        B, n = x.shape
+        P = 2 * n + 1
+        first = 0 if Wc[0] >= 0.0 else 1
+        nrows = P - first + n
+        M = np.empty((nrows, n, TILE))
+        X = np.empty((P, n))
+        Y = np.empty((P, n))
+        xm = np.empty(n)
+        d0 = np.empty((TILE, n))
+        sw = np.empty(P)
+        sq = np.empty(n)
+        for i in range(P):
+            sw[i] = math.sqrt(abs(Wc[i]))
+        for b0 in range(0, B, TILE):
+            nt = min(TILE, B - b0)
+            for t in range(TILE):
+                b = b0 + min(t, nt - 1)
+                _sigma_points(x[b], S[b], gamma, X)
+                _propagate(X, Y, u, dt, A, turning[b], level[b], k_omega, k_bv, k_psi)
+                _angle_mean(Y, Wm, k_psi, xm)
+                for j in range(n):
+                    d0[t, j] = Y[0, j] - xm[j]
+                d0[t, k_psi] = _wrap_pi(Y[0, k_psi] - xm[k_psi])
+                for i in range(first, P):
+                    r = i - first
+                    for j in range(n):
+                        M[r, j, t] = sw[i] * (Y[i, j] - xm[j])
+                    M[r, k_psi, t] = sw[i] * _wrap_pi(Y[i, k_psi] - xm[k_psi])
+                r = P - first
+                for j in range(n):
+                    sq[j] = math.sqrt(q[b, j])
+                for i in range(n):
+                    for j in range(n):
+                        M[r + i, j, t] = sq[j] if i == j else 0.0
+                if t < nt:
+                    for j in range(n):
+                        x_out[b, j] = xm[j]
+            _qr_tile(M, nrows, n)
+            for t in range(nt):
+                b = b0 + t
+                ok[b] = _store_factor(M, t, first, d0[t], sw[0], S_out[b])
+
+    # ------------------------------------------------------------ geodesy (exact ports)
+    @_jit
+    def _ecef_to_geodetic(x, y, z):
+        p = math.sqrt(x * x + y * y)
+        lon = math.atan2(y, x)
+        uu = math.atan2(z * _A, p * _B)
+        su = math.sin(uu)
+        cu = math.cos(uu)
+        lat = math.atan2(z + _EP2 * _B * su * su * su, p - _E2 * _A * cu * cu * cu)
+        for _ in range(3):
+            sl = math.sin(lat)
+            nn = _A / math.sqrt(1.0 - _E2 * sl * sl)
+            lat = math.atan2(z + _E2 * nn * sl, p)
+        sl = math.sin(lat)
+        cl = math.cos(lat)
+        h = p * cl + z * sl - _A * math.sqrt(1.0 - _E2 * sl * sl)
+        return lat * _R2D, _wrap_lon(lon * _R2D), h
+
+    @_jit
+    def _fix_rows_exact(X, geo_mode, geo):
+        """(north, east, h) of one state: Observer's rows through the exact geodesy."""
+        if geo_mode == GEO_TANGENT:
+            # geo: x0, y0, z0, r (9, row-major ECEF -> NED), lat_y, lon_y, kn, ke
+            n, e, d = X[0], X[1], X[2]
+            xx = geo[0] + geo[3] * n + geo[6] * e + geo[9] * d
+            yy = geo[1] + geo[4] * n + geo[7] * e + geo[10] * d
+            zz = geo[2] + geo[5] * n + geo[11] * d
+            lat, lon, h = _ecef_to_geodetic(xx, yy, zz)
+            o = 12
+        else:
+            # geo: lat1, lon1 [rad], s1, c1, radius, h0, lat_y, lon_y, kn, ke
+            n, e, d = X[0], X[1], X[2]
+            delta = math.sqrt(n * n + e * e) / geo[4]
+            bearing = math.atan2(e, n)
+            s1, c1 = geo[2], geo[3]
+            sd, cd = math.sin(delta), math.cos(delta)
+            sb, cb = math.sin(bearing), math.cos(bearing)
+            sin_lat2 = s1 * cd + c1 * sd * cb
+            hx = c1 * cd - s1 * sd * cb
+            hy = sd * sb
+            lat2 = math.atan2(sin_lat2, math.sqrt(hx * hx + hy * hy))
+            lon2 = geo[1] + math.atan2(sb * sd * c1, cd - s1 * sin_lat2)
+            lat, lon, h = lat2 * _R2D, _wrap_lon(lon2 * _R2D), geo[5] - d
+            o = 6
+        dn = (lat - geo[o]) * _D2R * geo[o + 2]
+        de = _wrap_lon(lon - geo[o + 1]) * _D2R * geo[o + 3]
+        return dn, de, h
+
+    @_jit
+    def _fix_rows_poly(X, geo):
+        """(north, east, h) from the second-order expansion; geo: p0 (3), c (3), G (9), H (27)."""
+        d0 = X[0] - geo[0]
+        d1 = X[1] - geo[1]
+        d2 = X[2] - geo[2]
+        out0 = 0.0
+        out1 = 0.0
+        out2 = 0.0
+        for o in range(3):
+            g = 6 + 3 * o
+            h = 15 + 9 * o
+            val = (geo[3 + o] + geo[g] * d0 + geo[g + 1] * d1 + geo[g + 2] * d2
+                   + d0 * (geo[h] * d0 + geo[h + 1] * d1 + geo[h + 2] * d2)
+                   + d1 * (geo[h + 3] * d0 + geo[h + 4] * d1 + geo[h + 5] * d2)
+                   + d2 * (geo[h + 6] * d0 + geo[h + 7] * d1 + geo[h + 8] * d2))
+            if o == 0:
+                out0 = val
+            elif o == 1:
+                out1 = val
+            else:
+                out2 = val
+        return out0, out1, out2
+
+    # ------------------------------------------------------------ measurement prediction
+    @_sig("void(f8[:, ::1], f8[:, :, ::1], f8, f8[::1], f8[::1], i8[::1], i8, f8[::1], i8, i8, i8, i8, "
+                "f8[:, ::1], f8[::1], f8[::1], f8[::1], f8[:, ::1], f8[:, :, ::1], f8[:, :, ::1], "
+                "f8[:, :, ::1], f8[:, :, ::1])")
+    def predict_meas(x, S, gamma, Wm, Wc, rows, geo_mode, geo, k_bb, k_bv, k_omega, k_psi, A, v_meas, v_in,
+                     a_model, zm, Dz, Dx, Pzz, Pxz):
+        """sr_ukf.predict_measurement with Observer.predict, per filter: x (B, n), S (B, n, n) ->
+        zm (B, m), Dz (B, 2n+1, m), Dx (B, 2n+1, n), Pzz (B, m, m), Pxz (B, n, m)."""
+        B, n = x.shape
+        P = 2 * n + 1
+        m = zm.shape[1]
+        X = np.empty((P, n))
+        Z = np.empty((P, m))
+        G = np.empty((P, 3))
+        need = False
+        for ir in range(rows.shape[0]):
+            if rows[ir] == _NORTH or rows[ir] == _GNSS_UP or rows[ir] == _BARO:
+                need = True
+        for b in range(B):
+            _sigma_points(x[b], S[b], gamma, X)
+            if need:  # (north, east, h) of every point
+                for i in range(P):
+                    if geo_mode == GEO_POLY:
+                        G[i, 0], G[i, 1], G[i, 2] = _fix_rows_poly(X[i], geo)
+                    else:
+                        G[i, 0], G[i, 1], G[i, 2] = _fix_rows_exact(X[i], geo_mode, geo)
+            c = 0
+            for ir in range(rows.shape[0]):
+                r = rows[ir]
+                if r == _NORTH:
+                    for i in range(P):
+                        Z[i, c] = G[i, 0]
+                        Z[i, c + 1] = G[i, 1]
+                    c += 2
+                elif r == _GNSS_UP:
+                    for i in range(P):
+                        Z[i, c] = G[i, 2]
+                    c += 1
+                elif r == _BARO:
+                    for i in range(P):
+                        Z[i, c] = G[i, 2] + X[i, k_bb] if k_bb >= 0 else G[i, 2]
+                    c += 1
+                elif r == _TRACK or r == _TURN_RATE:
+                    v = v_meas if r == _TRACK else v_in
+                    for i in range(P):
+                        v0, v1, v2 = v[0], v[1], v[2]
+                        if k_bv >= 0:
+                            v0 -= X[i, k_bv]
+                            v1 -= X[i, k_bv + 1]
+                            v2 -= X[i, k_bv + 2]
+                        w0 = A[0, 0] * v0 + A[0, 1] * v1 + A[0, 2] * v2
+                        w1 = A[1, 0] * v0 + A[1, 1] * v1 + A[1, 2] * v2
+                        if r == _TRACK:
+                            Z[i, c] = _wrap_pi(X[i, k_psi] - math.atan2(w1, w0))
+                        else:
+                            rate = (w0 * a_model[1] - w1 * a_model[0]) / (w0 * w0 + w1 * w1)
+                            Z[i, c] = X[i, k_omega] - rate
+                    c += 1
+            for c in range(m):
+                s = 0.0
+                for i in range(P):
+                    s += Wm[i] * Z[i, c]
+                zm[b, c] = s
+            for i in range(P):
+                for c in range(m):
+                    Dz[b, i, c] = Z[i, c] - zm[b, c]
+                for j in range(n):
+                    d = X[i, j] - x[b, j]
+                    if j == k_psi:
+                        d = _wrap_pi(d)
+                    Dx[b, i, j] = d
+            for c1 in range(m):
+                for c2 in range(c1, m):
+                    s = 0.0
+                    for i in range(P):
+                        s += Wc[i] * Dz[b, i, c1] * Dz[b, i, c2]
+                    Pzz[b, c1, c2] = s
+                    Pzz[b, c2, c1] = s
+            for j in range(n):
+                for c in range(m):
+                    s = 0.0
+                    for i in range(P):
+                        s += Wc[i] * Dx[b, i, j] * Dz[b, i, c]
+                    Pxz[b, j, c] = s
+
+    # ------------------------------------------------------------ measurement update
+    @_sig("void(f8[:, ::1], f8[:, :, ::1], f8[:, ::1], f8[:, :, ::1], f8[:, :, ::1], f8[:, :, ::1], "
+                "f8[:, :, ::1], f8[::1], f8[::1], f8[::1], i8, f8[:, ::1], f8[:, :, ::1], f8[::1], b1[::1])")
+    def correct(x, S, zm, Dz, Dx, Pzz, Pxz, y, R, Wc, k_psi, x_out, S_out, log_lik, ok):
+        """sr_ukf.measurement_update + bank.log_normal per filter, y (m,), R (m,) diagonal noise."""
+        B, n = x.shape
+        P = 2 * n + 1
+        m = zm.shape[1]
+        first = 0 if Wc[0] >= 0.0 else 1
+        nrows = P - first + m
+        M = np.empty((nrows, n, TILE))
+        Sy = np.empty((m, m))
+        KT = np.empty((m, n))
+        rr = np.empty(m)
+        z = np.empty(m)
+        d0 = np.empty((TILE, n))
+        Dp = np.empty(n)
+        sw = np.empty(P)
+        sR = np.empty(m)
+        good_t = np.empty(TILE, np.bool_)
+        for i in range(P):
+            sw[i] = math.sqrt(abs(Wc[i]))
+        for c in range(m):
+            sR[c] = math.sqrt(R[c])
+        for b0 in range(0, B, TILE):
+            nt = min(TILE, B - b0)
+            for t in range(TILE):
+                b = b0 + min(t, nt - 1)
+                # S_y: Cholesky of P_zz + R
+                good = True
+                for i in range(m):
+                    for j in range(i + 1):
+                        s = Pzz[b, i, j] + (R[i] if i == j else 0.0)
+                        for k in range(j):
+                            s -= Sy[i, k] * Sy[j, k]
+                        if i == j:
+                            if not (s > 0.0):
+                                good = False
+                                s = 1.0
+                            Sy[i, i] = math.sqrt(s)
+                        else:
+                            Sy[i, j] = s / Sy[j, j]
+                    for j in range(i + 1, m):
+                        Sy[i, j] = 0.0
+                good_t[t] = good
+                # K^T = S_y^-T S_y^-1 P_xz^T (m, n)
+                for j in range(n):
+                    for i in range(m):
+                        s = Pxz[b, j, i]
+                        for k in range(i):
+                            s -= Sy[i, k] * KT[k, j]
+                        KT[i, j] = s / Sy[i, i]
+                    for i in range(m - 1, -1, -1):
+                        s = KT[i, j]
+                        for k in range(i + 1, m):
+                            s -= Sy[k, i] * KT[k, j]
+                        KT[i, j] = s / Sy[i, i]
+                # residual, likelihood
+                for c in range(m):
+                    rr[c] = y[c] - zm[b, c]
+                ll = 0.0
+                for i in range(m):
+                    s = rr[i]
+                    for k in range(i):
+                        s -= Sy[i, k] * z[k]
+                    z[i] = s / Sy[i, i]
+                    ll += -0.5 * z[i] * z[i] - math.log(abs(Sy[i, i]))
+                if t < nt:
+                    log_lik[b] = ll - 0.5 * m * _LOG_2PI
+                    for j in range(n):
+                        s = x[b, j]
+                        for c in range(m):
+                            s += KT[c, j] * rr[c]
+                        x_out[b, j] = _wrap_2pi(s) if j == k_psi else s
+                # posterior points: D_post = Dx - Dz K^T, then K sqrt(R) columns
+                r = 0
+                for i in range(P):
+                    for j in range(n):
+                        s = Dx[b, i, j]
+                        for c in range(m):
+                            s -= Dz[b, i, c] * KT[c, j]
+                        Dp[j] = s
+                    if i == 0:
+                        for j in range(n):
+                            d0[t, j] = Dp[j]
+                    if i >= first:
+                        for j in range(n):
+                            M[r, j, t] = sw[i] * Dp[j]
+                        r += 1
+                for c in range(m):
+                    for j in range(n):
+                        M[r + c, j, t] = KT[c, j] * sR[c]
+            _qr_tile(M, nrows, n)
+            for t in range(nt):
+                b = b0 + t
+                ok[b] = _store_factor(M, t, first, d0[t], sw[0], S_out[b]) and good_t[t]
+
+    # ------------------------------------------------------------ rank-1 updates, mixture
+    @_sig("void(f8[:, :, ::1], f8[:, ::1], f8[::1], b1[::1])")
+    def cholupdate(S, v, sign, ok):
+        """linalg.cholupdate in place: S (B, n, n), v (B, n) (overwritten), sign (B,)."""
+        for b in range(S.shape[0]):
+            ok[b] = _cholupdate1(S[b], v[b], sign[b])
+
+    @_sig("void(f8[:, ::1], f8[:, :, ::1], f8[::1], i8, f8[::1], f8[:, ::1])")
+    def mixture_moments(x, S, w, k_psi, m, P):
+        """bank.mixture_moments: mean m (n,) and covariance P (n, n) of sum_b w_b N(x_b, S_b S_b^T)."""
+        B, n = x.shape
+        _angle_mean(x, w, k_psi, m)
+        dev = np.empty(n)
+        for i in range(n):
+            for j in range(n):
+                P[i, j] = 0.0
+        for b in range(B):
+            for j in range(n):
+                d = x[b, j] - m[j]
+                if j == k_psi:
+                    d = _wrap_pi(d)
+                dev[j] = d
+            wb = w[b]
+            for i in range(n):
+                for j in range(i + 1):
+                    s = dev[i] * dev[j]
+                    for k in range(j + 1):
+                        s += S[b, i, k] * S[b, j, k]
+                    P[i, j] += wb * s
+        for i in range(n):
+            for j in range(i):
+                P[j, i] = P[i, j]
+
+    # ------------------------------------------------------------ second-order jets
+    # A jet is (value, gradient (3), Hessian (3, 3) row-major): 13 floats; the fix rows'
+    # exact geodesy (the same algorithm as geodesy.ned_to_geodetic) evaluated on jets gives
+    # their Taylor expansion to second order at a point.
+    @_jit
+    def _junary(a, f0, f1, f2):
+        out = np.empty(13)
+        out[0] = f0
+        for i in range(3):
+            out[1 + i] = f1 * a[1 + i]
+            for j in range(3):
+                out[4 + 3 * i + j] = f1 * a[4 + 3 * i + j] + f2 * a[1 + i] * a[1 + j]
+        return out
+
+    @_jit
+    def _jlin(a, s, b, t, c):
+        """s a + t b + c."""
+        out = s * a + t * b
+        out[0] += c
+        return out
+
+    @_jit
+    def _jmul(a, b):
+        out = np.empty(13)
+        out[0] = a[0] * b[0]
+        for i in range(3):
+            out[1 + i] = a[0] * b[1 + i] + b[0] * a[1 + i]
+            for j in range(3):
+                out[4 + 3 * i + j] = (a[0] * b[4 + 3 * i + j] + b[0] * a[4 + 3 * i + j]
+                                      + a[1 + i] * b[1 + j] + b[1 + i] * a[1 + j])
+        return out
+
+    @_jit
+    def _jsqrt(a):
+        r = math.sqrt(a[0])
+        return _junary(a, r, 0.5 / r, -0.25 / (a[0] * r))
+
+    @_jit
+    def _jsin(a):
+        return _junary(a, math.sin(a[0]), math.cos(a[0]), -math.sin(a[0]))
+
+    @_jit
+    def _jcos(a):
+        return _junary(a, math.cos(a[0]), -math.sin(a[0]), -math.cos(a[0]))
+
+    @_jit
+    def _jinv(a):
+        return _junary(a, 1.0 / a[0], -1.0 / (a[0] * a[0]), 2.0 / (a[0] * a[0] * a[0]))
+
+    @_jit
+    def _jatan2(y, x):
+        y0, x0 = y[0], x[0]
+        r2 = x0 * x0 + y0 * y0
+        fy, fx = x0 / r2, -y0 / r2
+        fyy, fxx, fxy = -2.0 * x0 * y0 / (r2 * r2), 2.0 * x0 * y0 / (r2 * r2), (y0 * y0 - x0 * x0) / (r2 * r2)
+        out = np.empty(13)
+        out[0] = math.atan2(y0, x0)
+        for i in range(3):
+            out[1 + i] = fy * y[1 + i] + fx * x[1 + i]
+            for j in range(3):
+                out[4 + 3 * i + j] = (fy * y[4 + 3 * i + j] + fx * x[4 + 3 * i + j]
+                                      + fyy * y[1 + i] * y[1 + j] + fxx * x[1 + i] * x[1 + j]
+                                      + fxy * (y[1 + i] * x[1 + j] + x[1 + i] * y[1 + j]))
+        return out
+
+    @_sig("void(f8[::1], f8[::1], f8[::1])")
+    def fix_expansion(p0, geo, out):
+        """Second-order expansion of the fix rows (north, east, h) around p0 (3,) [NED, m].
+
+        geo: the GEO_TANGENT parameters (kernels' layout); out (42,): p0 (3), values c (3),
+        gradients G (3, 3), half Hessians (3, 3, 3): the GEO_POLY parameters."""
+        jn = np.zeros(13)
+        je = np.zeros(13)
+        jd = np.zeros(13)
+        jn[0], je[0], jd[0] = p0[0], p0[1], p0[2]
+        jn[1] = je[2] = jd[3] = 1.0
+        zero = np.zeros(13)
+        x = _jlin(_jlin(jn, geo[3], je, geo[6], geo[0]), 1.0, jd, geo[9], 0.0)
+        y = _jlin(_jlin(jn, geo[4], je, geo[7], geo[1]), 1.0, jd, geo[10], 0.0)
+        z = _jlin(jn, geo[5], jd, geo[11], geo[2])
+        p = _jsqrt(_jlin(_jmul(x, x), 1.0, _jmul(y, y), 1.0, 0.0))
+        lon = _jatan2(y, x)
+        uu = _jatan2(z * _A, p * _B)
+        su, cu = _jsin(uu), _jcos(uu)
+        lat = _jatan2(_jlin(z, 1.0, _jmul(_jmul(su, su), su), _EP2 * _B, 0.0),
+                      _jlin(p, 1.0, _jmul(_jmul(cu, cu), cu), -_E2 * _A, 0.0))
+        for _ in range(3):
+            sl = _jsin(lat)
+            nn = _jinv(_jsqrt(_jlin(zero, 0.0, _jmul(sl, sl), -_E2, 1.0))) * _A
+            lat = _jatan2(_jlin(z, 1.0, _jmul(nn, sl), _E2, 0.0), p)
+        sl, cl = _jsin(lat), _jcos(lat)
+        h = _jlin(_jlin(_jmul(p, cl), 1.0, _jmul(z, sl), 1.0, 0.0), 1.0,
+                  _jsqrt(_jlin(zero, 0.0, _jmul(sl, sl), -_E2, 1.0)), -_A, 0.0)
+        # values exactly as the exact rows compute them
+        X = np.zeros(3)
+        X[0], X[1], X[2] = p0[0], p0[1], p0[2]
+        c0, c1, c2 = _fix_rows_exact(X, GEO_TANGENT, geo)
+        out[0], out[1], out[2] = p0[0], p0[1], p0[2]
+        out[3], out[4], out[5] = c0, c1, c2
+        kn = _R2D * _D2R * geo[14]
+        ke = _R2D * _D2R * geo[15]
+        for k in range(3):
+            out[6 + k] = kn * lat[1 + k]
+            out[9 + k] = ke * lon[1 + k]
+            out[12 + k] = h[1 + k]
+            for j in range(3):
+                out[15 + 3 * k + j] = 0.5 * kn * lat[4 + 3 * k + j]
+                out[24 + 3 * k + j] = 0.5 * ke * lon[4 + 3 * k + j]
+                out[33 + 3 * k + j] = 0.5 * h[4 + 3 * k + j]
+
+    COMPILE_SECONDS = time.perf_counter() - _t0
