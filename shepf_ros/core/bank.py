@@ -6,6 +6,7 @@ Arrays: ``x`` (B, n) means, ``S`` (B, n, n) lower factors, ``mode`` (B,) each fi
 """
 from __future__ import annotations
 
+import threading
 from typing import NamedTuple
 
 import numpy as np
@@ -94,6 +95,25 @@ def layout_indices(layout) -> tuple[int, int, int, int]:
             layout.index("bv_n") if layout.has("bv_n") else -1,
             layout.index("b_baro") if layout.has("b_baro") else -1,
             layout.angles[0])
+
+
+_workspace = threading.local()
+
+
+def _scratch(*shapes: tuple[int, ...]) -> list[np.ndarray]:
+    """Arrays of these shapes in this thread's reused workspace (contents undefined).
+
+    For the predicted-measurement arrays, which never leave ``update``: fresh arrays of
+    megabytes would each cost their page faults at every step."""
+    out = []
+    for k, shape in enumerate(shapes):
+        size = int(np.prod(shape))
+        buf = getattr(_workspace, f"b{k}", None)
+        if buf is None or buf.size < size:
+            buf = np.empty(max(size, 1024))
+            setattr(_workspace, f"b{k}", buf)
+        out.append(buf[:size].reshape(shape))
+    return out
 
 
 def _f64(a) -> np.ndarray:
@@ -207,8 +227,7 @@ def _predict_measurement_kernel(observer: Observer, x, S, y: Measurement, rows, 
     k_omega, k_bv, k_bb, k_psi = layout_indices(layout)
     v_meas = _f64(y.velocity) if y.velocity is not None else np.zeros(3)
     a_model = _f64(ctx.A_end @ y.acceleration) if y.acceleration is not None else np.zeros(3)
-    zm, Dz, Dx = np.empty((B, m)), np.empty((B, P, m)), np.empty((B, P, n))
-    Pzz, Pxz = np.empty((B, m, m)), np.empty((B, n, m))
+    zm, Dz, Dx, Pzz, Pxz = _scratch((B, m), (B, P, m), (B, P, n), (B, m, m), (B, n, m))
     kernels.predict_meas(x, S, sw.gamma, sw.Wm, sw.Wc, np.ascontiguousarray(rows, dtype=np.int64), geo_mode,
                          geo, k_bb, k_bv, k_omega, k_psi, _f64(ctx.A_end), v_meas, _f64(ctx.u[:3]), a_model,
                          zm, Dz, Dx, Pzz, Pxz)

@@ -537,10 +537,8 @@ if HAVE_NUMBA:
                 for c in range(m):
                     Dz[b, i, c] = Z[i, c] - zm[b, c]
                 for j in range(n):
-                    d = X[i, j] - x[b, j]
-                    if j == k_psi:
-                        d = _wrap_pi(d)
-                    Dx[b, i, j] = d
+                    Dx[b, i, j] = X[i, j] - x[b, j]
+                Dx[b, i, k_psi] = _wrap_pi(X[i, k_psi] - x[b, k_psi])
             for c1 in range(m):
                 for c2 in range(c1, m):
                     s = 0.0
@@ -571,7 +569,7 @@ if HAVE_NUMBA:
         rr = np.empty(m)
         z = np.empty(m)
         d0 = np.empty((TILE, n))
-        Dp = np.empty(n)
+        Dp = np.empty((P, n))
         sw = np.empty(P)
         sR = np.empty(m)
         good_t = np.empty(TILE, np.bool_)
@@ -630,20 +628,19 @@ if HAVE_NUMBA:
                             s += KT[c, j] * rr[c]
                         x_out[b, j] = _wrap_2pi(s) if j == k_psi else s
                 # posterior points: D_post = Dx - Dz K^T, then K sqrt(R) columns
-                r = 0
                 for i in range(P):
                     for j in range(n):
-                        s = Dx[b, i, j]
-                        for c in range(m):
-                            s -= Dz[b, i, c] * KT[c, j]
-                        Dp[j] = s
-                    if i == 0:
+                        Dp[i, j] = Dx[b, i, j]
+                    for c in range(m):
+                        dz = Dz[b, i, c]
                         for j in range(n):
-                            d0[t, j] = Dp[j]
-                    if i >= first:
-                        for j in range(n):
-                            M[r, j, t] = sw[i] * Dp[j]
-                        r += 1
+                            Dp[i, j] -= dz * KT[c, j]
+                for j in range(n):
+                    d0[t, j] = Dp[0, j]
+                for i in range(first, P):
+                    for j in range(n):
+                        M[i - first, j, t] = sw[i] * Dp[i, j]
+                r = P - first
                 for c in range(m):
                     for j in range(n):
                         M[r + c, j, t] = KT[c, j] * sR[c]

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import kernels
+
 JITTER = 1e-9  # relative jitter of the fallback factorisation
 
 
@@ -53,6 +55,11 @@ def cholupdate(S: np.ndarray, v: np.ndarray, sign: float | np.ndarray = 1.0) -> 
     sign = np.broadcast_to(np.asarray(sign, float), S.shape[:-2])
     n = S.shape[-1]
     failed = np.zeros(S.shape[:-2], bool)
+    if kernels.enabled() and S.ndim >= 3:  # the compiled loop over the batch
+        ok = np.empty(failed.size, bool)
+        kernels.cholupdate(S.reshape(-1, n, n), v.reshape(-1, n), np.array(sign, float).reshape(-1), ok)
+        failed = ~ok.reshape(failed.shape)
+        return _fallback(S, S0, v0, sign, failed)
     for k in range(n):
         skk = S[..., k, k]
         r2 = skk * skk + sign * v[..., k] ** 2
@@ -68,6 +75,11 @@ def cholupdate(S: np.ndarray, v: np.ndarray, sign: float | np.ndarray = 1.0) -> 
             v[..., k + 1 :] = c[..., None] * v[..., k + 1 :] - s[..., None] * col
             S[..., k + 1 :, k] = col
     failed |= ~np.isfinite(S).all(axis=(-2, -1))
+    return _fallback(S, S0, v0, sign, failed)
+
+
+def _fallback(S, S0, v0, sign, failed):
+    """Refactorise the failed factors of a rank-1 update from the full covariance."""
     n_fallback = int(failed.sum())
     if n_fallback:
         Sf = S0[failed]  # (F, n, n)

@@ -1,0 +1,283 @@
+"""The compiled kernels (core.kernels) against the numpy reference they replace.
+
+Oracle: the same bank / linalg function run with ``kernels.using("numpy")`` (the numpy
+implementation that ``SHEPF_KERNELS=numpy`` selects), on random batches: angle states near
+0 / 2 pi, every sub-model (turning / level), every measurement row kind, both projections,
+W0c >= 0 and W0c < 0, and the layouts with and without the optional states. The fix rows'
+second-order geodesy is tested against the exact geodesy (geodesy.py) within its stated bound.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from shepf_ros.core import bank, kernels, linalg
+from shepf_ros.core.bank import StepContext
+from shepf_ros.core.dynamics import input_map
+from shepf_ros.core.estimators import make_estimator
+from shepf_ros.core.geodesy import Datum, geodetic_residual_to_metres, ned_to_geodetic
+from shepf_ros.core.model_file import load_model
+from shepf_ros.core.noise import initial_noise
+from shepf_ros.core.observation import Observer
+from shepf_ros.core.types import Measurement
+
+pytestmark = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba kernels not available")
+TOL = 1e-9
+# Results downstream of the fix rows: the reference evaluates them through ECEF coordinates of
+# ~6.4e6 m (one ulp = 9.3e-10 m) and latitudes in degrees, so it is itself only good to ~3e-9 m;
+# the kernels' expansion avoids that rounding. Two references would differ by as much.
+TOL_FIX = 3e-8
+
+
+def close(a, b, tol=TOL):
+    """|a - b| <= tol max(1, |b|) elementwise."""
+    a, b = np.asarray(a), np.asarray(b)
+    err = np.abs(a - b) / np.maximum(1.0, np.abs(b))
+    assert err.max() <= tol, float(err.max())
+
+
+def models():
+    base = load_model()
+    paper = load_model("base_turn_paper")
+    low_alpha = dataclasses.replace(base, alpha=0.5)  # W0c < 0: the downdate branch
+    return {"base_turn": base, "paper": paper, "w0c_negative": low_alpha}
+
+
+def random_bank(model, B, rng, spread=20.0):
+    """B filters near 40 km out, psi near 0 / 2 pi for a third of them, random lower factors."""
+    layout = model.layout
+    n = layout.dim
+    x = np.zeros((B, n))
+    x[:, 0] = 25e3 + rng.normal(0, spread, B)
+    x[:, 1] = -31e3 + rng.normal(0, spread, B)
+    x[:, 2] = -1800.0 + rng.normal(0, spread / 2, B)
+    near_zero = rng.uniform(-0.05, 0.05, B) % (2 * np.pi)
+    x[:, 3] = np.where(rng.random(B) < 0.33, near_zero, rng.uniform(0, 2 * np.pi, B))
+    if layout.has("omega"):
+        x[:, layout.index("omega")] = rng.normal(0, 0.02, B)
+    if layout.has("bv_n"):
+        x[:, layout.slice_of(("bv_n", "bv_e", "bv_d"))] = rng.normal(0, 0.3, (B, 3))
+    if layout.has("b_baro"):
+        x[:, layout.index("b_baro")] = rng.normal(60, 5, B)
+    scale = np.sqrt(model.P0)
+    L = np.tril(rng.normal(0, 0.3, (B, n, n)))
+    L[:, np.arange(n), np.arange(n)] = rng.uniform(0.5, 1.5, (B, n))
+    S = L * scale[None, :, None]
+    return x, S
+
+
+def context(model, rng, dt=0.1):
+    datum = model.datum
+    lat, lon, h = ned_to_geodetic(25e3, -31e3, -1800.0, datum)
+    A = input_map(model.projection, float(lat), float(lon), float(h), datum)
+    u = np.array([-40.0, 70.0, 3.0, 1.5, 0.8, 0.1]) + rng.normal(0, 0.1, 6)
+    return StepContext(u, dt, A, A)
+
+
+def both(fn):
+    with kernels.using("numba"):
+        a = fn()
+    with kernels.using("numpy"):
+        b = fn()
+    return a, b
+
+
+@pytest.mark.parametrize("name", ["base_turn", "paper", "w0c_negative"])
+def test_time_update_kernel_equals_numpy(name):
+    model = models()[name]
+    rng = np.random.default_rng(1)
+    B = 37  # not a multiple of the tile
+    x, S = random_bank(model, B, rng)
+    mode = rng.integers(0, len(model.modes), B)
+    ctx = context(model, rng)
+    ns = initial_noise(model)
+    sw = bank.sigma_weights(model)
+    (xk, Sk, fk), (xn, Sn, fn) = both(lambda: bank.predict(model, ns, x, S, mode, ctx, sw))
+    assert fk == fn == 0
+    d = xk - xn
+    d[:, 3] = (d[:, 3] + np.pi) % (2 * np.pi) - np.pi
+    close(xn + d, xn)
+    assert np.all((xk[:, 3] >= 0) & (xk[:, 3] < 2 * np.pi))
+    close(Sk, Sn)
+    if name == "w0c_negative":
+        assert sw.Wc[0] < 0
+
+
+def measurement(model, rng, rows="all"):
+    datum = model.datum
+    lat, lon, h = ned_to_geodetic(25e3 + rng.normal(0, 5), -31e3 + rng.normal(0, 5), -1800.0, datum)
+    parts = {"fix": Measurement.fix(float(lat), float(lon), float(h)),
+             "fix2d": Measurement.fix(float(lat), float(lon)),
+             "baro": Measurement.height(float(h) + 60.0),
+             "track": Measurement.track([-40.5, 69.0, 3.0]),
+             "imu": Measurement.imu([1.4, 0.9, 0.0])}
+    keys = {"all": ("fix", "baro", "track", "imu"), "fix": ("fix",), "fix2d": ("fix2d",), "baro": ("baro",),
+            "track": ("track", "imu"), "fix_track": ("fix", "track")}[rows]
+    y = parts[keys[0]]
+    for k in keys[1:]:
+        y = y.merge(parts[k])
+    return y
+
+
+@pytest.mark.parametrize("name", ["base_turn", "paper", "w0c_negative"])
+@pytest.mark.parametrize("rows", ["all", "fix", "fix2d", "baro", "track", "fix_track"])
+@pytest.mark.parametrize("spread", [3.0, 2000.0])  # the second-order geodesy, and the exact one
+def test_measurement_update_kernel_equals_numpy(name, rows, spread):
+    model = models()[name]
+    rng = np.random.default_rng(2)
+    B = 21
+    x, S = random_bank(model, B, rng, spread)
+    if spread > 100:
+        S = S * 10.0
+    ctx = context(model, rng)
+    obs = Observer(model.datum, model.projection, model.layout)
+    y = measurement(model, rng, rows)
+    ns = initial_noise(model)
+    sw = bank.sigma_weights(model)
+    w = rng.dirichlet(np.ones(B))
+    tol = TOL_FIX if rows in ("all", "fix", "fix2d", "fix_track", "baro") else TOL
+    for adaptive, gate in ((True, None), (False, None), (True, 1e-300), (True, 0.5)):
+        rk, rn = both(lambda adaptive=adaptive, gate=gate: bank.update(model, obs, ns, x, S, w, y, ctx, sw,
+                                                                       adaptive, gate))
+        assert rk.rejected == rn.rejected and rk.n_rows == rn.n_rows
+        assert rk.n_fallback == rn.n_fallback
+        d = rk.x - rn.x
+        d[:, 3] = (d[:, 3] + np.pi) % (2 * np.pi) - np.pi
+        close(rn.x + d, rn.x, tol)
+        close(rk.S, rn.S, tol)
+        close(rk.log_lik, rn.log_lik, tol)
+        close(rk.nis, rn.nis, tol)
+        close(rk.noise.beta, rn.noise.beta, tol)
+
+
+def test_predicted_measurement_every_row_kind():
+    """The kernel's predicted rows, spreads and cross-covariances themselves (not only the update)."""
+    model = models()["base_turn"]
+    rng = np.random.default_rng(3)
+    x, S = random_bank(model, 19, rng, 5.0)
+    ctx = context(model, rng)
+    obs = Observer(model.datum, model.projection, model.layout)
+    y = measurement(model, rng, "all")
+    sw = bank.sigma_weights(model)
+    rows = obs.rows(y, ctx.A_end, ctx.u[:3])
+    assert rows.tolist() == [0, 1, 2, 3, 4, 5]
+    with kernels.using("numba"):
+        pk = [a.copy() for a in bank._predict_measurement_kernel(obs, x, S, y, rows, ctx, sw)]
+    pn = bank.predict_measurement(x, S, lambda X: obs.predict(X, y, rows, ctx.A_end, ctx.u[:3]), sw,
+                                  model.layout.residual)
+    for a, b in zip(pk, pn, strict=True):
+        close(a, b, 1e-8)  # metres of the fix rows: the numpy path's own rounding is ~3e-9 m
+
+
+def test_mixture_moments_and_cholupdate_kernels():
+    model = models()["base_turn"]
+    rng = np.random.default_rng(4)
+    x, S = random_bank(model, 50, rng)
+    w = rng.dirichlet(np.ones(50))
+    (mk, Pk), (mn, Pn) = both(lambda: bank.mixture_moments(x, S, w, model))
+    close(mk, mn)
+    close(Pk, Pn)
+    v = rng.normal(0, 0.5, x.shape)
+    sign = np.where(rng.random(50) < 0.5, 1.0, -1.0)
+    (Uk, fk), (Un, fn) = both(lambda: linalg.cholupdate(S, v, sign))
+    assert fk == fn and fk > 0  # some downdates lose definiteness: the same fallback on both paths
+    close(Uk, Un)
+
+
+def test_failed_factor_goes_to_the_numpy_fallback():
+    """A filter whose downdate (W0c < 0) fails is redone by the reference: same state, same count."""
+    model = models()["w0c_negative"]
+    rng = np.random.default_rng(5)
+    x, S = random_bank(model, 9, rng)
+    S[4] *= 1e-9  # a factor far below the spread its sigma points acquire
+    mode = np.zeros(9, int)
+    ctx = context(model, rng, dt=5.0)
+    ns = initial_noise(model)
+    sw = bank.sigma_weights(model)
+    (xk, Sk, fk), (xn, Sn, fn) = both(lambda: bank.predict(model, ns, x, S, mode, ctx, sw))
+    assert fk == fn
+    close(Sk, Sn)
+    close(xk, xn)
+
+
+@pytest.mark.parametrize("lat0", [0.0, 29.3, 60.0, 80.0, -45.0])
+def test_second_order_geodesy_within_its_bound(lat0):
+    """GEO_POLY against the exact geodesy (geodesy.py): the error at distance r from the
+    expansion point stays below kernels.poly_error_bound(r), which is below 1e-6 m within
+    ~300 m of the point (at 29 deg), and the bank uses it only below POLY_TOLERANCE_M."""
+    datum = Datum(lat0, 90.9, 3567.5)
+    obs = Observer(datum, "tangent_plane", load_model().layout)
+    rng = np.random.default_rng(6)
+    for _ in range(5):
+        p0 = np.array([rng.normal(0, 30e3), rng.normal(0, 30e3), rng.uniform(-10e3, 1e3)])
+        lat_y, lon_y, h_y = (float(v) for v in ned_to_geodetic(*(p0 + rng.normal(0, 30, 3)), datum))
+        y = Measurement.fix(lat_y, lon_y, h_y)
+        rows = y.rows
+        x = p0[None, :].repeat(2, 0)
+        S = np.zeros((2, 9, 9))
+        mode, geo = bank._geodesy(obs, y, rows, x, S, 3.0)
+        assert mode == kernels.GEO_POLY
+        for r in (1.0, 30.0, 300.0, 3000.0):
+            d = rng.normal(size=(100, 3))
+            P = p0 + r * d / np.linalg.norm(d, axis=1)[:, None]
+            lat, lon, h = ned_to_geodetic(P[:, 0], P[:, 1], P[:, 2], datum)
+            dn, de = geodetic_residual_to_metres(lat - lat_y, lon - lon_y, lat_y, h_y)
+            exact = np.stack([dn, de, h], axis=1)
+            poly = np.array([kernels._fix_rows_poly(p, geo) for p in P])
+            err = np.abs(poly - exact).max()
+            bound = kernels.poly_error_bound(r, lat_y)
+            assert err <= bound + 1e-8, (r, err, bound)  # 1e-8: the exact path's own rounding
+    assert kernels.poly_error_bound(300.0, 29.3) < 1e-6
+    assert bank.POLY_TOLERANCE_M <= 1e-8
+
+
+def test_wide_cloud_uses_the_exact_geodesy():
+    model = load_model()
+    obs = Observer(model.datum, model.projection, model.layout)
+    rng = np.random.default_rng(7)
+    y = measurement(model, rng, "fix")
+    x, S = random_bank(model, 5, rng, 5.0)
+    assert bank._geodesy(obs, y, y.rows, x, S, 3.0)[0] == kernels.GEO_POLY
+    x[0, 0] += 500.0
+    assert bank._geodesy(obs, y, y.rows, x, S, 3.0)[0] == kernels.GEO_TANGENT
+
+
+@pytest.mark.parametrize("method", ["asr_upf", "imm_ukf", "asr_ukf"])
+def test_estimator_on_a_flight_equals_numpy(method, short_flight):
+    """A whole run: the compiled kernels and the numpy reference give the same estimates."""
+    from core_helpers import run_estimator
+
+    model = load_model()
+
+    def run():
+        est = make_estimator(model, method, particles=30, seed=3)
+        out = run_estimator(est, short_flight, t_end=short_flight.t[0] + 120.0)
+        return np.array([np.concatenate([e.x, e.P.ravel(), e.mode_probabilities]) for e in out])
+
+    a, b = both(run)
+    assert a.shape == b.shape and a.shape[0] > 500
+    err = np.abs(a - b) / np.maximum(1.0, np.abs(b))
+    assert err.max() <= 1e-6, float(err.max())
+
+
+def test_kernels_are_compiled_at_import_with_fixed_signatures():
+    """No compilation during a step: every kernel was compiled (or loaded from the cache) at
+    import for one signature, and a call with other types is refused instead of compiled."""
+    for k in (kernels.time_update, kernels.predict_meas, kernels.correct, kernels.cholupdate,
+              kernels.mixture_moments, kernels.fix_expansion):
+        assert len(k.signatures) == 1
+    with pytest.raises(TypeError):
+        kernels.mixture_moments(np.zeros((2, 3), np.float32), np.zeros((2, 3, 3)), np.ones(2), 0,
+                                np.zeros(3), np.zeros((3, 3)))
+
+
+def test_backend_switch():
+    assert kernels.backend() in ("numba", "numpy")
+    with kernels.using("numpy"):
+        assert not kernels.enabled()
+    with pytest.raises(ValueError):
+        kernels.set_backend("fortran")
+    assert math.isfinite(kernels.COMPILE_SECONDS)
