@@ -1,71 +1,74 @@
-"""Speed of one hybrid ASR-UPF step: the batched core against a naive per-particle loop.
+"""Speed of one hybrid step of the core, every method, all modes active, against a naive loop.
 
-    python benchmarks/core_step.py                     # 300 particles x 4 modes, full table
-    python benchmarks/core_step.py --particles 100 --naive-steps 1
-    python benchmarks/core_step.py --no-naive --profile-top 25
+    python benchmarks/core_step.py                        # the full table (a few minutes)
+    python benchmarks/core_step.py --particles 100,300 --steps 20 --no-numpy
+    python benchmarks/core_step.py --profile 300          # cProfile of the ASR-UPF-300 step
 
-One step = transitions, mixing, SR-UKF time update, adaptive R, measurement update, adaptive
-Q, importance sampling and weights, resampling when due, mode estimates and fusion, for M = 4
-modes x N particles with a GNSS fix at every step (the worst case) and ALL modes active:
+One step = transitions (guards), candidates, SR-UKF time update, measurement rows, NIS / gate,
+VB noise update, SR-UKF measurement update, weights, selection, mixture moments; with every
+measurement row at every step (GNSS fix with height, baro, track, turn rate: the worst case)
+at 10 Hz, on the default 9-state base-turn model (n, e, d, psi, omega, 3 velocity biases, baro
+bias) made *all active*: every mode switches to every other with a constant probability per
+step (guards with b = 0, so ``asr_upf`` computes all N x M candidates of its N mode histories
+every step), and the IMM's rates likewise connect every pair of modes.
 
-* ``const rates``: the base-turn model with every mode connected to every other by a constant
-  rate (0.05 /s) and ``constant_transitions``, so every mode keeps a probability;
-* ``guards``: the base-turn model's state-dependent guards (eq. 16-17), with the mode
-  probabilities reset to uniform before each step (the guards alone would leave m2 idle).
+Columns: median and minimum ms per step over ``--steps`` timed steps (after the particle set
+has grown to its budget), for the compiled kernels (the default) and the numpy reference
+(``SHEPF_KERNELS=numpy``), and a naive reference: one FilterPy ``UnscentedKalmanFilter`` per
+candidate filter (N x M for asr_upf, M for the Gaussian methods) stepped in a Python loop with
+the core's own process and measurement functions per sigma point (predict + update only: no
+transitions, weights or selection, so its time is a lower bound). The naive loop is timed on
+at most ``--naive-filters`` filters and scaled linearly to the count (it is a plain loop).
+Ratio = naive / compiled (medians). The first-tick row comes from a fresh interpreter: import
+(kernels compiled or loaded from numba's cache), the estimator's first step, and the median of
+the steps after it.
 
-The naive reference is what the batching replaces: one FilterPy ``UnscentedKalmanFilter`` per
-particle per mode (M x N of them), each doing predict + update with a per-point process model
-and the core's measurement model; it does not even include mixing, weights or resampling, so
-the ratio is a lower bound. Everything runs in one process pinned to one core with one BLAS
-thread (set before numpy is imported). Times are wall-clock medians (and minima) over the timed steps.
+Everything runs pinned to one CPU with one BLAS thread (set before numpy is imported); the
+machine is shared, so compare ratios measured in one run.
 """
 from __future__ import annotations
 
 import os
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
+             "NUMBA_NUM_THREADS"):
     os.environ[_var] = "1"
 
 import argparse  # noqa: E402
-import copy  # noqa: E402
 import cProfile  # noqa: E402
-import io  # noqa: E402
+import json  # noqa: E402
 import math  # noqa: E402
 import pstats  # noqa: E402
+import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402
-from shepf_ros.core.hybrid import FilterConfig, HybridFilter  # noqa: E402
-from shepf_ros.core.measurement import MeasurementModel  # noqa: E402
-from shepf_ros.core.process import derived_inputs, state_residual, weighted_state_mean  # noqa: E402
-
-from shepf_ros.core.model_file import default_model_path, parse_model  # noqa: E402
-from shepf_ros.core.types import Measurement  # noqa: E402
 
 DT = 0.1  # s
-TARGET_MS = 2.0  # the product's target per step
-RATE = 0.05  # 1/s between every pair of modes in the "const rates" variant
+SWITCH_P = 0.01  # per step, every mode to every other (guards with a = SWITCH_P, b = 0)
+RATE = 0.05  # 1/s, the IMM's rate between every pair of modes
+TARGET_MS = 2.0
 
 
 def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter,
-                                epilog="Prints a table (ms per step, ratio) and a cProfile summary.")
-    p.add_argument("--particles", type=int, default=300, help="particles per mode (default 300)")
-    p.add_argument("--steps", type=int, default=200, help="timed steps of the batched core (default 200)")
-    p.add_argument("--warmup", type=int, default=10, help="untimed steps before timing (default 10)")
-    p.add_argument("--naive-steps", type=int, default=3, help="timed steps of the naive loop (default 3)")
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--particles", default="100,300,1000,3000",
+                   help="ASR-UPF budgets (default 100,300,1000,3000)")
+    p.add_argument("--steps", type=int, default=30, help="timed steps per row (default 30)")
+    p.add_argument("--naive-filters", type=int, default=200,
+                   help="filters the naive loop is timed on (default 200)")
+    p.add_argument("--naive-steps", type=int, default=2, help="timed steps of the naive loop (default 2)")
+    p.add_argument("--no-numpy", action="store_true", help="skip the numpy-reference column")
     p.add_argument("--no-naive", action="store_true", help="skip the naive FilterPy loop")
-    p.add_argument("--profile-top", type=int, default=15, help="functions listed in the profile (default 15)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--profile", type=int, default=0, metavar="N", help="only profile ASR-UPF-N (kernels)")
+    p.add_argument("--first-tick-child", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
-    for name in ("particles", "steps", "naive_steps"):
-        if getattr(args, name) < 1:
-            p.error(f"--{name.replace('_', '-')} must be >= 1")
-    if args.warmup < 0 or args.profile_top < 1:
-        p.error("--warmup must be >= 0 and --profile-top >= 1")
+    args.particles = [int(v) for v in args.particles.split(",") if v]
+    if args.steps < 3 or any(n < 2 for n in args.particles):
+        p.error("--steps must be >= 3 and every particle count >= 2")
     return args
 
 
@@ -75,186 +78,232 @@ def pin_to_one_core() -> str:
         os.sched_setaffinity(0, {cpu})
         return f"pinned to CPU {cpu}"
     except (AttributeError, OSError):
-        return "not pinned (no sched_setaffinity)"
+        return "not pinned"
 
 
-def models():
-    """(base-turn model, the same with constant rates between all modes)."""
+def all_active_model():
+    """The packaged base-turn model with every mode switching to every other (module docstring)."""
+    from shepf_ros.core.model_file import default_model_path, parse_model
+
     doc = yaml.safe_load(default_model_path().read_text())
-    base = parse_model(doc)
-    full = copy.deepcopy(doc)
     names = [m["name"] for m in doc["modes"]]
-    full["imm_rates"] = {a: {b: RATE for b in names if b != a} for a in names}
-    return base, parse_model(full)
+    doc["transitions"] = [{"from": a, "to": b, "L": [[0, 0, 1, 0]], "mu": [0.0], "Sigma": [[1.0]],
+                           "a": SWITCH_P, "b": 0.0} for a in names for b in names if a != b]
+    doc["imm_rates"] = {a: {b: RATE for b in names if b != a} for a in names}
+    doc.pop("unused_modes", None)
+    doc.pop("terminal_modes", None)
+    return parse_model(doc)
 
 
-def flight(model, steps, seed):
-    """A descending right turn near the IAF: list of (u (6,), Measurement) at 10 Hz."""
+def flight(model, steps, seed=0):
+    """A descending right turn 40 km out: (u (6,), Measurement with every row) at 10 Hz."""
+    from shepf_ros.core.geodesy import ned_to_geodetic
+    from shepf_ros.core.types import Measurement
+
     rng = np.random.default_rng(seed)
-    meas = MeasurementModel(model.datum, model.projection)
-    x = np.array([0.0, 0.0, -3632.5, math.radians(107.0)])
+    x = np.array([25e3, -31e3, -1800.0, math.radians(107.0)])
     out = []
     for _ in range(steps):
         V, w = 120.0, math.radians(1.5)
-        u = np.array([V * math.cos(x[3]), V * math.sin(x[3]), 5.0,
-                      -V * w * math.sin(x[3]), V * w * math.cos(x[3]), 0.0])
-        x = x + DT * np.array([u[0], u[1], u[2], w])
-        lat, lon, h = meas.geodetic(x + np.append(rng.normal(0.0, 1.0, 3), 0.0))
-        out.append((u, Measurement.fix(float(lat), float(lon), float(h))))
+        v = np.array([V * math.cos(x[3]), V * math.sin(x[3]), 5.0])
+        a = np.array([-V * w * math.sin(x[3]), V * w * math.cos(x[3]), 0.0])
+        x = x + DT * np.array([v[0], v[1], v[2], w])
+        p = x[:3] + rng.normal(0.0, 1.0, 3)
+        lat, lon, h = (float(c) for c in ned_to_geodetic(p[0], p[1], p[2], model.datum))
+        y = (Measurement.fix(lat, lon, h).merge(Measurement.height(h + 30.0 + rng.normal()))
+             .merge(Measurement.track(v + rng.normal(0, 0.1, 3))).merge(Measurement.imu(a)))
+        out.append((np.concatenate([v, a]), y))
     return out
 
 
-def start_state(model):
-    return np.array([0.0, 0.0, -3632.5, math.radians(107.0)]), np.diag(model.P0)
+def start(est, data):
+    u, y = data[0]
+    est.initialize_from_fix(0.0, y, u)
 
 
-def make_filter(model, N, seed, constant):
-    cfg = FilterConfig(particles=N, adaptive=True, sampling=True, constant_transitions=constant,
-                       forgetting_factor=model.forgetting_factor, resample_threshold=model.resample_threshold,
-                       resampling=model.resampling)
-    meas = MeasurementModel(model.datum, model.projection)
-    hf = HybridFilter(model, meas, cfg, np.random.default_rng(seed))
-    hf.initialize(*start_state(model))
-    return hf
+def grow(est, data, budget):
+    """Steps until the particle set has reached its budget; returns the next step index."""
+    k = 1
+    while k < len(data) - 1:
+        est.step(k * DT, data[k - 1][0], data[k][1])
+        k += 1
+        if not est.cfg.particles or est.state.bank.x.shape[0] >= budget:
+            break
+    return k
 
 
-def time_core(model, N, data, warmup, constant, reset_uniform):
-    """Median / mean ms per step of the batched core and the fraction of steps with all modes active."""
-    hf = make_filter(model, N, 1, constant)
-    M = len(model.modes)
-    times, all_active = [], 0
-    for k, (u, y) in enumerate(data):
-        if reset_uniform:
-            hf.alpha[:] = 1.0 / M
-            hf.was_active[:] = True
-        t0 = time.perf_counter()
-        hf.step(u, DT, y, None)
-        dt = time.perf_counter() - t0
-        if k >= warmup:
-            times.append(dt)
-            all_active += bool(hf.was_active.all())
-    times = np.array(times) * 1e3
-    return float(np.median(times)), float(times.min()), all_active / len(times)
+def time_steps(model, method, N, data, steps, backend):
+    from shepf_ros.core import kernels
+    from shepf_ros.core.estimators import make_estimator
 
-
-def profile_core(model, N, data, top):
-    hf = make_filter(model, N, 2, True)
-    for u, y in data[:5]:
-        hf.step(u, DT, y, None)
-    prof = cProfile.Profile()
-    prof.enable()
-    for u, y in data[5:]:
-        hf.step(u, DT, y, None)
-    prof.disable()
-    out = io.StringIO()
-    stats = pstats.Stats(prof, stream=out)
-    stats.sort_stats("tottime").print_stats(top)
-    text = out.getvalue()
-    total = sum(v[2] for v in stats.stats.values())  # total internal time [s]
-    names = {k: f"{os.path.basename(k[0])}:{k[2]}" for k in stats.stats}
-    by_func = sorted(((v[2], names[k]) for k, v in stats.stats.items()), reverse=True)
-    phases = {names[k]: v[3] for k, v in stats.stats.items() if names[k] in PHASES}  # cumulative [s]
-    return text, total, by_func[:top], phases
-
-
-PHASES = ("transitions.py:constant_rate_matrix", "transitions.py:guard_matrix", "hybrid.py:_mix",
-          "hybrid.py:_time_update", "hybrid.py:_measurement_update", "hybrid.py:_maybe_resample",
-          "hybrid.py:_mode_estimates", "hybrid.py:_fuse")
+    with kernels.using(backend):
+        est = make_estimator(model, method, particles=max(N, 2), seed=1)
+        start(est, data)
+        k0 = grow(est, data, N)
+        times, cands = [], []
+        for k in range(k0, k0 + steps):
+            t0 = time.perf_counter()
+            est.step(k * DT, data[k - 1][0], data[k][1])
+            times.append(time.perf_counter() - t0)
+            cands.append(est.state.bank.x.shape[0])
+    t = np.array(times) * 1e3
+    return float(np.median(t)), float(t.min()), float(np.mean(cands))
 
 
 # ------------------------------------------------------------------ naive reference
-def naive_bank(model, N, seed):
-    """M x N FilterPy UKFs (one per particle per mode) with per-point process / measurement."""
+def naive_bank(model, count, seed=3):
+    """``count`` FilterPy UKFs cycling through the modes, with the core's per-point functions."""
     from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
-    meas = MeasurementModel(model.datum, model.projection)
-    x0, P0 = start_state(model)
+    from shepf_ros.core.dynamics import propagate
+
+    layout, n = model.layout, model.layout.dim
     rng = np.random.default_rng(seed)
-    bank = []
-    for mode in model.modes:
-        turning, descending = mode.lateral == "turning", mode.vertical == "descent"
+    x0 = np.zeros(n)
+    x0[:4] = 25e3, -31e3, -1800.0, math.radians(107.0)
+    filters = []
+    for i in range(count):
+        q = i % len(model.modes)
+        turning, level = model.turning[q:q + 1], model.level[q:q + 1]
 
-        def fx(s, dt, u, turning=turning, descending=descending):
-            V, a_t, w = derived_inputs(u)
-            step = V * dt + 0.5 * a_t * dt * dt
-            head = s[3] + (0.5 * w * dt if turning else 0.0)
-            return np.array([s[0] + step * math.cos(head), s[1] + step * math.sin(head),
-                             s[2] + ((u[2] * dt + 0.5 * u[5] * dt * dt) if descending else 0.0),
-                             (s[3] + (w * dt if turning else 0.0)) % (2 * math.pi)])
+        def fx(s, dt, u=None, A=None, turning=turning, level=level):
+            return propagate(s[None], u, dt, A, layout, turning, level)[0]
 
-        def hx(s, y):
-            return meas.metric(s, y)
-
-        for _ in range(N):
-            pts = MerweScaledSigmaPoints(4, model.alpha, model.beta, model.kappa)
-            ukf = UnscentedKalmanFilter(4, 3, DT, hx, fx, pts, residual_x=state_residual,
-                                        x_mean_fn=lambda S, W: weighted_state_mean(S, W, axis=0))
-            ukf.x = x0 + rng.multivariate_normal(np.zeros(4), P0)
-            ukf.P = P0.copy()
-            ukf.Q = np.diag(model.Q0)
-            ukf.R = np.diag(model.R0[:3])
-            bank.append(ukf)
-    return bank, meas
+        pts = MerweScaledSigmaPoints(n, model.alpha, model.beta, model.kappa)
+        f = UnscentedKalmanFilter(n, 6, DT, lambda s: s[:6], fx, pts, residual_x=layout.residual,
+                                  x_mean_fn=lambda S, W: layout.mean(S, W, 0))
+        f.x = x0 + rng.normal(0, 1, n) * np.sqrt(model.P0)
+        f.P = np.diag(model.P0)
+        f.Q = np.diag(np.full(n, 1e-4))
+        f.R = np.diag([9.0, 9.0, 25.0, 4.0, 1e-6, 1e-7])
+        filters.append(f)
+    return filters
 
 
-def time_naive(model, N, data, steps):
-    bank, meas = naive_bank(model, N, 3)
+def time_naive(model, data, count, steps):
+    """ms per step of ``count`` FilterPy UKFs (predict + update with every row)."""
+    from shepf_ros.core.estimators import make_estimator, step_context
+    from shepf_ros.core.observation import Observer
+
+    obs = Observer(model.datum, model.projection, model.layout)
+    est = make_estimator(model, "sr_ukf")
+    start(est, data)
+    filters = naive_bank(model, count)
     times = []
-    for k, (u, y) in enumerate(data[: steps + 1]):
+    for k in range(1, steps + 2):
+        u, y = data[k - 1][0], data[k][1]
+        ctx = step_context(model, obs, est.state, u, DT)
+        rows = obs.rows(y, ctx.A_end, u[:3])
+        z = obs.value(y, rows)
+
+        def hx(s, y=y, rows=rows, ctx=ctx, u=u):
+            return obs.predict(s[None], y, rows, ctx.A_end, u[:3])[0]
+
         t0 = time.perf_counter()
-        z = meas.metric_value(y)
-        for ukf in bank:
-            ukf.predict(u=u)
-            ukf.update(z, y=y)
-        dt = time.perf_counter() - t0
-        if k >= 1:  # the first step warms up
-            times.append(dt)
-            print(f"  naive step {k}/{steps}: {dt * 1e3:.0f} ms", file=sys.stderr, flush=True)
-    times = np.array(times) * 1e3
-    return float(np.median(times)), float(times.min())
+        for f in filters:
+            f.predict(u=u, A=ctx.A_mid)
+            f.update(z, hx=hx)
+        if k > 1:  # the first step warms up
+            times.append(time.perf_counter() - t0)
+        est.step(k * DT, u, y)
+    return 1e3 * float(np.median(times))
+
+
+# ------------------------------------------------------------------ first tick
+def first_tick_child() -> int:
+    t0 = time.perf_counter()
+    from shepf_ros.core import kernels
+    from shepf_ros.core.estimators import make_estimator
+    t_import = time.perf_counter() - t0
+    model = all_active_model()
+    data = flight(model, 40)
+    est = make_estimator(model, "asr_upf", particles=300, seed=1)
+    start(est, data)
+    times = []
+    for k in range(1, 40):
+        t1 = time.perf_counter()
+        est.step(k * DT, data[k - 1][0], data[k][1])
+        times.append(time.perf_counter() - t1)
+    print(json.dumps({"import_s": t_import, "compile_s": kernels.COMPILE_SECONDS,
+                      "backend": kernels.backend(),
+                      "first_ms": 1e3 * times[0], "second_ms": 1e3 * times[1],
+                      "early_median_ms": 1e3 * float(np.median(times[1:6]))}))
+    return 0
+
+
+def first_tick():
+    out = subprocess.run([sys.executable, __file__, "--first-tick-child"], capture_output=True, text=True,
+                         check=True, env=dict(os.environ))
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def profile(model, N):
+    from shepf_ros.core.estimators import make_estimator
+
+    data = flight(model, 80)
+    est = make_estimator(model, "asr_upf", particles=N, seed=1)
+    start(est, data)
+    k0 = grow(est, data, N)
+    prof = cProfile.Profile()
+    prof.enable()
+    for k in range(k0, min(k0 + 30, len(data))):
+        est.step(k * DT, data[k - 1][0], data[k][1])
+    prof.disable()
+    pstats.Stats(prof).sort_stats("tottime").print_stats(25)
 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    if args.first_tick_child:
+        return first_tick_child()
     pinned = pin_to_one_core()
-    base, full = models()
-    M, N = len(full.modes), args.particles
-    data = flight(full, args.warmup + args.steps, args.seed)
-    print(f"core step benchmark: {M} modes x {N} particles, GNSS fix every step, dt = {DT} s")
-    print(f"numpy {np.__version__}, BLAS threads = 1, {pinned}, python {sys.version.split()[0]}")
-    print("timing the batched core ...", file=sys.stderr, flush=True)
-    rows = []
-    med, best, act = time_core(full, N, data, args.warmup, constant=True, reset_uniform=False)
-    rows.append((f"batched HybridFilter, const rates ({act:.0%} steps all {M} active)", med, best))
-    med, best, act = time_core(base, N, data, args.warmup, constant=False, reset_uniform=True)
-    rows.append((f"batched HybridFilter, guards ({act:.0%} steps all {M} active)", med, best))
-    if not args.no_naive:
-        print(f"timing the naive loop ({M * N} FilterPy UKFs) ...", file=sys.stderr, flush=True)
-        med, best = time_naive(full, N, data, args.naive_steps)
-        rows.append((f"naive loop: {M * N} FilterPy UKFs, predict+update", med, best))
-    ref_med, ref = rows[0][1], rows[0][2]
-    width = max(len(r[0]) for r in rows) + 2
-    print(f"load average (1 min) {os.getloadavg()[0]:.1f}: the minimum is the least disturbed step")
-    print()
-    print(f"{'implementation':<{width}}{'median ms/step':>16}{'min ms/step':>13}{'ratio (min)':>13}")
-    for name, med, best in rows:
-        print(f"{name:<{width}}{med:>16.2f}{best:>13.2f}{best / ref:>13.1f}")
-    print(f"{'target (product)':<{width}}{TARGET_MS:>16.2f}{TARGET_MS:>13.2f}{TARGET_MS / ref:>13.2f}")
-    print(f"\nbatched core (const rates) vs target: {ref_med / TARGET_MS:.1f}x (median), "
-          f"{ref / TARGET_MS:.1f}x (min) the {TARGET_MS} ms budget")
+    import numba
 
-    print(f"\nprofile of {len(data) - 5} batched steps (const rates), top {args.profile_top} by own time:")
-    n_prof = len(data) - 5
-    text, total, top, phases = profile_core(full, N, data, args.profile_top)
-    for own, name in top:
-        print(f"  {100 * own / total:5.1f} %  {own / n_prof * 1e3:7.3f} ms/step  {name}")
-    print("\nphases of the hybrid step (cumulative, under the profiler):")
-    for name in PHASES:
-        if name in phases:
-            cum = phases[name]
-            print(f"  {100 * cum / total:5.1f} %  {cum / n_prof * 1e3:7.3f} ms/step  {name}")
-    if os.environ.get("CORE_STEP_FULL_PROFILE"):
-        print(text)
+    from shepf_ros.core import kernels
+
+    model = all_active_model()
+    M, n = len(model.modes), model.layout.dim
+    if args.profile:
+        profile(model, args.profile)
+        return 0
+    data = flight(model, 60 + args.steps + max(args.particles) // 50)
+    print(f"core step: model {model.name} (all modes active), state dim {n}, {M} modes, every row every "
+          f"step, "
+          f"dt {DT} s")
+    print(f"numpy {np.__version__}, numba {numba.__version__}, kernels: {kernels.backend()}, one BLAS "
+          f"thread, "
+          f"{pinned}, python {sys.version.split()[0]}")
+    rows = [("sr_ukf", 0), ("asr_ukf", 0), ("imm_ukf", 0)] + [("asr_upf", N) for N in args.particles]
+    naive_per_filter = None
+    if not args.no_naive:
+        print(f"timing the naive loop on {args.naive_filters} FilterPy UKFs ...", file=sys.stderr, flush=True)
+        naive_per_filter = time_naive(model, data, args.naive_filters, args.naive_steps) / args.naive_filters
+    hdr = (f"{'method':<8} {'N':>5} {'filters':>8} {'kernels med':>11} {'min':>7} {'numpy med':>10} "
+           f"{'min':>7} {'naive ms':>10} {'naive/kern':>10} {'numpy/kern':>10}")
+    print()
+    print(hdr)
+    for method, N in rows:
+        print(f"  {method} {N or ''} ...", file=sys.stderr, flush=True)
+        med, best, cands = time_steps(model, method, N, data, args.steps, "numba")
+        nmed = nbest = math.nan
+        if not args.no_numpy:
+            n_steps = max(3, args.steps // 3) if N >= 1000 else args.steps
+            nmed, nbest, _ = time_steps(model, method, N, data, n_steps, "numpy")
+        filters = cands if method == "asr_upf" else M
+        naive = naive_per_filter * (N * M if method == "asr_upf" else M) if naive_per_filter else math.nan
+        print(f"{method:<8} {N or '-':>5} {filters:>8.0f} {med:>11.2f} {best:>7.2f} {nmed:>10.2f} "
+              f"{nbest:>7.2f} "
+              f"{naive:>10.1f} {naive / med:>10.0f} {nmed / med:>10.1f}", flush=True)
+    if naive_per_filter:
+        print(f"naive: {1e3 * naive_per_filter:.0f} us per FilterPy UKF step (timed on {args.naive_filters} "
+              f"filters x {args.naive_steps} steps, scaled to the filter count)")
+    print(f"target: ASR-UPF 300 x {M} median <= {TARGET_MS} ms, >= 100x the naive loop")
+    ft = first_tick()
+    print(f"first tick (fresh interpreter, ASR-UPF-300, kernels {ft['backend']}): import "
+          f"{ft['import_s']:.2f} s "
+          f"(kernels compiled / loaded {ft['compile_s']:.2f} s), first step {ft['first_ms']:.2f} ms, second "
+          f"{ft['second_ms']:.2f} ms, median of steps 2-6 {ft['early_median_ms']:.2f} ms")
+    print(f"load average (1 min) {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     return 0
 
 

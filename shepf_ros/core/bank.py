@@ -159,6 +159,7 @@ def update(model: HybridModel, observer: Observer, ns: NoiseState, x: np.ndarray
               TURN_RATE: speed(ctx.u[:3], ctx.A_end)}
     compiled = kernels.enabled() and type(observer) is Observer
     if compiled:
+        pm: PredictedMeasurement | _KernelPrediction
         pm = _predict_measurement_kernel(observer, x, S, y, rows, ctx, sw)
     else:
         pm = predict_measurement(x, S, lambda X: observer.predict(X, y, rows, ctx.A_end, ctx.u[:3]), sw,
@@ -184,40 +185,67 @@ def update(model: HybridModel, observer: Observer, ns: NoiseState, x: np.ndarray
             return MeasurementResult(x, S, np.zeros(x.shape[0]), nis, rows.size, True, ns, 0)
         rows, yv, ref, R, r, rbar = rows[keep], yv[keep], ref[keep], R[keep], r[:, keep], rbar[keep]
         spread = spread[np.ix_(keep, keep)]
-        pm = PredictedMeasurement(pm.zm[:, keep], pm.Dz[..., keep], pm.Dx, pm.Pzz[:, keep][:, :, keep],
-                                  pm.Pxz[..., keep])
+        pm = _keep_rows(pm, keep)
     if adaptive:
         ns, R_vb = noise.vb_update(ns, model, rows, ref, reported, rbar, np.diag(spread))
         R = np.where(np.isnan(R_vb), R, R_vb)
-    if compiled:
-        x_post, S_post, log_lik, n_fb = _correct_kernel(x, S, pm, yv, R, sw, layout)
+    if isinstance(pm, _KernelPrediction):
+        keep_rows = None if not rejected else keep
+
+        def reference(f):  # the numpy reference's prediction for the filters f
+            p = predict_measurement(x[f], S[f], lambda X: observer.predict(X, y, all_rows, ctx.A_end,
+                                                                           ctx.u[:3]), sw, layout.residual)
+            return p if keep_rows is None else _keep_rows(p, keep_rows)
+
+        all_rows = observer.rows(y, ctx.A_end, ctx.u[:3])
+        x_post, S_post, log_lik, n_fb = _correct_kernel(x, S, pm, yv, R, sw, layout, reference)
     else:
         x_post, S_post, Sy, n_fb = measurement_update(x, S, pm, yv, R[None, :], sw, layout.normalize)
         log_lik = log_normal(r, Sy)
     return MeasurementResult(x_post, S_post, log_lik, nis, rows.size, rejected, ns, n_fb)
 
 
-def _correct_kernel(x, S, pm: PredictedMeasurement, yv, R, sw: SigmaWeights, layout):
+class _KernelPrediction(NamedTuple):
+    """The compiled kernel's predicted measurement: zm, Pzz, Pxz as in PredictedMeasurement, the
+    deviations Dz by tiles (kernels.predict_meas)."""
+
+    zm: np.ndarray
+    Dz: np.ndarray
+    Pzz: np.ndarray
+    Pxz: np.ndarray
+
+
+def _keep_rows(pm, keep: np.ndarray):
+    """The prediction restricted to the rows ``keep`` (the gate refused the others)."""
+    if isinstance(pm, _KernelPrediction):
+        return _KernelPrediction(pm.zm[:, keep], np.ascontiguousarray(pm.Dz[:, :, keep, :]),
+                                 pm.Pzz[:, keep][:, :, keep], pm.Pxz[..., keep])
+    return PredictedMeasurement(pm.zm[:, keep], pm.Dz[..., keep], pm.Dx, pm.Pzz[:, keep][:, :, keep],
+                                pm.Pxz[..., keep])
+
+
+def _correct_kernel(x, S, pm: _KernelPrediction, yv, R, sw: SigmaWeights, layout, reference):
     """measurement_update + log_normal by the compiled kernel; the numpy reference redoes the
-    filters it could not factor. Returns (x_post, S_post, log_lik, fallbacks)."""
+    filters the kernels could not do (``reference(f)``: its prediction for the filters f).
+    Returns (x_post, S_post, log_lik, fallbacks)."""
     x, S = _f64(x), _f64(S)
     B = x.shape[0]
     x_post, S_post = np.empty_like(x), np.empty_like(S)
     log_lik, ok = np.empty(B), np.empty(B, bool)
-    kernels.correct(x, S, _f64(pm.zm), _f64(pm.Dz), _f64(pm.Dx), _f64(pm.Pzz), _f64(pm.Pxz), _f64(yv),
-                    _f64(R), sw.Wc, layout.angles[0], x_post, S_post, log_lik, ok)
+    kernels.correct(x, S, sw.gamma, _f64(pm.zm), pm.Dz, _f64(pm.Pzz), _f64(pm.Pxz), _f64(yv), _f64(R), sw.Wc,
+                    layout.angles[0], x_post, S_post, log_lik, ok)
     n_fb = 0
     if not ok.all():
         f = np.flatnonzero(~ok)
-        pf = PredictedMeasurement(*(a[f] for a in pm))
+        pf = reference(f)
         xf, Sf, Syf, n_fb = measurement_update(x[f], S[f], pf, yv, R[None, :], sw, layout.normalize)
         x_post[f], S_post[f], log_lik[f] = xf, Sf, log_normal(yv - pf.zm, Syf)
     return x_post, S_post, log_lik, n_fb
 
 
 def _predict_measurement_kernel(observer: Observer, x, S, y: Measurement, rows, ctx: StepContext,
-                                sw: SigmaWeights) -> PredictedMeasurement:
-    """predict_measurement with Observer.predict by the compiled kernel (same arrays)."""
+                                sw: SigmaWeights) -> _KernelPrediction:
+    """predict_measurement with Observer.predict by the compiled kernel."""
     layout = observer.layout
     x, S = _f64(x), _f64(S)
     B, n = x.shape
@@ -227,11 +255,12 @@ def _predict_measurement_kernel(observer: Observer, x, S, y: Measurement, rows, 
     k_omega, k_bv, k_bb, k_psi = layout_indices(layout)
     v_meas = _f64(y.velocity) if y.velocity is not None else np.zeros(3)
     a_model = _f64(ctx.A_end @ y.acceleration) if y.acceleration is not None else np.zeros(3)
-    zm, Dz, Dx, Pzz, Pxz = _scratch((B, m), (B, P, m), (B, P, n), (B, m, m), (B, n, m))
+    tiles = -(-B // kernels.TILE)
+    zm, Dz, Pzz, Pxz = _scratch((B, m), (tiles, P, m, kernels.TILE), (B, m, m), (B, n, m))
     kernels.predict_meas(x, S, sw.gamma, sw.Wm, sw.Wc, np.ascontiguousarray(rows, dtype=np.int64), geo_mode,
                          geo, k_bb, k_bv, k_omega, k_psi, _f64(ctx.A_end), v_meas, _f64(ctx.u[:3]), a_model,
-                         zm, Dz, Dx, Pzz, Pxz)
-    return PredictedMeasurement(zm, Dz, Dx, Pzz, Pxz)
+                         zm, Dz, Pzz, Pxz)
+    return _KernelPrediction(zm, Dz, Pzz, Pxz)
 
 
 def _geodesy(observer: Observer, y: Measurement, rows, x: np.ndarray, S: np.ndarray, gamma: float):

@@ -53,6 +53,9 @@ import numpy as np
 TILE = 8  # filters per QR tile (the SIMD width over which the Householder sweep runs)
 GEO_POLY, GEO_TANGENT, GEO_GREAT_CIRCLE = 0, 1, 2
 POLY_SIZE = 42  # GEO_POLY parameters: p0 (3), values (3), gradients (3, 3), half Hessians (3, 3, 3)
+SINC_SERIES_MAX = 0.1  # |theta / 2| up to which sin(y) / y is a series (beyond: sin(y) / y itself)
+ROT_SERIES_MAX = 0.1  # heading offset [rad] from the centre sigma point up to which it is a series
+ATAN_SERIES_MAX = 0.05  # tangent of a track angle offset up to which atan is a series
 POLY_RHO_M = 6.3e6  # below every distance from the earth's centre the filters can be at [m]
 # row kinds (types.ROW_NAMES order; repeated here so that the kernels see plain constants)
 _NORTH, _EAST, _GNSS_UP, _BARO, _TRACK, _TURN_RATE = range(6)
@@ -163,31 +166,28 @@ if HAVE_NUMBA:
     def _wrap_lon(a):
         return 180.0 - (180.0 - a) % 360.0
 
-    @_jit
-    def _sinc_half(theta):
-        """np.sinc(theta / 2 pi) = sin(theta / 2) / (theta / 2)."""
-        x = theta / (2.0 * _PI)
-        if x == 0.0:
-            x = 1.0e-20
-        y = _PI * x
-        return math.sin(y) / y
-
     # ------------------------------------------------------------ QR of a tile (SoA)
     @_jit
-    def _qr_tile(M, nrows, n):
+    def _qr_tile(M, nrows, n, ndense):
         """Householder QR of the tile M (rows, n, TILE) over its first nrows rows, in place.
 
-        Afterwards row k of M holds row k of R (upper, columns >= k; R[k, k] = M[k, k]),
-        with ``R^T R = A^T A`` for each lane's A = M[:nrows, :, lane]."""
+        Rows from ``ndense`` on are diagonal (row ndense + i nonzero in column i only, as the
+        rows of a diagonal noise factor): the sweep skips the zeros they still hold. Afterwards
+        row k of M holds row k of R (upper, columns >= k), with ``R^T R = A^T A`` for each
+        lane's A = M[:nrows, :, lane]."""
         nrm2 = np.empty(TILE)
         tau = np.empty(TILE)
         sc = np.empty(TILE)
         beta = np.empty(TILE)
         w = np.empty(TILE)
         for k in range(n):
+            hi = min(nrows, ndense + k + 1)  # diagonal rows ndense .. ndense + k are filled by now
             for t in range(TILE):
                 nrm2[t] = 0.0
-            for r in range(k, nrows):
+            for r in range(k, ndense):
+                for t in range(TILE):
+                    nrm2[t] += M[r, k, t] * M[r, k, t]
+            for r in range(ndense, hi):
                 for t in range(TILE):
                     nrm2[t] += M[r, k, t] * M[r, k, t]
             for t in range(TILE):
@@ -201,19 +201,28 @@ if HAVE_NUMBA:
                     sc[t] = 1.0 / (a - be)
                     tau[t] = (be - a) / be
                 beta[t] = be
-            for r in range(k + 1, nrows):
+            for r in range(k + 1, ndense):
+                for t in range(TILE):
+                    M[r, k, t] *= sc[t]
+            for r in range(ndense, hi):
                 for t in range(TILE):
                     M[r, k, t] *= sc[t]
             for j in range(k + 1, n):
                 for t in range(TILE):
                     w[t] = M[k, j, t]
-                for r in range(k + 1, nrows):
+                for r in range(k + 1, ndense):
+                    for t in range(TILE):
+                        w[t] += M[r, k, t] * M[r, j, t]
+                for r in range(ndense, hi):
                     for t in range(TILE):
                         w[t] += M[r, k, t] * M[r, j, t]
                 for t in range(TILE):
                     w[t] *= tau[t]
                     M[k, j, t] -= w[t]
-                for r in range(k + 1, nrows):
+                for r in range(k + 1, ndense):
+                    for t in range(TILE):
+                        M[r, j, t] -= w[t] * M[r, k, t]
+                for r in range(ndense, hi):
                     for t in range(TILE):
                         M[r, j, t] -= w[t] * M[r, k, t]
             for t in range(TILE):
@@ -272,86 +281,70 @@ if HAVE_NUMBA:
                     return False
         return True
 
-    # ------------------------------------------------------------ the process model
+    # ------------------------------------------------------------ lane-wise (SIMD) helpers
+    # The kernels below hold a tile of TILE filters with the filter index innermost, so that
+    # each loop ``for t in range(TILE)`` is one vector operation. Transcendental functions are
+    # called per lane only where a series cannot replace them exactly (to rounding).
     @_jit
-    def _propagate(X, Y, u, dt, A, turning, level, k_omega, k_bv, k_psi):
-        """dynamics.propagate of the points X (P, n) -> Y (P, n) of one filter."""
-        P, n = X.shape
-        a0, a1, a2 = u[3], u[4], u[5]
-        if level:
-            a2 = 0.0
-        b0 = A[0, 0] * a0 + A[0, 1] * a1 + A[0, 2] * a2
-        b1 = A[1, 0] * a0 + A[1, 1] * a1 + A[1, 2] * a2
-        b2 = A[2, 0] * a0 + A[2, 1] * a1 + A[2, 2] * a2
-        last_heading = math.nan
-        ch = sh = 0.0
-        for i in range(P):
-            v0, v1, v2 = u[0], u[1], u[2]
-            if k_bv >= 0:
-                v0 -= X[i, k_bv]
-                v1 -= X[i, k_bv + 1]
-                v2 -= X[i, k_bv + 2]
-            if level:
-                v2 = 0.0
-            w0 = A[0, 0] * v0 + A[0, 1] * v1 + A[0, 2] * v2
-            w1 = A[1, 0] * v0 + A[1, 1] * v1 + A[1, 2] * v2
-            w2 = A[2, 0] * v0 + A[2, 1] * v1 + A[2, 2] * v2
-            V = math.sqrt(w0 * w0 + w1 * w1)
-            if V >= _V_MIN:
-                a_t = (w0 * b0 + w1 * b1) / V
-                omega = (w0 * b1 - w1 * b0) / (V * V)
-            else:
-                a_t = 0.0
-                omega = 0.0
-            if k_omega >= 0:
-                omega = X[i, k_omega]
-            theta = omega * dt if turning else 0.0
-            chord = (V * dt + 0.5 * a_t * dt * dt) * _sinc_half(theta)
-            psi = X[i, k_psi]
-            heading = psi + 0.5 * theta
-            if heading != last_heading:  # points that share the heading share its sine and cosine
-                ch = math.cos(heading)
-                sh = math.sin(heading)
-                last_heading = heading
-            for j in range(n):
-                Y[i, j] = X[i, j]
-            Y[i, 0] += chord * ch
-            Y[i, 1] += chord * sh
-            Y[i, 2] += w2 * dt + 0.5 * b2 * dt * dt
-            Y[i, k_psi] = _wrap_2pi(psi + theta)
+    def _vwrap_pi(a):
+        """_wrap_pi without a call: branch-free for vectorisation (np.mod to an ulp)."""
+        b = a + _PI
+        return a if (a >= -_PI and a < _PI) else b - _TWO_PI * math.floor(b / _TWO_PI) - _PI
 
     @_jit
-    def _angle_mean(X, W, k_psi, m):
-        """StateLayout.mean over the points X (P, n) with weights W (P,) -> m (n,)."""
-        P, n = X.shape
-        for j in range(n):
-            m[j] = 0.0
-        for i in range(1, P):
-            wi = W[i]
-            for j in range(n):
-                m[j] += wi * (X[i, j] - X[0, j])
-        a = 0.0
-        for i in range(1, P):
-            a += W[i] * _wrap_pi(X[i, k_psi] - X[0, k_psi])
-        m[k_psi] = a
-        for j in range(n):
-            m[j] += X[0, j]
-        m[k_psi] = _wrap_2pi(m[k_psi])
+    def _vwrap_2pi(a):
+        return a if (a >= 0.0 and a < _TWO_PI) else a - _TWO_PI * math.floor(a / _TWO_PI)
 
     @_jit
-    def _sigma_points(x, S, gamma, X):
-        n = x.shape[0]
+    def _sinc_series(y):
+        """sin(y) / y for |y| <= SINC_SERIES_MAX (truncation below 2e-22)."""
+        y2 = y * y
+        return 1.0 - y2 / 6.0 * (1.0 - y2 / 20.0 * (1.0 - y2 / 42.0 * (1.0 - y2 / 72.0 * (1.0 - y2 / 110.0))))
+
+    @_jit
+    def _cos_sin_series(d):
+        """(cos d, sin d) for |d| <= ROT_SERIES_MAX (truncation below 3e-21)."""
+        d2 = d * d
+        c = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0 * (1.0 - d2 / 90.0))))
+        s = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0 * (1.0 - d2 / 72.0 * (
+            1.0 - d2 / 110.0)))))
+        return c, s
+
+    @_jit
+    def _atan_series(z):
+        """atan(z) for |z| <= ATAN_SERIES_MAX (truncation below 1e-19 relative)."""
+        z2 = z * z
+        return z * (1.0 - z2 * (1.0 / 3.0 - z2 * (1.0 / 5.0 - z2 * (1.0 / 7.0 - z2 * (
+            1.0 / 9.0 - z2 * (1.0 / 11.0 - z2 * (1.0 / 13.0 - z2 / 15.0)))))))
+
+    @_jit
+    def _lanes(b0, B, lane):
+        """Filter index of each lane of the tile at b0 (the last filter repeated); returns the
+        number of real lanes."""
+        nt = min(TILE, B - b0)
+        for t in range(TILE):
+            lane[t] = b0 + min(t, nt - 1)
+        return nt
+
+    @_jit
+    def _load_sigma(x, S, lane, gamma, k_psi, xs, X):
+        """xs (n, TILE) means and X (2n+1, n, TILE) sigma points of the tile's filters."""
+        n = xs.shape[0]
         for j in range(n):
-            X[0, j] = x[j]
+            for t in range(TILE):
+                xs[j, t] = x[lane[t], j]
+                X[0, j, t] = xs[j, t]
         for i in range(n):
             for j in range(n):
-                c = gamma * S[j, i]
-                X[1 + i, j] = x[j] + c
-                X[1 + n + i, j] = x[j] - c
+                for t in range(TILE):
+                    c = gamma * S[lane[t], j, i]
+                    X[1 + i, j, t] = xs[j, t] + c
+                    X[1 + n + i, j, t] = xs[j, t] - c
+
 
     # ------------------------------------------------------------ time update
     @_sig("void(f8[:, ::1], f8[:, :, ::1], f8[:, ::1], f8[::1], f8, f8[:, ::1], b1[::1], b1[::1], "
-                "i8, i8, i8, f8, f8[::1], f8[::1], f8[:, ::1], f8[:, :, ::1], b1[::1])")
+          "i8, i8, i8, f8, f8[::1], f8[::1], f8[:, ::1], f8[:, :, ::1], b1[::1])")
     def time_update(x, S, q, u, dt, A, turning, level, k_omega, k_bv, k_psi, gamma, Wm, Wc, x_out, S_out, ok):
         """Fused SR-UKF time update of B filters in their modes (sr_ukf.time_update with
         dynamics.propagate): x (B, n), S (B, n, n), q (B, n) process noise variances ->
@@ -361,41 +354,135 @@ if HAVE_NUMBA:
         first = 0 if Wc[0] >= 0.0 else 1
         nrows = P - first + n
         M = np.empty((nrows, n, TILE))
-        X = np.empty((P, n))
-        Y = np.empty((P, n))
-        xm = np.empty(n)
+        X = np.empty((P, n, TILE))
+        xs = np.empty((n, TILE))
+        xm = np.empty((n, TILE))
         d0 = np.empty((TILE, n))
         sw = np.empty(P)
-        sq = np.empty(n)
         for i in range(P):
             sw[i] = math.sqrt(abs(Wc[i]))
+        lane = np.empty(TILE, np.int64)
+        turn = np.empty(TILE, np.bool_)
+        lev = np.empty(TILE, np.bool_)
+        h0 = np.empty(TILE)
+        c0 = np.empty(TILE)
+        s0 = np.empty(TILE)
+        chord = np.empty(TILE)
+        head = np.empty(TILE)
+        far = np.empty(TILE, np.bool_)
+        sy = np.empty(TILE)
+        step = np.empty(TILE)
+        ch = np.empty(TILE)
+        sh = np.empty(TILE)
+        # the acceleration input in the model frame, with and without its vertical (level modes)
+        af = np.empty(3)
+        al = np.empty(3)
+        for r in range(3):
+            af[r] = A[r, 0] * u[3] + A[r, 1] * u[4] + A[r, 2] * u[5]
+            al[r] = A[r, 0] * u[3] + A[r, 1] * u[4]
+        dt2 = 0.5 * dt * dt
         for b0 in range(0, B, TILE):
-            nt = min(TILE, B - b0)
+            nt = _lanes(b0, B, lane)
             for t in range(TILE):
-                b = b0 + min(t, nt - 1)
-                _sigma_points(x[b], S[b], gamma, X)
-                _propagate(X, Y, u, dt, A, turning[b], level[b], k_omega, k_bv, k_psi)
-                _angle_mean(Y, Wm, k_psi, xm)
+                turn[t] = turning[lane[t]]
+                lev[t] = level[lane[t]]
+            _load_sigma(x, S, lane, gamma, k_psi, xs, X)
+            # dynamics.propagate, point by point, lane-wise
+            for i in range(P):
+                for t in range(TILE):
+                    v0, v1, v2 = u[0], u[1], u[2]
+                    if k_bv >= 0:
+                        v0 -= X[i, k_bv, t]
+                        v1 -= X[i, k_bv + 1, t]
+                        v2 -= X[i, k_bv + 2, t]
+                    if lev[t]:
+                        v2 = 0.0
+                    w0 = A[0, 0] * v0 + A[0, 1] * v1 + A[0, 2] * v2
+                    w1 = A[1, 0] * v0 + A[1, 1] * v1 + A[1, 2] * v2
+                    w2 = A[2, 0] * v0 + A[2, 1] * v1 + A[2, 2] * v2
+                    a0 = al[0] if lev[t] else af[0]
+                    a1 = al[1] if lev[t] else af[1]
+                    a2 = al[2] if lev[t] else af[2]
+                    V = math.sqrt(w0 * w0 + w1 * w1)
+                    moving = V >= _V_MIN
+                    Vs = V if moving else 1.0
+                    a_t = (w0 * a0 + w1 * a1) / Vs if moving else 0.0
+                    omega = (w0 * a1 - w1 * a0) / (Vs * Vs) if moving else 0.0
+                    if k_omega >= 0:
+                        omega = X[i, k_omega, t]
+                    theta = omega * dt if turn[t] else 0.0
+                    xx = theta / _TWO_PI  # np.sinc(theta / 2 pi)
+                    y = _PI * (xx if xx != 0.0 else 1.0e-20)
+                    far[t] = abs(y) > SINC_SERIES_MAX
+                    sy[t] = y
+                    step[t] = V * dt + 0.5 * a_t * dt * dt
+                    chord[t] = step[t] * _sinc_series(y)
+                    psi = X[i, k_psi, t]
+                    head[t] = psi + 0.5 * theta
+                    X[i, 2, t] += w2 * dt + a2 * dt2
+                    X[i, k_psi, t] = _vwrap_2pi(psi + theta)
+                for t in range(TILE):
+                    if far[t]:
+                        chord[t] = step[t] * (math.sin(sy[t]) / sy[t])
+                if i == 0:  # the centre's heading exactly; the others rotate it by a series
+                    for t in range(TILE):
+                        h0[t] = head[t]
+                        c0[t] = math.cos(head[t])
+                        s0[t] = math.sin(head[t])
+                for t in range(TILE):
+                    d = head[t] - h0[t]
+                    cd, sd = _cos_sin_series(d)
+                    ch[t] = c0[t] * cd - s0[t] * sd
+                    sh[t] = s0[t] * cd + c0[t] * sd
+                    far[t] = abs(d) > ROT_SERIES_MAX
+                for t in range(TILE):
+                    if far[t]:
+                        ch[t] = math.cos(head[t])
+                        sh[t] = math.sin(head[t])
+                for t in range(TILE):
+                    X[i, 0, t] += chord[t] * ch[t]
+                    X[i, 1, t] += chord[t] * sh[t]
+            # mean (StateLayout.mean) and the weighted deviations
+            for j in range(n):
+                for t in range(TILE):
+                    xm[j, t] = 0.0
+            for i in range(1, P):
+                wi = Wm[i]
                 for j in range(n):
-                    d0[t, j] = Y[0, j] - xm[j]
-                d0[t, k_psi] = _wrap_pi(Y[0, k_psi] - xm[k_psi])
-                for i in range(first, P):
-                    r = i - first
-                    for j in range(n):
-                        M[r, j, t] = sw[i] * (Y[i, j] - xm[j])
-                    M[r, k_psi, t] = sw[i] * _wrap_pi(Y[i, k_psi] - xm[k_psi])
-                r = P - first
+                    for t in range(TILE):
+                        xm[j, t] += wi * (X[i, j, t] - X[0, j, t])
+            for t in range(TILE):
+                a = 0.0
+                for i in range(1, P):
+                    a += Wm[i] * _vwrap_pi(X[i, k_psi, t] - X[0, k_psi, t])
+                xm[k_psi, t] = a
+            for j in range(n):
+                for t in range(TILE):
+                    xm[j, t] += X[0, j, t]
+            for t in range(TILE):
+                xm[k_psi, t] = _vwrap_2pi(xm[k_psi, t])
+            for i in range(first, P):
+                r = i - first
                 for j in range(n):
-                    sq[j] = math.sqrt(q[b, j])
-                for i in range(n):
-                    for j in range(n):
-                        M[r + i, j, t] = sq[j] if i == j else 0.0
-                if t < nt:
-                    for j in range(n):
-                        x_out[b, j] = xm[j]
-            _qr_tile(M, nrows, n)
+                    for t in range(TILE):
+                        M[r, j, t] = sw[i] * (X[i, j, t] - xm[j, t])
+                for t in range(TILE):
+                    M[r, k_psi, t] = sw[i] * _vwrap_pi(X[i, k_psi, t] - xm[k_psi, t])
+            for j in range(n):
+                for t in range(TILE):
+                    d0[t, j] = X[0, j, t] - xm[j, t]
+            for t in range(TILE):
+                d0[t, k_psi] = _vwrap_pi(X[0, k_psi, t] - xm[k_psi, t])
+            r = P - first
+            for i in range(n):
+                for j in range(n):
+                    for t in range(TILE):
+                        M[r + i, j, t] = math.sqrt(q[lane[t], j]) if i == j else 0.0
+            _qr_tile(M, nrows, n, P - first)  # the noise rows are diagonal
             for t in range(nt):
                 b = b0 + t
+                for j in range(n):
+                    x_out[b, j] = xm[j, t]
                 ok[b] = _store_factor(M, t, first, d0[t], sw[0], S_out[b])
 
     # ------------------------------------------------------------ geodesy (exact ports)
@@ -472,182 +559,279 @@ if HAVE_NUMBA:
 
     # ------------------------------------------------------------ measurement prediction
     @_sig("void(f8[:, ::1], f8[:, :, ::1], f8, f8[::1], f8[::1], i8[::1], i8, f8[::1], i8, i8, i8, i8, "
-                "f8[:, ::1], f8[::1], f8[::1], f8[::1], f8[:, ::1], f8[:, :, ::1], f8[:, :, ::1], "
-                "f8[:, :, ::1], f8[:, :, ::1])")
+          "f8[:, ::1], f8[::1], f8[::1], f8[::1], f8[:, ::1], f8[:, :, :, ::1], f8[:, :, ::1], "
+          "f8[:, :, ::1])")
     def predict_meas(x, S, gamma, Wm, Wc, rows, geo_mode, geo, k_bb, k_bv, k_omega, k_psi, A, v_meas, v_in,
-                     a_model, zm, Dz, Dx, Pzz, Pxz):
-        """sr_ukf.predict_measurement with Observer.predict, per filter: x (B, n), S (B, n, n) ->
-        zm (B, m), Dz (B, 2n+1, m), Dx (B, 2n+1, n), Pzz (B, m, m), Pxz (B, n, m)."""
+                     a_model, zm, Dz, Pzz, Pxz):
+        """sr_ukf.predict_measurement with Observer.predict: x (B, n), S (B, n, n) -> zm (B, m),
+        Pzz (B, m, m), Pxz (B, n, m) and the deviations Dz by tiles (ceil(B / TILE), 2n+1, m,
+        TILE) for ``correct``. The track angles of the sigma points are the centre's turned by
+        a series in the small angle between them (atan2 itself beyond ATAN_SERIES_MAX)."""
         B, n = x.shape
         P = 2 * n + 1
         m = zm.shape[1]
-        X = np.empty((P, n))
-        Z = np.empty((P, m))
-        G = np.empty((P, 3))
+        X = np.empty((P, n, TILE))
+        xs = np.empty((n, TILE))
+        G = np.empty((P, 3, TILE))
+        Dx = np.empty((P, n, TILE))
+        Z = np.empty((P, m, TILE))
+        zt = np.empty((m, TILE))
+        lane = np.empty(TILE, np.int64)
+        th0 = np.empty(TILE)
+        wr0 = np.empty(TILE)
+        wr1 = np.empty(TILE)
+        far = np.empty(TILE, np.bool_)
+        wi0 = np.empty(TILE)
+        wi1 = np.empty(TILE)
+        acc = np.empty(TILE)
+        xi = np.empty(n)
         need = False
         for ir in range(rows.shape[0]):
             if rows[ir] == _NORTH or rows[ir] == _GNSS_UP or rows[ir] == _BARO:
                 need = True
-        for b in range(B):
-            _sigma_points(x[b], S[b], gamma, X)
-            if need:  # (north, east, h) of every point
+        for b0 in range(0, B, TILE):
+            nt = _lanes(b0, B, lane)
+            tile = b0 // TILE
+            _load_sigma(x, S, lane, gamma, k_psi, xs, X)
+            if need and geo_mode == GEO_POLY:  # (north, east, h) of every point
                 for i in range(P):
-                    if geo_mode == GEO_POLY:
-                        G[i, 0], G[i, 1], G[i, 2] = _fix_rows_poly(X[i], geo)
-                    else:
-                        G[i, 0], G[i, 1], G[i, 2] = _fix_rows_exact(X[i], geo_mode, geo)
+                    for t in range(TILE):
+                        d0 = X[i, 0, t] - geo[0]
+                        d1 = X[i, 1, t] - geo[1]
+                        d2 = X[i, 2, t] - geo[2]
+                        for o in range(3):
+                            g = 6 + 3 * o
+                            h = 15 + 9 * o
+                            G[i, o, t] = (geo[3 + o] + geo[g] * d0 + geo[g + 1] * d1 + geo[g + 2] * d2
+                                          + d0 * (geo[h] * d0 + geo[h + 1] * d1 + geo[h + 2] * d2)
+                                          + d1 * (geo[h + 3] * d0 + geo[h + 4] * d1 + geo[h + 5] * d2)
+                                          + d2 * (geo[h + 6] * d0 + geo[h + 7] * d1 + geo[h + 8] * d2))
+            elif need:
+                for i in range(P):
+                    for t in range(TILE):
+                        for j in range(n):
+                            xi[j] = X[i, j, t]
+                        G[i, 0, t], G[i, 1, t], G[i, 2, t] = _fix_rows_exact(xi, geo_mode, geo)
             c = 0
             for ir in range(rows.shape[0]):
                 r = rows[ir]
                 if r == _NORTH:
                     for i in range(P):
-                        Z[i, c] = G[i, 0]
-                        Z[i, c + 1] = G[i, 1]
+                        for t in range(TILE):
+                            Z[i, c, t] = G[i, 0, t]
+                            Z[i, c + 1, t] = G[i, 1, t]
                     c += 2
-                elif r == _GNSS_UP:
+                elif r == _GNSS_UP or r == _BARO:
                     for i in range(P):
-                        Z[i, c] = G[i, 2]
-                    c += 1
-                elif r == _BARO:
-                    for i in range(P):
-                        Z[i, c] = G[i, 2] + X[i, k_bb] if k_bb >= 0 else G[i, 2]
+                        for t in range(TILE):
+                            Z[i, c, t] = G[i, 2, t] + (X[i, k_bb, t] if (r == _BARO and k_bb >= 0) else 0.0)
                     c += 1
                 elif r == _TRACK or r == _TURN_RATE:
                     v = v_meas if r == _TRACK else v_in
                     for i in range(P):
-                        v0, v1, v2 = v[0], v[1], v[2]
-                        if k_bv >= 0:
-                            v0 -= X[i, k_bv]
-                            v1 -= X[i, k_bv + 1]
-                            v2 -= X[i, k_bv + 2]
-                        w0 = A[0, 0] * v0 + A[0, 1] * v1 + A[0, 2] * v2
-                        w1 = A[1, 0] * v0 + A[1, 1] * v1 + A[1, 2] * v2
-                        if r == _TRACK:
-                            Z[i, c] = _wrap_pi(X[i, k_psi] - math.atan2(w1, w0))
-                        else:
-                            rate = (w0 * a_model[1] - w1 * a_model[0]) / (w0 * w0 + w1 * w1)
-                            Z[i, c] = X[i, k_omega] - rate
+                        for t in range(TILE):
+                            v0, v1, v2 = v[0], v[1], v[2]
+                            if k_bv >= 0:
+                                v0 -= X[i, k_bv, t]
+                                v1 -= X[i, k_bv + 1, t]
+                                v2 -= X[i, k_bv + 2, t]
+                            w0 = A[0, 0] * v0 + A[0, 1] * v1 + A[0, 2] * v2
+                            w1 = A[1, 0] * v0 + A[1, 1] * v1 + A[1, 2] * v2
+                            if r == _TURN_RATE:
+                                rate = (w0 * a_model[1] - w1 * a_model[0]) / (w0 * w0 + w1 * w1)
+                                Z[i, c, t] = X[i, k_omega, t] - rate
+                            elif i == 0:
+                                wr0[t] = w0
+                                wr1[t] = w1
+                            else:  # the centre's direction turned by a small angle (a series)
+                                cr = wr0[t] * w1 - wr1[t] * w0
+                                dt_ = wr0[t] * w0 + wr1[t] * w1
+                                z = cr / dt_
+                                far[t] = not (dt_ > 0.0 and abs(z) <= ATAN_SERIES_MAX)
+                                Z[i, c, t] = _atan_series(z)
+                                wi0[t] = w0
+                                wi1[t] = w1
+                        if r == _TRACK and i > 0:
+                            for t in range(TILE):
+                                if far[t]:  # the direction itself, relative to the centre's
+                                    ang = math.atan2(wi1[t], wi0[t]) - math.atan2(wr1[t], wr0[t])
+                                    Z[i, c, t] = _wrap_pi(ang)
+                        if r == _TRACK and i == 0:
+                            for t in range(TILE):
+                                th0[t] = math.atan2(wr1[t], wr0[t])
+                    if r == _TRACK:
+                        for i in range(P):
+                            for t in range(TILE):
+                                ang = th0[t] + (Z[i, c, t] if i > 0 else 0.0)
+                                Z[i, c, t] = _vwrap_pi(X[i, k_psi, t] - ang)
                     c += 1
-            for c in range(m):
-                s = 0.0
+            # moments
+            for cc in range(m):
+                for t in range(TILE):
+                    zt[cc, t] = 0.0
                 for i in range(P):
-                    s += Wm[i] * Z[i, c]
-                zm[b, c] = s
+                    for t in range(TILE):
+                        zt[cc, t] += Wm[i] * Z[i, cc, t]
             for i in range(P):
-                for c in range(m):
-                    Dz[b, i, c] = Z[i, c] - zm[b, c]
+                for cc in range(m):
+                    for t in range(TILE):
+                        Dz[tile, i, cc, t] = Z[i, cc, t] - zt[cc, t]
                 for j in range(n):
-                    Dx[b, i, j] = X[i, j] - x[b, j]
-                Dx[b, i, k_psi] = _wrap_pi(X[i, k_psi] - x[b, k_psi])
+                    for t in range(TILE):
+                        Dx[i, j, t] = X[i, j, t] - xs[j, t]
+                for t in range(TILE):
+                    Dx[i, k_psi, t] = _vwrap_pi(X[i, k_psi, t] - xs[k_psi, t])
+            for t in range(nt):
+                b = b0 + t
+                for cc in range(m):
+                    zm[b, cc] = zt[cc, t]
             for c1 in range(m):
                 for c2 in range(c1, m):
-                    s = 0.0
+                    for t in range(TILE):
+                        acc[t] = 0.0
                     for i in range(P):
-                        s += Wc[i] * Dz[b, i, c1] * Dz[b, i, c2]
-                    Pzz[b, c1, c2] = s
-                    Pzz[b, c2, c1] = s
+                        wi = Wc[i]
+                        for t in range(TILE):
+                            acc[t] += wi * Dz[tile, i, c1, t] * Dz[tile, i, c2, t]
+                    for t in range(nt):
+                        Pzz[b0 + t, c1, c2] = acc[t]
+                        Pzz[b0 + t, c2, c1] = acc[t]
             for j in range(n):
-                for c in range(m):
-                    s = 0.0
+                for cc in range(m):
+                    for t in range(TILE):
+                        acc[t] = 0.0
                     for i in range(P):
-                        s += Wc[i] * Dx[b, i, j] * Dz[b, i, c]
-                    Pxz[b, j, c] = s
+                        wi = Wc[i]
+                        for t in range(TILE):
+                            acc[t] += wi * Dx[i, j, t] * Dz[tile, i, cc, t]
+                    for t in range(nt):
+                        Pxz[b0 + t, j, cc] = acc[t]
 
     # ------------------------------------------------------------ measurement update
-    @_sig("void(f8[:, ::1], f8[:, :, ::1], f8[:, ::1], f8[:, :, ::1], f8[:, :, ::1], f8[:, :, ::1], "
-                "f8[:, :, ::1], f8[::1], f8[::1], f8[::1], i8, f8[:, ::1], f8[:, :, ::1], f8[::1], b1[::1])")
-    def correct(x, S, zm, Dz, Dx, Pzz, Pxz, y, R, Wc, k_psi, x_out, S_out, log_lik, ok):
-        """sr_ukf.measurement_update + bank.log_normal per filter, y (m,), R (m,) diagonal noise."""
+    @_sig("void(f8[:, ::1], f8[:, :, ::1], f8, f8[:, ::1], f8[:, :, :, ::1], f8[:, :, ::1], f8[:, :, ::1], "
+          "f8[::1], f8[::1], f8[::1], i8, f8[:, ::1], f8[:, :, ::1], f8[::1], b1[::1])")
+    def correct(x, S, gamma, zm, Dz, Pzz, Pxz, y, R, Wc, k_psi, x_out, S_out, log_lik, ok):
+        """sr_ukf.measurement_update + bank.log_normal: y (m,), R (m,) diagonal noise, zm, Dz,
+        Pzz, Pxz from predict_meas (the sigma-point deviations of x are redrawn from S)."""
         B, n = x.shape
         P = 2 * n + 1
         m = zm.shape[1]
         first = 0 if Wc[0] >= 0.0 else 1
         nrows = P - first + m
         M = np.empty((nrows, n, TILE))
-        Sy = np.empty((m, m))
-        KT = np.empty((m, n))
-        rr = np.empty(m)
-        z = np.empty(m)
+        X = np.empty((P, n, TILE))
+        xs = np.empty((n, TILE))
+        Sy = np.empty((m, m, TILE))
+        KT = np.empty((m, n, TILE))
+        rr = np.empty((m, TILE))
+        zz = np.empty((m, TILE))
+        ll = np.empty(TILE)
+        Dp = np.empty((n, TILE))
         d0 = np.empty((TILE, n))
-        Dp = np.empty((P, n))
+        good = np.empty(TILE, np.bool_)
+        lane = np.empty(TILE, np.int64)
         sw = np.empty(P)
         sR = np.empty(m)
-        good_t = np.empty(TILE, np.bool_)
         for i in range(P):
             sw[i] = math.sqrt(abs(Wc[i]))
         for c in range(m):
             sR[c] = math.sqrt(R[c])
         for b0 in range(0, B, TILE):
-            nt = min(TILE, B - b0)
+            nt = _lanes(b0, B, lane)
+            tile = b0 // TILE
+            _load_sigma(x, S, lane, gamma, k_psi, xs, X)
+            # S_y: Cholesky of P_zz + R, lane-wise
             for t in range(TILE):
-                b = b0 + min(t, nt - 1)
-                # S_y: Cholesky of P_zz + R
-                good = True
-                for i in range(m):
-                    for j in range(i + 1):
-                        s = Pzz[b, i, j] + (R[i] if i == j else 0.0)
+                good[t] = True
+            for i in range(m):
+                for j in range(i + 1):
+                    for t in range(TILE):
+                        s = Pzz[lane[t], i, j] + (R[i] if i == j else 0.0)
                         for k in range(j):
-                            s -= Sy[i, k] * Sy[j, k]
+                            s -= Sy[i, k, t] * Sy[j, k, t]
                         if i == j:
-                            if not (s > 0.0):
-                                good = False
-                                s = 1.0
-                            Sy[i, i] = math.sqrt(s)
+                            pos = s > 0.0
+                            good[t] = good[t] and pos
+                            Sy[i, i, t] = math.sqrt(s if pos else 1.0)
                         else:
-                            Sy[i, j] = s / Sy[j, j]
-                    for j in range(i + 1, m):
-                        Sy[i, j] = 0.0
-                good_t[t] = good
-                # K^T = S_y^-T S_y^-1 P_xz^T (m, n)
-                for j in range(n):
-                    for i in range(m):
-                        s = Pxz[b, j, i]
-                        for k in range(i):
-                            s -= Sy[i, k] * KT[k, j]
-                        KT[i, j] = s / Sy[i, i]
-                    for i in range(m - 1, -1, -1):
-                        s = KT[i, j]
-                        for k in range(i + 1, m):
-                            s -= Sy[k, i] * KT[k, j]
-                        KT[i, j] = s / Sy[i, i]
-                # residual, likelihood
-                for c in range(m):
-                    rr[c] = y[c] - zm[b, c]
-                ll = 0.0
+                            Sy[i, j, t] = s / Sy[j, j, t]
+            # K^T = S_y^-T S_y^-1 P_xz^T (m, n)
+            for j in range(n):
                 for i in range(m):
-                    s = rr[i]
+                    for t in range(TILE):
+                        s = Pxz[lane[t], j, i]
+                        for k in range(i):
+                            s -= Sy[i, k, t] * KT[k, j, t]
+                        KT[i, j, t] = s / Sy[i, i, t]
+                for i in range(m - 1, -1, -1):
+                    for t in range(TILE):
+                        s = KT[i, j, t]
+                        for k in range(i + 1, m):
+                            s -= Sy[k, i, t] * KT[k, j, t]
+                        KT[i, j, t] = s / Sy[i, i, t]
+            # residual and likelihood
+            for t in range(TILE):
+                ll[t] = 0.0
+            for i in range(m):
+                for t in range(TILE):
+                    rr[i, t] = y[i] - zm[lane[t], i]
+                    s = rr[i, t]
                     for k in range(i):
-                        s -= Sy[i, k] * z[k]
-                    z[i] = s / Sy[i, i]
-                    ll += -0.5 * z[i] * z[i] - math.log(abs(Sy[i, i]))
-                if t < nt:
-                    log_lik[b] = ll - 0.5 * m * _LOG_2PI
-                    for j in range(n):
-                        s = x[b, j]
-                        for c in range(m):
-                            s += KT[c, j] * rr[c]
-                        x_out[b, j] = _wrap_2pi(s) if j == k_psi else s
-                # posterior points: D_post = Dx - Dz K^T, then K sqrt(R) columns
-                for i in range(P):
-                    for j in range(n):
-                        Dp[i, j] = Dx[b, i, j]
-                    for c in range(m):
-                        dz = Dz[b, i, c]
-                        for j in range(n):
-                            Dp[i, j] -= dz * KT[c, j]
+                        s -= Sy[i, k, t] * zz[k, t]
+                    zz[i, t] = s / Sy[i, i, t]
+                    ll[t] += -0.5 * zz[i, t] * zz[i, t] - math.log(abs(Sy[i, i, t]))
+            # posterior points D_post = Dx - Dz K^T, then the columns of K sqrt(R)
+            for i in range(P):
                 for j in range(n):
-                    d0[t, j] = Dp[0, j]
-                for i in range(first, P):
-                    for j in range(n):
-                        M[i - first, j, t] = sw[i] * Dp[i, j]
-                r = P - first
+                    for t in range(TILE):
+                        Dp[j, t] = X[i, j, t] - xs[j, t]
+                for t in range(TILE):
+                    Dp[k_psi, t] = _vwrap_pi(X[i, k_psi, t] - xs[k_psi, t])
                 for c in range(m):
                     for j in range(n):
-                        M[r + c, j, t] = KT[c, j] * sR[c]
-            _qr_tile(M, nrows, n)
+                        for t in range(TILE):
+                            Dp[j, t] -= Dz[tile, i, c, t] * KT[c, j, t]
+                if i == 0:
+                    for j in range(n):
+                        for t in range(TILE):
+                            d0[t, j] = Dp[j, t]
+                if i >= first:
+                    for j in range(n):
+                        for t in range(TILE):
+                            M[i - first, j, t] = sw[i] * Dp[j, t]
+            r = P - first
+            for c in range(m):
+                for j in range(n):
+                    for t in range(TILE):
+                        M[r + c, j, t] = KT[c, j, t] * sR[c]
+            _qr_tile(M, nrows, n, nrows)
             for t in range(nt):
                 b = b0 + t
-                ok[b] = _store_factor(M, t, first, d0[t], sw[0], S_out[b]) and good_t[t]
+                log_lik[b] = ll[t] - 0.5 * m * _LOG_2PI
+                for j in range(n):
+                    s = xs[j, t]
+                    for c in range(m):
+                        s += KT[c, j, t] * rr[c, t]
+                    x_out[b, j] = _wrap_2pi(s) if j == k_psi else s
+                ok[b] = _store_factor(M, t, first, d0[t], sw[0], S_out[b]) and good[t]
+
+    @_jit
+    def _angle_mean(X, W, k_psi, m):
+        """StateLayout.mean over the points X (P, n) with weights W (P,) -> m (n,)."""
+        P, n = X.shape
+        for j in range(n):
+            m[j] = 0.0
+        for i in range(1, P):
+            wi = W[i]
+            for j in range(n):
+                m[j] += wi * (X[i, j] - X[0, j])
+        a = 0.0
+        for i in range(1, P):
+            a += W[i] * _wrap_pi(X[i, k_psi] - X[0, k_psi])
+        m[k_psi] = a
+        for j in range(n):
+            m[j] += X[0, j]
+        m[k_psi] = _wrap_2pi(m[k_psi])
 
     # ------------------------------------------------------------ rank-1 updates, mixture
     @_sig("void(f8[:, :, ::1], f8[:, ::1], f8[::1], b1[::1])")

@@ -86,13 +86,18 @@ def both(fn):
 
 
 @pytest.mark.parametrize("name", ["base_turn", "paper", "w0c_negative"])
-def test_time_update_kernel_equals_numpy(name):
+@pytest.mark.parametrize("dt", [0.1, 20.0])  # 20 s: turn angles beyond the sinc series
+def test_time_update_kernel_equals_numpy(name, dt):
+    """Sigma-point headings up to ~0.45 rad from the centre's: both the rotation series and
+    the direct cosine / sine (beyond ROT_SERIES_MAX) are exercised."""
     model = models()[name]
     rng = np.random.default_rng(1)
     B = 37  # not a multiple of the tile
     x, S = random_bank(model, B, rng)
+    if model.layout.has("omega"):
+        x[:, model.layout.index("omega")] = rng.normal(0, 0.03, B)
     mode = rng.integers(0, len(model.modes), B)
-    ctx = context(model, rng)
+    ctx = context(model, rng, dt)
     ns = initial_noise(model)
     sw = bank.sigma_weights(model)
     (xk, Sk, fk), (xn, Sn, fn) = both(lambda: bank.predict(model, ns, x, S, mode, ctx, sw))
@@ -113,9 +118,10 @@ def measurement(model, rng, rows="all"):
              "fix2d": Measurement.fix(float(lat), float(lon)),
              "baro": Measurement.height(float(h) + 60.0),
              "track": Measurement.track([-40.5, 69.0, 3.0]),
+             "slow": Measurement.track([2.0, 1.0, 0.0]),  # sigma-point tracks beyond the atan series
              "imu": Measurement.imu([1.4, 0.9, 0.0])}
     keys = {"all": ("fix", "baro", "track", "imu"), "fix": ("fix",), "fix2d": ("fix2d",), "baro": ("baro",),
-            "track": ("track", "imu"), "fix_track": ("fix", "track")}[rows]
+            "track": ("track", "imu"), "fix_track": ("fix", "track"), "slow_track": ("slow",)}[rows]
     y = parts[keys[0]]
     for k in keys[1:]:
         y = y.merge(parts[k])
@@ -123,7 +129,7 @@ def measurement(model, rng, rows="all"):
 
 
 @pytest.mark.parametrize("name", ["base_turn", "paper", "w0c_negative"])
-@pytest.mark.parametrize("rows", ["all", "fix", "fix2d", "baro", "track", "fix_track"])
+@pytest.mark.parametrize("rows", ["all", "fix", "fix2d", "baro", "track", "fix_track", "slow_track"])
 @pytest.mark.parametrize("spread", [3.0, 2000.0])  # the second-order geodesy, and the exact one
 def test_measurement_update_kernel_equals_numpy(name, rows, spread):
     model = models()[name]
@@ -165,11 +171,13 @@ def test_predicted_measurement_every_row_kind():
     rows = obs.rows(y, ctx.A_end, ctx.u[:3])
     assert rows.tolist() == [0, 1, 2, 3, 4, 5]
     with kernels.using("numba"):
-        pk = [a.copy() for a in bank._predict_measurement_kernel(obs, x, S, y, rows, ctx, sw)]
+        pk = bank._predict_measurement_kernel(obs, x, S, y, rows, ctx, sw)
     pn = bank.predict_measurement(x, S, lambda X: obs.predict(X, y, rows, ctx.A_end, ctx.u[:3]), sw,
                                   model.layout.residual)
-    for a, b in zip(pk, pn, strict=True):
-        close(a, b, 1e-8)  # metres of the fix rows: the numpy path's own rounding is ~3e-9 m
+    b = np.arange(x.shape[0])
+    Dz = pk.Dz[b // kernels.TILE, :, :, b % kernels.TILE]  # the kernel's tiles, untiled
+    for a, ref in ((pk.zm, pn.zm), (Dz, pn.Dz), (pk.Pzz, pn.Pzz), (pk.Pxz, pn.Pxz)):
+        close(a, ref, 1e-8)  # metres of the fix rows: the numpy path's own rounding is ~3e-9 m
 
 
 def test_mixture_moments_and_cholupdate_kernels():
