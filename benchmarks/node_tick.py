@@ -15,6 +15,12 @@ too: on a loaded virtual machine they carry random stalls). A tick *overruns* wh
 time exceeds the tick period. ``--search`` bisects the highest
 ASR-UPF particle count with no overrun. The node adds message conversion and publishing
 (a fraction of a millisecond per estimate) on top.
+
+The core's compiled kernels are compiled, or loaded from numba's cache, when the pipeline is
+built (it imports ``core.estimators``, which also runs ``warm_up``), as in the node; the
+"start" columns are the CPU time of the tick in which the filter started (its first step
+included) and the largest of the ten ticks after it (not in the other columns).
+``--backend numpy`` runs the core's numpy reference instead.
 """
 from __future__ import annotations
 
@@ -43,6 +49,7 @@ def replay_once(samples, params: EstimatorParams, model):
     period = 1.0 / params.rate_hz
     cpu_ms, wall_ms, steps = [], [], []
     warm_up = None  # the first 10 ticks of the running filter (first-call costs) are not timed
+    first = None  # index of the tick in which the filter started
     i, now = 0, samples[0].stamp
     while i < len(samples) or now < samples[-1].stamp + 2 * params.latency_s:
         while i < len(samples) and samples[i].stamp <= now:
@@ -55,8 +62,9 @@ def replay_once(samples, params: EstimatorParams, model):
         steps.append(len(out))
         if warm_up is None and pipeline.initialized:
             warm_up = len(cpu_ms) + 10
+            first = len(cpu_ms) - 1
         now += period
-    return np.array(cpu_ms), np.array(wall_ms), np.array(steps), warm_up
+    return np.array(cpu_ms), np.array(wall_ms), np.array(steps), warm_up, first
 
 
 def run(samples, model, method: str, particles: int, rate_hz: float, repeat: int) -> dict:
@@ -66,19 +74,21 @@ def run(samples, model, method: str, particles: int, rate_hz: float, repeat: int
     params = EstimatorParams(method=method, particles=particles, rate_hz=rate_hz)
     samples = sorted(samples, key=lambda s: s.stamp)
     runs = [replay_once(samples, params, model) for _ in range(repeat)]
-    warm_up = runs[0][3]
-    cpu = np.min([r[0] for r in runs], axis=0)[warm_up:]
+    warm_up, start = runs[0][3], runs[0][4]
+    cpu_all = np.min([r[0] for r in runs], axis=0)
+    cpu = cpu_all[warm_up:]
     raw_max = max(r[0][warm_up:].max() for r in runs)
     wall_max = max(r[1][warm_up:].max() for r in runs)
     period_ms = 1e3 / rate_hz
     return {"mean": cpu.mean(), "p99": np.percentile(cpu, 99), "max": cpu.max(), "raw_max": raw_max,
             "wall_max": wall_max, "overruns": int(np.sum(cpu > period_ms)), "ticks": len(cpu),
-            "steps_per_tick": runs[0][2].mean()}
+            "steps_per_tick": runs[0][2].mean(), "start": cpu_all[start],
+            "after_start": cpu_all[start + 1:warm_up].max()}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--particles", default="50,100,300,500,1000,2000",
+    ap.add_argument("--particles", default="100,300,1000,3000",
                     help="ASR-UPF particle counts (comma-separated)")
     ap.add_argument("--scale", type=float, default=0.3, help="flight duration scale (0, 1] (default 0.3)")
     ap.add_argument("--rate", type=float, default=10.0, help="tick rate [Hz] (default 10)")
@@ -88,6 +98,8 @@ def main(argv=None) -> int:
                     help="shift of every stamp [s] (default 0.037): live sensor stamps do not fall on "
                          "the tick grid, so fixes and altitudes are steps of their own")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--backend", choices=("numba", "numpy"), default="numba",
+                    help="the core's compiled kernels (default) or its numpy reference")
     args = ap.parse_args(argv)
     try:
         counts = [int(c) for c in args.particles.split(",")]
@@ -96,22 +108,25 @@ def main(argv=None) -> int:
     except ValueError as exc:
         print(f"node_tick: error: {exc}", file=sys.stderr)
         return 2
+    from shepf_ros.core import kernels
+
+    kernels.set_backend(args.backend)
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
     samples = [replace(s, stamp=s.stamp + args.offset) for s in flight.samples()]
     print(f"flight {flight.t[-1]:.0f} s (scale {args.scale:g}), {len(samples)} samples, "
-          f"tick {args.rate:g} Hz, one core", flush=True)
+          f"tick {args.rate:g} Hz, one core, core kernels: {kernels.backend()}", flush=True)
     header = ("method", "N", "cpu mean ms", "cpu p99 ms", "cpu max ms", "raw cpu max", "wall max ms",
-              "overruns", "steps/tick")
-    print("{:>8} {:>6} {:>11} {:>10} {:>10} {:>11} {:>11} {:>9} {:>10}".format(*header))
+              "overruns", "steps/tick", "start ms", "next 10 max")
+    print("{:>8} {:>6} {:>11} {:>10} {:>10} {:>11} {:>11} {:>9} {:>10} {:>9} {:>11}".format(*header))
     rows = [("sr_ukf", 2), ("asr_ukf", 2), ("imm_ukf", 2)] + [("asr_upf", n) for n in counts]
     best = None
     for method, n in rows:
         r = run(samples, model, method, n, args.rate, args.repeat)
         label = str(n) if method == "asr_upf" else "-"
         print(f"{method:>8} {label:>6} {r['mean']:11.2f} {r['p99']:10.2f} {r['max']:10.2f} "
-              f"{r['raw_max']:11.2f} {r['wall_max']:11.2f} {r['overruns']:9d} {r['steps_per_tick']:10.2f}",
-              flush=True)
+              f"{r['raw_max']:11.2f} {r['wall_max']:11.2f} {r['overruns']:9d} {r['steps_per_tick']:10.2f} "
+              f"{r['start']:9.2f} {r['after_start']:11.2f}", flush=True)
         if method == "asr_upf" and r["overruns"] == 0:
             best = n if best is None else max(best, n)
     if args.search:

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import bank, imm, noise, rbpf
 from .dynamics import input_map
-from .geodesy import Datum, geodetic_to_ned, great_circle_geodetic_to_ned
+from .geodesy import Datum, geodetic_to_ned, great_circle_geodetic_to_ned, ned_to_geodetic
 from .linalg import chol_psd
 from .model_file import RESAMPLING, HybridModel
 from .observation import Observer
@@ -224,7 +224,44 @@ def make_estimator(model: HybridModel, method: str = "asr_upf", particles: int =
     cfg = FilterConfig(method, n, adaptive=method in ("asr_upf", "asr_ukf"),
                        constant_rates=method == "imm_ukf")
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    warm_up()
     return HybridEstimator(model, cfg, rng, datum)
+
+
+_warm = False
+
+
+def warm_up() -> float:
+    """Step a throw-away particle estimator and a Gaussian one once, with every measurement row,
+    so that no first-call cost (numba dispatch, numpy / scipy set-up) lands in a live step.
+
+    The compiled kernels themselves are compiled, or loaded from numba's cache, when
+    ``core.kernels`` is imported (this module imports it). Called by :func:`make_estimator`;
+    a node calls it at start-up, before its first tick. Only the first call does anything;
+    returns the seconds it took.
+    """
+    global _warm
+    if _warm:
+        return 0.0
+    _warm = True
+    import time
+
+    from .model_file import load_model
+
+    t0 = time.perf_counter()
+    model = load_model()
+    if model.datum is None:  # pragma: no cover - the packaged model has a datum
+        return 0.0
+    lat, lon, h = (float(v) for v in ned_to_geodetic(25.0, -31.0, -18.0, model.datum))
+    u = np.array([-40.0, 70.0, 3.0, 0.5, 0.3, 0.0])
+    y = (Measurement.fix(lat, lon, h).merge(Measurement.height(h + 3.0)).merge(Measurement.track(u[:3]))
+         .merge(Measurement.imu(u[3:])))
+    for cfg in (FilterConfig("asr_upf", 8, True, False), FilterConfig("asr_ukf", 0, True, False)):
+        est = HybridEstimator(model, cfg, np.random.default_rng(0), model.datum)
+        est.initialize_from_fix(0.0, y, u)
+        for k in (1, 2):
+            est.step(0.1 * k, u, y, gate=1e-3)
+    return time.perf_counter() - t0
 
 
 def _finite_scalar(v, name: str) -> float:
@@ -276,3 +313,8 @@ def _check_measurement(y: Measurement) -> None:
         v = np.asarray(y.velocity, float)
         if v.shape != (3,) or not np.isfinite(v).all():
             raise ValueError(f"Measurement.velocity must be 3 finite values [m/s], got {y.velocity!r}")
+
+
+# A live node imports this module when it builds its pipeline, before its first tick: the
+# first-call costs are paid there, not in the tick that starts the filter.
+warm_up()
