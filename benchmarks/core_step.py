@@ -12,7 +12,8 @@ bias) made *all active*: every mode switches to every other with a constant prob
 step (guards with b = 0, so ``asr_upf`` computes all N x M candidates of its N mode histories
 every step), and the IMM's rates likewise connect every pair of modes.
 
-Columns: median and minimum ms per step over ``--steps`` timed steps (after the particle set
+Columns: ``filters``, the SR-UKFs updated per step (N x M candidates for asr_upf, M for the
+Gaussian methods); median and minimum ms per step over ``--steps`` timed steps (after the particle set
 has grown to its budget), for the compiled kernels (the default) and the numpy reference
 (``SHEPF_KERNELS=numpy``), and a naive reference: one FilterPy ``UnscentedKalmanFilter`` per
 candidate filter (N x M for asr_upf, M for the Gaussian methods) stepped in a Python loop with
@@ -141,11 +142,13 @@ def time_steps(model, method, N, data, steps, backend):
         start(est, data)
         k0 = grow(est, data, N)
         times, cands = [], []
+        M = len(model.modes)
         for k in range(k0, k0 + steps):
+            n_prev = est.state.bank.x.shape[0]
             t0 = time.perf_counter()
             est.step(k * DT, data[k - 1][0], data[k][1])
             times.append(time.perf_counter() - t0)
-            cands.append(est.state.bank.x.shape[0])
+            cands.append(n_prev * M if est.cfg.particles else M)  # filters updated in the step
     t = np.array(times) * 1e3
     return float(np.median(t)), float(t.min()), float(np.mean(cands))
 
@@ -289,7 +292,7 @@ def main(argv=None) -> int:
         if not args.no_numpy:
             n_steps = max(3, args.steps // 3) if N >= 1000 else args.steps
             nmed, nbest, _ = time_steps(model, method, N, data, n_steps, "numpy")
-        filters = cands if method == "asr_upf" else M
+        filters = cands
         naive = naive_per_filter * (N * M if method == "asr_upf" else M) if naive_per_filter else math.nan
         print(f"{method:<8} {N or '-':>5} {filters:>8.0f} {med:>11.2f} {best:>7.2f} {nmed:>10.2f} "
               f"{nbest:>7.2f} "

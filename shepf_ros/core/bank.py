@@ -6,6 +6,7 @@ Arrays: ``x`` (B, n) means, ``S`` (B, n, n) lower factors, ``mode`` (B,) each fi
 """
 from __future__ import annotations
 
+import functools
 import threading
 from typing import NamedTuple
 
@@ -276,20 +277,27 @@ def _geodesy(observer: Observer, y: Measurement, rows, x: np.ndarray, S: np.ndar
         lat1, lon1 = np.radians(datum.lat_deg), np.radians(datum.lon_deg)
         geo = np.array([lat1, lon1, np.sin(lat1), np.cos(lat1), MEAN_EARTH_RADIUS, datum.h_m] + fix)
         return kernels.GEO_GREAT_CIRCLE, geo
-    x0 = geodetic_to_ecef(datum.lat_deg, datum.lon_deg, datum.h_m)
-    r = _ned_rotation(np.radians(datum.lat_deg), np.radians(datum.lon_deg))
-    geo = np.concatenate([np.array(x0, float), r.ravel(), fix])
+    geo = np.concatenate([_datum_frame(datum), fix])
     if not any(k in rows for k in (NORTH, GNSS_UP, BARO)):
         return kernels.GEO_TANGENT, geo
-    p0 = x[:, :3].mean(axis=0)
-    radius = (np.sqrt(((x[:, :3] - p0) ** 2).sum(axis=1)).max()
-              + gamma * np.sqrt((S[:, :3, :] ** 2).sum(axis=1)).max())
+    p0 = np.empty(3)
+    radius = kernels.cloud_radius(x, S, gamma, p0)
     lat_ref = fix[0] if NORTH in rows else datum.lat_deg
     if kernels.poly_error_bound(radius, lat_ref) > POLY_TOLERANCE_M:
         return kernels.GEO_TANGENT, geo
     coef = np.empty(kernels.POLY_SIZE)
-    kernels.fix_expansion(_f64(p0), geo, coef)
+    kernels.fix_expansion(p0, geo, coef)
     return kernels.GEO_POLY, coef
+
+
+@functools.lru_cache(maxsize=16)
+def _datum_frame(datum) -> np.ndarray:
+    """The datum's ECEF origin (3,) and ECEF -> NED rotation (9,), for the kernels' geodesy."""
+    x0 = geodetic_to_ecef(datum.lat_deg, datum.lon_deg, datum.h_m)
+    r = _ned_rotation(np.radians(datum.lat_deg), np.radians(datum.lon_deg))
+    out = np.concatenate([np.array(x0, float), r.ravel()])
+    out.setflags(write=False)
+    return out
 
 
 def log_normal(r: np.ndarray, Sy: np.ndarray) -> np.ndarray:

@@ -1,7 +1,7 @@
 """Compiled kernels (numba, float64, ``cache=True``) of the hybrid step's hot path.
 
-Each kernel is a fused, per-filter version of numpy code that stays in the package as the
-reference implementation (the oracle of the tests, and the fallback):
+Each kernel is a fused version of numpy code that stays in the package as the reference
+implementation (the oracle of the tests, and the fallback):
 
 =====================  ====================================================================
 kernel                 numpy reference
@@ -16,12 +16,20 @@ kernel                 numpy reference
                        Joseph-form posterior factor by QR)
 ``cholupdate``         ``linalg.cholupdate`` (rank-1 update / downdate, batched)
 ``mixture_moments``    ``bank.mixture_moments``
+``fix_expansion``      the fix rows' geodesy to second order (``GEO_POLY`` below)
 =====================  ====================================================================
 
-The QRs run on tiles of ``TILE`` filters at once, laid out with the filter index innermost
-(structure of arrays), so that every arithmetic operation of the Householder sweep is one SIMD
-instruction over the tile; everything else runs per filter. A tile is padded by repeating its
-last filter (the padded lanes are computed and discarded).
+The filter kernels work on tiles of ``TILE`` filters laid out with the filter index innermost
+(each ``for t in range(TILE)`` loop is the same operation on every filter of the tile); a tile
+is padded by repeating its last filter (the padded lanes are computed and discarded). The
+deviations ``Dz`` pass from ``predict_meas`` to ``correct`` in that tiled layout; ``correct``
+redraws the state deviations from S instead of storing them.
+
+Transcendental calls are replaced where a series is exact to rounding: ``sin(y) / y`` of the
+turn (``|y| <= SINC_SERIES_MAX``), the heading of each sigma point as the centre point's
+heading rotated by the small difference (``|d| <= ROT_SERIES_MAX``, cos / sin series), the
+track angle of each sigma point as the centre's turned by ``atan`` of the small angle between
+them (``|tan| <= ATAN_SERIES_MAX``); beyond those bounds the functions themselves are called.
 
 A filter whose factor cannot be formed (a downdate or Cholesky that loses definiteness, a
 non-finite result) is flagged in ``ok``; the caller recomputes those filters with the numpy
@@ -30,15 +38,20 @@ reference, so fallbacks (``linalg.chol_psd``) and their counts are the reference
 Geodesy. The fix rows of the tangent-plane model need the exact WGS-84 ned -> geodetic map
 (an iterative latitude, ~15 transcendental calls per sigma point). ``predict_meas`` evaluates
 it either exactly (``GEO_TANGENT``, a port of ``geodesy.ned_to_geodetic``) or, for a cloud of
-filters near one point, by its second-order Taylor expansion around the step's reference point
-(``GEO_POLY``, coefficients from ``geodesy_local``, which also bounds the error); the
-great-circle projection is always evaluated exactly (``GEO_GREAT_CIRCLE``).
+filters near one point, by its second-order Taylor expansion around the cloud's centre
+(``GEO_POLY``: ``fix_expansion`` runs the exact algorithm on second-order jets;
+:func:`poly_error_bound` bounds the error, and the bank uses it only when the bound is below
+``bank.POLY_TOLERANCE_M`` = 1e-8 m, a few times the rounding of the exact path itself, whose
+ECEF coordinates of 6.4e6 m carry ~1e-9 m). The great-circle projection is always exact
+(``GEO_GREAT_CIRCLE``).
 
-The switch: environment variable ``SHEPF_KERNELS=numpy`` (or :func:`set_backend`) runs the
-numpy reference everywhere; the default is ``numba``, and a missing numba falls back to numpy.
-Every kernel has an explicit signature, so importing this module compiles them, or loads them
-from numba's cache (``__pycache__`` beside this file, else numba's user cache directory): an
-estimator never compiles during a step. Callers must pass C-contiguous float64 arrays.
+The switch: environment variable ``SHEPF_KERNELS=numpy`` (or :func:`set_backend` /
+:func:`using`) runs the numpy reference everywhere; the default is ``numba``, and a missing
+numba falls back to numpy with a warning. Every kernel has an explicit signature, so importing
+this module compiles them, or loads them from numba's cache (``__pycache__`` beside this file,
+else numba's user cache directory; ~10 s to compile, ~0.3 s to load): an estimator never
+compiles during a step, and a call with other types raises ``TypeError`` instead of
+compiling. Callers pass C-contiguous float64 arrays (``bank`` does).
 """
 from __future__ import annotations
 
@@ -975,5 +988,27 @@ if HAVE_NUMBA:
                 out[15 + 3 * k + j] = 0.5 * kn * lat[4 + 3 * k + j]
                 out[24 + 3 * k + j] = 0.5 * ke * lon[4 + 3 * k + j]
                 out[33 + 3 * k + j] = 0.5 * h[4 + 3 * k + j]
+
+    @_sig("f8(f8[:, ::1], f8[:, :, ::1], f8, f8[::1])")
+    def cloud_radius(x, S, gamma, p0):
+        """Centre p0 (3,) of the filters' positions x (B, n) and the radius [m] of the ball
+        around it that holds every sigma point (|x_b - p0| + gamma |S_b[:3, i]|)."""
+        B = x.shape[0]
+        for k in range(3):
+            s = 0.0
+            for b in range(B):
+                s += x[b, k]
+            p0[k] = s / B
+        far = 0.0
+        col = 0.0
+        for b in range(B):
+            d = 0.0
+            for k in range(3):
+                d += (x[b, k] - p0[k]) ** 2
+            far = max(far, math.sqrt(d))
+            for i in range(S.shape[2]):
+                c = S[b, 0, i] ** 2 + S[b, 1, i] ** 2 + S[b, 2, i] ** 2
+                col = max(col, c)
+        return far + gamma * math.sqrt(col)
 
     COMPILE_SECONDS = time.perf_counter() - _t0
