@@ -20,9 +20,9 @@ candidate filter (N x M for asr_upf, M for the Gaussian methods) stepped in a Py
 the core's own process and measurement functions per sigma point (predict + update only: no
 transitions, weights or selection, so its time is a lower bound). The naive loop is timed on
 at most ``--naive-filters`` filters and scaled linearly to the count (it is a plain loop).
-Ratio = naive / compiled (medians). The first-tick row comes from a fresh interpreter: import
-(kernels compiled or loaded from numba's cache), the estimator's first step, and the median of
-the steps after it.
+Ratio = naive / compiled (medians). The first-tick line comes from a fresh interpreter: the
+import (kernels compiled or loaded from numba's cache), the first steps of an ASR-UPF-300, and
+the same steps of an identical second estimator in the same (now warm) process.
 
 Everything runs pinned to one CPU with one BLAS thread (set before numpy is imported); the
 machine is shared, so compare ratios measured in one run.
@@ -214,23 +214,26 @@ def time_naive(model, data, count, steps):
 
 # ------------------------------------------------------------------ first tick
 def first_tick_child() -> int:
+    """In a fresh interpreter: import, then the first steps of an estimator, then the same steps
+    of an identical second estimator (the same work in a warm process)."""
     t0 = time.perf_counter()
     from shepf_ros.core import kernels
     from shepf_ros.core.estimators import make_estimator
     t_import = time.perf_counter() - t0
     model = all_active_model()
-    data = flight(model, 40)
-    est = make_estimator(model, "asr_upf", particles=300, seed=1)
-    start(est, data)
-    times = []
-    for k in range(1, 40):
-        t1 = time.perf_counter()
-        est.step(k * DT, data[k - 1][0], data[k][1])
-        times.append(time.perf_counter() - t1)
+    data = flight(model, 12)
+    runs = []
+    for _ in range(2):
+        est = make_estimator(model, "asr_upf", particles=300, seed=1)
+        start(est, data)
+        times = []
+        for k in range(1, 8):
+            t1 = time.perf_counter()
+            est.step(k * DT, data[k - 1][0], data[k][1])
+            times.append(1e3 * (time.perf_counter() - t1))
+        runs.append(times)
     print(json.dumps({"import_s": t_import, "compile_s": kernels.COMPILE_SECONDS,
-                      "backend": kernels.backend(),
-                      "first_ms": 1e3 * times[0], "second_ms": 1e3 * times[1],
-                      "early_median_ms": 1e3 * float(np.median(times[1:6]))}))
+                      "backend": kernels.backend(), "fresh_ms": runs[0], "warm_ms": runs[1]}))
     return 0
 
 
@@ -302,10 +305,11 @@ def main(argv=None) -> int:
               f"filters x {args.naive_steps} steps, scaled to the filter count)")
     print(f"target: ASR-UPF 300 x {M} median <= {TARGET_MS} ms, >= 100x the naive loop")
     ft = first_tick()
+    fresh, warm = ft["fresh_ms"], ft["warm_ms"]
     print(f"first tick (fresh interpreter, ASR-UPF-300, kernels {ft['backend']}): import "
-          f"{ft['import_s']:.2f} s "
-          f"(kernels compiled / loaded {ft['compile_s']:.2f} s), first step {ft['first_ms']:.2f} ms, second "
-          f"{ft['second_ms']:.2f} ms, median of steps 2-6 {ft['early_median_ms']:.2f} ms")
+          f"{ft['import_s']:.2f} s (kernels compiled / loaded {ft['compile_s']:.2f} s); steps 1-7 of the "
+          f"first estimator {' '.join(f'{t:.2f}' for t in fresh)} ms, of an identical second one "
+          f"{' '.join(f'{t:.2f}' for t in warm)} ms")
     print(f"load average (1 min) {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     return 0
 

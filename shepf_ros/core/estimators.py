@@ -236,9 +236,9 @@ def warm_up() -> float:
     so that no first-call cost (numba dispatch, numpy / scipy set-up) lands in a live step.
 
     The compiled kernels themselves are compiled, or loaded from numba's cache, when
-    ``core.kernels`` is imported (this module imports it). Called by :func:`make_estimator`;
-    a node calls it at start-up, before its first tick. Only the first call does anything;
-    returns the seconds it took.
+    ``core.kernels`` is imported (this module imports it). Run when this module is imported
+    (a node's pipeline imports it when it is built, before its first tick) and by
+    :func:`make_estimator`; only the first call does anything. Returns the seconds it took.
     """
     global _warm
     if _warm:
