@@ -277,7 +277,7 @@ def _geodesy(observer: Observer, y: Measurement, rows, x: np.ndarray, S: np.ndar
         lat1, lon1 = np.radians(datum.lat_deg), np.radians(datum.lon_deg)
         geo = np.array([lat1, lon1, np.sin(lat1), np.cos(lat1), MEAN_EARTH_RADIUS, datum.h_m] + fix)
         return kernels.GEO_GREAT_CIRCLE, geo
-    geo = np.concatenate([_datum_frame(datum), fix])
+    geo = np.concatenate([datum_frame(datum), fix])
     if not any(k in rows for k in (NORTH, GNSS_UP, BARO)):
         return kernels.GEO_TANGENT, geo
     p0 = np.empty(3)
@@ -291,13 +291,11 @@ def _geodesy(observer: Observer, y: Measurement, rows, x: np.ndarray, S: np.ndar
 
 
 @functools.lru_cache(maxsize=16)
-def _datum_frame(datum) -> np.ndarray:
+def datum_frame(datum) -> np.ndarray:
     """The datum's ECEF origin (3,) and ECEF -> NED rotation (9,), for the kernels' geodesy."""
     x0 = geodetic_to_ecef(datum.lat_deg, datum.lon_deg, datum.h_m)
     r = _ned_rotation(np.radians(datum.lat_deg), np.radians(datum.lon_deg))
-    out = np.concatenate([np.array(x0, float), r.ravel()])
-    out.setflags(write=False)
-    return out
+    return np.concatenate([np.array(x0, float), r.ravel()])  # shared: callers must not modify it
 
 
 def log_normal(r: np.ndarray, Sy: np.ndarray) -> np.ndarray:

@@ -17,7 +17,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from . import bank, imm, noise, rbpf
+from . import bank, imm, kernels, noise, rbpf
 from .dynamics import input_map
 from .geodesy import Datum, geodetic_to_ned, great_circle_geodetic_to_ned, ned_to_geodetic
 from .linalg import chol_psd
@@ -66,9 +66,14 @@ def step_context(model: HybridModel, observer: Observer, state: EstimatorState, 
                  dt: float) -> bank.StepContext:
     """Input maps at the step's midpoint and end, from the last estimate moved by the input."""
     x = state.x
+    v = u[:3] - (x[model.layout.slice_of(("bv_n", "bv_e", "bv_d"))] if model.layout.has("bv_n") else 0.0)
+    if kernels.enabled() and model.projection == "tangent_plane":  # the same maps, compiled
+        maps = np.empty((3, 3, 3))
+        kernels.input_maps(np.ascontiguousarray(x[:3], float), np.ascontiguousarray(v, float), float(dt),
+                           bank.datum_frame(observer.datum), maps)
+        return bank.StepContext(u, dt, maps[1] if dt > 0 else maps[0], maps[2] if dt > 0 else maps[0])
     lat, lon, h = observer.geodetic(x)
     A0 = input_map(model.projection, lat, lon, h, observer.datum)
-    v = u[:3] - (x[model.layout.slice_of(("bv_n", "bv_e", "bv_d"))] if model.layout.has("bv_n") else 0.0)
     w = A0 @ v
 
     def at(frac):

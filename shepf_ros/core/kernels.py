@@ -17,6 +17,7 @@ kernel                 numpy reference
 ``cholupdate``         ``linalg.cholupdate`` (rank-1 update / downdate, batched)
 ``mixture_moments``    ``bank.mixture_moments``
 ``fix_expansion``      the fix rows' geodesy to second order (``GEO_POLY`` below)
+``input_maps``         ``estimators.step_context``'s input maps (tangent plane)
 =====================  ====================================================================
 
 The filter kernels work on tiles of ``TILE`` filters laid out with the filter index innermost
@@ -1010,5 +1011,34 @@ if HAVE_NUMBA:
                 c = S[b, 0, i] ** 2 + S[b, 1, i] ** 2 + S[b, 2, i] ** 2
                 col = max(col, c)
         return far + gamma * math.sqrt(col)
+
+    @_sig("void(f8[::1], f8[::1], f8, f8[::1], f8[:, :, ::1])")
+    def input_maps(p, v, dt, frame, out):
+        """estimators.step_context's input maps in the tangent plane: out[0] at the position p
+        (3,), out[1], out[2] at p moved by the input v (3,) [local NED] over dt / 2 and dt
+        (dynamics.input_map: the rotation local NED -> datum NED). frame: bank.datum_frame."""
+        q = np.empty(3)
+        w = np.zeros(3)
+        for s in range(3):
+            frac = 0.5 * s
+            for k in range(3):
+                q[k] = p[k] + frac * dt * w[k]
+            xx = frame[0] + frame[3] * q[0] + frame[6] * q[1] + frame[9] * q[2]
+            yy = frame[1] + frame[4] * q[0] + frame[7] * q[1] + frame[10] * q[2]
+            zz = frame[2] + frame[5] * q[0] + frame[11] * q[2]
+            lat, lon, _ = _ecef_to_geodetic(xx, yy, zz)
+            sl, cl = math.sin(lat * _D2R), math.cos(lat * _D2R)
+            so, co = math.sin(lon * _D2R), math.cos(lon * _D2R)
+            # rows of the point's ECEF -> NED rotation (geodesy._ned_rotation)
+            rp = ((-sl * co, -sl * so, cl), (-so, co, 0.0), (-cl * co, -cl * so, -sl))
+            for i in range(3):
+                for j in range(3):
+                    a = 0.0
+                    for k in range(3):
+                        a += frame[3 + 3 * i + k] * rp[j][k]
+                    out[s, i, j] = a
+            if s == 0:
+                for i in range(3):
+                    w[i] = out[0, i, 0] * v[0] + out[0, i, 1] * v[1] + out[0, i, 2] * v[2]
 
     COMPILE_SECONDS = time.perf_counter() - _t0

@@ -275,7 +275,7 @@ def test_kernels_are_compiled_at_import_with_fixed_signatures():
     """No compilation during a step: every kernel was compiled (or loaded from the cache) at
     import for one signature, and a call with other types is refused instead of compiled."""
     for k in (kernels.time_update, kernels.predict_meas, kernels.correct, kernels.cholupdate,
-              kernels.mixture_moments, kernels.fix_expansion, kernels.cloud_radius):
+              kernels.mixture_moments, kernels.fix_expansion, kernels.cloud_radius, kernels.input_maps):
         assert len(k.signatures) == 1
     with pytest.raises(TypeError):
         kernels.mixture_moments(np.zeros((2, 3), np.float32), np.zeros((2, 3, 3)), np.ones(2), 0,
@@ -289,3 +289,19 @@ def test_backend_switch():
     with pytest.raises(ValueError):
         kernels.set_backend("fortran")
     assert math.isfinite(kernels.COMPILE_SECONDS)
+
+
+def test_step_context_input_maps_kernel_equals_numpy():
+    """estimators.step_context's tangent-plane input maps (compiled) against dynamics.input_map."""
+    from shepf_ros.core.estimators import EstimatorState, step_context
+
+    model = load_model()
+    obs = Observer(model.datum, model.projection, model.layout)
+    rng = np.random.default_rng(8)
+    for dt in (0.0, 0.1, 30.0):
+        x, S = random_bank(model, 1, rng, 3000.0)
+        state = EstimatorState(0.0, None, initial_noise(model), x[0], S[0] @ S[0].T, 0)
+        u = np.array([-40.0, 70.0, 3.0, 0.5, 0.3, 0.0]) * rng.uniform(0.5, 2.0)
+        ck, cn = both(lambda state=state, u=u, dt=dt: step_context(model, obs, state, u, dt))
+        for a, b in ((ck.A_mid, cn.A_mid), (ck.A_end, cn.A_end)):
+            close(a, b, 1e-12)
