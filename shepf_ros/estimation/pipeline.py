@@ -276,7 +276,7 @@ class EstimationPipeline:
             gap_end = self._t + self._period  # no two steps further apart than one period
             if group and group[0].stamp <= gap_end + MERGE_EPS_S:
                 estimate = self._measurement_step(group)
-            elif gap_end <= horizon + MERGE_EPS_S:  # every measurement up to gap_end is in: none comes before it
+            elif gap_end + MERGE_EPS_S <= horizon:  # every measurement up to gap_end (and one stamp beyond) is in
                 t_grid = (math.floor(self._t / self._period + 1e-6) + 1) * self._period
                 estimate = self._step(t_grid, None, ())
             else:

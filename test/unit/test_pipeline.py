@@ -181,7 +181,7 @@ def test_velocity_held_after_the_last_sample_and_imu_used_when_present(model):
     for t in (0.0, 0.4, 0.8):
         pl.push(ImuSample(t, np.array([t, 0.0, -t])))
     pl.push(fix(0.2))
-    pl.tick(1.5)
+    pl.tick(1.501)  # a grid step at 1.5 needs the horizon past it (a measurement stamped 1.5 may still come)
     by_t = {round(c[1], 6): c[3] for c in steps(f)}
     # step 0.5 -> 0.6: samples <= 0.6 only: velocity 0.5 and IMU 0.4 held
     np.testing.assert_allclose(by_t[0.6], np.r_[linear_velocity(0.5), 0.4, 0.0, -0.4])

@@ -6,7 +6,7 @@ import pytest
 
 from shepf_ros.core.model_file import load_model
 from shepf_ros.estimation.params import EstimatorParams
-from shepf_ros.estimation.pipeline import EstimationPipeline
+from shepf_ros.estimation.pipeline import MERGE_EPS_S, EstimationPipeline
 from shepf_ros.estimation.samples import FixSample, ImuSample, VelocitySample
 
 
@@ -48,7 +48,7 @@ def _direct_drive(flight, model):
 def test_real_core_through_the_pipeline_matches_a_direct_drive(model):
     """The real SR-UKF on a shortened, jittered simulated base turn: the pipeline's estimates
     at the measurement stamps are as good as stepping the core directly at each measurement
-    (so buffering, interpolation and noise handling add no error), and the 10 Hz grid is there."""
+    (so buffering, interpolation and noise handling add no error), and no two estimates are more than a 10 Hz period apart."""
     from shepf_ros.sim.simulator import SimConfig, simulate_flight
 
     flight = simulate_flight(replace(SimConfig().scaled(0.3), stamp_jitter_s=0.02), seed=4)
@@ -59,4 +59,4 @@ def test_real_core_through_the_pipeline_matches_a_direct_drive(model):
     assert np.all(_rmse(measured, flight) <= 1.05 * direct + 0.2), (_rmse(measured, flight), direct)
     assert np.all(direct < 30.0)  # the oracle itself tracks (a frame mix-up gives hundreds of m)
     t = np.array([e.t for e in out])
-    assert np.all(np.diff(t) >= 0) and len(out) - len(measured) > 9 * (flight.t[-1] - 1.0)
+    assert np.all(np.diff(t) >= 0) and np.diff(t).max() <= 0.1 + MERGE_EPS_S  # never more than a period apart

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from shepf_ros.core.model_file import load_model
+from shepf_ros.estimation.samples import ImuSample
 from shepf_ros.sim import benchmark, runner, tables
 from shepf_ros.sim.regimes import PAPER_Q0, PAPER_R0, regime_model, sim_config
 from shepf_ros.sim.simulator import SimConfig, simulate_flight
@@ -65,9 +66,15 @@ def test_raw_conversion_error_is_the_fix_noise():
 def test_runner_gives_one_estimate_per_stamp(short_flight):
     model = regime_model("matched", load_model(), short_flight.config)
     trace = runner.run_estimator(short_flight, model, "sr_ukf", 0, 0)
-    stamps = sorted({s.stamp for s in short_flight.samples()})
-    # one step per distinct sample stamp after the start (the grid points coincide with them)
-    assert trace.t.tolist() == stamps[stamps.index(trace.t[0]):]
+    measured = sorted({s.stamp for s in short_flight.samples() if not isinstance(s, ImuSample)})
+    measured = measured[measured.index(trace.t[0]):]
+    # one step per distinct measurement stamp after the start, and time-update-only steps on
+    # the 10 Hz grid only inside gaps longer than a period
+    t = trace.t.tolist()
+    assert set(measured) <= set(t) and len(set(t)) == len(t)
+    extra = np.array(sorted(set(t) - set(measured)))
+    assert np.allclose(extra * 10.0, np.round(extra * 10.0), atol=1e-6)
+    assert np.diff(trace.t).max() <= 0.1 + 1e-6
     assert trace.alpha.shape == (trace.t.size, 4)
     assert np.allclose(trace.alpha.sum(axis=1), 1.0)
     assert np.isfinite(trace.x).all() and trace.restarts == 0
