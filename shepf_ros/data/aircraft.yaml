@@ -55,7 +55,8 @@ noise:
     turning: 1.0e-4                  # rad^2/s
     turn_rate: 1.0e-5                # rad^2/s^3: roll in and out
     lateral_acceleration: 0.5        # m/s^2 of unpredictable lateral acceleration: at 100 m/s psi
-                                     # wanders by 0.3 deg/s^0.5, and a hovering vehicle leaves on any track    velocity_bias: 1.0e-6            # (m/s)^2/s
+                                     # wanders by 0.3 deg/s^0.5, and a hovering vehicle leaves on any track
+    velocity_bias: 1.0e-6            # (m/s)^2/s
     baro_bias: 1.0e-2                # m^2/s: the pressure field drifts ~6 m per hour
   r_max: [1.0e4, 1.0e4, 1.0e4, 1.0e4]
 filter:
