@@ -151,11 +151,10 @@ def main(argv=None) -> int:
     for name in ("toulouse_vor_calibration", "noisy_takeoff", "rega_helicopter_zurich"):
         cases.append((name, rd / "adsb_opensky" / name, [], "adsb", rd / "adsb_opensky" / f"{name}.csv"))
     cases.append(("px4_ulog_15864", rd / "px4_ulog_15864" / "bag", [], "px4", rd / "px4_ulog_15864"))
-    # the robot needs its own model (a ground vehicle) and its odometry topic: what its README says
+    # the robot needs a model for a ground vehicle (the default is an aircraft's); its odometry is an
+    # Odometry, not a TwistStamped: the velocity comes from the fixes, as a user would get it
     cases.append(("robot_localization test1", rd / "robot_localization_test1" / "test1.bag",
-                  ["--model", "ground_vehicle", "--topic-map",
-                   "velocity=/husky_velocity_controller/odom,imu=/imu/data"],
-                  "test1", None))
+                  ["--model", "ground_vehicle"], "test1", None))
     table = []
     for name, bag, extra, kind, ref in cases:
         if args.only and args.only not in name:
