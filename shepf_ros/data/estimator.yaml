@@ -17,6 +17,7 @@ estimator:
     latency_s: 0.5                 # [s] samples wait this long for late, out-of-order arrivals
     input_timeout_s: 30.0          # [s] velocity older than this restarts the filter (shorter gaps are predicted through)
     track_loss_fixes: 5            # consecutive gated fixes that mean a lost track (restart); 0 = never
+    track_loss_s: 4.0              # gated fixes in a row spanning this long [s] also mean a lost track; 0 = never
     max_datum_distance_km: 500.0   # [km] a model's datum further from the first fix is an error
     future_tolerance_s: 1.0        # [s] stamps further ahead of the clock are rejected
     max_measurement_rate_hz: 25.0  # [Hz] faster fixes / altitudes are dropped

@@ -28,7 +28,8 @@ with ``use_imu`` false), the slope of the velocity between the same two samples 
 when holding). Velocity
 older than ``input_timeout_s`` at ``t_b`` is stale: the filter restarts (datum kept) from the
 next valid fix that has a fresh velocity. A track is *lost* when ``track_loss_fixes`` fixes in
-a row are refused by the outlier gate: the filter restarts from the next fix. Every restart is
+a row are refused by the outlier gate, or refused fixes in a row span ``track_loss_s`` (sparse
+fixes): the filter restarts from that last fix (no estimate at its stamp). Every restart is
 counted with its reason in :attr:`restarts` and the reason kept in :attr:`last_restart`.
 
 Buffering. Samples may arrive out of order; those stamped after the horizon are sorted in.
@@ -72,6 +73,7 @@ import numpy as np
 
 from ..core.geodesy import Datum
 from ..core.types import Estimate, Measurement
+from .fix_velocity import FixVelocity
 from .measurements import altitude_measurement, fix_variances, velocity_measurement
 from .params import EstimatorParams
 from .samples import (
@@ -86,8 +88,17 @@ from .series import InputSeries
 
 MERGE_EPS_S = 1e-6  # stamps this close [s] are one step
 CLOCK_JUMP_BACK_S = 1.0  # a clock going back by more than this [s] (bag loop) restarts everything
-REPEAT_DISTANCE_M = 0.5  # a repeated fix position is stale once the velocity says the vehicle moved this far [m]
+FIX_VELOCITY_AFTER_S = 3.0  # with no velocity sample for this long [s], the velocity comes from the fixes
+# The velocity input against the velocity derived from the fixes: they disagree when their
+# horizontal difference exceeds VELOCITY_AGREE_M_S + VELOCITY_AGREE_SHARE x the derived speed
+# (wide: the derived velocity lags by half its window, 15 deg in a rate-one turn over 10 s)
+VELOCITY_AGREE_M_S, VELOCITY_AGREE_SHARE = 10.0, 0.5
+VELOCITY_CHECK_DT_S = 1.0  # compared when stamped this close to the fix [s]
+VELOCITY_CHECK_RUN, VELOCITY_CHECK_S = 3, 15.0  # comparisons in a row, and their span [s], that lose
+# (or regain) the trust in the velocity input
+REPEAT_DISTANCE_M = 0.5  # a repeated fix is stale once the velocity says the vehicle moved this far [m]
 KINDS = ("fix", "altitude", "velocity")
+_KIND = {FixSample: "fix", AltitudeSample: "altitude", VelocitySample: "velocity", ImuSample: "imu"}
 
 
 @dataclass(frozen=True)
@@ -133,6 +144,12 @@ class EstimationPipeline:
         self._pending: list[tuple[tuple, _Pending]] = []  # sorted by (stamp, seq)
         self._pending_velocity = 0  # velocity samples among them
         self._last_fix: tuple | None = None  # (stamp, (lat, lon, alt)) of the last fix accepted
+        self._last_recorded_velocity = -math.inf  # stamp [s] of the newest velocity sample pushed
+        self._fix_velocity = FixVelocity()
+        self._derived: VelocitySample | None = None  # the velocity derived at the newest fix
+        self._velocity_trusted = True  # the velocity input agrees with the fixes' motion
+        self._velocity_votes = 0  # comparisons in a row against the current trust
+        self._votes_since = 0.0  # stamp [s] of the first of them
         self._seq = 0
         self._velocity = InputSeries()
         self._imu = InputSeries()
@@ -142,6 +159,8 @@ class EstimationPipeline:
         self._t = -math.inf  # time of the last estimator step [s]
         self._last_measurement = dict.fromkeys(KINDS, -math.inf)
         self._gated_fixes = 0  # consecutive fixes refused by the gate
+        self._gated_since = 0.0  # stamp [s] of the first of them
+        self._lost_at: float | None = None  # stamp [s] of the fix that last showed a lost track
         self._last_altitude: tuple[float, float] | None = None  # (stamp, alt) for a start without height
 
     def _datum_from_config(self, datum) -> Datum | None:
@@ -214,19 +233,57 @@ class EstimationPipeline:
                 self._last_fix = (sample.stamp, position)
         if reason is not None:
             return self.reject(reason)
-        if isinstance(sample, ImuSample):
-            kind = "imu"
-            self._imu.insert(sample.stamp, np.asarray(sample.a_ned, dtype=float).copy())
-        else:
-            kind = {FixSample: "fix", AltitudeSample: "altitude", VelocitySample: "velocity"}[type(sample)]
-            if kind == "velocity":
-                self._velocity.insert(sample.stamp, np.asarray(sample.v_ned, dtype=float).copy())
-                self._pending_velocity += 1
-            self._seq += 1
-            bisect.insort(self._pending, ((sample.stamp, self._seq), _Pending(sample.stamp, kind, sample)),
-                          key=lambda it: it[0])
-        self.accepted[kind] += 1
+        if isinstance(sample, VelocitySample):
+            if not self._check_velocity_against_fixes(sample):
+                return self.reject("velocity_disagrees_with_fixes")
+            self._last_recorded_velocity = max(self._last_recorded_velocity, sample.stamp)
+        elif isinstance(sample, AltitudeSample):
+            self._fix_velocity.add_height(sample.stamp, sample.alt_m)
+        elif isinstance(sample, FixSample):
+            derived = self._fix_velocity.update(sample)
+            self._derived = derived or self._derived
+            silent = sample.stamp - self._last_recorded_velocity > FIX_VELOCITY_AFTER_S
+            if derived is not None and (silent or not self._velocity_trusted):
+                self._insert(derived)  # before the fix: the fix's step has a velocity at its stamp
+                self.stats["velocity_from_fixes"] += 1
+        self.accepted[self._insert(sample)] += 1
         return None
+
+    def _check_velocity_against_fixes(self, v: VelocitySample) -> bool:
+        """Whether the velocity input is trusted, after comparing ``v`` with the velocity derived
+        from the fixes at the newest fix (when within ``VELOCITY_CHECK_DT_S`` of it): trust is lost
+        when they have disagreed at every comparison for ``VELOCITY_CHECK_S`` (at least
+        ``VELOCITY_CHECK_RUN`` of them), and regained the same way. A jump in the fixes spoils the
+        derived velocity for one window only (at most ``FixVelocity.max_window_s``, shorter)."""
+        d = self._derived
+        if d is not None and abs(v.stamp - d.stamp) <= VELOCITY_CHECK_DT_S:
+            gap = float(np.hypot(*(np.asarray(v.v_ned[:2]) - d.v_ned[:2])))
+            disagrees = gap > VELOCITY_AGREE_M_S + VELOCITY_AGREE_SHARE * float(np.hypot(*d.v_ned[:2]))
+            if disagrees == self._velocity_trusted:  # a vote against the current state
+                if self._velocity_votes == 0:
+                    self._votes_since = v.stamp
+                self._velocity_votes += 1
+                held = v.stamp - self._votes_since >= VELOCITY_CHECK_S
+                if self._velocity_votes >= VELOCITY_CHECK_RUN and held:
+                    self._velocity_trusted = not self._velocity_trusted
+                    self._velocity_votes = 0
+            else:
+                self._velocity_votes = 0
+        return self._velocity_trusted
+
+    def _insert(self, sample: Sample) -> str:
+        """Buffer one accepted sample; returns its kind."""
+        kind = _KIND[type(sample)]
+        if kind == "imu":
+            self._imu.insert(sample.stamp, np.asarray(sample.a_ned, dtype=float).copy())
+            return kind
+        if kind == "velocity":
+            self._velocity.insert(sample.stamp, np.asarray(sample.v_ned, dtype=float).copy())
+            self._pending_velocity += 1
+        self._seq += 1
+        bisect.insort(self._pending, ((sample.stamp, self._seq), _Pending(sample.stamp, kind, sample)),
+                      key=lambda it: it[0])
+        return kind
 
     def _check(self, sample, now: float | None) -> str | None:
         if not isinstance(sample, (FixSample, AltitudeSample, VelocitySample, ImuSample)):
@@ -276,7 +333,7 @@ class EstimationPipeline:
             gap_end = self._t + self._period  # no two steps further apart than one period
             if group and group[0].stamp <= gap_end + MERGE_EPS_S:
                 estimate = self._measurement_step(group)
-            elif gap_end + MERGE_EPS_S <= horizon:  # every measurement up to gap_end (and one stamp beyond) is in
+            elif gap_end + MERGE_EPS_S <= horizon:  # every measurement up to gap_end (and a stamp on) is in
                 t_grid = (math.floor(self._t / self._period + 1e-6) + 1) * self._period
                 estimate = self._step(t_grid, None, ())
             else:
@@ -340,7 +397,11 @@ class EstimationPipeline:
         if not items:
             return None
         present = {it.kind for it in items}
-        return self._step(stamp, self._measurement(stamp, items), tuple(k for k in KINDS if k in present))
+        estimate = self._step(stamp, self._measurement(stamp, items), tuple(k for k in KINDS if k in present))
+        if self._lost_at == stamp:
+            self._initialize_from(items)  # the fix that showed the loss starts the new track
+            return None
+        return estimate
 
     def _step(self, t: float, y: Measurement | None, kinds: tuple[str, ...]) -> Estimate | None:
         """One estimator step to ``t`` with the measurement ``y`` (or none) of ``kinds``."""
@@ -365,10 +426,18 @@ class EstimationPipeline:
             self.stats["+".join(kinds) + "_gated"] += 1
         estimate.diagnostics["source"] = "+".join(kinds) if kinds else "predict"
         if "fix" in kinds:
-            self._gated_fixes = self._gated_fixes + 1 if estimate.diagnostics.get("rejected") else 0
-            if self.params.track_loss_fixes and self._gated_fixes >= self.params.track_loss_fixes:
+            gated = bool(estimate.diagnostics.get("rejected"))
+            self._gated_fixes = self._gated_fixes + 1 if gated else 0
+            if self._gated_fixes == 1:
+                self._gated_since = t
+            by_count = self.params.track_loss_fixes and self._gated_fixes >= self.params.track_loss_fixes
+            by_time = (self.params.track_loss_s and self._gated_fixes >= 2
+                       and t - self._gated_since >= self.params.track_loss_s)
+            if by_count or by_time:
                 self.stats["track_lost"] += 1
                 self._stop("track_lost", t)
+                self._lost_at = t
+                self._fix_velocity.restart()  # no derived velocity across the jump
         return estimate
 
     def _stop(self, reason: str, t: float | None = None) -> None:
@@ -388,7 +457,10 @@ class EstimationPipeline:
 
     def _try_initialize(self, group: list[_Pending]) -> None:
         """Start the filter at the head group if it holds a fix with a height and a velocity is at hand."""
-        items = self._pop(group)
+        self._initialize_from(self._pop(group))
+
+    def _initialize_from(self, items: list[_Pending]) -> None:
+        """Start the filter from the fix among ``items`` (the rows of one stamp), if it can."""
         for it in items:
             if it.kind == "altitude":
                 self._last_altitude = (it.stamp, it.sample.alt_m)
@@ -483,8 +555,9 @@ class EstimationPipeline:
     def _prune(self) -> None:
         t = self._t if self._estimator is not None else self._horizon
         if math.isfinite(t):
+            held_since = self._velocity.latest_at(t)  # a held velocity is carried on with the IMU since then
             self._velocity.prune_before(t)
-            self._imu.prune_before(t)
+            self._imu.prune_before(t if held_since is None else min(t, held_since))
 
 
 DEFAULT_MODEL = "aircraft"  # the general flight model, for any recording or live feed without a procedure

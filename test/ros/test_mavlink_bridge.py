@@ -101,8 +101,8 @@ def test_udp_autopilot_to_estimator_tracks_truth_and_reports_link(context, tmp_p
         Parameter("heartbeat_timeout_s", value=HEARTBEAT_TIMEOUT_S),
         Parameter("diagnostics_period_s", value=0.25),
         Parameter("send_heartbeat", value=False)])
-    estimator = EstimatorNode(context=context, parameter_overrides=[Parameter("method", value="sr_ukf"),
-                                                                    Parameter("model_file", value="base_turn")])
+    estimator = EstimatorNode(context=context, parameter_overrides=[
+        Parameter("method", value="sr_ukf"), Parameter("model_file", value="base_turn")])
     listener = rclpy.create_node("bridge_test_listener", context=context)
     poses, diags, lock = [], [], threading.Lock()
 

@@ -48,7 +48,8 @@ def _direct_drive(flight, model):
 def test_real_core_through_the_pipeline_matches_a_direct_drive(model):
     """The real SR-UKF on a shortened, jittered simulated base turn: the pipeline's estimates
     at the measurement stamps are as good as stepping the core directly at each measurement
-    (so buffering, interpolation and noise handling add no error), and no two estimates are more than a 10 Hz period apart."""
+    (so buffering, interpolation and noise handling add no error), and no two estimates are more
+    than a 10 Hz period apart."""
     from shepf_ros.sim.simulator import SimConfig, simulate_flight
 
     flight = simulate_flight(replace(SimConfig().scaled(0.3), stamp_jitter_s=0.02), seed=4)
@@ -60,3 +61,50 @@ def test_real_core_through_the_pipeline_matches_a_direct_drive(model):
     assert np.all(direct < 30.0)  # the oracle itself tracks (a frame mix-up gives hundreds of m)
     t = np.array([e.t for e in out])
     assert np.all(np.diff(t) >= 0) and np.diff(t).max() <= 0.1 + MERGE_EPS_S  # never more than a period apart
+
+
+def test_arrival_order_and_tick_times_do_not_change_the_estimates(model):
+    """Live (samples in a jittered arrival order, a tick before each) gives what the offline
+    run (stamp order) gives, bit for bit: on a jittered flight, with velocity holds carried on
+    by the IMU, whatever the buffers held when they were pruned."""
+    from shepf_ros.sim.simulator import SimConfig, simulate_flight
+
+    flight = simulate_flight(replace(SimConfig().scaled(0.3), stamp_jitter_s=0.03), seed=3)
+    params = EstimatorParams(method="sr_ukf", latency_s=3.0)
+    samples = list(flight.samples())
+    arrival = np.array([s.stamp for s in samples]) + np.random.default_rng(1).uniform(0, 0.05, len(samples))
+    offline = EstimationPipeline(params, model=model).run(samples)
+    live_pipeline, live = EstimationPipeline(params, model=model), []
+    for i in np.argsort(arrival):
+        live += live_pipeline.tick(arrival[i])
+        live_pipeline.push(samples[i])
+    live += live_pipeline.tick(arrival.max() + params.latency_s)
+    assert live_pipeline.stats["late"] == 0 and len(live) >= len(offline)
+    np.testing.assert_array_equal([e.x for e in live[:len(offline)]], [e.x for e in offline])
+
+
+@pytest.mark.parametrize("fix_period_s, expected_restart_s", [(1.0, 34.0), (5.0, 35.0)])
+def test_a_2_km_jump_in_the_fixes_is_a_lost_track_restarted_on_them(fix_period_s, expected_restart_s):
+    """A straight flight at 60 m/s north whose fixes jump 2 km east at 30 s (and stay there):
+    5 refused fixes in a row (1 Hz) or two spanning track_loss_s = 4 s (fixes 5 s apart) are a
+    lost track, counted once; the filter restarts on the fix that showed it and follows the
+    shifted fixes."""
+    from shepf_ros.core.geodesy import Datum, ned_to_geodetic
+
+    datum = Datum(47.0, 8.0, 1000.0)
+    v = np.array([60.0, 0.0, 0.0])
+    rng = np.random.default_rng(0)
+    samples = [VelocitySample(t, v.copy()) for t in np.arange(0.0, 60.0, 0.1)]
+    for t in np.arange(0.0, 60.0, fix_period_s):
+        east = 2000.0 if t >= 30.0 else 0.0
+        lat, lon, h = ned_to_geodetic(v[0] * t + rng.normal(0, 3), east + rng.normal(0, 3), -1000.0, datum)
+        samples.append(FixSample(stamp=float(t), lat_deg=float(lat), lon_deg=float(lon), alt_m=float(h)))
+    pipeline = EstimationPipeline(EstimatorParams(method="sr_ukf"), model=load_model("aircraft"))
+    out = pipeline.run(samples)
+    assert dict(pipeline.restarts) == {"track_lost": 1}
+    assert pipeline.last_restart == f"track_lost at t={expected_restart_s:.3f} s"
+    assert expected_restart_s not in [e.t for e in out]  # no estimate from the lost track at that fix
+    after = [e for e in out if e.t > expected_restart_s + 2 * fix_period_s]
+    assert after and all(abs(e.x[1] - 2000.0) < 30.0 for e in after)
+    before = [e for e in out if e.t < 30.0]
+    assert all(abs(e.x[1]) < 30.0 for e in before)

@@ -71,8 +71,8 @@ def test_real_bag_rejections_are_reported_and_inputs_copied(run):
     # The first fixes arrive before a velocity can be derived: refused and counted by reason.
     assert s["rejected"]["fix_waiting_for_velocity"] >= 1
     assert s["messages_read"] == {"imu": 11865, "fix": 989}
-    used = s["messages_used"]  # what the pipeline accepted, the velocity derived from the fixes included
-    assert used["fix"] == 989 and used["imu"] == 11865 and 900 < used["velocity"] <= 989
+    used = s["messages_used"]  # the messages the pipeline accepted; the velocity derived from the fixes apart
+    assert used == {"fix": 989, "imu": 11865} and 900 < s["velocity_from_fixes"] <= 989
     with BagReader(out / "bag") as r:
         counts = {t: i.count for t, i in r.topics.items()}
     assert counts["/fix"] == 989 and counts["/imu/data"] == 11865

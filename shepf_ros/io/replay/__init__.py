@@ -13,9 +13,9 @@ stamp seen, so the result does not depend on record times or wall time.
 
 Topics: each input role (fix, altitude, pressure, velocity, imu) is looked up by
 ``--topic-map`` (``role=/topic,...``), else by the node's default name (``/fix``, ...), else as
-the only topic of the role's message type. A fix topic is required. Without a velocity topic the
-ground velocity is derived from the fixes (:class:`~shepf_ros.io.replay.sources.FixVelocity`,
-said in the summary).
+the only topic of the role's message type. A fix topic is required. Without a velocity topic,
+or while it is silent, the pipeline derives the ground velocity from the fixes
+(:class:`~shepf_ros.estimation.fix_velocity.FixVelocity`, counted in the summary).
 
 Outputs in DIR: ``bag/`` (rosbag2: the recording's topics copied as Jazzy CDR, plus
 ``/shepf/pose`` PoseWithCovarianceStamped, ``/shepf/mode_probabilities`` Float64MultiArray,

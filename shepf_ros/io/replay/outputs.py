@@ -11,6 +11,7 @@ import numpy as np
 from shepf_ros.core import geodesy
 from shepf_ros.core.frames import wrap_2pi
 from shepf_ros.estimation.params import EstimatorParams
+from shepf_ros.estimation.pipeline import FIX_VELOCITY_AFTER_S
 from shepf_ros.io import messages
 from shepf_ros.io.bag import jazzy_typestore
 
@@ -183,6 +184,9 @@ def format_summary(s: dict) -> str:
                  f"{method}, model {s['model']}")
     used = ", ".join(f"{k} {v}" for k, v in s["messages_used"].items())
     lines.append("  messages used: " + (used or "none"))
+    if s.get("velocity_from_fixes"):
+        lines.append(f"  velocity derived from the fixes at {s['velocity_from_fixes']} fixes "
+                     f"(no velocity sample for {FIX_VELOCITY_AFTER_S:g} s)")
     rejected = s["rejected"]
     lines.append("  rejected: " + (", ".join(f"{k} {v}" for k, v in rejected.items()) or "none"))
     if s["corrupt_skipped"]:

@@ -31,7 +31,7 @@ from shepf_ros.io.replay.outputs import (
     truth_in_model_frame,
     truth_metrics,
 )
-from shepf_ros.io.replay.sources import Event, FixVelocity
+from shepf_ros.io.replay.sources import Event
 
 FAR_DATUM_M = 200e3  # a first fix farther than this from the datum gets a warning
 
@@ -45,14 +45,12 @@ class ReplayResult:
 class RecordingPass:
     """One pass over ``source``'s events, in record order.
 
-    :meth:`samples` yields the estimator inputs (before each fix, the velocity derived from the
-    fixes when the recording has no velocity topic), copies every message to the output bag,
-    and keeps on the way the fixes, the truth, the inputs used by role and the warnings."""
+    :meth:`samples` yields the estimator inputs, copies every message to the output bag, and
+    keeps on the way the fixes, the truth, the inputs used by role and the warnings."""
 
     def __init__(self, source, bar):
         self.source = source
         self.bar = bar
-        self.derive = None if "velocity" in source.roles else FixVelocity()
         self.read: Counter[str] = Counter()
         self.fixes: list[tuple[float, float, float, float]] = []
         self.truth_t: list[float] = []
@@ -91,10 +89,6 @@ class RecordingPass:
                 if self.first_fix_t is None:
                     self.first_fix_t = ev.sample.stamp
                 self.fixes.append((ev.sample.stamp, ev.sample.lat_deg, ev.sample.lon_deg, ev.sample.alt_m))
-                if self.derive is not None:
-                    v = self.derive.update(ev.sample)
-                    if v is not None:
-                        yield v
             yield ev.sample
 
     def _copy(self, bag: BagWriter, ev: Event) -> None:
@@ -140,7 +134,8 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
     fixes_ned = np.empty((0, 4))
     if rec.fixes and datum is not None:
         f = np.asarray(rec.fixes)
-        n, e, d = to_model_ned(f[:, 1], f[:, 2], f[:, 3], datum, model.projection)
+        h = np.where(np.isfinite(f[:, 3]), f[:, 3], datum.h_m)  # NaN altitude (REP 145): horizontal only
+        n, e, d = to_model_ned(f[:, 1], f[:, 2], h, datum, model.projection)
         fixes_ned = np.column_stack([f[:, 0], n, e, d])
         dist0 = math.hypot(float(n[0]), float(e[0]))
         if dist0 > FAR_DATUM_M:
@@ -154,9 +149,12 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
                             rec.mode_t, rec.mode_v)
     if log.t and fixes_ned.size:
         est_x = np.asarray(log.x)
-        metrics["fix_follow_rms_m"] = fix_follow_rms(np.asarray(log.t), est_x, fixes_ned)
+        rms = fix_follow_rms(np.asarray(log.t), est_x, fixes_ned)
+        if math.isfinite(rms):  # nan: no fix inside the estimates' span
+            metrics["fix_follow_rms_m"] = rms
     duration = source.duration_s
-    not_rejections = ("initializations", "resets", "started_on_baro_height", "track_lost")
+    not_rejections = ("initializations", "resets", "started_on_baro_height", "track_lost",
+                      "velocity_from_fixes")
     rejected = Counter(source.rejected) + Counter({k: v for k, v in pipeline.stats.items()
                                                    if k not in not_rejections})
     summary = {
@@ -169,6 +167,7 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
         "speedup": duration / wall if wall > 0 else None,
         "messages_read": dict(rec.read),
         "messages_used": dict(pipeline.accepted),
+        "velocity_from_fixes": int(pipeline.stats.get("velocity_from_fixes", 0)),  # derived, none recorded
         "rejected": {k: int(v) for k, v in sorted(rejected.items())},
         "corrupt_skipped": {k: int(v) for k, v in source.corrupt.items()},
         "initializations": int(pipeline.stats.get("initializations", 0)),

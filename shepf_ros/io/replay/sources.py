@@ -5,8 +5,7 @@ the node's default topic name, else as the only topic of the role's type
 (:func:`resolve_topics`). Bag messages become samples through the node's converters
 (:mod:`shepf_ros.io.convert`) with the node's parameters; a ``.tlog`` goes through the
 bridge's :class:`~shepf_ros.io.mavlink.mapper.MavlinkMapper`, and its samples are also built
-into the node's input messages for the output bag. :class:`FixVelocity` derives the ground
-velocity from the fixes for recordings without one.
+into the node's input messages for the output bag.
 """
 from __future__ import annotations
 
@@ -16,8 +15,6 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-
-import numpy as np
 
 from shepf_ros.core import geodesy
 from shepf_ros.core.frames import matrix_to_rpy, wrap_2pi
@@ -97,36 +94,6 @@ def resolve_topics(topics: dict, topic_map: dict[str, str], describe: str
     if "velocity" not in roles:
         notes.append("velocity: no TwistStamped topic, ground velocity derived from the fixes")
     return roles, notes
-
-
-# -------------------------------------------------------------------- derived velocity
-class FixVelocity:
-    """Ground velocity (local NED) from the fixes, for recordings without a velocity topic.
-
-    At each fix, the least-squares slope of north, east and down [m] (tangent plane at that
-    fix) over the fixes of the last ``window_s`` seconds, stamped at the fix: causal, with a
-    lag of about ``window_s / 2``. Needs at least ``min_fixes`` fixes spanning 40 % of the window.
-    """
-
-    def __init__(self, window_s: float = 2.0, min_fixes: int = 3):
-        self.window_s = float(window_s)
-        self.min_fixes = int(min_fixes)
-        self._fixes: list[FixSample] = []
-
-    def update(self, fix: FixSample) -> VelocitySample | None:
-        if fix.status < 0 or not np.all(np.isfinite([fix.lat_deg, fix.lon_deg, fix.alt_m])):
-            return None
-        self._fixes = [f for f in self._fixes if fix.stamp - self.window_s <= f.stamp < fix.stamp]
-        self._fixes.append(fix)
-        if len(self._fixes) < self.min_fixes or fix.stamp - self._fixes[0].stamp < 0.4 * self.window_s:
-            return None
-        ref = geodesy.Datum(fix.lat_deg, fix.lon_deg, fix.alt_m)
-        t = np.array([f.stamp for f in self._fixes]) - fix.stamp  # (F,)
-        geo = np.array([(f.lat_deg, f.lon_deg, f.alt_m) for f in self._fixes])  # (F, 3)
-        ned = np.column_stack(geodesy.geodetic_to_ned(geo[:, 0], geo[:, 1], geo[:, 2], ref))  # (F, 3)
-        tc = t - t.mean()
-        slope = tc @ (ned - ned.mean(axis=0)) / (tc @ tc)  # (3,) [m/s]
-        return VelocitySample(fix.stamp, slope)
 
 
 # ---------------------------------------------------------------------------- sources

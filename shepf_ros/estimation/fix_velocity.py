@@ -1,0 +1,82 @@
+"""Ground velocity derived from the fixes, for the stretches where no velocity sample comes.
+
+A recording without a velocity topic (a ground robot's bag), or with one that starts late (an
+ADS-B aircraft taxiing before it broadcasts its velocity), would otherwise give no estimate:
+the process model needs a velocity input. :class:`FixVelocity` fits, at each fix, the
+least-squares slope of north and east [m] (tangent plane at that fix) over the fixes of the
+last ``window_s`` seconds, stamped at the fix: causal, with a lag of about half the window.
+Where fewer than ``min_fixes`` fixes fall in that window (1 Hz ADS-B with gaps), the window
+stretches back to the last ``min_fixes`` fixes, up to ``max_window_s``. The vertical slope
+comes from the same fixes when they all have an altitude, else from the altitude samples of
+the window (:meth:`add_height`: a constant offset such as a barometric bias cancels in a
+slope), else it is zero. The fixes used must span 40 % of ``window_s``. Units: stamps [s],
+altitudes [m], velocities [m/s] in the local NED axes at the newest fix.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..core import geodesy
+from .samples import FixSample, VelocitySample
+
+MIN_SPAN = 0.4  # the fixes (or heights) used must span this share of the window
+
+
+class FixVelocity:
+    """Least-squares velocity (local NED, m/s) from the recent fixes and heights."""
+
+    def __init__(self, window_s: float = 2.0, min_fixes: int = 3, max_window_s: float = 10.0):
+        self.window_s = float(window_s)
+        self.min_fixes = int(min_fixes)
+        self.max_window_s = max(float(max_window_s), self.window_s)
+        self._fixes: list[FixSample] = []
+        self._heights: list[tuple[float, float]] = []  # (stamp [s], altitude [m]) of altitude samples
+
+    def restart(self) -> None:
+        """Forget the fixes (a lost track: the next ones start a new one); the heights stay."""
+        self._fixes = []
+
+    def add_height(self, stamp: float, alt_m: float) -> None:
+        """An altitude sample (any datum: only its slope is used)."""
+        if math.isfinite(alt_m):
+            self._heights = [h for h in self._heights if stamp - self.max_window_s <= h[0] < stamp]
+            self._heights.append((stamp, alt_m))
+
+    def update(self, fix: FixSample) -> VelocitySample | None:
+        """The velocity at this fix's stamp, or None before enough fixes."""
+        if fix.status < 0 or not (math.isfinite(fix.lat_deg) and math.isfinite(fix.lon_deg)):
+            return None
+        self._fixes = [f for f in self._fixes if fix.stamp - self.max_window_s <= f.stamp < fix.stamp]
+        self._fixes.append(fix)
+        recent = [f for f in self._fixes if fix.stamp - self.window_s <= f.stamp]
+        used = recent if len(recent) >= self.min_fixes else self._fixes[-self.min_fixes:]
+        span = fix.stamp - used[0].stamp
+        if len(used) < self.min_fixes or span < MIN_SPAN * self.window_s:
+            return None
+        geo = np.array([(f.lat_deg, f.lon_deg, f.alt_m) for f in used])  # (F, 3)
+        with_height = bool(np.isfinite(geo[:, 2]).all())
+        # without a fix altitude the fixes sit at the newest altitude sample's height (else at 0 m:
+        # distances then shrink by h / R, 1e-4 at 640 m)
+        h = geo[:, 2] if with_height else np.full(len(geo), self._heights[-1][1] if self._heights else 0.0)
+        ref = geodesy.Datum(fix.lat_deg, fix.lon_deg, float(h[-1]))
+        n, e, d = geodesy.geodetic_to_ned(geo[:, 0], geo[:, 1], h, ref)
+        t = np.array([f.stamp for f in used])  # (F,)
+        down = _slope(t, d) if with_height else self._down_slope(fix.stamp, max(span, self.window_s))
+        v = np.array([_slope(t, n), _slope(t, e), down])
+        return VelocitySample(fix.stamp, v)
+
+    def _down_slope(self, stamp: float, window_s: float) -> float:
+        """Down velocity [m/s] from the altitude samples of the window [s] ending at ``stamp``."""
+        hs = [h for h in self._heights if stamp - window_s <= h[0] <= stamp]
+        if len(hs) < 2 or hs[-1][0] - hs[0][0] < MIN_SPAN * self.window_s:
+            return 0.0
+        t, alt = np.array(hs).T
+        return -_slope(t, alt)
+
+
+def _slope(t: np.ndarray, y: np.ndarray) -> float:
+    """Least-squares slope of y (F,) against t (F,)."""
+    tc = t - t.mean()
+    return float(tc @ (y - y.mean()) / (tc @ tc))

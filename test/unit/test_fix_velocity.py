@@ -1,0 +1,80 @@
+"""Velocity derived from the fixes (estimation.fix_velocity) and the pipeline's use of it while
+no velocity sample comes.
+
+Oracle: a vehicle moving in a straight line at a constant velocity through the datum at
+``T_REF``, its fixes computed from the tangent-plane geodesy (geodesy.ned_to_geodetic): the
+least-squares slope of exact samples of a line is the line's velocity, in the axes of the
+tangent plane at the newest fix (the datum's, for the fix at ``T_REF``).
+"""
+import math
+
+import numpy as np
+import pytest
+
+from shepf_ros.core.geodesy import Datum, ned_to_geodetic
+from shepf_ros.core.model_file import load_model
+from shepf_ros.estimation.fix_velocity import FixVelocity
+from shepf_ros.estimation.params import EstimatorParams
+from shepf_ros.estimation.pipeline import EstimationPipeline
+from shepf_ros.estimation.samples import AltitudeSample, FixSample, VelocitySample
+
+DATUM = Datum(47.45, 8.56, 430.0)
+V = np.array([6.0, -8.0, -2.5])  # m/s, NED
+
+
+def fix_at(t, with_altitude=True, t_ref=0.0):
+    """The fix at t [s] of the line through the datum at t_ref."""
+    lat, lon, h = ned_to_geodetic(*(V * (t - t_ref)), DATUM)
+    alt = float(h) if with_altitude else math.nan
+    return FixSample(stamp=t, lat_deg=float(lat), lon_deg=float(lon), alt_m=alt)
+
+
+def test_slope_of_a_straight_line_is_its_velocity():
+    fv = FixVelocity()
+    out = [fv.update(fix_at(t, t_ref=5.5)) for t in np.arange(0.0, 6.0, 0.5)]
+    assert out[0] is None and out[1] is None  # two fixes are not enough
+    np.testing.assert_allclose(out[-1].v_ned, V, atol=1e-6)
+    assert out[-1].stamp == 5.5
+
+
+def test_nan_altitude_takes_the_vertical_from_the_altitude_samples():
+    fv = FixVelocity()
+    baro_bias = 60.0  # a constant offset cancels in the slope
+    for t in np.arange(0.0, 4.0, 0.2):
+        fv.add_height(t, DATUM.h_m - V[2] * t + baro_bias)
+    v = [fv.update(fix_at(t, with_altitude=False, t_ref=3.0)) for t in (1.0, 2.0, 3.0)][-1]
+    # the fixes are put at the (biased) altitude sample's height: distances scale by 1 + bias / R
+    np.testing.assert_allclose(v.v_ned, V, rtol=1.5 * baro_bias / 6.371e6, atol=1e-6)
+    fv_no_height = FixVelocity()
+    v = [fv_no_height.update(fix_at(t, with_altitude=False, t_ref=3.0)) for t in (1.0, 2.0, 3.0)][-1]
+    # no height at all: zero vertical; the fixes put at 0 m shrink distances by h / R (430 m: 7e-5)
+    np.testing.assert_allclose(v.v_ned, [V[0], V[1], 0.0], rtol=1e-4, atol=1e-6)
+    assert not np.allclose(v.v_ned[:2], V[:2], rtol=1e-5, atol=0.0)
+
+
+def test_sparse_fixes_stretch_the_window_up_to_its_limit():
+    fv = FixVelocity(window_s=2.0, min_fixes=3, max_window_s=10.0)
+    out = [fv.update(fix_at(t, t_ref=6.0)) for t in (0.0, 3.0, 6.0)]  # never three fixes within 2 s
+    np.testing.assert_allclose(out[-1].v_ned, V, atol=1e-6)
+    far = FixVelocity(window_s=2.0, min_fixes=3, max_window_s=10.0)
+    assert [far.update(fix_at(t)) for t in (0.0, 6.0, 12.0)][-1] is None  # 12 s back: too old
+
+
+def test_pipeline_derives_the_velocity_only_while_none_is_recorded():
+    """Fixes at 1 Hz; velocity samples only from t = 10 s: the filter starts on the derived
+    velocity at the third fix, and the derivation stops once recorded samples flow."""
+    pipeline = EstimationPipeline(EstimatorParams(method="sr_ukf"), model=load_model("aircraft"))
+    samples = [fix_at(float(t)) for t in range(0, 20)]
+    samples += [VelocitySample(t, V.copy()) for t in np.arange(10.0, 20.0, 0.5)]
+    samples += [AltitudeSample(t, DATUM.h_m - V[2] * t) for t in np.arange(0.0, 20.0, 1.0)]
+    out = pipeline.run(samples)
+    # initialised at the third fix (t = 2 s: the first derived velocity), its first step a period later
+    assert out and out[0].t == pytest.approx(2.1)
+    derived = pipeline.stats["velocity_from_fixes"]
+    assert derived == 9  # fixes 2 .. 10 s: the fix at 10 s is pushed before the first velocity sample
+    assert pipeline.accepted["velocity"] == 20  # recorded samples only
+    # the datum is the fix the filter started on (2 s): the track is the line from there
+    start = fix_at(2.0)
+    assert (pipeline.datum.lat_deg, pipeline.datum.lon_deg) == (start.lat_deg, start.lon_deg)
+    errors = [np.hypot(*(e.x[:2] - V[:2] * (e.t - 2.0))) for e in out]
+    assert max(errors) < 1.0, max(errors)
