@@ -186,6 +186,25 @@ def test_boot_clock_offset_reboot_wrap_and_skew():
         w.to_ros(float("nan"), 1.0)
 
 
+def test_boot_clock_puts_host_and_epoch_times_on_the_boot_base():
+    """Unstamped: host time minus the median lag of the last boot-stamped messages (the host's
+    skew as they measured it); the lags and the epoch offset start again at a re-sync."""
+    c = clock.BootClock(max_skew_s=5.0, lag_window=3)
+    assert c.host_to_ros(50.0) == 50.0  # nothing stamped yet: host time
+    c.to_ros(10.0, 100.0)  # offset 90 s
+    for boot, host in ((10.1, 100.4), (10.2, 100.8), (10.3, 101.2)):  # host runs ahead: lags .3 .6 .9
+        c.to_ros(boot, host)
+    assert c.lag == pytest.approx(0.6)
+    assert c.host_to_ros(101.3) == pytest.approx(100.7)
+    assert c.epoch_to_ros(1.7e9, 101.3) == pytest.approx(100.7)
+    assert c.epoch_to_ros(1.7e9 + 0.5, 103.0) == pytest.approx(101.2)  # the epoch clock spaces them
+    assert c.resyncs == 0
+    assert c.epoch_to_ros(1.7e9 + 1.0, 999.0) == pytest.approx(998.4)  # 900 s off: re-anchored
+    assert c.resyncs == 1
+    c.to_ros(0.5, 1002.0)  # reboot: new offset, old lags and epoch offset gone
+    assert c.resyncs == 2 and c.lag == 0.0 and c.epoch_offset is None
+
+
 def test_epoch_time_usec_is_used_directly():
     m = mapper.MavlinkMapper()
     (fix,) = m.map(_gps(t_us=1_700_000_000_123_456), host_s=5.0)
