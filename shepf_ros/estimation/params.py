@@ -16,13 +16,15 @@ its type (the default's), unit, range or choices, description and default. That 
   which holds exactly the defaults (a test checks).
 
 :class:`EstimatorParams` holds every ROS parameter of the ``estimator`` node; the replay reads
-the same file with :meth:`EstimatorParams.from_yaml`. No ROS import here.
+the same file with :meth:`EstimatorParams.from_yaml`. :class:`BridgeParams` holds the
+``mavlink_bridge`` node's; the ``.tlog`` replay maps MAVLink with them (a parameter file's
+``mavlink_bridge`` section, :meth:`BridgeParams.from_yaml`). No ROS import here.
 """
 from __future__ import annotations
 
 import argparse
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import asdict, dataclass, field, fields
 from functools import cache
 from importlib import resources
@@ -351,9 +353,12 @@ class EstimatorParams(Settings):
 SETTINGS = settings_of(EstimatorParams)
 
 
-def read_parameter_file(path: str | Path, node: str) -> dict:
+def read_parameter_file(path: str | Path, node: str, shared: Collection[str] | None = None,
+                        required: bool = True) -> dict:
     """The ``{name: value}`` of ``node`` in a ROS 2 parameter file (``/**`` entries, overridden
-    by ``node:`` / ``/node:`` ones). Raises ``ValueError`` with one line."""
+    by ``node:`` / ``/node:`` ones). Raises ``ValueError`` with one line. ``shared``: take only
+    these names from ``/**`` (it is every node's: other nodes' entries there are not errors);
+    ``required`` false: a file with neither section gives ``{}``."""
     try:
         doc = yaml.safe_load(Path(path).read_text())
     except OSError as exc:
@@ -369,7 +374,83 @@ def read_parameter_file(path: str | Path, node: str) -> dict:
             continue
         if not isinstance(section, dict) or not isinstance(section.get("ros__parameters", {}), dict):
             raise ValueError(f"parameter file {path}: '{key}' needs a 'ros__parameters' mapping")
-        merged.update(section.get("ros__parameters") or {})
-    if not merged and not any(k in doc for k in ("/**", node, "/" + node)):
+        entries = section.get("ros__parameters") or {}
+        merged.update({k: v for k, v in entries.items() if shared is None or key != "/**" or k in shared})
+    if required and not merged and not any(k in doc for k in ("/**", node, "/" + node)):
         raise ValueError(f"parameter file {path}: no '{node}:' or '/**:' section")
     return merged
+
+
+# --------------------------------------------------------------------------------------------
+# The MAVLink bridge (``mavlink_bridge`` node) and the ``.tlog`` replay share these settings; the
+# mapping they configure is :class:`shepf_ros.io.mavlink.mapper.MavlinkMapper`.
+BRIDGE_NODE_NAME = "mavlink_bridge"
+FIX_ALTITUDES = ("msl", "ellipsoid")
+VELOCITY_SOURCES = ("gps", "ekf")
+ALTITUDE_MESSAGES = ("auto", "altitude", "global_position", "vfr_hud_msl", "none")
+
+
+@dataclass
+class BridgeParams(Settings):
+    """Every parameter of the MAVLink bridge; the ``.tlog`` replay uses the mapping ones."""
+
+    url: str = setting("udpin:0.0.0.0:14550", "pymavlink connection string: udpin:/udpout:/tcp:, serial "
+                                              "device, .tlog", non_empty=True)
+    baud: int = setting(57600, "Serial baud rate (serial devices only)", unit="baud", low=1, high=10**7)
+    system_id: int = setting(0, "MAVLink system id of the vehicle; 0 = the first vehicle heard",
+                             low=0, high=255)
+    uere_m: float = setting(1.0, "User range error: sigma = HDOP/VDOP x uere_m when h_acc/v_acc are absent",
+                            unit="m", low=0.0, high=1000.0, open_low=True)
+    fix_altitude: str = setting("msl", "Fix altitude: msl (GPS_RAW_INT.alt) or ellipsoid (alt_ellipsoid)",
+                                choices=FIX_ALTITUDES)
+    velocity_source: str = setting("gps", "Velocity: gps (GPS_RAW_INT vel/cog, the receiver's own, "
+                                          "independent of the autopilot; vertical from the slope of the "
+                                          "GPS altitude over gps_climb_window_s) or ekf "
+                                          "(GLOBAL_POSITION_INT vx/vy/vz, the autopilot's estimate)",
+                                   choices=VELOCITY_SOURCES)
+    gps_climb_window_s: float = setting(2.0, "velocity_source gps: the vertical speed is the least-squares "
+                                             "slope of the GPS altitudes of this window (>= 3 fixes over "
+                                             "40 % of it); no velocity until then",
+                                        unit="s", low=0.0, high=60.0, open_low=True)
+    altitude_message: str = setting("auto", "Altitude topic (MSL) from: auto (ALTITUDE.altitude_amsl once "
+                                            "the link sends it, else GLOBAL_POSITION_INT.alt), altitude, "
+                                            "global_position (both the autopilot's fused altitude, not an "
+                                            "independent baro), vfr_hud_msl (VFR_HUD.alt, only where it is "
+                                            "known to be MSL; refused when it matches the home-relative "
+                                            "altitude) or none", choices=ALTITUDE_MESSAGES)
+    altitude_sigma_m: float = setting(0.0, "1-sigma reported with the altitude (0 = unknown); informational",
+                                      unit="m", low=0.0, high=1000.0)
+    heartbeat_timeout_s: float = setting(3.0, "The link is lost when no vehicle HEARTBEAT arrives for this "
+                                              "long",
+                                         unit="s", low=0.0, high=3600.0, open_low=True)
+    reboot_threshold_s: float = setting(1.0, "Autopilot time going back by more than this is a reboot: "
+                                             "re-sync",
+                                        unit="s", low=0.0, high=3600.0, open_low=True)
+    max_skew_s: float = setting(10.0, "Re-sync the time offset when mapped and host time differ by more",
+                                unit="s", low=0.0, high=1e6, open_low=True)
+    poll_period_s: float = setting(0.005, "Period of reading the MAVLink connection", unit="s",
+                                   low=0.0, high=1.0, open_low=True)
+    send_heartbeat: bool = setting(True, "Send a 1 Hz ground-station HEARTBEAT (lets udpout / serial links "
+                                         "know us)")
+    diagnostics_period_s: float = setting(1.0, "Period of /diagnostics (steady clock)", unit="s",
+                                          low=0.0, high=3600.0, open_low=True)
+    fix_frame_id: str = setting("gps", "frame_id of fix", non_empty=True)
+    imu_frame_id: str = setting("base_link", "frame_id of imu (the FLU body)", non_empty=True)
+    velocity_frame_id: str = setting("map", "frame_id of velocity (ENU axes)", non_empty=True)
+    altitude_frame_id: str = setting("baro", "frame_id of altitude and pressure", non_empty=True)
+    qos_depth: int = setting(20, "History depth of the best-effort publishers", low=1, high=10000)
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> BridgeParams:
+        """The bridge's settings in a ROS 2 parameter file: its ``mavlink_bridge:`` (or
+        ``/mavlink_bridge:``) section, over the ``/**`` entries that are bridge settings (``/**``
+        is every node's, so the estimator's entries there are not errors); the defaults when the
+        file has neither. Raises ``ValueError`` (one line) on a bad file or value."""
+        values = read_parameter_file(path, BRIDGE_NODE_NAME, shared=settings_of(cls), required=False)
+        try:
+            return cls.from_dict(values, ignore=ROS_OWNED)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
+
+
+BRIDGE_SETTINGS = settings_of(BridgeParams)

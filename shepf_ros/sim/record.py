@@ -21,7 +21,8 @@ the configuration, the datum and the start time.
 
 The ``.tlog`` form (``--format tlog``) encodes the same streams as MAVLink 2 messages of an
 autopilot (:func:`flight_to_mavlink`): GPS_RAW_INT, GLOBAL_POSITION_INT, ATTITUDE, HIGHRES_IMU,
-VFR_HUD and a 1 Hz HEARTBEAT, stamped with a time since boot; the log time is ``start_time + t``.
+ALTITUDE and VFR_HUD (the barometric altitude, MSL) and a 1 Hz HEARTBEAT, stamped with a time
+since boot; the log time is ``start_time + t``.
 """
 from __future__ import annotations
 
@@ -138,15 +139,17 @@ def flight_to_mavlink(flight: SimulatedFlight, boot_time_s: float = DEFAULT_BOOT
     Yields ``(t, message)`` with the simulator time ``t`` [s]; ``message`` is a pymavlink
     ``common`` dialect object to pack. Autopilot stamps are ``boot_time_s + t`` since boot.
     Fix -> GPS_RAW_INT (h_acc/v_acc and eph/epv = 1-sigma x 100 from the covariance, so a
-    UERE of 1 m reproduces it), velocity -> GLOBAL_POSITION_INT (true position), IMU ->
-    ATTITUDE + HIGHRES_IMU (specific force in FRD), altitude -> VFR_HUD, HEARTBEAT at 1 Hz.
+    UERE of 1 m reproduces it; vel / cog from the last velocity), velocity ->
+    GLOBAL_POSITION_INT (true position, relative_alt above the datum), IMU -> ATTITUDE +
+    HIGHRES_IMU (specific force in FRD), altitude -> ALTITUDE (altitude_amsl) and VFR_HUD (alt
+    MSL, as ArduPlane sends it), HEARTBEAT at 1 Hz. At equal times an altitude comes first.
     """
     from pymavlink.dialects.v20 import common as mav
 
     samples, _ = _truncate(flight, duration_s)
     end = samples[-1].stamp if samples else 0.0
     events: list[tuple[float, int, object]] = [(float(k), 0, None) for k in range(int(end) + 1)]
-    events += [(s.stamp, 1, s) for s in samples]
+    events += [(s.stamp, 1 if isinstance(s, AltitudeSample) else 2, s) for s in samples]
     events.sort(key=lambda e: (e[0], e[1]))
     last_v = np.zeros(3)
     for t, kind, s in events:
@@ -183,6 +186,8 @@ def flight_to_mavlink(flight: SimulatedFlight, boot_time_s: float = DEFAULT_BOOT
             yield t, mav.MAVLink_highres_imu_message(boot_us, *f, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
                                                      0.0, 0.0, 0.0, 0.0, 0b111, 0)
         elif isinstance(s, AltitudeSample):
+            rel = s.alt_m - flight.datum.h_m
+            yield t, mav.MAVLink_altitude_message(boot_us, s.alt_m, s.alt_m, rel, rel, -1000.0, -1.0)
             speed = math.hypot(last_v[0], last_v[1])
             heading = round(math.degrees(math.atan2(last_v[1], last_v[0])) % 360.0) % 360
             yield t, mav.MAVLink_vfr_hud_message(speed, speed, heading, 50, s.alt_m, -last_v[2])

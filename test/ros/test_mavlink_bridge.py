@@ -4,6 +4,7 @@ through shepf-replay."""
 from __future__ import annotations
 
 import csv
+import json
 import socket
 import threading
 import time
@@ -20,10 +21,11 @@ from pymavlink.dialects.v20 import common as mav2  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
-from shepf_ros.core.model_file import load_model  # noqa: E402
+from shepf_ros.core import geodesy  # noqa: E402
 from shepf_ros.estimation.params import EstimatorParams  # noqa: E402
-from shepf_ros.estimation.pipeline import EstimationPipeline  # noqa: E402
+from shepf_ros.estimation.pipeline import EstimationPipeline, load_configured_model  # noqa: E402
 from shepf_ros.io.replay import cli  # noqa: E402
+from shepf_ros.io.replay.outputs import to_model_ned  # noqa: E402
 from shepf_ros.ros.estimator_node import EstimatorNode  # noqa: E402
 from shepf_ros.ros.mavlink_bridge_node import MavlinkBridgeNode  # noqa: E402
 from shepf_ros.sim import record  # noqa: E402
@@ -94,7 +96,6 @@ def context():
 
 def test_udp_autopilot_to_estimator_tracks_truth_and_reports_link(context, tmp_path):
     flight = simulate_flight(SimConfig(), seed=11)
-    model = load_model()
     port = _free_udp_port()
     bridge = MavlinkBridgeNode(context=context, parameter_overrides=[
         Parameter("url", value=f"udpin:127.0.0.1:{port}"),
@@ -138,6 +139,7 @@ def test_udp_autopilot_to_estimator_tracks_truth_and_reports_link(context, tmp_p
         autopilot.join(timeout=5.0)
         executor.shutdown(timeout_sec=2.0)
         spinner.join(timeout=5.0)
+        datum = estimator.pipeline.datum  # the estimator's frame: NED at its first fix
         for node in (bridge, estimator, listener):
             node.destroy_node()
 
@@ -150,24 +152,14 @@ def test_udp_autopilot_to_estimator_tracks_truth_and_reports_link(context, tmp_p
     assert "count_bad data" not in last_diag
     assert int(last_diag["clock_resyncs"]) == 0
 
-    # Live estimate vs truth; the autopilot's t = 0 is at boot time 120 s.
+    # Live estimate vs truth, in the estimator's frame; the autopilot's t = 0 is at boot time 120 s.
+    projection = load_configured_model(EstimatorParams()).projection
     assert len(got) > 150
     t_sim = got[:, 0] - (bridge.clock_map.offset + record.DEFAULT_BOOT_TIME)
-    truth = flight.truth_at(t_sim, projection=model.projection)
-    live = np.sqrt(np.mean((got[:, 1:4] - truth[:, :3]) ** 2, axis=0))
+    live = _rmse(flight, t_sim, got[:, 1:4], datum, projection)
 
-    # Offline bound: the same 20 s of samples straight into the pipeline (no MAVLink, no DDS).
-    params = EstimatorParams.from_yaml(EstimatorParams.default_yaml_path())
-    params.method = "sr_ukf"
-    offline = EstimationPipeline(params).run([s for s in flight.samples() if s.stamp <= DURATION_S])
-    ref_t = np.array([e.t for e in offline])
-    ref_err = np.array([e.x[:3] for e in offline]) - flight.truth_at(ref_t, model.projection)[:, :3]
-    ref = np.sqrt(np.mean(ref_err**2, axis=0))
-    # Quantisation (degE7, cm/s, float32) and a few ms of link jitter may cost a little: allow
-    # 50 % plus 1 m over the offline run, per axis.
-    assert np.all(live <= 1.5 * ref + 1.0), (live, ref)
-
-    # The same flight as a pymavlink-packed .tlog through shepf-replay: same bound.
+    # Offline bound: the same flight as a pymavlink-packed .tlog through shepf-replay, the same
+    # mapping and settings (the bridge's defaults) without a link or DDS.
     tlog = tmp_path / "flight.tlog"
     record.write_tlog(flight, tlog, duration_s=DURATION_S)
     out = tmp_path / "replay"
@@ -176,10 +168,30 @@ def test_udp_autopilot_to_estimator_tracks_truth_and_reports_link(context, tmp_p
     rows = list(csv.DictReader(open(out / "estimates.csv")))
     rt = np.array([float(r["t_s"]) for r in rows]) - record.DEFAULT_START_TIME
     rx = np.array([[float(r["n_m"]), float(r["e_m"]), float(r["d_m"])] for r in rows])
-    from_tlog = np.sqrt(np.mean((rx - flight.truth_at(rt, model.projection)[:, :3]) ** 2, axis=0))
-    assert np.all(from_tlog <= 1.5 * ref + 1.0), (from_tlog, ref)
-    print(f"RMSE n/e/d [m]: offline {np.round(ref, 2)}, live UDP {np.round(live, 2)}, "
-          f".tlog {np.round(from_tlog, 2)}")
+    summary = json.loads((out / "summary.json").read_text())
+    ref = _rmse(flight, rt, rx, geodesy.Datum(*summary["datum"]), projection)
+    # A few ms of link jitter may cost a little: allow 50 % plus 1 m over the replay, per axis.
+    assert np.all(live <= 1.5 * ref + 1.0), (live, ref)
+    assert np.all(ref[:2] < 5.0), ref  # and the replay tracks (1 Hz fixes, 3 m noise)
+
+    # The estimator's best: the simulator's samples straight into the pipeline (the ideal
+    # velocity sensor, no MAVLink): for the record.
+    params = EstimatorParams.from_yaml(EstimatorParams.default_yaml_path())
+    params.method = "sr_ukf"
+    pipeline = EstimationPipeline(params)
+    offline = pipeline.run([s for s in flight.samples() if s.stamp <= DURATION_S])
+    best = _rmse(flight, np.array([e.t for e in offline]), np.array([e.x[:3] for e in offline]),
+                 pipeline.datum, projection)
+    print(f"RMSE n/e/d [m]: simulator samples {np.round(best, 2)}, live UDP {np.round(live, 2)}, "
+          f".tlog {np.round(ref, 2)}")
+
+
+def _rmse(flight, t_sim, x, datum, projection) -> np.ndarray:
+    """RMS (3,) [m] of the estimates ``x`` (T, 3) at ``t_sim`` (T,) from the truth, in the frame
+    of ``datum`` (the run's own: the first fix it used)."""
+    lat, lon, h = (np.interp(t_sim, flight.t, flight.geodetic_true[:, i]) for i in range(3))
+    truth = np.column_stack(to_model_ned(lat, lon, h, datum, projection))
+    return np.sqrt(np.mean((x - truth) ** 2, axis=0))
 
 
 def test_bridge_rejects_bad_parameters(context):
@@ -229,7 +241,8 @@ def test_bridge_ros_messages_field_by_field(context):
     import math
 
     bridge = MavlinkBridgeNode(context=context, parameter_overrides=[
-        Parameter("url", value=f"udpin:127.0.0.1:{_free_udp_port()}"), Parameter("uere_m", value=2.0)])
+        Parameter("url", value=f"udpin:127.0.0.1:{_free_udp_port()}"), Parameter("uere_m", value=2.0),
+        Parameter("velocity_source", value="ekf")])
     sent = []
     for key, pub in bridge.pub.items():
         pub.publish = lambda msg, key=key: sent.append((key, msg))
@@ -239,13 +252,13 @@ def test_bridge_ros_messages_field_by_field(context):
         bridge.handle_message(_wire(mav2.MAVLink_gps_raw_int_message(
             2_000_000, 3, 293000000, 909000000, 7200500, 150, 200, 65535, 65535, 12, 0, 0, 0, 0, 0, 0)), h)
         bridge.handle_message(_wire(mav2.MAVLink_global_position_int_message(
-            2000, 0, 0, 0, 0, 1000, -500, 250, 0)), h)
+            2000, 0, 0, 7190500, 2400500, 1000, -500, 250, 0)), h)
         # Heading east, level; the gyros read a roll rate 0.1 rad/s (right) and pitch rate 0.2 (up).
         attitude = mav2.MAVLink_attitude_message(2000, 0.0, 0.0, math.pi / 2, 0.1, 0.2, 0.0)
         bridge.handle_message(_wire(attitude), h)
         bridge.handle_message(_wire(mav2.MAVLink_scaled_imu_message(
             2000, 50, 0, -1000, 100, 200, 0, 0, 0, 0, 0)), h)
-        bridge.handle_message(_wire(mav2.MAVLink_vfr_hud_message(60.0, 60.0, 90, 50, 7190.5, -3.0)), h + 0.05)
+        bridge.handle_message(_wire(mav2.MAVLink_vfr_hud_message(60.0, 60.0, 90, 50, 2400.5, -3.0)), h + 0.05)
         bridge.handle_message(_wire(mav2.MAVLink_scaled_pressure_message(2000, 420.5, 0.0, 1500, 0)), h)
     finally:
         bridge.destroy_node()
@@ -265,6 +278,6 @@ def test_bridge_ros_messages_field_by_field(context):
     assert (a.x, a.y, a.z) == pytest.approx((0.05 * 9.80665, 0.0, 9.80665), abs=1e-9)
     w = imu.angular_velocity  # FRD (0.1, 0.2, 0) rad/s -> FLU (0.1, -0.2, 0)
     assert (w.x, w.y, w.z) == pytest.approx((0.1, -0.2, 0.0), abs=1e-9)
-    assert got["altitude"].point.z == pytest.approx(7190.5)
-    assert got["altitude"].header.stamp.nanosec == pytest.approx(50_000_000, abs=1000)  # VFR_HUD: host time
+    assert [m.point.z for k, m in sent if k == "altitude"] == [pytest.approx(7190.5)]  # MSL, not VFR_HUD's
+    assert got["altitude"].header.stamp == fix.header.stamp  # GLOBAL_POSITION_INT's boot time
     assert got["pressure"].fluid_pressure == pytest.approx(42050.0, abs=0.01)

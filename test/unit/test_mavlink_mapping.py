@@ -75,7 +75,7 @@ def test_fix_type_to_navsat_status(fix_type, status):
     m = mapper.MavlinkMapper()
     out = m.map(_gps(fix_type=fix_type), host_s=0.0)
     if status is None:
-        assert out == [] and m.counts["no fix"] == 1
+        assert out == [] and m.refused["no fix"] == 1
     else:
         assert out[0].status == status
         if fix_type == 2:  # 2D fix: the altitude row gets a huge variance
@@ -88,23 +88,32 @@ def test_unknown_dop_gives_unknown_covariance():
 
 
 def test_velocity_sources():
+    """ekf: GLOBAL_POSITION_INT vx/vy/vz; gps (the default): GPS_RAW_INT vel / cog and the slope of
+    the GPS altitudes, once the window holds 3 fixes (GLOBAL_POSITION_INT gives no velocity)."""
     gpi = _packed(mav2.MAVLink_global_position_int_message(1000, 0, 0, 0, 0, -1500, 5025, 310, 0))
-    (v,) = mapper.MavlinkMapper().map(gpi, host_s=0.0)
-    assert isinstance(v, VelocitySample)
+    (v,) = [s for s in mapper.MavlinkMapper(velocity_source="ekf").map(gpi, host_s=0.0)
+            if isinstance(s, VelocitySample)]
     np.testing.assert_allclose(v.v_ned, [-15.0, 50.25, 3.1])
-    # gps_raw: 20 m/s on course 135 deg (south-east), no vertical component.
-    m = mapper.MavlinkMapper(velocity_source="gps_raw")
-    out = m.map(_gps(vel=2000, cog=13500), host_s=0.0)
-    assert m.map(gpi, host_s=0.0) == []
-    vel = [s for s in out if isinstance(s, VelocitySample)][0]
-    np.testing.assert_allclose(vel.v_ned, [-20 / math.sqrt(2), 20 / math.sqrt(2), 0.0], atol=1e-12)
+    m = mapper.MavlinkMapper()
+    assert m.velocity_source == "gps"
+    assert not any(isinstance(s, VelocitySample) for s in m.map(gpi, host_s=0.0))
+    # 20 m/s on course 135 deg (south-east), climbing 2.5 m/s: fixes at 0, 0.5, 1.0 s.
+    outs = [m.map(_gps(t_us=5_000_000 + k * 500_000, vel=2000, cog=13500, alt=7200000 + k * 1250),
+                  host_s=0.5 * k) for k in range(3)]
+    assert [len(o) for o in outs] == [1, 1, 2] and m.refused["GPS climb rate not ready"] == 2
+    vel = outs[2][1]
+    assert vel.stamp == outs[2][0].stamp  # at the fix
+    np.testing.assert_allclose(vel.v_ned, [-20 / math.sqrt(2), 20 / math.sqrt(2), -2.5], atol=1e-9)
+    # unknown course: no velocity; a 2D fix has no altitude for the climb window
+    assert len(m.map(_gps(t_us=6_600_000, vel=2000, cog=65535), host_s=1.6)) == 1
+    assert m.refused["GPS_RAW_INT vel/cog unknown"] == 1
 
 
 def test_imu_from_attitude_and_accelerometers():
     """Level, heading east (yaw 90 deg): 100 mG forward is 0.98 m/s^2 east; 1 g up is gravity."""
     m = mapper.MavlinkMapper()
     assert m.map(_scaled_imu(1000, 100, 0, -1000), 0.0) == []
-    assert m.counts["no attitude"] == 1
+    assert m.refused["no attitude"] == 1
     m.map(_attitude(1000, 0.0, 0.0, math.pi / 2), host_s=0.0)
     (s,) = m.map(_scaled_imu(1010, 100, 0, -1000, 5), 0.0)
     np.testing.assert_allclose(s.f_frd, [0.1 * G, 0.0, -G])
@@ -129,18 +138,67 @@ def test_quaternion_attitude_message_drives_imu():
     np.testing.assert_allclose(s.r_ned_frd, Rotation.from_quat(q).as_matrix(), atol=1e-6)
 
 
-def test_altitude_and_pressure_sources():
-    hud = _packed(mav2.MAVLink_vfr_hud_message(70.0, 68.0, 107, 40, 6543.25, -5.0))
-    alt = _packed(mav2.MAVLink_altitude_message(3_000_000, 0, 6500.5, 0, 0, 0, 0))
+def _gpi(t_ms, alt_mm, rel_mm):
+    return _packed(mav2.MAVLink_global_position_int_message(t_ms, 0, 0, alt_mm, rel_mm, 0, 0, 0, 0))
+
+
+def _alt_msg(t_us, amsl):
+    return _packed(mav2.MAVLink_altitude_message(t_us, 0, amsl, 0, 0, 0, 0))
+
+
+def _hud(alt):
+    return _packed(mav2.MAVLink_vfr_hud_message(70.0, 68.0, 107, 40, alt, -5.0))
+
+
+def _altitudes(m, messages):
+    return [(s.stamp, s.alt_m) for msg, host in messages for s in m.map(msg, host)
+            if isinstance(s, AltitudeSample)]
+
+
+def test_altitude_message_auto_prefers_altitude_then_global_position_never_vfr_hud():
+    """auto (the default): GLOBAL_POSITION_INT.alt (MSL, not relative_alt) until a finite
+    ALTITUDE.altitude_amsl arrives, then ALTITUDE only; VFR_HUD never."""
     m = mapper.MavlinkMapper(altitude_var_m2=4.0)
-    (a,) = m.map(hud, host_s=42.0)
-    assert isinstance(a, AltitudeSample) and a.alt_m == 6543.25 and a.var_m2 == 4.0
-    assert a.stamp == 42.0  # VFR_HUD has no stamp: host time
-    assert m.map(alt, host_s=42.0) == []
-    m2 = mapper.MavlinkMapper(altitude_source="altitude")
-    (b,) = m2.map(alt, host_s=42.0)
-    assert b.alt_m == 6500.5 and b.stamp == pytest.approx(42.0)
-    assert m2.map(hud, host_s=42.0) == []
+    assert m.altitude_message == "auto"
+    got = _altitudes(m, [(_gpi(1000, 6_500_250, 1_200_000), 100.0), (_hud(1200.0), 100.05),
+                         (_alt_msg(1_100_000, float("nan")), 100.1),
+                         (_gpi(1200, 6_500_500, 1_200_250), 100.2), (_alt_msg(1_300_000, 6499.5), 100.3),
+                         (_gpi(1400, 6_501_000, 1_200_750), 100.4)])
+    assert got == [(100.0, 6500.25), (pytest.approx(100.2), 6500.5), (pytest.approx(100.3), 6499.5)]
+    assert m.refused["ALTITUDE without altitude_amsl"] == 1
+    (a,) = m.map(_alt_msg(1_500_000, 6499.0), 100.5)
+    assert a.var_m2 == 4.0
+
+
+@pytest.mark.parametrize("choice, expected", [("altitude", [6499.5]), ("global_position", [6500.25]),
+                                              ("vfr_hud_msl", [6543.25]), ("none", [])])
+def test_altitude_message_choices(choice, expected):
+    m = mapper.MavlinkMapper(altitude_message=choice)
+    got = _altitudes(m, [(_gpi(1000, 6_500_250, 0), 50.0), (_alt_msg(1_000_000, 6499.5), 50.0),
+                         (_hud(6543.25), 50.0)])
+    assert [alt for _, alt in got] == expected
+    with pytest.raises(ValueError, match="altitude_message"):
+        mapper.MavlinkMapper(altitude_message="vfr_hud")
+
+
+def test_vfr_hud_home_relative_altitude_is_refused_and_its_stamp_is_on_the_boot_base():
+    """vfr_hud_msl: a VFR_HUD.alt matching GLOBAL_POSITION_INT.relative_alt (ArduCopter < 4.0) is
+    never mapped as MSL; an MSL one is stamped with its host time minus the link's lag."""
+    m = mapper.MavlinkMapper(altitude_message="vfr_hud_msl")
+    m.map(_gpi(10_000, 480_000, 25_000), host_s=1000.0)  # home at 455 m MSL, 25 m above it
+    m.map(_gpi(10_200, 480_500, 25_500), host_s=1000.5)  # 0.3 s late: lag 0.15 s (median of 0, 0.3)
+    assert m.map(_hud(25.4), host_s=1000.6) == []
+    assert m.refused["VFR_HUD alt home-relative"] == 1 and "above home" in m.why["VFR_HUD alt home-relative"]
+    (a,) = m.map(_hud(480.6), host_s=1000.6)
+    assert a.alt_m == pytest.approx(480.6) and a.stamp == pytest.approx(1000.6 - 0.15)
+    # home at sea level: relative and MSL agree, nothing to refuse
+    m2 = mapper.MavlinkMapper(altitude_message="vfr_hud_msl")
+    m2.map(_gpi(10_000, 30_000, 28_000), host_s=5.0)
+    assert len(m2.map(_hud(28.0), host_s=5.0)) == 1
+
+
+def test_pressure_is_always_mapped():
+    m = mapper.MavlinkMapper(altitude_message="none")
     (p,) = m.map(_packed(mav2.MAVLink_scaled_pressure_message(1000, 1013.25, 0.0, 1500, 0)), host_s=1.0)
     assert p.pressure_pa == pytest.approx(101325.0, abs=0.01)
 
@@ -152,16 +210,16 @@ def test_system_lock_ignores_ground_stations_and_other_vehicles():
     assert m.system_id == 0
     m.map(_packed(mav2.MAVLink_heartbeat_message(1, 3, 0, 0, 4, 3), sysid=7), host_s=0.0)
     assert m.system_id == 7
-    assert m.map(_gps(sysid=8), host_s=0.0) == [] and m.counts["other system"] == 1
+    assert m.map(_gps(sysid=8), host_s=0.0) == [] and m.refused["other system"] == 1
     assert len(m.map(_gps(sysid=7), host_s=0.0)) == 1
 
 
 def test_invalid_values_are_counted_not_raised():
     m = mapper.MavlinkMapper()
     assert m.map(_gps(lat=950000000), host_s=0.0) == []
-    assert m.counts["invalid GPS_RAW_INT"] == 1
+    assert m.refused["invalid GPS_RAW_INT"] == 1
     bad_p = _packed(mav2.MAVLink_scaled_pressure_message(1000, -5.0, 0.0, 1500, 0))
-    assert m.map(bad_p, host_s=0.0) == [] and m.counts["invalid SCALED_PRESSURE"] == 1
+    assert m.map(bad_p, host_s=0.0) == [] and m.refused["invalid SCALED_PRESSURE"] == 1
     with pytest.raises(ValueError, match="velocity_source"):
         mapper.MavlinkMapper(velocity_source="radar")
 
@@ -205,10 +263,20 @@ def test_boot_clock_puts_host_and_epoch_times_on_the_boot_base():
     assert c.resyncs == 2 and c.lag == 0.0 and c.epoch_offset is None
 
 
-def test_epoch_time_usec_is_used_directly():
+def test_epoch_time_usec_is_put_on_the_boot_time_base():
+    """A UNIX epoch time_usec keeps its spacing and is moved onto the boot base: exactly by
+    SYSTEM_TIME, else anchored at the first epoch-stamped message's host time."""
+    epoch = 1_700_000_000.0
     m = mapper.MavlinkMapper()
-    (fix,) = m.map(_gps(t_us=1_700_000_000_123_456), host_s=5.0)
-    assert fix.stamp == pytest.approx(1_700_000_000.123456, abs=1e-6)
+    (f0,) = m.map(_gps(t_us=int((epoch + 0.123456) * 1e6)), host_s=5.0)
+    (f1,) = m.map(_gps(t_us=int((epoch + 1.123456) * 1e6)), host_s=6.3)
+    assert (f0.stamp, f1.stamp) == (pytest.approx(5.0), pytest.approx(6.0, abs=1e-6))
+    m = mapper.MavlinkMapper(velocity_source="ekf")
+    m.map(_gpi(10_000, 0, 0), host_s=1000.0)  # boot 10 s = ros 1000 s
+    m.map(_packed(mav2.MAVLink_system_time_message(int((epoch + 0.5) * 1e6), 10_500)), host_s=1000.52)
+    assert m.counts["time sync"] == 1
+    (fix,) = m.map(_gps(t_us=int((epoch + 1.0) * 1e6)), host_s=1001.4)  # epoch + 1 s = boot 11 s
+    assert fix.stamp == pytest.approx(1001.0, abs=1e-6)
 
 
 def test_link_monitor_loss_and_recovery():

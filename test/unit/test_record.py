@@ -106,7 +106,7 @@ def test_truth_pose_and_mode(bag_dir, flight):
 def test_tlog_round_trip_through_the_mavlink_mapping(tmp_path, flight):
     path = tmp_path / "flight.tlog"
     n = record.write_tlog(flight, path, start_time=START, duration_s=40.0)
-    mapper = MavlinkMapper()
+    mapper = MavlinkMapper(velocity_source="ekf")  # the simulated velocity is GLOBAL_POSITION_INT's
     out = [s for _, samples in read_tlog(path, mapper) for s in samples]
     assert n > 0 and mapper.counts["bad data"] == 0
     fixes = [s for s in out if isinstance(s, FixSample)]
