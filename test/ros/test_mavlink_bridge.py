@@ -281,3 +281,58 @@ def test_bridge_ros_messages_field_by_field(context):
     assert [m.point.z for k, m in sent if k == "altitude"] == [pytest.approx(7190.5)]  # MSL, not VFR_HUD's
     assert got["altitude"].header.stamp == fix.header.stamp  # GLOBAL_POSITION_INT's boot time
     assert got["pressure"].fluid_pressure == pytest.approx(42050.0, abs=0.01)
+
+
+def _flat(msg, like=None):
+    """Every field of an rclpy message, or of a rosbags one by the field names of the rclpy
+    message ``like``, recursively, as plain values (arrays as tuples of floats)."""
+    spec = like if like is not None else msg
+    if hasattr(spec, "get_fields_and_field_types"):
+        return tuple((name, _flat(getattr(msg, name), getattr(spec, name)))
+                     for name in spec.get_fields_and_field_types())
+    if isinstance(msg, (str, int, float)):
+        return msg
+    return tuple(float(v) for v in np.asarray(msg).ravel())
+
+
+@pytest.mark.parametrize("settings", [{}, {"velocity_source": "ekf", "altitude_message": "vfr_hud_msl"}])
+def test_bridge_and_tlog_replay_give_the_same_messages_and_samples(context, tmp_path, settings):
+    """The skewed ArduCopter-style log, message by message into the bridge (at its log times) and
+    through shepf-replay's TlogSource with the same settings: the same messages, field by field,
+    and so the same estimator samples."""
+    from mavlink_synthetic import write_copter_tlog
+
+    from shepf_ros.estimation.params import BridgeParams
+    from shepf_ros.io.mavlink import topics
+    from shepf_ros.io.replay.sources import TlogSource
+
+    log = write_copter_tlog(tmp_path / "copter.tlog", duration_s=40.0, hud_relative=False)
+    bridge = MavlinkBridgeNode(context=context, parameter_overrides=[
+        Parameter("url", value=f"udpin:127.0.0.1:{_free_udp_port()}"),
+        Parameter("send_heartbeat", value=False), *(Parameter(k, value=v) for k, v in settings.items())])
+    sent = []
+    for key, pub in bridge.pub.items():
+        pub.publish = lambda msg, key=key: sent.append((key, msg))
+    conn = mavutil.mavlink_connection(str(log.path))
+    try:
+        while (msg := conn.recv_match()) is not None:
+            bridge.handle_message(msg, msg._timestamp)
+    finally:
+        conn.close()
+        bridge.destroy_node()
+    source = TlogSource(log.path, EstimatorParams(), BridgeParams(**settings))
+    events = list(source.events())
+    assert [k for k, _ in sent] == [ev.role for ev in events]
+    assert {k for k, _ in sent} == {"fix", "velocity", "imu", "altitude", "pressure"}
+    for (key, live), ev in zip(sent, events, strict=True):
+        assert _flat(live) == _flat(ev.copy[2], like=live), key
+        if ev.sample is not None:  # the estimator node's sample of the live message
+            want = topics.to_sample(key, live, EstimatorParams().qnh_pa)
+            assert _flat_sample(want) == _flat_sample(ev.sample), key
+
+
+def _flat_sample(s):
+    import dataclasses
+
+    return tuple((f.name, None if getattr(s, f.name) is None else _flat(getattr(s, f.name)))
+                 for f in dataclasses.fields(s))

@@ -20,12 +20,13 @@ from pathlib import Path
 import numpy as np
 
 from shepf_ros.core import geodesy
-from shepf_ros.core.frames import matrix_to_rpy, wrap_2pi
-from shepf_ros.estimation.params import EstimatorParams
+from shepf_ros.core.frames import wrap_2pi
+from shepf_ros.estimation.params import BridgeParams, EstimatorParams
 from shepf_ros.estimation.samples import FixSample, VelocitySample
 from shepf_ros.io import convert, messages
-from shepf_ros.io.bag import BagError, BagReader, jazzy_typestore, seconds_to_ns, stamp_to_ns
-from shepf_ros.io.mavlink.mapper import AttitudeImuSample, MavlinkMapper, PressureSample
+from shepf_ros.io.bag import BagError, BagReader, jazzy_typestore, stamp_to_ns
+from shepf_ros.io.mavlink import topics
+from shepf_ros.io.mavlink.mapper import MavlinkMapper
 from shepf_ros.io.mavlink.tlog import TlogError, read_tlog
 
 ROLE_TYPES = {
@@ -198,15 +199,26 @@ class BagSource:
 
 
 class TlogSource:
-    """Events of a MAVLink ``.tlog`` through :class:`~shepf_ros.io.mavlink.mapper.MavlinkMapper`; the
-    mapped samples are also written to the output bag as the node's input messages."""
+    """Events of a MAVLink ``.tlog``, as the bridge and the estimator node would see them live.
 
-    def __init__(self, path: Path, params: EstimatorParams):
+    The messages go through the bridge's mapping with the bridge's settings ``bridge`` (a
+    :class:`~shepf_ros.estimation.params.BridgeParams`: the parameter file's ``mavlink_bridge``
+    section, else the defaults): :meth:`MavlinkMapper.from_params
+    <shepf_ros.io.mavlink.mapper.MavlinkMapper.from_params>`, then the bridge's ROS messages
+    (:mod:`shepf_ros.io.mavlink.topics`, written to the output bag as the node's inputs), then the
+    estimator node's converters. Refusals of the mapping are counted in :attr:`rejected` as
+    ``mavlink_<reason>``."""
+
+    def __init__(self, path: Path, params: EstimatorParams, bridge: BridgeParams | None = None):
         self.path = path
         self.params = params
-        self.mapper = MavlinkMapper()
+        self.bridge = bridge if bridge is not None else BridgeParams()
+        self.mapper = MavlinkMapper.from_params(self.bridge)
         self.roles = dict(DEFAULT_TOPICS)
-        self.notes = [f"MAVLink telemetry log: {path.name} (autopilot boot time mapped to log time)"]
+        b = self.bridge
+        self.notes = [f"MAVLink telemetry log: {path.name} (one time base: autopilot boot time mapped to "
+                      f"log time); velocity_source {b.velocity_source}, "
+                      f"altitude_message {b.altitude_message}"]
         self.total = max(1, path.stat().st_size // 60)  # rough packet count for the progress bar
         self.duration_s = 0.0
         self.rejected: Counter[str] = Counter()
@@ -227,33 +239,35 @@ class TlogSource:
                 first = log_s if first is None else first
                 self.duration_s = log_s - first
                 for s in samples:
-                    yield self._event(s)
+                    event = self._event(s)
+                    if event is not None:
+                        yield event
         except TlogError as exc:
             raise ReplayError(str(exc)) from None
+        finally:
+            self._report_refusals()
 
-    def _event(self, s) -> Event:
-        t, p = self._types, self.params
-        if isinstance(s, AttitudeImuSample):
-            imu = s.to_imu_sample()
-            msg = messages.imu_to_msg(imu, matrix_to_rpy(s.r_ned_frd), t, frame="enu")
-            return Event(seconds_to_ns(s.stamp), "imu", imu, (self.roles["imu"], ROLE_TYPES["imu"], msg))
-        if isinstance(s, PressureSample):
-            sec, nanosec = messages.sec_to_sec_nanosec(s.stamp)
-            header = t.Header(stamp=t.Time(sec=sec, nanosec=nanosec), frame_id="baro")
-            msg = t.FluidPressure(header=header, fluid_pressure=float(s.pressure_pa),
-                                  variance=float(s.var_pa2 or 0.0))
-            use = p.altitude_source == "pressure"
-            sample = convert.fluid_pressure_to_sample(msg, p.qnh_pa) if use else None
-            return Event(seconds_to_ns(s.stamp), "pressure", sample,
-                         (self.roles["pressure"], ROLE_TYPES["pressure"], msg))
-        if isinstance(s, FixSample):
-            role, msg = "fix", messages.fix_to_msg(s, t, frame_id="gps")
-        elif isinstance(s, VelocitySample):
-            role, msg = "velocity", messages.velocity_to_msg(s, t, frame="enu")
-        else:
-            role, msg = "altitude", messages.altitude_to_msg(s, t, frame_id="baro")
-            s = s if p.altitude_source == "altitude" else None
-        return Event(stamp_to_ns(msg.header.stamp), role, s, (self.roles[role], ROLE_TYPES[role], msg))
+    def _event(self, s) -> Event | None:
+        built = topics.to_message(s, self._types, self.bridge)
+        if built is None:
+            return None
+        role, msg = built
+        used = {"altitude": "altitude", "pressure": "pressure"}.get(role)
+        sample = None
+        if used is None or self.params.altitude_source == used:
+            try:
+                sample = topics.to_sample(role, msg, self.params.qnh_pa)
+            except convert.ConversionError as exc:
+                self.rejected[exc.reason] += 1
+        return Event(stamp_to_ns(msg.header.stamp), role, sample, (self.roles[role], ROLE_TYPES[role], msg))
+
+    def _report_refusals(self) -> None:
+        for reason, n in self.mapper.refused.items():
+            self.rejected[f"mavlink_{reason.replace(' ', '_').replace('/', '_')}"] = n
+        for reason, why in sorted(self.mapper.why.items()):
+            note = f"MAVLink: {self.mapper.refused[reason]} refused ({reason}): {why}"
+            if note not in self.notes:
+                self.notes.append(note)
 
 
 def _truth_pose(msg):
