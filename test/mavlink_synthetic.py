@@ -6,8 +6,8 @@ level, heading north at SPEED_MPS throughout. Streams (MAVLink 2, system 1 compo
 since boot = BOOT0_S + t): 10 Hz GLOBAL_POSITION_INT (alt MSL, relative_alt above home; its
 velocity is an EKF's with a deliberate error EKF_ERROR_NED), ATTITUDE (level, north) and
 SCALED_IMU (1 g up, body rates GYRO_FRD_MRAD_S); 5 Hz GPS_RAW_INT (alt MSL, vel / cog exact),
-SCALED_PRESSURE and, 13 ms later, VFR_HUD (no stamp; alt above home like ArduCopter before
-4.0, or MSL); 1 Hz HEARTBEAT. The log (host) time of a message is T0 + t + skew(t) + a 0-2 ms
+SCALED_PRESSURE and, 13 ms later, VFR_HUD (no stamp; alt above home like older ArduCopter
+versions, or MSL); 1 Hz HEARTBEAT. The log (host) time of a message is T0 + t + skew(t) + a 0-2 ms
 delay per 10 Hz burst, skew going 0 -> +2.5 s -> -2.5 s (the host clock against the
 autopilot's, as in the issue's logs); records in host-time order.
 """

@@ -182,7 +182,7 @@ def test_altitude_message_choices(choice, expected):
 
 
 def test_vfr_hud_home_relative_altitude_is_refused_and_its_stamp_is_on_the_boot_base():
-    """vfr_hud_msl: a VFR_HUD.alt matching GLOBAL_POSITION_INT.relative_alt (ArduCopter < 4.0) is
+    """vfr_hud_msl: a VFR_HUD.alt matching GLOBAL_POSITION_INT.relative_alt (older ArduCopter) is
     never mapped as MSL; an MSL one is stamped with its host time minus the link's lag."""
     m = mapper.MavlinkMapper(altitude_message="vfr_hud_msl")
     m.map(_gpi(10_000, 480_000, 25_000), host_s=1000.0)  # home at 455 m MSL, 25 m above it

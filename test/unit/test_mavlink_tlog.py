@@ -30,7 +30,7 @@ def copter(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def plane(tmp_path_factory):
-    """The same flight with VFR_HUD.alt MSL (ArduPlane, ArduCopter >= 4.0)."""
+    """The same flight with VFR_HUD.alt MSL (ArduPlane, newer ArduCopter)."""
     return write_copter_tlog(tmp_path_factory.mktemp("tlog") / "plane.tlog", hud_relative=False)
 
 

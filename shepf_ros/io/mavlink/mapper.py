@@ -12,8 +12,8 @@ Field units (MAVLink common.xml, as pymavlink declares them):
   ``ATTITUDE_QUATERNION`` q1..q4 = (w, x, y, z), the same rotation.
 * ``SCALED_IMU``: acc [mG], gyro [mrad/s], body FRD; ``HIGHRES_IMU``: acc [m/s^2], gyro [rad/s].
 * ``ALTITUDE``: altitude_amsl [m] (NaN: none); ``VFR_HUD``: alt [m], MSL by common.xml, but
-  the altitude above home on ArduCopter before 4.0 and with its ``DEV_OPTIONS`` bit
-  "VFR_HUD relative altitude" (no timestamp); ``SCALED_PRESSURE``: press_abs [hPa];
+  the altitude above home from older ArduCopter versions and from a Copter with ``DEV_OPTIONS``
+  bit 1 "VFR_HUD relative altitude" set (no timestamp); ``SCALED_PRESSURE``: press_abs [hPa];
   ``SYSTEM_TIME``: time_unix_usec [us] at time_boot_ms [ms].
 
 Altitude (the ``altitude`` samples, MSL), by ``altitude_message``: ``auto`` takes
