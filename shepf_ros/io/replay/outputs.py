@@ -13,6 +13,7 @@ from shepf_ros.core.frames import wrap_2pi
 from shepf_ros.estimation.params import EstimatorParams
 from shepf_ros.io import messages
 from shepf_ros.io.bag import jazzy_typestore
+from shepf_ros.io.replay.metrics import Decimated
 
 OUT_POSE, OUT_PROBS = "/shepf/pose", "/shepf/mode_probabilities"
 OUT_MODE, OUT_ODOM = "/shepf/mode", "/shepf/odometry"
@@ -35,7 +36,9 @@ class OutputMessages:
 
 
 class EstimateLog:
-    """estimates.csv rows and the arrays kept for the plot and the RMSE."""
+    """estimates.csv rows, written as they come, the count, and for the plot a decimated
+    buffer (:class:`~shepf_ros.io.replay.metrics.Decimated`: t, n, e, d, the mode
+    probabilities), bounded whatever the length."""
 
     def __init__(self, path: Path, mode_names: tuple[str, ...]):
         self.mode_names = mode_names
@@ -44,10 +47,8 @@ class EstimateLog:
         self._csv.writerow(["t_s", "n_m", "e_m", "d_m", "psi_deg", "sigma_n_m", "sigma_e_m",
                             "sigma_d_m", "sigma_psi_deg", "map_mode", *[f"p_{m}" for m in mode_names],
                             "nis", "source"])
-        self.t: list[float] = []
-        self.x: list[np.ndarray] = []
-        self.probs: list[np.ndarray] = []
-        self.map_mode: list[int] = []
+        self.count = 0
+        self.track = Decimated()
 
     def add(self, est) -> None:
         sig = np.sqrt(np.clip(np.diag(est.P), 0.0, None))
@@ -57,10 +58,9 @@ class EstimateLog:
                             *(f"{p:.6f}" for p in est.mode_probabilities),
                             "" if est.innovation_nis is None else f"{est.innovation_nis:.4f}",
                             est.diagnostics.get("source", "")])
-        self.t.append(float(est.t))
-        self.x.append(np.array(est.x[:4], dtype=float))  # n, e, d, psi
-        self.probs.append(np.array(est.mode_probabilities, dtype=float))
-        self.map_mode.append(int(est.map_mode))
+        self.count += 1
+        self.track.add((float(est.t), *(float(v) for v in est.x[:3]),
+                        *(float(p) for p in est.mode_probabilities)))
 
     def close(self) -> None:
         self._file.close()
@@ -101,9 +101,10 @@ def plot_track(path: Path, log: EstimateLog, fixes_ned: np.ndarray, truth_t, tru
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    t0 = log.t[0]
-    t = np.asarray(log.t) - t0  # plotted from the first estimate [s]
-    x = np.asarray(log.x).reshape(-1, 4)
+    track = log.track.array(4 + len(log.mode_names))
+    t0 = track[0, 0]
+    t = track[:, 0] - t0  # plotted from the first estimate [s]
+    x = track[:, 1:4]
     truth_t = np.asarray(truth_t) - t0
     fig = plt.figure(figsize=(15, 7.5))
     grid = fig.add_gridspec(2, 2, width_ratios=[1.1, 1.0])
@@ -126,7 +127,7 @@ def plot_track(path: Path, log: EstimateLog, fixes_ned: np.ndarray, truth_t, tru
     ax.set(xlabel="time since the first estimate [s]", ylabel="height above datum (-d) [m]")
     ax.legend(loc="best")
     ax = axes[2]
-    probs = np.asarray(log.probs).reshape(len(t), -1)
+    probs = track[:, 4:]
     for i, name in enumerate(log.mode_names):
         ax.plot(t, probs[:, i], lw=1.2, label=name)
     ax.set(xlabel="time since the first estimate [s]", ylabel="mode probability", ylim=(-0.02, 1.02))

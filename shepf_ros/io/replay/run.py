@@ -2,8 +2,10 @@
 
 :func:`replay` reads the source once, in record order (:class:`RecordingPass`), drives the
 pipeline with its own offline loop (:meth:`EstimationPipeline.iter_run`), writes each estimate
-as it comes (output bag, ``estimates.csv``), then compares with the truth and writes
-``track.png`` and ``summary.json``. Ctrl-C ends the pass; the outputs are closed and valid.
+as it comes (output bag, ``estimates.csv``) and compares it with the truth and the fixes online
+(:mod:`~shepf_ros.io.replay.metrics`), then writes ``track.png`` (from decimated buffers) and
+``summary.json``. Memory does not grow with the recording's length: no per-estimate or
+per-sample list is kept. Ctrl-C ends the pass; the outputs are closed and valid.
 """
 from __future__ import annotations
 
@@ -21,17 +23,16 @@ import numpy as np
 from shepf_ros.estimation.params import EstimatorParams
 from shepf_ros.estimation.samples import FixSample, Sample
 from shepf_ros.io.bag import BagError, BagWriter, seconds_to_ns
+from shepf_ros.io.replay.metrics import Decimated, FixFollow, TruthComparison
 from shepf_ros.io.replay.outputs import (
     OUTPUT_TOPICS,
     EstimateLog,
     OutputMessages,
-    fix_follow_rms,
     plot_track,
     to_model_ned,
     truth_in_model_frame,
-    truth_metrics,
 )
-from shepf_ros.io.replay.sources import Event, FixVelocity
+from shepf_ros.io.replay.sources import TRUTH_MODE, TRUTH_POSE, Event, FixVelocity
 
 FAR_DATUM_M = 200e3  # a first fix farther than this from the datum gets a warning
 
@@ -47,18 +48,24 @@ class RecordingPass:
 
     :meth:`samples` yields the estimator inputs (before each fix, the velocity derived from the
     fixes when the recording has no velocity topic), copies every message to the output bag,
-    and keeps on the way the fixes, the truth, the inputs used by role and the warnings."""
+    and on the way feeds the fixes and the truth to the online comparisons (:attr:`compare`,
+    None without ``/truth/pose``; :attr:`follow`) and to the plot's decimated buffers, and
+    counts the inputs used by role and keeps the warnings. :meth:`estimate` gives each estimate
+    to the comparisons."""
 
-    def __init__(self, source, bar):
+    def __init__(self, source, bar, mode_names: tuple[str, ...] = ()):
         self.source = source
         self.bar = bar
         self.derive = None if "velocity" in source.roles else FixVelocity()
         self.read: Counter[str] = Counter()
-        self.fixes: list[tuple[float, float, float, float]] = []
-        self.truth_t: list[float] = []
-        self.truth_x: list[tuple] = []
-        self.mode_t: list[float] = []
-        self.mode_v: list[str] = []
+        topics = getattr(getattr(source, "reader", None), "topics", None) or {}
+        self.compare = TruthComparison(mode_names, wait_for_modes=TRUTH_MODE in topics) \
+            if TRUTH_POSE in topics else None
+        self.follow = FixFollow()
+        self.first_fix: tuple[float, float, float, float] | None = None  # t, lat, lon, alt
+        self.fix_plot = Decimated()  # (t, lat, lon, alt)
+        self.truth_plot = Decimated()  # (t, n, e, d, psi) in the truth's frame
+        self.framed = False
         self.uncopied: set[str] = set()
         self.warnings: list[str] = []
         self.first_fix_t: float | None = None  # stamps [s] of the first fix and the last sample
@@ -74,14 +81,17 @@ class RecordingPass:
                                          f"this replay's")
                 else:
                     self._copy(bag, ev)
+            if self.compare is not None:
+                self.compare.advance(ev.log_ns * 1e-9, self.last_t)
             if ev.role == "truth":
                 kind, t, value = ev.sample
+                if self.compare is None:
+                    continue
                 if kind == "pose":
-                    self.truth_t.append(t)
-                    self.truth_x.append(value)
+                    self.compare.add_pose(t, value)
+                    self.truth_plot.add((t, *value))
                 else:
-                    self.mode_t.append(t)
-                    self.mode_v.append(value)
+                    self.compare.add_mode(t, value)
                 continue
             if ev.role is None or ev.sample is None:
                 continue
@@ -90,12 +100,34 @@ class RecordingPass:
             if isinstance(ev.sample, FixSample):
                 if self.first_fix_t is None:
                     self.first_fix_t = ev.sample.stamp
-                self.fixes.append((ev.sample.stamp, ev.sample.lat_deg, ev.sample.lon_deg, ev.sample.alt_m))
+                fix = (ev.sample.stamp, ev.sample.lat_deg, ev.sample.lon_deg, ev.sample.alt_m)
+                if self.first_fix is None:
+                    self.first_fix = fix
+                self.fix_plot.add(fix)
+                self.follow.add_fix(*fix)
                 if self.derive is not None:
                     v = self.derive.update(ev.sample)
                     if v is not None:
                         yield v
             yield ev.sample
+
+    def estimate(self, est, pipeline, model) -> None:
+        """One estimate to the online comparisons (the frame set at the first: the datum)."""
+        if not self.framed:
+            self.framed = True
+            datum, projection = pipeline.datum, model.projection
+            truth_datum = getattr(self.source, "truth_datum", None) or datum
+            if self.compare is not None:
+                self.compare.set_frame(truth_datum, datum, projection)
+
+            def fix_ne(lat, lon, alt):
+                n, e, _ = to_model_ned(lat, lon, alt, datum, projection)
+                return float(n), float(e)
+
+            self.follow.to_ned = fix_ne
+        if self.compare is not None:
+            self.compare.add_estimate(est.t, est.x, est.map_mode)
+        self.follow.add_estimate(est.t, est.x[0], est.x[1])
 
     def _copy(self, bag: BagWriter, ev: Event) -> None:
         topic, msgtype, msg = ev.copy
@@ -119,12 +151,13 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
     interrupted = False
     wall0 = time.perf_counter()
     bar = _progress_bar(source.total, progress)
-    rec = RecordingPass(source, bar)
+    rec = RecordingPass(source, bar, pipeline.mode_names)
     try:
         with BagWriter(out_dir / "bag", storage=storage) as bag:
             try:
                 for est in pipeline.iter_run(rec.samples(bag)):
                     log.add(est)
+                    rec.estimate(est, pipeline, model)
                     for topic, msg in builder.build(est):
                         bag.write(topic, seconds_to_ns(est.t), msg)
             except KeyboardInterrupt:
@@ -137,24 +170,24 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
         source.close()
     wall = time.perf_counter() - wall0
     datum = pipeline.datum
-    fixes_ned = np.empty((0, 4))
-    if rec.fixes and datum is not None:
-        f = np.asarray(rec.fixes)
+    fixes_ned = np.empty((0, 4))  # the plot's (decimated) fixes
+    if rec.first_fix is not None and datum is not None:
+        f = rec.fix_plot.array(4)
         n, e, d = to_model_ned(f[:, 1], f[:, 2], f[:, 3], datum, model.projection)
         fixes_ned = np.column_stack([f[:, 0], n, e, d])
-        dist0 = math.hypot(float(n[0]), float(e[0]))
+        n0, e0, _ = to_model_ned(*rec.first_fix[1:], datum, model.projection)
+        dist0 = math.hypot(float(n0), float(e0))
         if dist0 > FAR_DATUM_M:
             rec.warnings.append(f"the first fix is {dist0 / 1e3:.0f} km from the datum: pass a datum "
                                 f"(--params) or a model file without one (--model)")
-    tx = np.asarray(rec.truth_x, dtype=float).reshape(-1, 4)
+    truth = rec.truth_plot.array(5)
+    tx = truth[:, 1:]
     truth_datum = getattr(source, "truth_datum", None) or datum
     if len(tx) and datum is not None:
-        tx = truth_in_model_frame(np.asarray(rec.truth_t), tx, truth_datum, datum, model.projection)
-    metrics = truth_metrics(log.t, log.x, log.map_mode, pipeline.mode_names, rec.truth_t, tx,
-                            rec.mode_t, rec.mode_v)
-    if log.t and fixes_ned.size:
-        est_x = np.asarray(log.x)
-        metrics["fix_follow_rms_m"] = fix_follow_rms(np.asarray(log.t), est_x, fixes_ned)
+        tx = truth_in_model_frame(truth[:, 0], tx, truth_datum, datum, model.projection)
+    metrics = rec.compare.result() if rec.compare is not None else {}
+    if log.count and rec.first_fix is not None and datum is not None:
+        metrics["fix_follow_rms_m"] = rec.follow.result()
     duration = source.duration_s
     not_rejections = ("initializations", "resets", "started_on_baro_height", "track_lost")
     rejected = Counter(source.rejected) + Counter({k: v for k, v in pipeline.stats.items()
@@ -174,7 +207,7 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
         "initializations": int(pipeline.stats.get("initializations", 0)),
         "restarts": {k: int(v) for k, v in sorted(pipeline.restarts.items())},
         "fatal": pipeline.fatal,
-        "estimates": len(log.t),
+        "estimates": log.count,
         "method": params.method,
         "particles": params.particles,
         "model": model.name,
@@ -182,10 +215,10 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
         "truth": metrics,
         "interrupted": interrupted,
         "outputs": {"bag": str(out_dir / "bag"), "csv": str(out_dir / "estimates.csv"),
-                    "plot": str(out_dir / "track.png") if plot and log.t else None},
+                    "plot": str(out_dir / "track.png") if plot and log.count else None},
     }
-    if plot and log.t:
-        plot_track(out_dir / "track.png", log, fixes_ned, np.asarray(rec.truth_t), tx,
+    if plot and log.count:
+        plot_track(out_dir / "track.png", log, fixes_ned, truth[:, 0], tx,
                    f"{model.name}: {params.method} ({Path(summary['input']).name})")
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return ReplayResult(summary, interrupted)
