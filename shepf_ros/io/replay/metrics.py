@@ -36,6 +36,8 @@ from shepf_ros.core.frames import wrap_2pi
 
 HORIZON_S = 600.0  # [s] the longest a sample waits for the other streams (module docstring)
 TWO_PI = 2.0 * np.pi  # np.unwrap's period
+RECENT_ESTIMATES = 8192  # estimates kept for late fixes (FixFollow), ~14 min at 10 Hz
+PLOT_ROWS = 8192  # the plot buffers' capacity (rows): the demo's 7,059 estimates are kept whole
 
 
 class RunningSum:
@@ -337,12 +339,16 @@ class TruthComparison:
 class FixFollow:
     """Horizontal RMS distance [m] between the fixes and the estimates interpolated at their
     stamps (:func:`~.outputs.fix_follow_rms`), online. A fix waits for the next estimate; the
-    estimates of the last :data:`HORIZON_S` are kept for a fix that comes after them (a stamp
-    older than the record order, e.g. a late receiver); a fix older still is not compared."""
+    last :data:`RECENT_ESTIMATES` estimates are kept (a preallocated ring) for a fix that comes
+    after them (a stamp older than the record order, e.g. a late receiver); a fix older still
+    is not compared."""
 
     def __init__(self):
         self.pending: deque[tuple] = deque()  # fixes (t, lat, lon, alt) after the last estimate
-        self.recent: deque[tuple[float, float, float]] = deque()  # estimates (t, n, e), in order
+        self.ring = np.empty((RECENT_ESTIMATES, 3))  # estimates (t, n, e), in time order from head
+        self.head = 0  # the next row to write
+        self.count_est = 0
+        self.last: tuple[float, float, float] | None = None
         self.first_t: float | None = None  # the first estimate's stamp
         self.sq = RunningSum()
         self.count = 0
@@ -350,33 +356,37 @@ class FixFollow:
 
     def add_fix(self, t: float, lat: float, lon: float, alt: float) -> None:
         f = (float(t), lat, lon, alt)
-        recent = self.recent
-        if not recent or f[0] >= recent[-1][0]:
+        if self.last is None or f[0] >= self.last[0]:
             self.pending.append(f)
-            if recent:
+            if self.last is not None:
                 while len(self.pending) > 1 and self.pending[0][0] < self.pending[-1][0] - HORIZON_S:
                     self.pending.popleft()  # a stalled estimator: bounded
             return
         if f[0] < self.first_t:
             return  # before the first estimate: not compared
-        for k in range(len(recent) - 2, -1, -1):  # a late fix: the estimates around it
-            if recent[k][0] <= f[0]:
-                self._between(f, recent[k], recent[k + 1])
-                return
+        rows = self._recent()  # a late fix: the estimates around it
+        k = int(np.searchsorted(rows[:, 0], f[0], side="right")) - 1
+        if k >= 0:
+            self._between(f, tuple(rows[k]), tuple(rows[k + 1]))
+
+    def _recent(self) -> np.ndarray:
+        if self.count_est < RECENT_ESTIMATES:
+            return self.ring[:self.count_est]
+        return np.concatenate([self.ring[self.head:], self.ring[:self.head]])
 
     def add_estimate(self, t: float, n: float, e: float) -> None:
         est = (float(t), float(n), float(e))
-        recent = self.recent
-        if not recent:
+        if self.last is None:
             self.first_t = est[0]
             while self.pending and self.pending[0][0] < est[0]:
                 self.pending.popleft()  # before the first estimate: not compared
         else:
             while self.pending and self.pending[0][0] < est[0]:
-                self._between(self.pending.popleft(), recent[-1], est)
-        recent.append(est)
-        while len(recent) > 2 and recent[1][0] < est[0] - HORIZON_S:
-            recent.popleft()
+                self._between(self.pending.popleft(), self.last, est)
+        self.last = est
+        self.ring[self.head] = est
+        self.head = (self.head + 1) % RECENT_ESTIMATES
+        self.count_est += 1
 
     def _between(self, f, a, b) -> None:
         """Fix ``f`` against the estimates ``a``, ``b`` around it (``np.interp``)."""
@@ -390,8 +400,8 @@ class FixFollow:
         self.count += 1
 
     def result(self) -> float:
-        if self.recent:
-            t, n, e = self.recent[-1]
+        if self.last is not None:
+            t, n, e = self.last
             while self.pending:  # a fix at the last estimate's stamp takes its value
                 f = self.pending.popleft()
                 if f[0] == t:
@@ -405,8 +415,8 @@ class Decimated:
     A recording shorter than ``capacity`` rows is kept whole; a longer one at a stride of
     2^k rows plus the last row, so a short excursion (under ``stride`` rows) may not show."""
 
-    def __init__(self, capacity: int = 8192):
-        self.capacity = capacity
+    def __init__(self, capacity: int | None = None):
+        self.capacity = capacity or PLOT_ROWS
         self.rows: list[tuple] = []
         self.stride = 1
         self.seen = 0
