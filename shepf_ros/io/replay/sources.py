@@ -19,7 +19,6 @@ from pathlib import Path
 from shepf_ros.core import geodesy
 from shepf_ros.core.frames import wrap_2pi
 from shepf_ros.estimation.params import BridgeParams, EstimatorParams
-from shepf_ros.estimation.samples import FixSample, VelocitySample
 from shepf_ros.io import convert, messages
 from shepf_ros.io.bag import BagError, BagReader, jazzy_typestore, stamp_to_ns
 from shepf_ros.io.mavlink import topics
