@@ -57,8 +57,10 @@ def sigma_weights(model: HybridModel) -> SigmaWeights:
 
 
 def predict(model: HybridModel, ns: NoiseState, x: np.ndarray, S: np.ndarray, mode: np.ndarray,
-            ctx: StepContext, w: SigmaWeights):
-    """Time update of every filter in its own mode: returns (x (B, n), S (B, n, n), fallbacks)."""
+            ctx: StepContext, w: SigmaWeights, cross: bool = False):
+    """Time update of every filter in its own mode: returns (x (B, n), S (B, n, n), fallbacks);
+    with ``cross`` also the prior-predicted cross-covariance (B, n, n) (sr_ukf.time_update),
+    consistent with the capped psi spread."""
     turning, level = model.turning[mode], model.level[mode]
     layout = model.layout
     q = noise.process_noise(ns, model, turning, level, ctx.dt, speed(ctx.u[:3], ctx.A_mid))  # (B, n)
@@ -67,8 +69,14 @@ def predict(model: HybridModel, ns: NoiseState, x: np.ndarray, S: np.ndarray, mo
     def fx(X):  # (B, 2n+1, n)
         return propagate(X, ctx.u, ctx.dt, ctx.A_mid, layout, turning, level)
 
+    k = layout.index("psi")
+    if cross:  # the cap scales psi's row of S: the same factor on psi's column of C
+        x, S, n_fb, C = time_update(x, S, sqrtQ, fx, w, layout.residual, layout.mean, cross=True)
+        S_cap = _cap_angle_spread(S, k)
+        C[:, :, k] *= np.sqrt(np.sum(S_cap[:, k, :] ** 2, axis=-1) / np.sum(S[:, k, :] ** 2, axis=-1))[:, None]
+        return x, S_cap, n_fb, C
     x, S, n_fb = time_update(x, S, sqrtQ, fx, w, layout.residual, layout.mean)
-    return x, _cap_angle_spread(S, layout.index("psi")), n_fb
+    return x, _cap_angle_spread(S, k), n_fb
 
 
 def _cap_angle_spread(S: np.ndarray, k: int) -> np.ndarray:

@@ -6,7 +6,9 @@ hybrid SR-UKF (the paper's baseline), adaptive hybrid SR-UKF and IMM-UKF (imm.py
     estimate = est.step(t, u, y)      # y: Measurement or None
 
 The filter itself is the pure function :func:`step` over an :class:`EstimatorState`;
-:class:`HybridEstimator` is a thin wrapper that holds the state and checks its inputs.
+:class:`HybridEstimator` is a thin wrapper that holds the state and checks its inputs. With
+``record_transitions`` on, every estimate also carries the step's ``smoother.Transition``
+(``Estimate.transition``), which a ``smoother.SmoothingRecorder`` turns into a smoothed track.
 Time ``t`` [s] is any monotonic clock; steps take ``dt = t - t_prev``. Inputs ``u`` (6,) are in
 the aircraft's local NED axes. The same seed gives bit-identical output.
 """
@@ -81,8 +83,10 @@ def step_context(model: HybridModel, observer: Observer, state: EstimatorState, 
 
 
 def step(model: HybridModel, observer: Observer, cfg: FilterConfig, state: EstimatorState, t: float,
-         u: np.ndarray, y: Measurement | None, gate: float | None, rng: np.random.Generator):
-    """One estimator step from ``state`` to time t; returns ``(state, StepResult)``. Pure but for rng."""
+         u: np.ndarray, y: Measurement | None, gate: float | None, rng: np.random.Generator,
+         record: bool = False):
+    """One estimator step from ``state`` to time t; returns ``(state, StepResult)``. Pure but for rng.
+    ``record``: ``StepResult.output.transition`` holds what the smoother needs of the step."""
     dt = t - state.t
     ctx = step_context(model, observer, state, u, dt)
     ns = state.noise
@@ -93,9 +97,10 @@ def step(model: HybridModel, observer: Observer, cfg: FilterConfig, state: Estim
         y = None if y.rows.size == 0 else y
     if isinstance(state.bank, rbpf.ParticleBank):
         b, ns, out = rbpf.step(model, observer, state.bank, ns, ctx, y, gate, cfg.adaptive,
-                               cfg.constant_rates, cfg.particles, rng)
+                               cfg.constant_rates, cfg.particles, rng, record)
     else:
-        b, ns, out = imm.step(model, observer, state.bank, ns, ctx, y, gate, cfg.adaptive, cfg.constant_rates)
+        b, ns, out = imm.step(model, observer, state.bank, ns, ctx, y, gate, cfg.adaptive, cfg.constant_rates,
+                              record)
     layout = model.layout
     v = u[:3] - (out.x[layout.slice_of(("bv_n", "bv_e", "bv_d"))] if layout.has("bv_n") else 0.0)
     new = EstimatorState(t, b, ns, out.x, out.P, state.n_fallback + out.n_fallback)
@@ -115,6 +120,7 @@ class HybridEstimator:
         self.observer = Observer(datum, model.projection, model.layout)
         self.state: EstimatorState | None = None
         self.last: Estimate | None = None
+        self.record_transitions = False  # estimates carry their step's smoother.Transition
 
     @property
     def initialized(self) -> bool:
@@ -173,8 +179,12 @@ class HybridEstimator:
             _check_measurement(y)
         if gate is not None and not 0 < gate < 1:
             raise ValueError(f"gate must be a probability in (0, 1), got {gate}")
-        state, res = step(self.model, self.observer, self.cfg, self.state, t, u, y, gate, self.rng)
+        state, res = step(self.model, self.observer, self.cfg, self.state, t, u, y, gate, self.rng,
+                          self.record_transitions)
         out = res.output
+        transition = out.transition
+        if transition is not None and self.last is None:  # the first step leaves the initial state
+            transition = transition._replace(start=True)
         if not (np.isfinite(out.x).all() and np.isfinite(out.P).all()):
             raise FloatingPointError("estimator produced a non-finite state; this is a bug, please report it")
         self.state = state
@@ -185,18 +195,21 @@ class HybridEstimator:
             diagnostics={"n_eff": out.n_eff, "downdate_fallbacks": state.n_fallback,
                          "rejected": out.rejected, "rows": out.n_rows,
                          "particles": int(state.bank.x.shape[0]) if self.cfg.particles else 0},
+            transition=transition,
         )
         return self.last
 
 
 def make_estimator(model: HybridModel, method: str = "asr_upf", particles: int = 300,
                    seed: int | np.random.Generator | None = 0, datum: Datum | None = None,
-                   forgetting_factor: float | None = None, resampling: str | None = None) -> HybridEstimator:
+                   forgetting_factor: float | None = None, resampling: str | None = None,
+                   record_transitions: bool = False) -> HybridEstimator:
     """Build an estimator.
 
     method: one of ``METHODS``; particles: the budget of mode histories for ``asr_upf``
     (ignored by the others); seed: int or ``numpy.random.Generator``; datum: overrides the model
-    file's datum; forgetting_factor, resampling override the model file's filter section.
+    file's datum; forgetting_factor, resampling override the model file's filter section;
+    record_transitions: every estimate carries what the smoother needs (``smoother.py``).
     Other model settings (noise, states) are changed with ``dataclasses.replace(model, ...)``.
     """
     if method not in METHODS:
@@ -224,7 +237,9 @@ def make_estimator(model: HybridModel, method: str = "asr_upf", particles: int =
     cfg = FilterConfig(method, n, adaptive=method in ("asr_upf", "asr_ukf"),
                        constant_rates=method == "imm_ukf")
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    return HybridEstimator(model, cfg, rng, datum)
+    est = HybridEstimator(model, cfg, rng, datum)
+    est.record_transitions = record_transitions
+    return est
 
 
 def _finite_scalar(v, name: str) -> float:

@@ -15,7 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import bank
+from . import bank, smoother
 from .linalg import tria
 from .model_file import HybridModel
 from .noise import NoiseState
@@ -45,6 +45,7 @@ class StepOutput(NamedTuple):
     rejected: bool
     n_eff: float
     n_fallback: int
+    transition: smoother.Transition | None = None  # with record=True: what the smoother needs
 
 
 def initial(model: HybridModel, x0: np.ndarray, S0: np.ndarray) -> GaussianBank:
@@ -56,8 +57,10 @@ def initial(model: HybridModel, x0: np.ndarray, S0: np.ndarray) -> GaussianBank:
 
 
 def step(model: HybridModel, observer: Observer, gb: GaussianBank, ns: NoiseState, ctx: bank.StepContext,
-         y: Measurement | None, gate: float | None, adaptive: bool, constant_rates: bool):
-    """One Gaussian hybrid step; returns ``(bank, noise, StepOutput)``."""
+         y: Measurement | None, gate: float | None, adaptive: bool, constant_rates: bool,
+         record: bool = False):
+    """One Gaussian hybrid step; returns ``(bank, noise, StepOutput)``. ``record``: also the
+    step's :class:`smoother.Transition` in ``StepOutput.transition``."""
     M = len(model.modes)
     modes = np.arange(M)
     P_prev = gb.S @ np.swapaxes(gb.S, -1, -2)
@@ -75,9 +78,11 @@ def step(model: HybridModel, observer: Observer, gb: GaussianBank, ns: NoiseStat
     x, S = _mix(model, gb, gamma, ia)
     sw = bank.sigma_weights(model)
     n_fb = 0
+    x0, S0, C = x[ia], S[ia], None
     if ctx.dt > 0:
-        xa, Sa, n_fb = bank.predict(model, ns, x[ia], S[ia], ia, ctx, sw)
+        xa, Sa, n_fb, *cross = bank.predict(model, ns, x[ia], S[ia], ia, ctx, sw, cross=record)
         x[ia], S[ia] = xa, Sa
+        C = cross[0] if record else None
     alpha = prior.copy()
     nis, n_rows, rejected = None, 0, False
     if y is not None:
@@ -93,7 +98,14 @@ def step(model: HybridModel, observer: Observer, gb: GaussianBank, ns: NoiseStat
     alpha = alpha / alpha.sum()
     a = alpha[ia] / alpha[ia].sum()
     xf, Pf = bank.mixture_moments(x[ia], S[ia], a, model)
-    out = StepOutput(xf, Pf, alpha, nis, n_rows, rejected, 1.0, n_fb)
+    tr = None
+    if record:
+        P0, alpha_f = smoother.covariance(S0), np.zeros(M)
+        alpha_f[ia] = a
+        xp, Pp = (x0, P0) if C is None else (xa, smoother.covariance(Sa))
+        tr = smoother.gaussian_transition(model.layout, gamma * gb.alpha[:, None], gb.x, ia, x0, P0, xp, Pp,
+                                          P0 if C is None else C, x, smoother.covariance(S), alpha_f, MIX_TOL)
+    out = StepOutput(xf, Pf, alpha, nis, n_rows, rejected, 1.0, n_fb, tr)
     return GaussianBank(x, S, alpha, active), ns, out
 
 

@@ -28,7 +28,10 @@ Per step, with particles ``p`` (mode ``m_p``, weight ``w_p``):
    duplicate: the set holds up to N *distinct* mode histories, and only as many as there are
    (a single particle while one history is all the guards allow).
 
-Mode probabilities are the weights summed per mode; the output is the mixture's moments.
+Mode probabilities are the weights summed per mode; the output is the mixture's moments. With
+``record`` the step also summarises its candidates per mode for the smoother
+(``smoother.mixture_transition``: which mode each came from and enters, its prior weight, its
+prior, prediction and their cross-covariance) and its survivors per mode.
 """
 from __future__ import annotations
 
@@ -36,7 +39,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import bank
+from . import bank, smoother
 from .imm import StepOutput
 from .model_file import HybridModel
 from .noise import NoiseState
@@ -65,8 +68,9 @@ def initial(model: HybridModel, x0: np.ndarray, S0: np.ndarray) -> ParticleBank:
 
 def step(model: HybridModel, observer: Observer, pb: ParticleBank, ns: NoiseState, ctx: bank.StepContext,
          y: Measurement | None, gate: float | None, adaptive: bool, constant_rates: bool, budget: int,
-         rng: np.random.Generator):
-    """One hybrid particle step; returns ``(bank, noise, StepOutput)``."""
+         rng: np.random.Generator, record: bool = False):
+    """One hybrid particle step; returns ``(bank, noise, StepOutput)`` (``record``: with the
+    step's ``smoother.Transition``)."""
     if constant_rates:
         gamma = constant_rate_matrix(model, pb.mode, ctx.dt)  # (N, M)
     else:
@@ -84,8 +88,11 @@ def step(model: HybridModel, observer: Observer, pb: ParticleBank, ns: NoiseStat
     x, S = pb.x[parent], pb.S[parent]
     sw = bank.sigma_weights(model)
     n_fb = 0
+    x0, S0, C, w_prior, cand = x, S, None, np.exp(logw) if record else None, mode
     if ctx.dt > 0:
-        x, S, n_fb = bank.predict(model, ns, x, S, mode, ctx, sw)
+        x, S, n_fb, *cross = bank.predict(model, ns, x, S, mode, ctx, sw, cross=record)
+        C = cross[0] if record else None
+    xp, Sp = x, S
     nis, n_rows, rejected = None, 0, False
     if y is not None:
         res = bank.update(model, observer, ns, x, S, np.exp(logw), y, ctx, sw, adaptive, gate)
@@ -103,7 +110,15 @@ def step(model: HybridModel, observer: Observer, pb: ParticleBank, ns: NoiseStat
     alpha /= alpha.sum()
     xf, Pf = bank.mixture_moments(x, S, w, model)
     n_eff = float(1.0 / np.sum(w * w))
-    return ParticleBank(x, S, mode, logw), ns, StepOutput(xf, Pf, alpha, nis, n_rows, rejected, n_eff, n_fb)
+    tr = None
+    if record:
+        M, P0 = len(model.modes), smoother.covariance(S0)
+        summary = smoother.mixture_transition(model.layout, M, pb.mode[parent], cand, w_prior, x0, P0, xp,
+                                              smoother.covariance(Sp), P0 if C is None else C)
+        xm, Pm, _ = smoother.group_moments(model.layout, x, smoother.covariance(S), w, mode, M)
+        tr = smoother.Transition(*summary, xm, Pm, alpha)
+    out = StepOutput(xf, Pf, alpha, nis, n_rows, rejected, n_eff, n_fb, tr)
+    return ParticleBank(x, S, mode, logw), ns, out
 
 
 def _select(model: HybridModel, w: np.ndarray, budget: int, rng: np.random.Generator):

@@ -39,15 +39,22 @@ def weighted_factor(D: np.ndarray, sqrt_noise: np.ndarray, w: SigmaWeights) -> t
 
 
 def time_update(x: np.ndarray, S: np.ndarray, sqrtQ: np.ndarray, fx: Callable, w: SigmaWeights,
-                residual: Residual, mean: Mean):
+                residual: Residual, mean: Mean, cross: bool = False):
     """Predict: x (B, n), S (B, n, n), sqrtQ (B, n, n); fx maps (B, 2n+1, n) -> (B, 2n+1, n).
 
-    Returns ``(x_pred (B, n), S_pred (B, n, n), n_fallback)``.
+    Returns ``(x_pred (B, n), S_pred (B, n, n), n_fallback)``; with ``cross`` also the
+    cross-covariance (B, n, n) of the prior and the predicted state, ``sum_i Wc_i (X_i - x)
+    (f(X_i) - x_pred)^T`` (what an unscented RTS smoother needs, Saerkkae 2008).
     """
-    X = fx(sigma_points(x, S, w.gamma))
+    X0 = sigma_points(x, S, w.gamma)
+    X = fx(X0)
     xm = mean(X, w.Wm, -2)
-    S_pred, n_fb = weighted_factor(residual(X, xm[..., None, :]), sqrtQ, w)
-    return xm, S_pred, n_fb
+    D = residual(X, xm[..., None, :])
+    S_pred, n_fb = weighted_factor(D, sqrtQ, w)
+    if not cross:
+        return xm, S_pred, n_fb
+    C = np.einsum("k,...ki,...kj->...ij", w.Wc, residual(X0, x[..., None, :]), D)
+    return xm, S_pred, n_fb, C
 
 
 class PredictedMeasurement(NamedTuple):

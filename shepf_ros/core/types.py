@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -120,7 +121,8 @@ class Estimate:
     axes (bias-corrected input); ``innovation_nis`` normalised innovation squared of this step's
     measurement against the fused prediction (None without one); ``diagnostics``: ``n_eff``
     effective sample size (particle methods), ``downdate_fallbacks`` (cumulative),
-    ``resampled``, ``rejected`` (the measurement was gated), noise estimates.
+    ``resampled``, ``rejected`` (the measurement was gated), noise estimates; ``transition``
+    the step's ``smoother.Transition`` when the estimator records them (else None).
     """
 
     t: float
@@ -133,6 +135,7 @@ class Estimate:
     v_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
     innovation_nis: float | None = None
     diagnostics: dict = field(default_factory=dict)
+    transition: Any = None
 
     @property
     def map_mode_name(self) -> str:

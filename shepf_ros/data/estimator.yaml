@@ -33,3 +33,5 @@ estimator:
     qos_depth: 20                  # best-effort sensor subscription depth
     diagnostics_period_s: 1.0      # [s]
     reset_keeps_datum: true        # ~/reset keeps the datum in use
+    smoothing_lag_s: 0.0           # [s] > 0: also smoothed_pose, lagging this much (fixed-lag smoother); 0 = off
+    smoothing_lag_s: 0.0           # [s] > 0: also smoothed_pose, lagging this much (fixed-lag smoother); 0 = off

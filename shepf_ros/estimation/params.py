@@ -326,6 +326,10 @@ class EstimatorParams(Settings):
                                           low=0.0, high=3600.0, open_low=True)
     reset_keeps_datum: bool = setting(True, "~/reset keeps the datum in use (false: back to the configured "
                                             "datum, or the next fix)")
+    smoothing_lag_s: float = setting(0.0, "Fixed-lag smoothing: also publish smoothed_pose and "
+                                          "smoothed_mode_probabilities, each estimate smoothed with the "
+                                          "data of this long after it (a sliding-window smoother); "
+                                          "0 = off", unit="s", low=0.0, high=600.0)
 
     # ----------------------------------------------------------------------------------------
     @classmethod

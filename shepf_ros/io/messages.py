@@ -216,22 +216,35 @@ def estimate_to_msgs(est, types: MessageTypes, frame_id: str, child_frame_id: st
     frame of ``child_frame_id``). The node publishes these and the replay writes them to its bag.
     """
     header = _header(types, est.t, frame_id)
-    qx, qy, qz, qw = yaw_quaternion(float(est.x[3]))
-    pose = types.PoseWithCovariance(
-        pose=types.Pose(position=types.Point(x=float(est.x[0]), y=float(est.x[1]), z=float(est.x[2])),
-                        orientation=types.Quaternion(x=qx, y=qy, z=qz, w=qw)),
-        covariance=pose_covariance(est.P))
-    m = len(est.mode_names)
-    dim = types.MultiArrayDimension(label=",".join(est.mode_names), size=m, stride=m)
-    probs = types.Float64MultiArray(layout=types.MultiArrayLayout(dim=[dim], data_offset=0),
-                                    data=np.asarray(est.mode_probabilities, dtype=np.float64))
+    pose = _pose(est, types)
     v = track_frame_velocity(est.v_ned, float(est.x[3]))
     twist = types.TwistWithCovariance(
         twist=types.Twist(linear=_vector3(types, v), angular=_vector3(types, (0, 0, 0))),
         covariance=twist_covariance(velocity_sigma_mps))
     return {
         "pose": types.PoseWithCovarianceStamped(header=header, pose=pose),
-        "mode_probabilities": probs,
+        "mode_probabilities": mode_probabilities_msg(est, types),
         "mode": types.String(data=est.map_mode_name),
         "odometry": types.Odometry(header=header, child_frame_id=child_frame_id, pose=pose, twist=twist),
     }
+
+
+def pose_msg(est, types: MessageTypes, frame_id: str):
+    """PoseWithCovarianceStamped of an estimate (or a smoothed estimate: ``t``, ``x``, ``P``)."""
+    return types.PoseWithCovarianceStamped(header=_header(types, est.t, frame_id), pose=_pose(est, types))
+
+
+def mode_probabilities_msg(est, types: MessageTypes):
+    """Float64MultiArray of an estimate's mode probabilities (model-file order, names in the label)."""
+    m = len(est.mode_names)
+    dim = types.MultiArrayDimension(label=",".join(est.mode_names), size=m, stride=m)
+    return types.Float64MultiArray(layout=types.MultiArrayLayout(dim=[dim], data_offset=0),
+                                   data=np.asarray(est.mode_probabilities, dtype=np.float64))
+
+
+def _pose(est, types: MessageTypes):
+    qx, qy, qz, qw = yaw_quaternion(float(est.x[3]))
+    return types.PoseWithCovariance(
+        pose=types.Pose(position=types.Point(x=float(est.x[0]), y=float(est.x[1]), z=float(est.x[2])),
+                        orientation=types.Quaternion(x=qx, y=qy, z=qz, w=qw)),
+        covariance=pose_covariance(est.P))

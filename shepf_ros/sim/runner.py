@@ -8,17 +8,21 @@ covariance (see :mod:`shepf_ros.sim.regimes`).
 The raw fix conversion (no filter) converts each fix to NED and takes the azimuth from the
 velocity sample of the same stamp; it is scored at the fix times only. The limit rows come from
 :mod:`shepf_ros.sim.limit` (an independent Kalman filter and RTS smoother from the true
-statistics) on the same samples.
+statistics) on the same samples. :func:`run_estimator_smoothed` also records the filter's steps
+and smooths them (``core/smoother.py``): the "... + smoother" rows beside "limit: smoother".
 """
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
+from shepf_ros.core import smoother
+from shepf_ros.core.estimators import make_estimator
 from shepf_ros.core.geodesy import geodetic_to_ned, great_circle_geodetic_to_ned, rotate_local_ned_to_datum
 from shepf_ros.core.model_file import HybridModel
 from shepf_ros.estimation.params import EstimatorParams
@@ -75,6 +79,30 @@ def bare_samples(flight: SimulatedFlight) -> list[Sample]:
 def run_estimator(flight: SimulatedFlight, model: HybridModel, method: str, particles: int, seed: int,
                   estimator_factory=None) -> Trace:
     """Run ``method`` on ``flight`` through the pipeline (module docstring)."""
+    estimates, pipe, wall = _run_pipeline(flight, model, method, particles, seed, estimator_factory)
+    return _trace(estimates, pipe, wall)
+
+
+def run_estimator_smoothed(flight: SimulatedFlight, model: HybridModel, method: str, particles: int,
+                           seed: int) -> tuple[Trace, Trace]:
+    """``method`` on ``flight`` with its steps recorded, then smoothed: the filter's trace (the
+    same as :func:`run_estimator`'s) and the smoother's (its wall time: the backward pass)."""
+    factory = functools.partial(make_estimator, record_transitions=True)
+    estimates, pipe, wall = _run_pipeline(flight, model, method, particles, seed, factory)
+    rec = smoother.SmoothingRecorder(model.layout, model.mode_names)
+    for e in estimates:
+        rec.add_estimate(e)
+    t0 = time.perf_counter()
+    sm = rec.smooth()
+    wall_s = time.perf_counter() - t0
+    alpha = np.array([s.mode_probabilities for s in sm])
+    smoothed = Trace(t=np.array([s.t for s in sm]), x=np.array([s.x[:4] for s in sm]),
+                     P=np.array([s.P[:4, :4] for s in sm]), alpha=alpha, map_mode=np.argmax(alpha, axis=1),
+                     wall_s=wall_s, steps=len(sm), restarts=int(sum(pipe.restarts.values())))
+    return _trace(estimates, pipe, wall), smoothed
+
+
+def _run_pipeline(flight, model, method, particles, seed, estimator_factory):
     d = flight.datum
     params = EstimatorParams(datum=[d.lat_deg, d.lon_deg, d.h_m], method=method, particles=max(particles, 2),
                              seed=seed, rate_hz=10.0, input_timeout_s=INPUT_TIMEOUT_S,
@@ -86,6 +114,10 @@ def run_estimator(flight: SimulatedFlight, model: HybridModel, method: str, part
     wall = time.perf_counter() - t0
     if not estimates:
         raise ValueError(f"{method}: no estimate ({dict(pipe.stats)})")
+    return estimates, pipe, wall
+
+
+def _trace(estimates, pipe, wall) -> Trace:
     alpha = np.array([e.mode_probabilities for e in estimates])
     nis = np.array([np.nan if e.innovation_nis is None else e.innovation_nis for e in estimates])
     rows = np.array([e.diagnostics.get("rows", 0) for e in estimates], float)

@@ -2,8 +2,10 @@
 
 Per (regime, sweep point) and method: the pooled RMSE ``sqrt(mean_runs(MSE))`` over the whole
 run, after the first 60 s (``settled``) and in the true turns; its ratio to the regime's limit
-("limit: filter", or "limit: known mode" in surveillance); the means of NEES, NIS, wrong-mode
-time, transition delays, ESS and step time; divergent runs. The ordering check compares paired
+("limit: filter", or "limit: known mode" in surveillance; for the "... + smoother" rows
+"limit: smoother" where the regime has it); the means of NEES, NIS, wrong-mode time, transition
+delays, the share of runs whose switch at each guard is within 1 s of the truth, ESS and step
+time; divergent runs. The ordering check compares paired
 per-run 3-D position RMSEs (mean difference and its standard error over the runs).
 """
 from __future__ import annotations
@@ -21,6 +23,8 @@ PAPER_TABLE3 = {
     "ASR-UPF-500": (14.476, 12.203, 19.231, 3.704),
 }
 GUARDS = ("WPT1", "WPT2", "level-off")
+SMOOTHER_SUFFIX = " + smoother"
+SWITCH_TOLERANCE_S = 1.0
 ORDER = (("ASR-UPF-300", "ASR-UKF"), ("ASR-UKF", "SR-UKF"))
 
 
@@ -59,6 +63,8 @@ def aggregate(runs: list[dict]) -> dict:
                 mode_wrong_fraction=_nanmean(s["mode_wrong_fraction"] for s in ok),
                 mode_episodes=_nanmean(s["mode_episodes"] for s in ok),
                 delay_per_switch_s=[_nanmean(delays[:, j]) for j in range(delays.shape[1])],
+                within_1s_per_switch=[float(np.mean(np.abs(np.nan_to_num(delays[:, j], nan=np.inf))
+                                                    <= SWITCH_TOLERANCE_S)) for j in range(delays.shape[1])],
                 missed_switches=int(np.isnan(delays).sum()),
                 ess_mean=_nanmean(s.get("ess_mean") for s in ok),
                 ess_min=min((s["ess_min"] for s in ok if "ess_min" in s), default=math.nan),
@@ -82,8 +88,14 @@ def _ratio(a: dict, ref: dict, key: str) -> list[float]:
     return (np.array(a[key][:3]) / np.array(ref[key][:3])).tolist()
 
 
+def _reference(agg: dict, regime: str, label: str) -> dict:
+    """The limit a row is compared with: "limit: smoother" for a smoothed row when present."""
+    if label.endswith(SMOOTHER_SUFFIX) and agg.get("limit: smoother", {}).get("runs"):
+        return agg["limit: smoother"]
+    return agg.get(limit_label(regime), {})
+
+
 def accuracy_table(agg: dict, regime: str) -> str:
-    ref = agg.get(limit_label(regime), {})
     head = ("| method | n | e | d (m) | psi (deg) | n, e, d / limit | after 60 s: n, e, d / limit "
             "| NEES | NIS | diverged | wrong mode % | ms/step | failed |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
@@ -91,6 +103,7 @@ def accuracy_table(agg: dict, regime: str) -> str:
         if not a.get("runs"):
             lines.append(f"| {label} | " + " | ".join(["-"] * 11) + f" | {a['failed']} |")
             continue
+        ref = _reference(agg, regime, label)
         r, rs = _ratio(a, ref, "rmse"), _ratio(a, ref, "rmse_settled")
         lines.append(
             f"| {label} | " + " | ".join(_fmt(v) for v in a["rmse"][:3]) + f" | {_fmt(a['rmse'][3], 3)}"
@@ -101,13 +114,14 @@ def accuracy_table(agg: dict, regime: str) -> str:
 
 
 def modes_table(agg: dict) -> str:
-    head = ("| method | delay " + " | delay ".join(GUARDS) + " (s) | missed | wrong-mode episodes "
-            "| ESS mean | ESS min | particles (mean) |")
+    head = ("| method | delay " + " | delay ".join(GUARDS) + " (s) | within 1 s: " + " / ".join(GUARDS)
+            + " (% of runs) | missed | wrong-mode episodes | ESS mean | ESS min | particles (mean) |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for label, a in agg.items():
         if not a.get("runs") or not math.isfinite(a["mode_wrong_fraction"]):
             continue
-        lines.append(f"| {label} | " + " | ".join(_fmt(v) for v in a["delay_per_switch_s"])
+        within = " / ".join(_fmt(100 * v, 0) for v in a.get("within_1s_per_switch", []))
+        lines.append(f"| {label} | " + " | ".join(_fmt(v) for v in a["delay_per_switch_s"]) + f" | {within}"
                      + f" | {a['missed_switches']} | {_fmt(a['mode_episodes'])} | {_fmt(a['ess_mean'], 1)}"
                      + f" | {_fmt(a['ess_min'], 1)} | {_fmt(a['particles_mean'], 1)} |")
     return "\n".join(lines)
@@ -191,7 +205,9 @@ def report(title: str, results: list[dict]) -> tuple[str, dict]:
         if point is not None:
             continue
         n = len(groups[(regime, point)])
-        text += ["", f"## {regime} ({n} runs)", "", accuracy_table(agg, regime), "",
+        note = (["", f"(rows '...{SMOOTHER_SUFFIX}': ratios to limit: smoother)"]
+                if "limit: smoother" in agg and any(k.endswith(SMOOTHER_SUFFIX) for k in agg) else [])
+        text += ["", f"## {regime} ({n} runs)", "", accuracy_table(agg, regime), *note, "",
                  "Mode transitions and particles:", "", modes_table(agg)]
         if regime == "surveillance":
             text += ["", "In the turns:", "", turns_table(agg)]

@@ -113,13 +113,15 @@ def test_smoke_run_and_tabulate(tmp_path, capsys):
     assert benchmark.main(argv) == 0
     doc = json.loads((tmp_path / "results.json").read_text())
     agg = doc["aggregate"]["matched"]
-    labels = ["raw fix", "SR-UKF", "ASR-UKF", "IMM-UKF", "ASR-UPF-20", "limit: filter", "limit: smoother"]
+    labels = ["raw fix", "SR-UKF", "SR-UKF + smoother", "ASR-UKF", "IMM-UKF", "ASR-UPF-20", "limit: filter",
+              "limit: smoother"]
     assert sorted(agg) == sorted(labels)
     for label in labels:
         assert agg[label]["runs"] == 1 and agg[label]["failed"] == 0, label
         assert all(v is not None and math.isfinite(v) for v in agg[label]["rmse"])
     out = capsys.readouterr().out
     assert "## matched (1 runs)" in out and "limit: smoother" in out
+    assert "ratios to limit: smoother" in out and "within 1 s" in out
     assert benchmark.main(["--tabulate", str(tmp_path / "runs.jsonl"), "--out", str(tmp_path / "tab")]) == 0
     again = json.loads((tmp_path / "tab" / "results.json").read_text())
     for label in labels:

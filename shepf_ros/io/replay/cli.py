@@ -55,6 +55,10 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument(f"--{name}", type=s.cli_type(), default=None, metavar=name.upper(),
                        help=f"override the parameter file's {name}: {s.help()}")
     p.add_argument("--force", action="store_true", help="replace the outputs of a previous replay in --out")
+    p.add_argument("--smooth", action="store_true",
+                   help="also smooth the whole recording (after the pass): /shepf/smoothed_pose and "
+                        "/shepf/smoothed_mode_probabilities in the bag, smoothed_* columns in "
+                        "estimates.csv, the smoothed track in track.png; prints the peak memory")
     p.add_argument("--no-plot", action="store_true", help="do not draw track.png")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
@@ -117,7 +121,7 @@ def main(argv=None) -> int:
         source = open_source(path, params, parse_topic_map(args.topic_map))
         _prepare_out(out, args.force)
         result = replay(source, params, out, storage=args.format, progress=not args.no_progress,
-                        plot=not args.no_plot, model=model)
+                        plot=not args.no_plot, model=model, smooth=args.smooth)
     except ReplayError as exc:
         print(f"shepf-replay: error: {exc}", file=sys.stderr)
         return 2

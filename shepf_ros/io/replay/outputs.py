@@ -16,7 +16,8 @@ from shepf_ros.io.bag import jazzy_typestore
 
 OUT_POSE, OUT_PROBS = "/shepf/pose", "/shepf/mode_probabilities"
 OUT_MODE, OUT_ODOM = "/shepf/mode", "/shepf/odometry"
-OUTPUT_TOPICS = (OUT_POSE, OUT_PROBS, OUT_MODE, OUT_ODOM)
+OUT_SMOOTHED_POSE, OUT_SMOOTHED_PROBS = "/shepf/smoothed_pose", "/shepf/smoothed_mode_probabilities"
+OUTPUT_TOPICS = (OUT_POSE, OUT_PROBS, OUT_MODE, OUT_ODOM, OUT_SMOOTHED_POSE, OUT_SMOOTHED_PROBS)
 
 
 class OutputMessages:
@@ -94,8 +95,11 @@ def truth_metrics(est_t, est_x, est_mode, mode_names, truth_t, truth_x, mode_t, 
     return out
 
 
-def plot_track(path: Path, log: EstimateLog, fixes_ned: np.ndarray, truth_t, truth_x, title: str) -> None:
-    """track.png: plan view (fixes, estimate, truth), height above the datum, mode probabilities."""
+def plot_track(path: Path, log: EstimateLog, fixes_ned: np.ndarray, truth_t, truth_x, title: str,
+               smoothed=None) -> None:
+    """track.png: plan view (fixes, estimate, truth), height above the datum, mode probabilities;
+    ``smoothed`` (``smoothing.SmoothedTrack`` or None): its track beside the estimate's, and its
+    mode probabilities dashed."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -114,6 +118,8 @@ def plot_track(path: Path, log: EstimateLog, fixes_ned: np.ndarray, truth_t, tru
     if len(truth_t):
         ax.plot(truth_x[:, 1], truth_x[:, 0], "-", color="k", lw=1, label="truth")
     ax.plot(x[:, 1], x[:, 0], "-", color="C3", lw=1.2, label="estimate")
+    if smoothed is not None:
+        ax.plot(smoothed.x[:, 1], smoothed.x[:, 0], "-", color="C0", lw=1.0, label="smoothed")
     ax.set(xlabel="east [m]", ylabel="north [m]", title=title)
     ax.set_aspect("equal", adjustable="datalim")
     ax.legend(loc="best")
@@ -123,12 +129,18 @@ def plot_track(path: Path, log: EstimateLog, fixes_ned: np.ndarray, truth_t, tru
     if len(truth_t):
         ax.plot(truth_t, -truth_x[:, 2], "-", color="k", lw=1, label="truth")
     ax.plot(t, -x[:, 2], "-", color="C3", lw=1.2, label="estimate")
+    if smoothed is not None:
+        ax.plot(smoothed.t - t0, -smoothed.x[:, 2], "-", color="C0", lw=1.0, label="smoothed")
     ax.set(xlabel="time since the first estimate [s]", ylabel="height above datum (-d) [m]")
     ax.legend(loc="best")
     ax = axes[2]
     probs = np.asarray(log.probs).reshape(len(t), -1)
     for i, name in enumerate(log.mode_names):
-        ax.plot(t, probs[:, i], lw=1.2, label=name)
+        ax.plot(t, probs[:, i], lw=1.2, color=f"C{i}", label=name)
+        if smoothed is not None:
+            ax.plot(smoothed.t - t0, smoothed.alpha[:, i], "--", lw=1.0, color=f"C{i}")
+    if smoothed is not None:
+        ax.set_title("mode probabilities: filtered (solid), smoothed (dashed)")
     ax.set(xlabel="time since the first estimate [s]", ylabel="mode probability", ylim=(-0.02, 1.02))
     ax.legend(loc="best", ncol=len(log.mode_names))
     fig.tight_layout()
@@ -198,6 +210,15 @@ def format_summary(s: dict) -> str:
                      f"d {m['rmse_d_m']:.2f} m, psi {m['rmse_psi_deg']:.2f} deg{modes}")
     if "fix_follow_rms_m" in m:
         lines.append(f"  horizontal RMS distance estimate - fixes: {m['fix_follow_rms_m']:.2f} m")
+    if "smoothing" in s:
+        sm = s["smoothing"]
+        lines.append(f"  smoothed: {sm['estimates']} estimates ({sm['segments']} filter run(s)), "
+                     f"{sm['stored_mb']:.1f} MB of step records, backward pass {sm['backward_s']:.1f} s; "
+                     f"peak memory {sm['peak_memory_mb']:.0f} MB")
+        st = sm["truth"]
+        if "rmse_n_m" in st:
+            lines.append(f"  smoothed RMSE vs truth: n {st['rmse_n_m']:.2f} m, e {st['rmse_e_m']:.2f} m, "
+                         f"d {st['rmse_d_m']:.2f} m, psi {st['rmse_psi_deg']:.2f} deg")
     out = s["outputs"]
     plot = f", {out['plot']}" if out["plot"] else ""
     lines.append(f"  outputs: {out['bag']} (rosbag2), {out['csv']}{plot}")

@@ -31,6 +31,7 @@ from shepf_ros.io.replay.outputs import (
     truth_in_model_frame,
     truth_metrics,
 )
+from shepf_ros.io.replay.smoothing import ReplaySmoothing, add_smoothed_columns, estimator_factory
 from shepf_ros.io.replay.sources import Event, FixVelocity
 
 FAR_DATUM_M = 200e3  # a first fix farther than this from the datum gets a warning
@@ -107,12 +108,15 @@ class RecordingPass:
 
 
 def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlite3",
-           progress: bool = True, plot: bool = True, model=None) -> ReplayResult:
-    """Run the pipeline over ``source`` events and write every output into ``out_dir``."""
+           progress: bool = True, plot: bool = True, model=None, smooth: bool = False) -> ReplayResult:
+    """Run the pipeline over ``source`` events and write every output into ``out_dir``;
+    ``smooth``: also the smoothed track (``smoothing.py``)."""
     from shepf_ros.estimation.pipeline import EstimationPipeline, load_configured_model
 
     model = model if model is not None else load_configured_model(params)
-    pipeline = EstimationPipeline(params, model)
+    pipeline = EstimationPipeline(params, model, estimator_factory() if smooth else None)
+    smoothing = ReplaySmoothing(model, params.frame_id) if smooth else None
+    track = None
     builder = OutputMessages(params)
     out_dir.mkdir(parents=True, exist_ok=True)
     log = EstimateLog(out_dir / "estimates.csv", pipeline.mode_names)
@@ -124,17 +128,23 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
         with BagWriter(out_dir / "bag", storage=storage) as bag:
             try:
                 for est in pipeline.iter_run(rec.samples(bag)):
+                    if smoothing is not None:
+                        smoothing.add(est)
                     log.add(est)
                     for topic, msg in builder.build(est):
                         bag.write(topic, seconds_to_ns(est.t), msg)
             except KeyboardInterrupt:
                 interrupted = True
+            if smoothing is not None and not interrupted:
+                track = smoothing.finish(bag)
     except KeyboardInterrupt:  # a second Ctrl-C while closing: the writer's close still ran
         interrupted = True
     finally:
         bar.close()
         log.close()
         source.close()
+    if track is not None:
+        add_smoothed_columns(out_dir / "estimates.csv", track)
     wall = time.perf_counter() - wall0
     datum = pipeline.datum
     fixes_ned = np.empty((0, 4))
@@ -159,6 +169,9 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
     not_rejections = ("initializations", "resets", "started_on_baro_height", "track_lost")
     rejected = Counter(source.rejected) + Counter({k: v for k, v in pipeline.stats.items()
                                                    if k not in not_rejections})
+    if smoothing is not None:
+        metrics_smoothed = {} if track is None else truth_metrics(
+            track.t, track.x, track.map_mode, pipeline.mode_names, rec.truth_t, tx, rec.mode_t, rec.mode_v)
     summary = {
         "input": str(getattr(source, "path", "")) or str(getattr(source.reader, "path", "")),
         "topics": source.roles,
@@ -184,9 +197,11 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
         "outputs": {"bag": str(out_dir / "bag"), "csv": str(out_dir / "estimates.csv"),
                     "plot": str(out_dir / "track.png") if plot and log.t else None},
     }
+    if smoothing is not None:
+        summary["smoothing"] = {**smoothing.summary(track), "truth": metrics_smoothed}
     if plot and log.t:
         plot_track(out_dir / "track.png", log, fixes_ned, np.asarray(rec.truth_t), tx,
-                   f"{model.name}: {params.method} ({Path(summary['input']).name})")
+                   f"{model.name}: {params.method} ({Path(summary['input']).name})", track)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return ReplayResult(summary, interrupted)
 

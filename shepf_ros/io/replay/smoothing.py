@@ -1,0 +1,124 @@
+"""``shepf-replay --smooth``: the whole recording smoothed after the forward pass.
+
+During the pass every estimate's step record goes into a :class:`core.smoother.SmoothingRecorder`
+(bounded per-step summaries, float32 kernels). After it, the backward pass runs once and its
+results go to the output bag (``/shepf/smoothed_pose`` PoseWithCovarianceStamped in the estimates'
+frame, ``/shepf/smoothed_mode_probabilities`` Float64MultiArray, one of each per estimate, at the
+estimate's stamp), to extra ``smoothed_*`` columns of ``estimates.csv`` (rewritten in one
+streamed pass) and to ``track.png``. The summary gets the smoother's numbers and the process's
+peak memory.
+"""
+from __future__ import annotations
+
+import csv
+import functools
+import math
+import os
+import resource
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from shepf_ros.core.estimators import make_estimator
+from shepf_ros.core.smoother import SmoothingRecorder
+from shepf_ros.io import messages
+from shepf_ros.io.bag import jazzy_typestore, seconds_to_ns
+from shepf_ros.io.replay.outputs import OUT_SMOOTHED_POSE, OUT_SMOOTHED_PROBS
+
+
+def estimator_factory():
+    """``make_estimator`` with step records on (what the recorder needs)."""
+    return functools.partial(make_estimator, record_transitions=True)
+
+
+def peak_memory_mb() -> float:
+    """Peak resident memory of this process [MB] (``ru_maxrss``, kB on Linux)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+@dataclass
+class SmoothedTrack:
+    """The smoothed estimates, in time order: ``t`` (T,) [s], ``x`` (T, 4) n, e, d [m], psi [rad],
+    ``P`` (T, 4, 4), ``alpha`` (T, M) mode probabilities."""
+
+    t: np.ndarray
+    x: np.ndarray
+    P: np.ndarray
+    alpha: np.ndarray
+    mode_names: tuple[str, ...]
+
+    @property
+    def map_mode(self) -> np.ndarray:
+        return np.argmax(self.alpha, axis=1)
+
+
+class ReplaySmoothing:
+    """The recorder hook of a replay and the smoothed outputs."""
+
+    def __init__(self, model, frame_id: str):
+        self.recorder = SmoothingRecorder(model.layout, model.mode_names)
+        self.frame_id = frame_id
+        self.types = messages.MessageTypes.rosbags(jazzy_typestore())
+        self.backward_s = math.nan
+
+    def add(self, est) -> None:
+        self.recorder.add_estimate(est)
+
+    def finish(self, bag) -> SmoothedTrack | None:
+        """Run the backward pass and write the smoothed messages to ``bag``; None without steps."""
+        rec = self.recorder
+        T = rec.steps
+        if T == 0:
+            return None
+        M = len(rec.mode_names)
+        t, x, P, alpha = np.empty(T), np.empty((T, 4)), np.empty((T, 4, 4)), np.empty((T, M))
+        t0 = time.perf_counter()
+        for i, (ti, xi, Pi, ai) in zip(range(T - 1, -1, -1), rec.iter_smoothed(), strict=True):
+            t[i], x[i], P[i], alpha[i] = ti, xi[:4], Pi[:4, :4], ai
+        self.backward_s = time.perf_counter() - t0
+        track = SmoothedTrack(t, x, P, alpha, rec.mode_names)
+        for i in range(T):
+            est = _Smoothed(t[i], x[i], P[i], alpha[i], rec.mode_names)
+            stamp = seconds_to_ns(t[i])
+            bag.write(OUT_SMOOTHED_POSE, stamp, messages.pose_msg(est, self.types, self.frame_id))
+            bag.write(OUT_SMOOTHED_PROBS, stamp, messages.mode_probabilities_msg(est, self.types))
+        return track
+
+    def summary(self, track: SmoothedTrack | None) -> dict:
+        return {"steps": self.recorder.steps, "segments": len(self.recorder.segments),
+                "stored_mb": self.recorder.nbytes / 2**20, "backward_s": self.backward_s,
+                "peak_memory_mb": peak_memory_mb(), "estimates": 0 if track is None else int(track.t.size)}
+
+
+@dataclass
+class _Smoothed:
+    """What the message builders read of an estimate."""
+
+    t: float
+    x: np.ndarray
+    P: np.ndarray
+    mode_probabilities: np.ndarray
+    mode_names: tuple[str, ...]
+
+
+def add_smoothed_columns(path: Path, track: SmoothedTrack) -> None:
+    """Rewrite ``estimates.csv`` with the smoothed columns appended (row i: the i-th estimate;
+    the rows and the smoothed estimates are the same steps, in the same order)."""
+    names = ["smoothed_n_m", "smoothed_e_m", "smoothed_d_m", "smoothed_psi_deg", "smoothed_sigma_n_m",
+             "smoothed_sigma_e_m", "smoothed_sigma_d_m", "smoothed_sigma_psi_deg", "smoothed_map_mode",
+             *[f"smoothed_p_{m}" for m in track.mode_names]]
+    tmp = path.with_suffix(".csv.tmp")
+    with open(path, newline="") as src, open(tmp, "w", newline="") as dst:
+        reader, writer = csv.reader(src), csv.writer(dst)
+        writer.writerow(next(reader) + names)
+        for i, row in enumerate(reader):
+            if i >= track.t.size or abs(float(row[0]) - track.t[i]) > 1e-6:
+                raise ValueError(f"estimates.csv row {i + 2} is not the smoothed step {i}")
+            sig = np.sqrt(np.clip(np.diag(track.P[i]), 0.0, None))
+            writer.writerow(row + [*(f"{v:.4f}" for v in track.x[i, :3]), f"{math.degrees(track.x[i, 3]):.4f}",
+                                   *(f"{v:.4f}" for v in sig[:3]), f"{math.degrees(sig[3]):.4f}",
+                                   track.mode_names[int(track.map_mode[i])],
+                                   *(f"{p:.6f}" for p in track.alpha[i])])
+    os.replace(tmp, path)
