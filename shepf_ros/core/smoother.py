@@ -55,9 +55,6 @@ import numpy as np
 from .linalg import chol_psd
 from .state import StateLayout
 
-import os
-_EC = float(os.environ.get('SHEPF_EC', '1'))
-
 
 class Transition(NamedTuple):
     """What one forward step k-1 -> k gives the smoother (module docstring).
@@ -372,7 +369,7 @@ def backward_step(layout: StateLayout, kern: _Kernels, xs: np.ndarray, Ps: np.nd
     # m_{k-1} through x_k)
     Ainv_eta = np.linalg.solve(A, eta[..., None])[..., 0]
     logw = (np.log(np.maximum(kern.weight, 1e-300)) + np.einsum("li,li->l", delta, Ainv_eta[dst])
-            - 0.5 * np.einsum("li,lij,lj->l", delta, Mq[dst], delta) * _EC)
+            - 0.5 * np.einsum("li,lij,lj->l", delta, Mq[dst], delta))
     top = np.full(K, -np.inf)
     np.maximum.at(top, dst, logw)
     pw = np.exp(logw - top[dst])
