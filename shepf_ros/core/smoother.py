@@ -144,7 +144,8 @@ def mixture_transition(layout: StateLayout, n_modes: int, src: np.ndarray, dst: 
     Cq = np.zeros_like(c0)
     for i in range(K):
         sel = np.flatnonzero(col == i)
-        Cq[i] = np.einsum("c,cij->ij", _normalised(w[sel]), C[sel] + d0[sel][:, :, None] * dp[sel][:, None, :])
+        spread = d0[sel][:, :, None] * dp[sel][:, None, :]
+        Cq[i] = np.einsum("c,cij->ij", _normalised(w[sel]), C[sel] + spread)
     pair, inverse = np.unique(src * K + col, return_inverse=True)  # pairs (j, q), sorted
     weight = np.bincount(inverse, weights=w, minlength=pair.size)
     eps, delta = np.zeros((pair.size, x0.shape[1])), np.zeros((pair.size, x0.shape[1]))
@@ -200,7 +201,8 @@ class _Layout:
         P0w, Ppw, Cw = tr.P0 - between[0], tr.Pp - between[1], tr.C - between[2]
         G = np.swapaxes(_solve_spd(Ppw, np.swapaxes(Cw, -1, -2)), -1, -2)  # Cw Ppw^-1
         Sigma = P0w - G @ np.swapaxes(Cw, -1, -2)
-        chol = [chol_psd(0.5 * (A + np.swapaxes(A, -1, -2)))[:, self.tril[0], self.tril[1]] for A in (Sigma, Ppw)]
+        chol = [chol_psd(0.5 * (A + np.swapaxes(A, -1, -2)))[:, self.tril[0], self.tril[1]]
+                for A in (Sigma, Ppw)]
         f64 = np.concatenate([[t, K, L], tr.modes, tr.src, tr.dst, tr.weight, tr.x0.ravel(), tr.xp.ravel()])
         low = np.concatenate([G.ravel(), chol[0].ravel(), chol[1].ravel(), tr.eps.ravel(),
                               tr.delta.ravel()]).astype(dtype)

@@ -11,9 +11,10 @@ hybrid ASR-UPF per particle count, plus the reference rows:
 * ``surveillance``: "limit: known mode", the product's SR-UKF told the true mode sequence (the
   usual bound for hybrid systems, :mod:`shepf_ros.sim.known_mode`), and one single-mode SR-UKF
   per mode the procedure uses ("single: NAME"), with the same noise;
-* in every regime, "SR-UKF + smoother" and "ASR-UPF-300 + smoother": the same runs of those
-  filters, smoothed over the whole flight (``core/smoother.py``), to compare with
-  "limit: smoother".
+* in every regime, "SR-UKF + smoother" and "ASR-UPF-N + smoother" (each particle budget): the
+  same filter on the same samples and seed, run again with its steps recorded and smoothed over
+  the whole flight (``core/smoother.py``), to compare with "limit: smoother" (the filter's own
+  row comes from the run without recording, so its timing is the compiled path's).
 
 ``--sweep`` adds the misspecified regime with the paper's Q0 and R0 each scaled by 0.01, 0.1,
 10, 100, alone and together, for the adaptive methods. Metrics: :mod:`shepf_ros.sim.runner`
@@ -49,7 +50,7 @@ BASE_METHODS = (("raw fix", "raw", 0), ("SR-UKF", "sr_ukf", 0), ("ASR-UKF", "asr
                 ("IMM-UKF", "imm_ukf", 0))
 SWEEP_SCALES = (0.01, 0.1, 10.0, 100.0)
 QUICK = {"runs": 2, "particles": [300], "duration_scale": 0.5}
-SMOOTHED = ("SR-UKF", "ASR-UPF-300")  # rows that also get a "... + smoother" row (not in the sweep)
+SMOOTHED = ("sr_ukf", "asr_upf")  # methods whose rows also get a "... + smoother" row (not in the sweep)
 
 
 def method_list(particles: list[int]) -> list[tuple[str, str, int]]:
@@ -94,12 +95,15 @@ def run_unit(job: dict) -> dict:
             elif method.startswith("single:"):
                 single = _single_mode_model(model, method.split(":", 1)[1])
                 record(label, runner.run_estimator(flight, single, "sr_ukf", 0, seed), single)
-            elif label in SMOOTHED and job["point"] is None:
-                trace, smoothed = runner.run_estimator_smoothed(flight, model, method, n, seed)
-                record(label, trace, model)
-                record(f"{label} + smoother", smoothed, model)
             else:
                 record(label, runner.run_estimator(flight, model, method, n, seed), model)
+                if method in SMOOTHED and job["point"] is None:
+                    smoothed_label = f"{label} + smoother"
+                    try:
+                        _, smoothed = runner.run_estimator_smoothed(flight, model, method, n, seed)
+                        record(smoothed_label, smoothed, model)
+                    except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+                        scores[smoothed_label] = {"failed": f"{type(exc).__name__}: {exc}"}
         except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
             scores[label] = {"failed": f"{type(exc).__name__}: {exc}"}
     out = {"regime": job["regime"], "point": job["point"], "run": job["run"], "seed": job["seed"],

@@ -113,8 +113,8 @@ def test_smoke_run_and_tabulate(tmp_path, capsys):
     assert benchmark.main(argv) == 0
     doc = json.loads((tmp_path / "results.json").read_text())
     agg = doc["aggregate"]["matched"]
-    labels = ["raw fix", "SR-UKF", "SR-UKF + smoother", "ASR-UKF", "IMM-UKF", "ASR-UPF-20", "limit: filter",
-              "limit: smoother"]
+    labels = ["raw fix", "SR-UKF", "SR-UKF + smoother", "ASR-UKF", "IMM-UKF", "ASR-UPF-20",
+              "ASR-UPF-20 + smoother", "limit: filter", "limit: smoother"]
     assert sorted(agg) == sorted(labels)
     for label in labels:
         assert agg[label]["runs"] == 1 and agg[label]["failed"] == 0, label

@@ -117,7 +117,8 @@ def add_smoothed_columns(path: Path, track: SmoothedTrack) -> None:
             if i >= track.t.size or abs(float(row[0]) - track.t[i]) > 1e-6:
                 raise ValueError(f"estimates.csv row {i + 2} is not the smoothed step {i}")
             sig = np.sqrt(np.clip(np.diag(track.P[i]), 0.0, None))
-            writer.writerow(row + [*(f"{v:.4f}" for v in track.x[i, :3]), f"{math.degrees(track.x[i, 3]):.4f}",
+            writer.writerow(row + [*(f"{v:.4f}" for v in track.x[i, :3]),
+                                   f"{math.degrees(track.x[i, 3]):.4f}",
                                    *(f"{v:.4f}" for v in sig[:3]), f"{math.degrees(sig[3]):.4f}",
                                    track.mode_names[int(track.map_mode[i])],
                                    *(f"{p:.6f}" for p in track.alpha[i])])

@@ -126,7 +126,7 @@ class LinearObserver:
         return X @ H_LIN[: rows.size].T
 
 
-def linear_model(rates=None, modes=("LEVEL", "DESC"), transitions=None, terminal=None):
+def linear_model(rates=None, modes=("LEVEL", "DESC"), transitions=None, terminal=None, process=None):
     from shepf_ros.core.model_file import parse_model
 
     vertical = {"LEVEL": "constant_height", "DESC": "descent"}
@@ -138,7 +138,8 @@ def linear_model(rates=None, modes=("LEVEL", "DESC"), transitions=None, terminal
         "modes": [{"name": m, "lateral": "heading_hold", "vertical": vertical[m]} for m in modes],
         "initial_mode": modes[0],
         "noise": {"P0": {"position": P0_LIN[:3].tolist(), "psi": float(P0_LIN[3])},
-                  "velocity_var": [0.0, 0.0, 0.0], "R0": R_LIN.tolist(), "process": dict(Q_LIN)},
+                  "velocity_var": [0.0, 0.0, 0.0], "R0": R_LIN.tolist(),
+                  "process": dict(Q_LIN) if process is None else dict(process)},
     }
     if rates is not None:
         doc["imm_rates"] = rates
