@@ -13,7 +13,12 @@ Publications:
   ``mode_probabilities`` std_msgs/Float64MultiArray (model-file order; the mode names,
   comma-separated, in ``layout.dim[0].label``), ``mode`` std_msgs/String (MAP mode),
   ``odometry`` nav_msgs/Odometry (twist in the track-aligned ``child_frame_id``),
-  ``/diagnostics`` diagnostic_msgs/DiagnosticArray every ``diagnostics_period_s`` (steady clock).
+  ``/diagnostics`` diagnostic_msgs/DiagnosticArray every ``diagnostics_period_s`` (steady clock);
+  with ``smoothing_lag_s`` > 0 also ``smoothed_pose`` (PoseWithCovarianceStamped, ``frame_id``)
+  and ``smoothed_mode_probabilities``: each estimate again, ``smoothing_lag_s`` later, smoothed
+  with the data of that window (``core.smoother.FixedLagSmoother``; stamped with the estimate's
+  time). The filter then records its steps (the numpy time update, slower than the compiled one)
+  and every tick runs a backward pass over the window.
 Service ``~/reset`` (std_srvs/Trigger). Setting ``datum`` at run time re-anchors and restarts.
 The tick timer runs on the node clock, so ``use_sim_time`` (``ros2 bag play --clock``) works;
 under sim time a sample also gets ``latency_s`` of wall-clock time to arrive
@@ -25,6 +30,7 @@ MAVROS: ``--ros-args -r fix:=/mavros/global_position/raw/fix
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import sys
 import threading
@@ -48,6 +54,8 @@ from sensor_msgs.msg import FluidPressure, Imu, NavSatFix
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
+from ..core.estimators import make_estimator
+from ..core.smoother import FixedLagSmoother
 from ..estimation.params import NODE_NAME, SETTINGS, EstimatorParams
 from ..estimation.pipeline import EstimationPipeline
 from ..io import convert, messages
@@ -65,8 +73,11 @@ class EstimatorNode(Node):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         self.params = self._declare_parameters()
-        self.pipeline = EstimationPipeline(self.params)
         p = self.params
+        lagged = p.smoothing_lag_s > 0
+        factory = functools.partial(make_estimator, record_transitions=True) if lagged else None
+        self.pipeline = EstimationPipeline(self.params, estimator_factory=factory)
+        self._lagged = self._new_lagged() if lagged else None
         qos = sensor_qos(p.qos_depth)
         # Inputs have their own callback group: with a multi-threaded executor (the console
         # script) messages are taken, converted and queued in the inbox while a tick runs; the
@@ -88,6 +99,11 @@ class EstimatorNode(Node):
         self.pub_mode = self.create_publisher(String, "mode", 10)
         self.pub_odom = self.create_publisher(Odometry, "odometry", 10)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        if self._lagged is not None:
+            self.pub_smoothed_pose = self.create_publisher(PoseWithCovarianceStamped, "smoothed_pose", 10)
+            self.pub_smoothed_probs = self.create_publisher(Float64MultiArray, "smoothed_mode_probabilities",
+                                                            10)
+        self._published_smoothed = 0
         # Ticks, ~/reset and diagnostics: one group (serialised); /clock (rclpy's TimeSource) and
         # the parameter services stay in the default group, so the clock keeps up during a
         # long tick; a run-time datum takes the lock the tick holds.
@@ -138,6 +154,8 @@ class EstimatorNode(Node):
                 self.pipeline.set_datum(candidate.datum)
             except ValueError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
+            if self._lagged is not None:  # the window's estimates are in the old datum's frame: dropped
+                self._lagged = self._new_lagged()
             self.params = candidate
             self._restarts_logged = Counter(self.pipeline.restarts)  # logged here, not as a WARN
             self._was_initialized = False
@@ -197,6 +215,12 @@ class EstimatorNode(Node):
 
     def _on_reset(self, request, response):
         self.pipeline.reset(keep_datum=self.params.reset_keeps_datum)
+        if self._lagged is not None:
+            if self.params.reset_keeps_datum:  # the filter run ended: the rest of its window now
+                self._lagged.end_segment()
+                self._publish_smoothed()
+            else:
+                self._lagged = self._new_lagged()
         self._restarts_logged = Counter(self.pipeline.restarts)  # logged below, not as a WARN
         self._was_initialized = False
         response.success = True
@@ -221,6 +245,10 @@ class EstimatorNode(Node):
         estimates = self.pipeline.tick(now, horizon=horizon)
         for est in estimates:
             self._publish(est)
+            if self._lagged is not None and est.transition is not None:
+                self._lagged.add_estimate(est)
+        if self._lagged is not None:
+            self._publish_smoothed()
         self._log_restarts()
         if self.pipeline.initialized and not self._was_initialized:
             self.get_logger().info(f"filter started; datum {self._datum_text()}")
@@ -264,6 +292,18 @@ class EstimatorNode(Node):
         self.pub_odom.publish(msgs["odometry"])
         self._published += 1
 
+    def _new_lagged(self) -> FixedLagSmoother:
+        model = self.pipeline.model
+        return FixedLagSmoother(model.layout, model.mode_names, self.params.smoothing_lag_s)
+
+    def _publish_smoothed(self) -> None:
+        """The fixed-lag smoother's estimates now due (each estimate once, in time order)."""
+        frame = self.params.frame_id
+        for s in self._lagged.pop_due():
+            self.pub_smoothed_pose.publish(messages.pose_msg(s, self._types, frame))
+            self.pub_smoothed_probs.publish(messages.mode_probabilities_msg(s, self._types))
+            self._published_smoothed += 1
+
     # ----------------------------------------------------------------- diagnostics
     def _on_diagnostics(self) -> None:
         pl, p = self.pipeline, self.params
@@ -285,6 +325,7 @@ class EstimatorNode(Node):
             "datum": self._datum_text(),
             "frame_id": p.frame_id,
             "estimates_published": str(self._published),
+            "smoothed_published": str(self._published_smoothed),
             "buffered_samples": str(pl.buffered),
             "ticks": str(self._ticks),
             "tick_duration_ms": f"{self._tick_ms_last:.3f}",

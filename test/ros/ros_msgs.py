@@ -78,11 +78,16 @@ class Peer:
         self.modes: list = []
         self.odoms: list = []
         self.diags: list = []
+        self.smoothed_poses: list = []
+        self.smoothed_probs: list = []
         out_qos = QoSProfile(depth=100000, reliability=ReliabilityPolicy.RELIABLE)
         for topic, msg_type, store in (("pose", PoseWithCovarianceStamped, self.poses),
                                        ("mode_probabilities", Float64MultiArray, self.probs),
                                        ("mode", String, self.modes), ("odometry", Odometry, self.odoms),
-                                       ("/diagnostics", DiagnosticArray, self.diags)):
+                                       ("/diagnostics", DiagnosticArray, self.diags),
+                                       ("smoothed_pose", PoseWithCovarianceStamped, self.smoothed_poses),
+                                       ("smoothed_mode_probabilities", Float64MultiArray,
+                                        self.smoothed_probs)):
             self.node.create_subscription(msg_type, topic, self._recorder(store), out_qos)
 
     def _recorder(self, store):

@@ -125,6 +125,50 @@ def test_simulated_flight_live_equals_offline_and_tracks_truth(ros):
     assert float(values["tick_duration_max_ms"]) > 0
 
 
+def test_fixed_lag_smoothed_pose(ros):
+    """smoothing_lag_s: every estimate comes again on smoothed_pose once the filter is that far
+    past it (in time order, at the estimate's stamp, in map_ned), closer to the truth."""
+    context, spinner = ros
+    flight = simulate_flight(SimConfig().scaled(0.2), seed=5)
+    lag = 3.0
+    node, peer = start(context, spinner, use_sim_time=True, particles=30, seed=2, latency_s=3.0,
+                       qos_depth=1000, smoothing_lag_s=lag)
+    peer.wait_for_estimator()
+    messages = flight_messages(flight, T0, peer, seed=2)
+    arrival = np.array([m[0] for m in messages])
+    play(peer, messages, speed=10.0, t_end=arrival[-1] + 4.0, received=lambda: sum(node.received.values()))
+    wait_for(lambda: len(peer.poses) > 100 and len(peer.smoothed_poses) > 0
+             and _as_stamp_of(peer.smoothed_poses[-1]) >= _as_stamp_of(peer.poses[-1]) - lag - 0.25,
+             30.0, "the smoothed poses")
+    with peer.lock:
+        poses = np.array([pose_row(m) for m in peer.poses])
+        smoothed = np.array([pose_row(m) for m in peer.smoothed_poses])
+        probs = np.array([m.data for m in peer.smoothed_probs])
+        frame = peer.smoothed_poses[0].header.frame_id
+    assert frame == "map_ned"
+    assert np.all(np.diff(smoothed[:, 0]) > 0)
+    n = len(smoothed)
+    np.testing.assert_array_equal(smoothed[:, 0], poses[:n, 0])  # the estimates' stamps, each once
+    assert poses[-1, 0] - lag - 0.25 <= smoothed[-1, 0] <= poses[-1, 0] - lag + 1e-6
+    assert probs.shape == (n, len(flight.mode_names)) and np.allclose(probs.sum(axis=1), 1.0)
+    t = smoothed[:, 0] - T0
+    truth = np.column_stack([np.interp(t, flight.t, flight.x_true[:, i]) for i in range(3)])
+    rmse_s = np.sqrt(np.mean((smoothed[:, 1:4] - truth) ** 2))
+    rmse_f = np.sqrt(np.mean((poses[:n, 1:4] - truth) ** 2))
+    assert rmse_s < rmse_f, (rmse_s, rmse_f)  # 1.10 against 1.22 m when written
+    assert int(diag_values_wait(peer)["smoothed_published"]) >= n
+
+
+def _as_stamp_of(msg) -> float:
+    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+
+def diag_values_wait(peer):
+    n_diag = len(peer.diags)
+    wait_for(lambda: len(peer.diags) > n_diag + 1, 10.0, "/diagnostics")
+    return diag_values(peer.diags[-1])
+
+
 def _straight_flight(t0: float, duration: float, datum: Datum, speed=(100.0, 0.0, 0.0)):
     """Samples of a straight, level flight north of the datum: velocity 10 Hz, fix 1 Hz."""
     from shepf_ros.core.geodesy import ned_to_geodetic

@@ -338,3 +338,47 @@ def test_smoothed_covariance_trace_never_larger_than_filtered(short_flight, meth
     pos_f = np.array([np.trace(e.P[:3, :3]) for e in ests])
     pos_s = np.array([np.trace(s.P[:3, :3]) for s in sm])
     assert np.all(pos_s <= pos_f * (1 + 1e-5))
+
+
+def test_fixed_lag_smoother_is_the_full_smoother_over_its_window(short_flight):
+    """Every step comes out once, in time order, as soon as the newest step is lag_s later; its
+    estimate is the whole-record smoother's over the steps up to that newest one (the backward
+    pass does not need what came before the step), and a filter restart closes the window."""
+    from shepf_ros.core.model_file import load_model
+
+    model = load_model("base_turn")
+    est = make_estimator(model, "asr_upf", 30, seed=4, record_transitions=True)
+    ests = run_estimator(est, short_flight, t_end=short_flight.t[0] + 40.0)
+    trs = [e.transition for e in ests]
+    # a restart two thirds in: the rest is a second filter run
+    cut = 2 * len(trs) // 3
+    trs[cut] = trs[cut]._replace(start=True)
+    lag = 2.0
+    fl = smoother.FixedLagSmoother(model.layout, model.mode_names, lag)
+    out, popped_at = [], []
+    for i, (e, tr) in enumerate(zip(ests, trs, strict=True)):
+        fl.add(e.t, tr)
+        got = fl.pop_due()
+        out += got
+        popped_at += [i] * len(got)
+        assert fl.window <= int(lag / 0.1) + 25
+    t_out = np.array([s.t for s in out])
+    t_all = np.array([e.t for e in ests])
+    assert np.all(np.diff(t_out) > 0)
+    # the first run was closed by the restart: all of it out; the second run: all but its last lag_s
+    first, second = t_all[:cut], t_all[cut:]
+    expected = np.concatenate([first, second[second <= second[-1] - lag]])
+    np.testing.assert_array_equal(t_out, expected)
+    for k in (0, 37, cut - 1, cut + 5, len(out) - 1):  # a few against the whole-record smoother
+        in_first = out[k].t < t_all[cut]
+        start, end = (0, min(popped_at[k], cut - 1)) if in_first else (cut, popped_at[k])
+        rec = smoother.SmoothingRecorder(model.layout, model.mode_names, dtype=np.float64)
+        for e, tr in zip(ests[start:end + 1], trs[start:end + 1], strict=True):
+            rec.add(e.t, tr)
+        ref = {s.t: s for s in rec.smooth()}[out[k].t]
+        np.testing.assert_allclose(out[k].x, ref.x, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(out[k].P, ref.P, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(out[k].mode_probabilities, ref.mode_probabilities, atol=1e-12)
+    # the lagged estimates are better than the filtered (their mean position variance is lower)
+    filt = {e.t: e for e in ests}
+    assert np.mean([np.trace(s.P[:3, :3]) / np.trace(filt[s.t].P[:3, :3]) for s in out]) < 0.9
