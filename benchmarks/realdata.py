@@ -15,6 +15,9 @@ Printed, one table:
   RMS second difference of the estimated track against that of the fixes (smoothness, on the
   fix times), and the lag [s] minimising the RMS distance between the estimate and the fixes;
 * robot_localization ``test1.bag``: RMS horizontal distance estimate - fixes (ground-vehicle model).
+
+``--smooth`` replays with ``--smooth`` too and adds, for PX4, the same distances of the smoothed
+track (the ``smoothed_*`` columns) and the replay's peak memory.
 """
 from __future__ import annotations
 
@@ -49,7 +52,7 @@ def replay(bag: Path, out: Path, extra: list[str]) -> dict:
 def estimates(out: Path) -> dict[str, np.ndarray]:
     rows = list(csv.DictReader((out / "estimates.csv").open()))
     cols = {k: np.array([r[k] for r in rows]) for k in rows[0]} if rows else {}
-    return {k: (np.where(v == "", "nan", v).astype(float) if k not in ("map_mode", "source") else v)
+    return {k: (np.where(v == "", "nan", v).astype(float) if k not in ("map_mode", "source", "smoothed_map_mode") else v)
             for k, v in cols.items()}
 
 
@@ -68,8 +71,10 @@ def horizontal_at(est: dict, t: np.ndarray) -> np.ndarray:
     return np.column_stack([np.interp(t, est["t_s"], est["n_m"]), np.interp(t, est["t_s"], est["e_m"])])
 
 
-def px4_row(path: Path, out: Path, s: dict) -> dict:
+def px4_row(path: Path, out: Path, s: dict, smoothed: bool = False) -> dict:
     est = estimates(out)
+    if smoothed:  # the smoothed columns in place of the filtered ones
+        est = {**est, **{k: est[f"smoothed_{k}"] for k in ("n_m", "e_m", "d_m")}}
     datum = Datum(*s["datum"])
     ekf = np.genfromtxt(path / "ekf2_global_position.csv", delimiter=",", names=True)
     gnss = np.genfromtxt(path / "gnss.csv", delimiter=",", names=True)
@@ -82,9 +87,10 @@ def px4_row(path: Path, out: Path, s: dict) -> dict:
                                    np.interp(gnss["t"], ekf["t"], ee)])
     d_raw = np.hypot(gn - ekf_at_gnss[:, 0], ge - ekf_at_gnss[:, 1])
     d_est_d = np.abs(np.interp(ekf["t"][inside], est["t_s"], est["d_m"]) - ed[inside])
-    return {"px4 median horizontal to EKF2 (m): estimate / raw GNSS":
+    what = "smoothed" if smoothed else "estimate"
+    return {f"px4 median horizontal to EKF2 (m): {what} / raw GNSS":
             f"{np.median(d_est):.2f} / {np.median(d_raw):.2f}",
-            "px4 median height to EKF2 (m)": f"{np.median(d_est_d):.2f}"}
+            f"px4 median height to EKF2 (m): {what}": f"{np.median(d_est_d):.2f}"}
 
 
 def adsb_row(csv_path: Path, out: Path, s: dict) -> dict:
@@ -143,6 +149,7 @@ def main(argv=None) -> int:
     p.add_argument("--realdata", type=Path, default=HERE.parent.parent / "shared" / "realdata")
     p.add_argument("--out", type=Path, default=Path("realdata_out"))
     p.add_argument("--only", help="run only the recordings whose name contains this")
+    p.add_argument("--smooth", action="store_true", help="replay with --smooth; PX4: the smoothed track too")
     args = p.parse_args(argv)
     rd = args.realdata
     if not rd.is_dir():
@@ -165,7 +172,7 @@ def main(argv=None) -> int:
             continue
         out = args.out / name.replace(" ", "_")
         print(f"realdata: {name} ...", file=sys.stderr, flush=True)
-        s = replay(bag, out, extra)
+        s = replay(bag, out, extra + (["--smooth"] if args.smooth else []))
         row = {"recording": name, "exit": s["exit"], "duration (s)": f"{s.get('duration_s', 0):.0f}"}
         if s.get("estimates"):
             est = estimates(out)
@@ -173,8 +180,12 @@ def main(argv=None) -> int:
             row["coverage %"] = f"{100 * coverage(est, first, last):.0f}"
             row["restarts"] = ", ".join(f"{k} {v}" for k, v in s.get("restarts", {}).items()) or "none"
             row["x real time"] = f"{s['speedup']:.0f}"
+            if "smoothing" in s:
+                row["peak memory (MB)"] = f"{s['smoothing']['peak_memory_mb']:.0f}"
             if kind == "px4":
                 row.update(px4_row(ref, out, s))
+                if args.smooth:
+                    row.update(px4_row(ref, out, s, smoothed=True))
             elif kind == "adsb":
                 row.update(adsb_row(ref, out, s))
             else:
