@@ -52,8 +52,8 @@ def replay(bag: Path, out: Path, extra: list[str]) -> dict:
 def estimates(out: Path) -> dict[str, np.ndarray]:
     rows = list(csv.DictReader((out / "estimates.csv").open()))
     cols = {k: np.array([r[k] for r in rows]) for k in rows[0]} if rows else {}
-    return {k: (np.where(v == "", "nan", v).astype(float) if k not in ("map_mode", "source", "smoothed_map_mode") else v)
-            for k, v in cols.items()}
+    text = ("map_mode", "source", "smoothed_map_mode")
+    return {k: (np.where(v == "", "nan", v).astype(float) if k not in text else v) for k, v in cols.items()}
 
 
 def coverage(est: dict, first_fix_t: float, last_t: float, period: float = 1.0) -> float:

@@ -144,6 +144,43 @@ def test_asr_upf_replay_matches_offline_run(tmp_path):
     assert s["particles"] == 40 and s["method"] == "asr_upf"
 
 
+def test_smooth_writes_smoothed_topics_columns_and_beats_the_filter(tmp_path, capsys):
+    """--smooth on a short simulated flight: one smoothed pose (map_ned) and one set of smoothed
+    mode probabilities per estimate at its stamp, smoothed_* columns beside the filter's (which
+    stay the run without --smooth's), a smoothed RMSE below the filtered one, peak memory
+    printed."""
+    flight = simulate_flight(SimConfig().scaled(0.2), seed=8)
+    bag = tmp_path / "sim"
+    record.write_rosbag(flight, bag, truth_rate_hz=10.0)
+    base = [str(bag), "--method", "sr_ukf", "--no-progress", "--no-plot", "--model", "base_turn"]
+    assert cli.main([*base, "--out", str(tmp_path / "plain")]) == 0
+    assert cli.main([*base, "--out", str(tmp_path / "out"), "--smooth"]) == 0
+    assert "peak memory" in capsys.readouterr().out
+    out = tmp_path / "out"
+    s = json.loads((out / "summary.json").read_text())
+    rows, plain = _csv(out / "estimates.csv"), _csv(tmp_path / "plain" / "estimates.csv")
+    assert len(rows) == len(plain) == s["estimates"] == s["smoothing"]["estimates"]
+    for r, p in zip(rows, plain, strict=True):
+        assert {k: r[k] for k in p} == p  # the filter's columns as without --smooth
+    assert abs(sum(float(rows[5][k]) for k in rows[5] if k.startswith("smoothed_p_")) - 1.0) < 1e-5
+    with AnyReader([out / "bag"], default_typestore=jazzy_typestore()) as r:
+        info = {c.topic: (c.msgtype, c.msgcount) for c in r.connections}
+        conns = [c for c in r.connections if c.topic == "/shepf/smoothed_pose"]
+        poses = [(ts, r.deserialize(raw, c.msgtype)) for c, ts, raw in r.messages(connections=conns)]
+    assert info["/shepf/smoothed_pose"] == ("geometry_msgs/msg/PoseWithCovarianceStamped", len(rows))
+    assert info["/shepf/smoothed_mode_probabilities"] == ("std_msgs/msg/Float64MultiArray", len(rows))
+    assert all(m.header.frame_id == "map_ned" and abs(stamp_to_ns(m.header.stamp) - ts) <= 1000
+               for ts, m in poses)  # the header stamp from a float, as /shepf/pose
+    np.testing.assert_allclose([stamp_to_ns(m.header.stamp) * 1e-9 for _, m in poses],
+                               [float(r["t_s"]) for r in rows], atol=1e-6)
+    np.testing.assert_allclose([m.pose.pose.position.x for _, m in poses],
+                               [float(r["smoothed_n_m"]) for r in rows], atol=1e-4)
+    sm = s["smoothing"]["truth"]
+    for axis in "ned":
+        assert sm[f"rmse_{axis}_m"] < 0.8 * s["truth"][f"rmse_{axis}_m"], (sm, s["truth"])
+    assert 0 < s["smoothing"]["peak_memory_mb"] < 2000 and s["smoothing"]["stored_mb"] > 0
+
+
 def test_tlog_replay_tracks_truth(tmp_path, capsys):
     """A pymavlink-written .tlog of a simulated flight through shepf-replay (MAVLink mapping,
     boot time -> log time) tracks the truth as well as the bag does (same 2x-fix-noise bound)."""
