@@ -10,7 +10,7 @@ from rosbags.highlevel import AnyReader
 from shepf_ros.io import messages
 from shepf_ros.io.bag import SENSOR_DATA_QOS, BagWriter, jazzy_typestore, ns_to_stamp
 from shepf_ros.io.replay import cli
-from shepf_ros.io.replay.outputs import OUTPUT_TOPICS
+from shepf_ros.io.replay.outputs import ESTIMATE_TOPICS
 
 INFINITE = {"sec": 9223372036, "nsec": 854775807}  # RMW_DURATION_INFINITE as rosbag2 writes it
 
@@ -67,5 +67,5 @@ def test_replay_output_bag_metadata(tmp_path):
     info = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert info["ros_distro"] == "jazzy" and info["version"] == 9
     topics = {t["topic_metadata"]["name"]: t["topic_metadata"] for t in info["topics_with_message_count"]}
-    assert set(OUTPUT_TOPICS) < set(topics) and "/fix" in topics
+    assert set(ESTIMATE_TOPICS) < set(topics) and "/fix" in topics
     assert all(_qos(t)["reliability"] == "reliable" for t in topics.values())

@@ -17,7 +17,9 @@ from shepf_ros.io.bag import jazzy_typestore
 OUT_POSE, OUT_PROBS = "/shepf/pose", "/shepf/mode_probabilities"
 OUT_MODE, OUT_ODOM = "/shepf/mode", "/shepf/odometry"
 OUT_SMOOTHED_POSE, OUT_SMOOTHED_PROBS = "/shepf/smoothed_pose", "/shepf/smoothed_mode_probabilities"
-OUTPUT_TOPICS = (OUT_POSE, OUT_PROBS, OUT_MODE, OUT_ODOM, OUT_SMOOTHED_POSE, OUT_SMOOTHED_PROBS)
+ESTIMATE_TOPICS = (OUT_POSE, OUT_PROBS, OUT_MODE, OUT_ODOM)  # every replay writes these
+SMOOTHED_TOPICS = (OUT_SMOOTHED_POSE, OUT_SMOOTHED_PROBS)  # --smooth also these
+OUTPUT_TOPICS = ESTIMATE_TOPICS + SMOOTHED_TOPICS  # what a replay of a replay does not copy
 
 
 class OutputMessages:
