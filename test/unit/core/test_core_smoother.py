@@ -44,7 +44,7 @@ from test_core_sr_ukf import (
     x_mean_fn,
 )
 
-from shepf_ros.core import imm, noise, smoother
+from shepf_ros.core import imm, noise, rbpf, smoother
 from shepf_ros.core.estimators import make_estimator
 from shepf_ros.core.linalg import chol_psd
 from shepf_ros.core.sigma_points import SigmaWeights
@@ -282,6 +282,26 @@ def test_mode_smoother_against_brute_force_enumeration():
     assert np.mean(errs) <= 0.03, errs
 
 
+def rbpf_record(zs, budget=64):
+    """The particle bank (rbpf.step, constant rates) with room for every mode history (its
+    forward pass is then the exact enumeration, test_core_rbpf), with step records; returns the
+    recorder, the filtered mode probabilities and the number of histories alive at the end."""
+    model = linear_model(RATES)
+    observer = LinearObserver(model.layout)
+    pb = rbpf.initial(model, X0_LIN, chol_psd(np.diag(P0_LIN)))
+    ns = noise.initial_noise(model)
+    rng = np.random.default_rng(0)
+    rec = smoother.SmoothingRecorder(model.layout, model.mode_names, dtype=np.float64)
+    u = np.array([0.0, 0.0, V_D, 0.0, 0.0, 0.0])
+    filtered = []
+    for k, z in enumerate(zs):
+        pb, ns, out = rbpf.step(model, observer, pb, ns, linear_context(u, DT_BF), metric_fix(z), None,
+                                adaptive=False, constant_rates=True, budget=budget, rng=rng, record=True)
+        rec.add(float(k), out.transition._replace(start=k == 0))
+        filtered.append(out.alpha.copy())
+    return rec, np.array(filtered), pb.x.shape[0]
+
+
 def simulate_bf(rng, steps, noise_of=mode_noise):
     x = X0_LIN.copy()
     zs = []
@@ -290,6 +310,29 @@ def simulate_bf(rng, steps, noise_of=mode_noise):
         x = F @ x + b + np.sqrt(np.diag(noise_of(MODES_BF[m], DT_BF))) * rng.standard_normal(4)
         zs.append(H_LIN @ x + np.sqrt(R_LIN) * rng.standard_normal(3))
     return zs
+
+
+def test_particle_smoother_against_brute_force_enumeration():
+    """The ASR-UPF's backward pass (over the per-mode summaries of its candidates) on the same
+    twelve records, the particle set with room for every history (its forward pass exact): the
+    summaries merge the histories per mode, so again tolerances about 1.5x above the errors seen
+    (mode probabilities within 0.055, 0.03 on average; vertical mean within 0.2 standard
+    deviations, variance within 45 %)."""
+    errs = []
+    for seed in range(1, 13):
+        zs = simulate_bf(np.random.default_rng(seed), 6)
+        probs, mean, cov = brute_force(zs, np.array([1.0, 0.0]))
+        rec, filtered, alive = rbpf_record(zs)
+        assert alive >= 56, alive
+        _, xm, Pm, alpha = smoothed_arrays(rec)
+        err_s, err_f = np.abs(alpha - probs).max(), np.abs(filtered - probs).max()
+        errs.append(err_s)
+        assert err_s <= 0.055 and err_s <= 0.2 * err_f, (seed, err_s, err_f)
+        sd = np.sqrt(cov[:, 2, 2])
+        assert np.abs(xm[:, 2] - mean[:, 2]).max() <= 0.2 * sd.min(), (seed, xm[:, 2] - mean[:, 2], sd)
+        np.testing.assert_allclose(Pm[:, 2, 2], cov[:, 2, 2], rtol=0.45)
+        np.testing.assert_allclose(xm[:, :2], mean[:, :2], rtol=0, atol=1e-8 * np.abs(mean[:, :2]).max())
+    assert np.mean(errs) <= 0.03, errs
 
 
 def test_backward_step_exact_where_kims_assumptions_hold():
