@@ -64,11 +64,20 @@ def sigma_weights(model: HybridModel) -> SigmaWeights:
 
 
 def predict(model: HybridModel, ns: NoiseState, x: np.ndarray, S: np.ndarray, mode: np.ndarray,
-            ctx: StepContext, w: SigmaWeights):
-    """Time update of every filter in its own mode: returns (x (B, n), S (B, n, n), fallbacks)."""
+            ctx: StepContext, w: SigmaWeights, cross: bool = False):
+    """Time update of every filter in its own mode: returns (x (B, n), S (B, n, n), fallbacks);
+    with ``cross`` also the prior-predicted cross-covariance (B, n, n) (sr_ukf.time_update),
+    consistent with the capped psi spread."""
     turning, level = model.turning[mode], model.level[mode]
     q = noise.process_noise(ns, model, turning, level, ctx.dt, speed(ctx.u[:3], ctx.A_mid))  # (B, n)
     k_omega, k_bv, k_bb, k_psi = layout_indices(model.layout)
+    if cross:  # the smoother's record: the numpy path, which has the cross-covariance
+        x, S, n_fb, C = _predict_numpy(model, q, x, S, turning, level, ctx, w, cross=True)
+        S_cap = _cap_angle_spread(S, k_psi)
+        # the cap scales psi's row of S: the same factor on psi's column of C
+        var, var_cap = np.sum(S[:, k_psi, :] ** 2, axis=-1), np.sum(S_cap[:, k_psi, :] ** 2, axis=-1)
+        C[:, :, k_psi] *= np.sqrt(var_cap / np.where(var > 0, var, 1.0))[:, None]
+        return x, S_cap, n_fb, C
     if not kernels.enabled():
         x, S, n_fb = _predict_numpy(model, q, x, S, turning, level, ctx, w)
         return x, _cap_angle_spread(S, k_psi), n_fb
@@ -84,14 +93,14 @@ def predict(model: HybridModel, ns: NoiseState, x: np.ndarray, S: np.ndarray, mo
     return x_out, _cap_angle_spread(S_out, k_psi), n_fb
 
 
-def _predict_numpy(model, q, x, S, turning, level, ctx, w):
+def _predict_numpy(model, q, x, S, turning, level, ctx, w, cross: bool = False):
     layout = model.layout
     sqrtQ = np.sqrt(q)[..., None] * np.eye(layout.dim)
 
     def fx(X):  # (B, 2n+1, n)
         return propagate(X, ctx.u, ctx.dt, ctx.A_mid, layout, turning, level)
 
-    return time_update(x, S, sqrtQ, fx, w, layout.residual, layout.mean)
+    return time_update(x, S, sqrtQ, fx, w, layout.residual, layout.mean, cross=cross)
 
 
 def _cap_angle_spread(S: np.ndarray, k: int) -> np.ndarray:
