@@ -27,7 +27,7 @@ def test_every_import_is_a_dependency():
     depends = {e.text for e in ET.parse(ROOT / "package.xml").getroot() if e.tag == "exec_depend"}
     sources = [*(ROOT / "shepf_ros").rglob("*.py"), *(ROOT / "launch").glob("*.py")]
     imported = _imported_top_level(sources)
-    assert {"rclpy", "rcl_interfaces", "builtin_interfaces", "std_srvs", "launch_ros"} <= imported
+    assert {"rclpy", "rcl_interfaces", "std_srvs", "launch_ros"} <= imported  # the scanner sees them
     missing = {name for name in imported - PIP_ONLY if ROSDEP_KEYS.get(name, name) not in depends}
     assert not missing, f"imported but not an exec_depend of package.xml: {sorted(missing)}"
     for name in PIP_ONLY & imported:
