@@ -301,8 +301,9 @@ def test_invalid_parameter_refused_naming_it(ros, name, value):
 
 
 def test_nothing_published_before_fix_and_velocity_then_ned_frames_and_pressure(ros):
-    """Fixes alone publish nothing (diagnostics say why); then velocity and IMU in NED axes and
-    the height from FluidPressure (ISA, QNH parameter) give a pose that follows the truth."""
+    """Two fixes alone publish nothing (diagnostics say why; a third would give a velocity derived
+    from the fixes); then velocity and IMU in NED axes and the height from FluidPressure (ISA,
+    QNH parameter) give a pose that follows the truth."""
     from shepf_ros.estimation.samples import AltitudeSample, ImuSample
     from shepf_ros.io import messages as msgs
 
@@ -315,7 +316,8 @@ def test_nothing_published_before_fix_and_velocity_then_ned_frames_and_pressure(
                        diagnostics_period_s=0.1)
     peer.velocity_frame = peer.imu_frame = "ned"
     peer.wait_for_estimator(topics=("fix", "velocity", "imu", "pressure"))
-    fixes_only = [s for s in _straight_flight(T0, 2.0, datum) if isinstance(s, FixSample)]
+    fixes_only = [s for s in _straight_flight(T0, 1.0, datum) if isinstance(s, FixSample)]
+    assert len(fixes_only) == 2
     _play_samples(peer, fixes_only, extra=1.0)
     wait_for(lambda: node.pipeline.stats["fix_waiting_for_velocity"] == len(fixes_only), 10.0, "the fixes")
     n_diag = len(peer.diags)
