@@ -1,7 +1,8 @@
 """Ground velocity derived from the fixes, for the stretches where no velocity sample comes.
 
 A recording without a velocity topic (a ground robot's bag), or with one that starts late (an
-ADS-B aircraft taxiing before it broadcasts its velocity), would otherwise give no estimate:
+ADS-B aircraft taxiing before it broadcasts its velocity), or one that is wrong (an ADS-B track
+stored as a wrapped 8-bit angle; :class:`VelocityCheck`), would otherwise give no estimate:
 the process model needs a velocity input. :class:`FixVelocity` fits, at each fix, the
 least-squares slope of north and east [m] (tangent plane at that fix) over the fixes of the
 last ``window_s`` seconds, stamped at the fix: causal, with a lag of about half the window.
@@ -22,6 +23,12 @@ from ..core import geodesy
 from .samples import FixSample, VelocitySample
 
 MIN_SPAN = 0.4  # the fixes (or heights) used must span this share of the window
+# The velocity input against the velocity derived from the fixes: they disagree when their
+# horizontal difference exceeds AGREE_M_S + AGREE_SHARE x the derived speed (wide: the derived
+# velocity lags by half its window, 15 deg in a rate-one turn over 10 s)
+AGREE_M_S, AGREE_SHARE = 10.0, 0.5
+CHECK_DT_S = 1.0  # a velocity sample is compared when stamped this close to the fix [s]
+CHECK_RUN, CHECK_S = 3, 15.0  # comparisons in a row, and their span [s], that lose (or regain) the trust
 
 
 class FixVelocity:
@@ -80,3 +87,37 @@ def _slope(t: np.ndarray, y: np.ndarray) -> float:
     """Least-squares slope of y (F,) against t (F,)."""
     tc = t - t.mean()
     return float(tc @ (y - y.mean()) / (tc @ tc))
+
+
+class VelocityCheck:
+    """Whether to trust the velocity input, from its agreement with the velocity derived from
+    the fixes (:attr:`derived`, set by the caller at each fix).
+
+    A velocity sample stamped within ``CHECK_DT_S`` of the derived one is compared with it: trust
+    is lost when they have disagreed at every comparison for ``CHECK_S`` (at least ``CHECK_RUN``
+    comparisons), and regained the same way. A jump in the fixes spoils the derived velocity for
+    one window only (at most ``FixVelocity.max_window_s``, shorter than ``CHECK_S``).
+    """
+
+    def __init__(self) -> None:
+        self.derived: VelocitySample | None = None  # the velocity derived at the newest fix
+        self.trusted = True
+        self._votes = 0  # comparisons in a row against the current trust
+        self._since = 0.0  # stamp [s] of the first of them
+
+    def trusts(self, v: VelocitySample) -> bool:
+        """Compare ``v`` (when a derived velocity is close in time) and return the trust."""
+        d = self.derived
+        if d is None or abs(v.stamp - d.stamp) > CHECK_DT_S:
+            return self.trusted
+        gap = float(np.hypot(*(np.asarray(v.v_ned[:2]) - d.v_ned[:2])))
+        disagrees = gap > AGREE_M_S + AGREE_SHARE * float(np.hypot(*d.v_ned[:2]))
+        if disagrees != self.trusted:  # agrees with the current trust
+            self._votes = 0
+            return self.trusted
+        if self._votes == 0:
+            self._since = v.stamp
+        self._votes += 1
+        if self._votes >= CHECK_RUN and v.stamp - self._since >= CHECK_S:
+            self.trusted, self._votes = not self.trusted, 0
+        return self.trusted

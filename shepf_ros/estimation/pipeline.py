@@ -73,7 +73,7 @@ import numpy as np
 
 from ..core.geodesy import Datum
 from ..core.types import Estimate, Measurement
-from .fix_velocity import FixVelocity
+from .fix_velocity import FixVelocity, VelocityCheck
 from .measurements import altitude_measurement, fix_variances, velocity_measurement
 from .params import EstimatorParams
 from .samples import (
@@ -89,13 +89,6 @@ from .series import InputSeries
 MERGE_EPS_S = 1e-6  # stamps this close [s] are one step
 CLOCK_JUMP_BACK_S = 1.0  # a clock going back by more than this [s] (bag loop) restarts everything
 FIX_VELOCITY_AFTER_S = 3.0  # with no velocity sample for this long [s], the velocity comes from the fixes
-# The velocity input against the velocity derived from the fixes: they disagree when their
-# horizontal difference exceeds VELOCITY_AGREE_M_S + VELOCITY_AGREE_SHARE x the derived speed
-# (wide: the derived velocity lags by half its window, 15 deg in a rate-one turn over 10 s)
-VELOCITY_AGREE_M_S, VELOCITY_AGREE_SHARE = 10.0, 0.5
-VELOCITY_CHECK_DT_S = 1.0  # compared when stamped this close to the fix [s]
-VELOCITY_CHECK_RUN, VELOCITY_CHECK_S = 3, 15.0  # comparisons in a row, and their span [s], that lose
-# (or regain) the trust in the velocity input
 REPEAT_DISTANCE_M = 0.5  # a repeated fix is stale once the velocity says the vehicle moved this far [m]
 KINDS = ("fix", "altitude", "velocity")
 _KIND = {FixSample: "fix", AltitudeSample: "altitude", VelocitySample: "velocity", ImuSample: "imu"}
@@ -146,10 +139,7 @@ class EstimationPipeline:
         self._last_fix: tuple | None = None  # (stamp, (lat, lon, alt)) of the last fix accepted
         self._last_recorded_velocity = -math.inf  # stamp [s] of the newest velocity sample pushed
         self._fix_velocity = FixVelocity()
-        self._derived: VelocitySample | None = None  # the velocity derived at the newest fix
-        self._velocity_trusted = True  # the velocity input agrees with the fixes' motion
-        self._velocity_votes = 0  # comparisons in a row against the current trust
-        self._votes_since = 0.0  # stamp [s] of the first of them
+        self._velocity_check = VelocityCheck()
         self._seq = 0
         self._velocity = InputSeries()
         self._imu = InputSeries()
@@ -234,42 +224,21 @@ class EstimationPipeline:
         if reason is not None:
             return self.reject(reason)
         if isinstance(sample, VelocitySample):
-            if not self._check_velocity_against_fixes(sample):
+            if not self._velocity_check.trusts(sample):
                 return self.reject("velocity_disagrees_with_fixes")
             self._last_recorded_velocity = max(self._last_recorded_velocity, sample.stamp)
         elif isinstance(sample, AltitudeSample):
             self._fix_velocity.add_height(sample.stamp, sample.alt_m)
         elif isinstance(sample, FixSample):
             derived = self._fix_velocity.update(sample)
-            self._derived = derived or self._derived
+            if derived is not None:
+                self._velocity_check.derived = derived
             silent = sample.stamp - self._last_recorded_velocity > FIX_VELOCITY_AFTER_S
-            if derived is not None and (silent or not self._velocity_trusted):
+            if derived is not None and (silent or not self._velocity_check.trusted):
                 self._insert(derived)  # before the fix: the fix's step has a velocity at its stamp
                 self.stats["velocity_from_fixes"] += 1
         self.accepted[self._insert(sample)] += 1
         return None
-
-    def _check_velocity_against_fixes(self, v: VelocitySample) -> bool:
-        """Whether the velocity input is trusted, after comparing ``v`` with the velocity derived
-        from the fixes at the newest fix (when within ``VELOCITY_CHECK_DT_S`` of it): trust is lost
-        when they have disagreed at every comparison for ``VELOCITY_CHECK_S`` (at least
-        ``VELOCITY_CHECK_RUN`` of them), and regained the same way. A jump in the fixes spoils the
-        derived velocity for one window only (at most ``FixVelocity.max_window_s``, shorter)."""
-        d = self._derived
-        if d is not None and abs(v.stamp - d.stamp) <= VELOCITY_CHECK_DT_S:
-            gap = float(np.hypot(*(np.asarray(v.v_ned[:2]) - d.v_ned[:2])))
-            disagrees = gap > VELOCITY_AGREE_M_S + VELOCITY_AGREE_SHARE * float(np.hypot(*d.v_ned[:2]))
-            if disagrees == self._velocity_trusted:  # a vote against the current state
-                if self._velocity_votes == 0:
-                    self._votes_since = v.stamp
-                self._velocity_votes += 1
-                held = v.stamp - self._votes_since >= VELOCITY_CHECK_S
-                if self._velocity_votes >= VELOCITY_CHECK_RUN and held:
-                    self._velocity_trusted = not self._velocity_trusted
-                    self._velocity_votes = 0
-            else:
-                self._velocity_votes = 0
-        return self._velocity_trusted
 
     def _insert(self, sample: Sample) -> str:
         """Buffer one accepted sample; returns its kind."""

@@ -78,3 +78,30 @@ def test_pipeline_derives_the_velocity_only_while_none_is_recorded():
     assert (pipeline.datum.lat_deg, pipeline.datum.lon_deg) == (start.lat_deg, start.lon_deg)
     errors = [np.hypot(*(e.x[:2] - V[:2] * (e.t - 2.0))) for e in out]
     assert max(errors) < 1.0, max(errors)
+
+
+def test_velocity_check_needs_15_s_of_disagreement_to_lose_and_of_agreement_to_regain_trust():
+    from shepf_ros.estimation.fix_velocity import CHECK_S, VelocityCheck
+
+    check = VelocityCheck()
+    truth = np.array([60.0, 0.0, 0.0])
+    wrapped = np.array([0.0, 60.0, 0.0])  # 90 deg off: a difference of 85 m/s > 10 + 30
+
+    def compare(t, recorded, derived=truth):
+        check.derived = VelocitySample(t, derived)
+        return check.trusts(VelocitySample(t, recorded))
+
+    assert all(compare(t, truth) for t in range(0, 10))
+    # a jump in the fixes spoils the derived velocity for a few seconds only: still trusted
+    assert all(compare(t, truth, derived=np.array([60.0, 2000.0, 0.0])) for t in range(10, 14))
+    assert compare(14, truth)
+    # a persistently wrong input: distrusted once it has disagreed for CHECK_S
+    verdicts = [compare(t, wrapped) for t in range(15, 40)]
+    first_distrust = 15 + verdicts.index(False)
+    assert first_distrust == 15 + CHECK_S and not any(verdicts[verdicts.index(False):])
+    # and trusted again after as long an agreement
+    verdicts = [compare(t, truth) for t in range(40, 70)]
+    assert 40 + verdicts.index(True) == 40 + CHECK_S
+    # far from any derived velocity (no fix within 1 s): no vote
+    check.derived = VelocitySample(100.0, truth)
+    assert all(check.trusts(VelocitySample(t, wrapped)) for t in np.arange(102.0, 140.0, 1.0))
