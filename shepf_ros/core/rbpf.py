@@ -112,11 +112,12 @@ def step(model: HybridModel, observer: Observer, pb: ParticleBank, ns: NoiseStat
     n_eff = float(1.0 / np.sum(w * w))
     tr = None
     if record:
+        assert w_prior is not None  # set with record
         M, P0 = len(model.modes), smoother.covariance(S0)
         summary = smoother.mixture_transition(model.layout, M, pb.mode[parent], cand, w_prior, x0, P0, xp,
                                               smoother.covariance(Sp), P0 if C is None else C)
         xm, Pm, _ = smoother.group_moments(model.layout, x, smoother.covariance(S), w, mode, M)
-        tr = smoother.Transition(*summary, xm, Pm, alpha)
+        tr = smoother.Transition._make((*summary, xm, Pm, alpha, False))
     out = StepOutput(xf, Pf, alpha, nis, n_rows, rejected, n_eff, n_fb, tr)
     return ParticleBank(x, S, mode, logw), ns, out
 

@@ -131,7 +131,8 @@ def group_moments(layout: StateLayout, x: np.ndarray, P: np.ndarray, w: np.ndarr
 
 
 def mixture_transition(layout: StateLayout, n_modes: int, src: np.ndarray, dst: np.ndarray, w: np.ndarray,
-                       x0: np.ndarray, P0: np.ndarray, xp: np.ndarray, Pp: np.ndarray, C: np.ndarray):
+                       x0: np.ndarray, P0: np.ndarray, xp: np.ndarray, Pp: np.ndarray,
+                       C: np.ndarray) -> tuple[np.ndarray, ...]:
     """The per-mode summary of a step's candidates (candidate c: from mode ``src[c]`` into
     ``dst[c]`` with prior weight ``w[c]``, its prior ``x0, P0``, prediction ``xp, Pp`` and their
     cross-covariance ``C``): the first eleven fields of a :class:`Transition` (modes entered,
@@ -422,7 +423,7 @@ class FixedLagSmoother:
 
     def pop_due(self) -> list[SmoothedEstimate]:
         """The smoothed estimates now due, in time order (each step once)."""
-        rec, out = self._rec, []
+        rec, out = self._rec, list[SmoothedEstimate]()
         segs = rec.segments
         if not segs:
             return out
