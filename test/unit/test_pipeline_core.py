@@ -108,3 +108,24 @@ def test_a_2_km_jump_in_the_fixes_is_a_lost_track_restarted_on_them(fix_period_s
     assert after and all(abs(e.x[1] - 2000.0) < 30.0 for e in after)
     before = [e for e in out if e.t < 30.0]
     assert all(abs(e.x[1]) < 30.0 for e in before)
+
+
+def test_general_aircraft_model_names_the_simulated_modes():
+    """The default aircraft model (no procedure) on the simulated base turn (descent, turn in the
+    descent, descent, level-off; the simulator has no climb): its MAP mode agrees with the
+    simulator's true mode, mapped onto straight / turning x level / descent, >= 90 % of the time."""
+    from shepf_ros.sim.simulator import SimConfig, simulate_flight
+
+    flight = simulate_flight(SimConfig().scaled(0.3), seed=5)
+    pipeline = EstimationPipeline(EstimatorParams(method="sr_ukf"), model=load_model("aircraft"))
+    out = pipeline.run(flight.samples())
+    lateral = {"HH": "STRAIGHT", "TN": "TURN"}
+    vertical = {"CH": "LEVEL", "DT": "DESCENT"}
+    names = [f"{lateral[m[:2]]}_{vertical[m[3:]]}" for m in flight.mode_names]
+    t = np.array([e.t for e in out])
+    k = np.clip(np.searchsorted(flight.t, t, side="right") - 1, 0, len(flight.t) - 1)
+    truth = np.array(names)[flight.mode_true[k]]
+    estimated = np.array([e.map_mode_name for e in out])
+    assert set(truth) == {"STRAIGHT_DESCENT", "TURN_DESCENT", "STRAIGHT_LEVEL"}
+    agreement = float(np.mean(truth == estimated))
+    assert agreement >= 0.90, agreement
