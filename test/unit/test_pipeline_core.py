@@ -129,3 +129,34 @@ def test_general_aircraft_model_names_the_simulated_modes():
     assert set(truth) == {"STRAIGHT_DESCENT", "TURN_DESCENT", "STRAIGHT_LEVEL"}
     agreement = float(np.mean(truth == estimated))
     assert agreement >= 0.90, agreement
+
+
+def test_nan_altitude_fixes_are_horizontal_updates(model):
+    """The same simulated flight with and without the fixes' altitude (REP 145: NaN = none):
+    without it the filter starts on the baro height, every fix update has one row less (no
+    height row), and the fixes still correct the horizontal position as well as with their
+    altitude (within 20 % + 0.2 m)."""
+    from shepf_ros.sim.simulator import SimConfig, simulate_flight
+
+    flight = simulate_flight(SimConfig().scaled(0.3), seed=6)
+    params = EstimatorParams(method="sr_ukf")
+
+    def run(fix_altitude):
+        samples = [replace(s, alt_m=fix_altitude(s)) if isinstance(s, FixSample) else s
+                   for s in flight.samples()]
+        pipeline = EstimationPipeline(params, model=model)
+        return pipeline, pipeline.run(samples)
+
+    with_alt_pl, with_alt = run(lambda s: s.alt_m)
+    nan_pl, no_alt = run(lambda s: float("nan"))
+    assert nan_pl.stats["started_on_baro_height"] == 1 and with_alt_pl.stats["started_on_baro_height"] == 0
+    assert no_alt and all(np.isfinite(e.x).all() for e in no_alt)
+
+    def fix_rows(out):
+        return {e.t: e.diagnostics["rows"] for e in out if "fix" in e.diagnostics["source"]}
+
+    rows_with, rows_without = fix_rows(with_alt), fix_rows(no_alt)
+    common = sorted(set(rows_with) & set(rows_without))
+    assert len(common) > 100 and all(rows_with[t] - rows_without[t] == 1 for t in common)
+    horizontal = [float(np.sqrt(np.mean(_rmse(out, flight)[:2] ** 2))) for out in (with_alt, no_alt)]
+    assert horizontal[1] <= 1.2 * horizontal[0] + 0.2, horizontal

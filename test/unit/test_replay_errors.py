@@ -159,3 +159,31 @@ def test_console_script_error_is_one_line(tmp_path):
     assert res.stderr.strip().startswith("shepf-replay: error: no such file")
     assert "Traceback" not in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_a_model_datum_far_from_the_flight_is_one_line_exit_2(tmp_path, capsys, small_bag):
+    """The simulated flight is near (29.3, 90.9); a model file for a place 1,200 km north."""
+    from importlib import resources
+
+    text = (resources.files("shepf_ros") / "data" / "base_turn.yaml").read_text()
+    far = tmp_path / "elsewhere.yaml"
+    far.write_text(text.replace("datum: {lat_deg: 29.3,", "datum: {lat_deg: 40.1,"))
+    err = _run_error(capsys, [str(small_bag), "--out", str(tmp_path / "o"), "--model", str(far)])
+    assert "km from the first fix" in err and "1201 km" in err
+
+
+def test_nothing_estimated_is_exit_3_naming_the_dominant_rejection(tmp_path, capsys):
+    """Every fix without a satellite fix (REP 145 status -1): no estimate, exit 3, one line."""
+    from dataclasses import replace
+
+    from shepf_ros.estimation.samples import STATUS_NO_FIX
+
+    flight = simulate_flight(SimConfig().scaled(0.2), seed=2)
+    flight.fixes = [replace(f, status=STATUS_NO_FIX) for f in flight.fixes]
+    bag = tmp_path / "nofix"
+    record.write_rosbag(flight, bag, duration_s=10.0)
+    status = cli.main([str(bag), "--out", str(tmp_path / "o"), "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert status == cli.EXIT_NOTHING_ESTIMATED == 3
+    assert err.startswith("shepf-replay: error: no estimate:") and "no_fix" in err, err
+    assert len(err.splitlines()) == 1
