@@ -1,0 +1,90 @@
+"""The real recordings of ``../shared/realdata`` replayed with the defaults a user gets.
+
+The recordings live beside the repository (their licences and traps are in their READMEs), so
+these tests skip where that folder is absent (set ``SHEPF_REALDATA`` to point at it). The
+3.5-hour ADS-B calibration flight is left to ``benchmarks/realdata.py`` (minutes to replay).
+Bounds: the PX4 EKF2 reference (median horizontal 0.21 m from the raw GNSS; the estimate must
+stay within 3x that) and its height (issue 9: within 1.5 m, the baro bias learned); the ADS-B
+fixes (15 m noise): the estimate follows them (the helicopter's: median within 2 sigma; the
+noisy take-off's are noisier than they say, 33 m median today) and is smoother (the
+helicopter's; the take-off's restarts make its track as rough as its fixes today).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from shepf_ros.core.geodesy import Datum, geodetic_to_ned
+from shepf_ros.io.replay import cli
+
+REALDATA = Path(os.environ.get("SHEPF_REALDATA", Path(__file__).parents[3] / "shared" / "realdata"))
+pytestmark = pytest.mark.skipif(not REALDATA.is_dir(), reason=f"no real recordings at {REALDATA}")
+
+
+def replay(bag: Path, out: Path):
+    status = cli.main([str(bag), "--out", str(out), "--no-progress"])
+    summary = json.loads((out / "summary.json").read_text())
+    rows = list(csv.DictReader((out / "estimates.csv").open()))
+    est = {k: np.array([float(r[k]) for r in rows]) for k in ("t_s", "n_m", "e_m", "d_m")}
+    return status, summary, est
+
+
+def coverage(t_est, t_inputs, gap_s=30.0):
+    """Share of the seconds with input data (no input gap over ``gap_s``) that have an estimate."""
+    grid = np.arange(t_inputs[0], t_inputs[-1], 1.0)
+    gaps = np.diff(t_inputs)
+    in_gap = np.zeros(grid.size, bool)
+    for i in np.flatnonzero(gaps > gap_s):
+        in_gap |= (grid > t_inputs[i]) & (grid < t_inputs[i + 1])
+    near = np.abs(t_est[np.clip(np.searchsorted(t_est, grid), 0, t_est.size - 1)] - grid) <= 1.0
+    return float(np.mean(near[~in_gap]))
+
+
+def test_px4_flight_is_as_close_to_ekf2_as_the_gnss_and_learns_the_baro_bias(tmp_path):
+    path = REALDATA / "px4_ulog_15864"
+    status, s, est = replay(path / "bag", tmp_path / "o")
+    assert status == 0 and not s["restarts"]
+    datum = Datum(*s["datum"])
+    ekf = np.genfromtxt(path / "ekf2_global_position.csv", delimiter=",", names=True)
+    en, ee, ed = geodetic_to_ned(ekf["lat"], ekf["lon"], ekf["alt"], datum)
+    inside = (ekf["t"] >= est["t_s"][0]) & (ekf["t"] <= est["t_s"][-1])
+    t = ekf["t"][inside]
+    d_h = np.hypot(np.interp(t, est["t_s"], est["n_m"]) - en[inside],
+                   np.interp(t, est["t_s"], est["e_m"]) - ee[inside])
+    d_v = np.abs(np.interp(t, est["t_s"], est["d_m"]) - ed[inside])
+    assert np.median(d_h) < 3 * 0.21 and np.median(d_v) < 1.5, (np.median(d_h), np.median(d_v))
+    assert coverage(est["t_s"], ekf["t"]) >= 0.95
+
+
+@pytest.mark.parametrize("name", ["rega_helicopter_zurich", "noisy_takeoff"])
+def test_adsb_flights_follow_their_fixes_smoother_than_them(tmp_path, name):
+    status, s, est = replay(REALDATA / "adsb_opensky" / name, tmp_path / "o")
+    assert status == 0 and s["estimates"] > 0 and math.isfinite(s["truth"]["fix_follow_rms_m"])
+    rows, last = [], None  # a repeated position is a receiver's forward fill (stale): left out
+    for r in csv.DictReader((REALDATA / "adsb_opensky" / f"{name}.csv").open()):
+        if (r["latitude"], r["longitude"]) != last:
+            rows.append(r)
+        last = (r["latitude"], r["longitude"])
+    t = np.array([float(r["t"]) for r in rows])
+    datum = Datum(*s["datum"])
+    fn, fe, _ = geodetic_to_ned(np.array([float(r["latitude"]) for r in rows]),
+                                np.array([float(r["longitude"]) for r in rows]), np.full(t.size, datum.h_m),
+                                datum)
+    span = (t >= est["t_s"][0]) & (t <= est["t_s"][-1])
+    dist = np.hypot(np.interp(t[span], est["t_s"], est["n_m"]) - fn[span],
+                    np.interp(t[span], est["t_s"], est["e_m"]) - fe[span])
+    if name == "rega_helicopter_zurich":  # noisy_takeoff's positions are noisier than their 15 m
+        assert np.median(dist) < 30.0, np.median(dist)  # 2 sigma of the fixes' 15 m
+    eh = np.column_stack([np.interp(t[span], est["t_s"], est["n_m"]),
+                          np.interp(t[span], est["t_s"], est["e_m"])])
+    fh = np.column_stack([fn[span], fe[span]])
+    rough = [float(np.sqrt(np.mean(np.sum(np.diff(p, 2, axis=0) ** 2, axis=1)))) for p in (eh, fh)]
+    if name == "rega_helicopter_zurich":  # the take-off's restarts (track losses) jump: not yet
+        assert rough[0] < 0.5 * rough[1], rough
+    assert coverage(est["t_s"], t) >= 0.80
