@@ -160,6 +160,13 @@ def to_model_ned(lat_deg, lon_deg, h_m, datum: geodesy.Datum, projection: str):
     return geodesy.geodetic_to_ned(lat_deg, lon_deg, h_m, datum)
 
 
+def fix_to_model_ned(lat_deg, lon_deg, alt_m, datum: geodesy.Datum, projection: str):
+    """A fix's (n, e, d) [m] as :func:`to_model_ned`; a NaN altitude (REP 145: none) is put at
+    the datum's height, so n and e stay defined (d is then 0)."""
+    h = np.where(np.isfinite(alt_m), alt_m, datum.h_m)
+    return to_model_ned(lat_deg, lon_deg, h, datum, projection)
+
+
 def truth_in_model_frame(t: np.ndarray, x_tp: np.ndarray, truth_datum: geodesy.Datum,
                          datum: geodesy.Datum, projection: str) -> np.ndarray:
     """Truth (T, 4) recorded in the tangent plane at ``truth_datum`` (``/truth/pose``) -> the

@@ -28,8 +28,8 @@ from shepf_ros.io.replay.outputs import (
     OUTPUT_TOPICS,
     EstimateLog,
     OutputMessages,
+    fix_to_model_ned,
     plot_track,
-    to_model_ned,
     truth_in_model_frame,
     truth_metrics,
 )
@@ -117,8 +117,7 @@ class RecordingPass:
                 self.compare.set_frame(truth_datum, datum, projection)
 
             def fix_ne(lat, lon, alt):
-                alt = alt if math.isfinite(alt) else datum.h_m  # NaN altitude (REP 145): horizontal only
-                n, e, _ = to_model_ned(lat, lon, alt, datum, projection)
+                n, e, _ = fix_to_model_ned(lat, lon, alt, datum, projection)
                 return float(n), float(e)
 
             self.follow.to_ned = fix_ne
@@ -179,12 +178,9 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
     fixes_ned = np.empty((0, 4))  # the plot's (decimated) fixes
     if rec.first_fix is not None and datum is not None:
         f = rec.fix_plot.array(4)
-        h = np.where(np.isfinite(f[:, 3]), f[:, 3], datum.h_m)  # NaN altitude (REP 145): horizontal only
-        n, e, d = to_model_ned(f[:, 1], f[:, 2], h, datum, model.projection)
+        n, e, d = fix_to_model_ned(f[:, 1], f[:, 2], f[:, 3], datum, model.projection)
         fixes_ned = np.column_stack([f[:, 0], n, e, d])
-        lat0, lon0, alt0 = rec.first_fix[1:]
-        alt0 = alt0 if math.isfinite(alt0) else datum.h_m
-        n0, e0, _ = to_model_ned(lat0, lon0, alt0, datum, model.projection)
+        n0, e0, _ = fix_to_model_ned(*rec.first_fix[1:], datum, model.projection)
         dist0 = math.hypot(float(n0), float(e0))
         if dist0 > FAR_DATUM_M:
             rec.warnings.append(f"the first fix is {dist0 / 1e3:.0f} km from the datum: pass a datum "
