@@ -85,7 +85,9 @@ def test_one_pose_per_estimate_stamp(ros):
     node, peer, _, _ = _start(context, spinner)
     messages = _flight(peer, T0, T0 + 6.0)
     play(peer, messages, speed=10.0, t_end=T0 + 7.0, received=lambda: sum(node.received.values()))
-    wait_for(lambda: node.pipeline.horizon > T0 + 6.0, 20.0, "the node to process the flight")
+    # the horizon moves at the start of a tick, its estimates come at its end (another thread)
+    wait_for(lambda: node.pipeline.last_estimate is not None and node.pipeline.last_estimate.t > T0 + 5.85,
+             20.0, "the node to process the flight")
     wait_for(lambda: len(peer.odoms) >= node._published, 10.0, "every odometry message")
     with peer.lock:
         stamps = [convert.stamp_to_sec(p.header.stamp) for p in peer.poses]
