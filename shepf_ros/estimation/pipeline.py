@@ -144,6 +144,7 @@ class EstimationPipeline:
         self._velocity = InputSeries()
         self._imu = InputSeries()
         self._horizon = -math.inf
+        self._done_horizon = -math.inf  # the horizon of the last tick that finished its steps
         self._last_now: float | None = None
         self._estimator = None
         self._t = -math.inf  # time of the last estimator step [s]
@@ -177,7 +178,7 @@ class EstimationPipeline:
     @property
     def horizon(self) -> float:
         """Samples stamped at or before this time [s] have been processed (or are late)."""
-        return self._horizon
+        return self._done_horizon
 
     def last_fix_stamp(self) -> float:
         """Stamp [s] of the last fix used (-inf if none)."""
@@ -312,6 +313,7 @@ class EstimationPipeline:
         self._prune()
         if out:
             self.last_estimate = out[-1]
+        self._done_horizon = horizon
         return out
 
     def run(self, samples: Iterable[Sample]) -> list[Estimate]:
