@@ -35,18 +35,23 @@ def wait_for(predicate, timeout: float, what: str, poll: float = 0.01) -> None:
 
 
 class Spinner:
-    """Spin nodes of one context in a background thread (one executor per call of add)."""
+    """Spin nodes of one context in a background thread (one executor per call of add); ``stop``
+    destroys them. A node left to the garbage collector takes its logger name's /rosout
+    publisher with it when collected, so a later test's node of the same name would log to
+    /rosout no more (rcl keys that publisher by the logger name)."""
 
     def __init__(self, context):
         self.context = context
         self._threads = []
         self._executors = []
+        self._nodes = []
 
     def add(self, node) -> None:
         executor = SingleThreadedExecutor(context=self.context)
         executor.add_node(node)
         thread = threading.Thread(target=self._spin, args=(executor,), daemon=True)
         thread.start()
+        self._nodes.append(node)
         self._executors.append(executor)
         self._threads.append(thread)
 
@@ -61,6 +66,8 @@ class Spinner:
             executor.shutdown(timeout_sec=2.0)
         for thread in self._threads:
             thread.join(timeout=5.0)
+        for node in self._nodes:
+            node.destroy_node()
 
 
 class Peer:
