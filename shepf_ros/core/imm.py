@@ -15,7 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import bank, smoother
+from . import bank, smoother, vertical_speed
 from .linalg import tria
 from .model_file import HybridModel
 from .noise import NoiseState
@@ -90,9 +90,15 @@ def step(model: HybridModel, observer: Observer, gb: GaussianBank, ns: NoiseStat
         res = bank.update(model, observer, ns, x[ia], S[ia], w_prior, y, ctx, sw, adaptive, gate)
         nis, n_rows, rejected, ns = res.nis, res.n_rows, res.rejected, res.noise
         n_fb += res.n_fallback
+        log_lik = None
         if not rejected:
             x[ia], S[ia] = res.x, res.S
-            lp = np.log(np.maximum(prior[ia], 1e-300)) + res.log_lik
+            log_lik = res.log_lik
+        evidence = vertical_speed.log_likelihood(model, float(ns.var_v[2]), x[ia], S[ia], ia, y)
+        if evidence is not None:
+            log_lik = evidence if log_lik is None else log_lik + evidence
+        if log_lik is not None:  # eq. 24
+            lp = np.log(np.maximum(prior[ia], 1e-300)) + log_lik
             lp = np.exp(lp - lp.max())
             alpha[ia] = prior[ia].sum() * lp / lp.sum()
     alpha = alpha / alpha.sum()

@@ -31,6 +31,10 @@ A new procedure is a new file, not new code. Format (``data/base_turn.yaml`` is 
         {horizontal: 1e-4, vertical: 1e-4, level: 1e-4, heading_hold: 1e-6, turning: 1e-5,
          turn_rate: 1e-6, lateral_acceleration: 0.0, velocity_bias: 1e-8, baro_bias: 1e-3}
       r_max: [1.0e4, 1.0e4, 1.0e4, 1.0e4]  # ceilings of the adaptive R: north, east, up, baro
+      level_vertical_speed_var: 0.01     # optional [m^2/s^2]: vertical speed of level flight (altitude
+                                         # hold); with it the velocity's vertical component is mode
+                                         # evidence (core/vertical_speed.py)
+      vertical_speed_max: 20.0           # [m/s]: climb / descent speeds, uniform within +-this
     filter: {alpha: 1.0, beta: 2.0, kappa: 0.0, forgetting_factor: 0.99, prior_strength: 2.0,
              velocity_noise_window: 100, mode_epsilon: 1.0e-6, resampling: optimal}
 
@@ -146,6 +150,8 @@ class HybridModel:
     velocity_noise_window: float = 100.0
     mode_epsilon: float = 1e-6
     resampling: str = "optimal"
+    level_vertical_speed_var: float | None = None  # [m^2/s^2] (vertical_speed.py); None: no such evidence
+    vertical_speed_max: float = 20.0  # [m/s] climb / descent speeds are uniform within +-this
 
     @property
     def mode_names(self) -> tuple[str, ...]:
@@ -221,8 +227,8 @@ def parse_model(doc: dict) -> HybridModel:
                                _bool(states.get("baro_bias", False), "states.baro_bias"),
                                _bool(states.get("turn_rate", False), "states.turn_rate"))
     noise = _mapping(doc.get("noise"), "noise")
-    _no_unknown(noise, {"P0", "velocity_var", "acceleration_var", "R0", "R0_baro", "process", "r_max"},
-                "noise")
+    _no_unknown(noise, {"P0", "velocity_var", "acceleration_var", "R0", "R0_baro", "process", "r_max",
+                        "level_vertical_speed_var", "vertical_speed_max"}, "noise")
     filt = _mapping(doc.get("filter"), "filter")
     _no_unknown(filt, {"alpha", "beta", "kappa", "forgetting_factor", "prior_strength",
                        "velocity_noise_window", "mode_epsilon", "resampling"}, "filter")
@@ -266,6 +272,9 @@ def parse_model(doc: dict) -> HybridModel:
                                         "filter.velocity_noise_window"),
         mode_epsilon=_positive(filt.get("mode_epsilon", 1e-6), "filter.mode_epsilon"),
         resampling=resampling,
+        level_vertical_speed_var=None if noise.get("level_vertical_speed_var") is None
+        else _positive(noise["level_vertical_speed_var"], "noise.level_vertical_speed_var"),
+        vertical_speed_max=_positive(noise.get("vertical_speed_max", 20.0), "noise.vertical_speed_max"),
     )
     _check_rows(model)
     _check_graph(model)

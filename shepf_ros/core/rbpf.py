@@ -39,7 +39,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import bank, smoother
+from . import bank, smoother, vertical_speed
 from .imm import StepOutput
 from .model_file import HybridModel
 from .noise import NoiseState
@@ -102,6 +102,10 @@ def step(model: HybridModel, observer: Observer, pb: ParticleBank, ns: NoiseStat
             x, S = res.x, res.S
             logw = logw + res.log_lik
             logw -= _logsumexp(logw)
+    evidence = vertical_speed.log_likelihood(model, float(ns.var_v[2]), x, S, mode, y)
+    if evidence is not None:
+        logw = logw + evidence
+        logw -= _logsumexp(logw)
     if logw.size > budget:
         idx, logw = _select(model, np.exp(logw), budget, rng)
         x, S, mode = x[idx], S[idx], mode[idx]

@@ -64,6 +64,9 @@ noise:
     velocity_bias: 1.0e-8            # (m/s)^2/s
     baro_bias: 1.0e-3                # m^2/s: the pressure field drifts ~2 m per hour
   r_max: [1.0e4, 1.0e4, 1.0e4, 1.0e4]  # m^2: ceilings of the adaptive R (north, east, up, baro)
+  level_vertical_speed_var: 0.01     # m^2/s^2 in level flight (autopilot altitude hold: 0.1 m/s): the velocity's
+                                     # vertical component tells level from climb / descent
+  vertical_speed_max: 20.0           # m/s: climb / descent speeds, uniform within +-this
 filter:
   alpha: 1.0
   beta: 2.0

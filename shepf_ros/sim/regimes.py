@@ -4,8 +4,9 @@
     The base-turn flight with the default sensors (GNSS 1 Hz 3 m / 5 m, baro 5 Hz 2 m,
     velocity and IMU 10 Hz with per-run biases). The filters start from the true statistics:
     ``R0`` = the fix and baro variances, ``velocity_var`` / ``acceleration_var`` = the input
-    noise, the bias states' priors = the true bias distributions, and no random walk on the
-    biases (they are constant within a run).
+    noise, the bias states' priors = the true bias distributions, no random walk on the
+    biases (they are constant within a run), and level flight exactly level (the vertical-speed
+    evidence's ``level_vertical_speed_var``, where the model has it).
 
 ``misspecified``
     The same flights and priors, but the filters start from the paper's noise (sec. 3.2):
@@ -66,7 +67,8 @@ def regime_model(regime: str, model: HybridModel, cfg: SimConfig, q_scale: float
         model, P0=P0, process=process,
         velocity_var=np.full(3, cfg.velocity_sigma_mps**2),
         acceleration_var=max(cfg.imu_sigma_mps2**2 + cfg.imu_bias_sigma_mps2**2, KNOWN),
-        R0=np.array([cfg.fix_sigma_h_m**2, cfg.fix_sigma_h_m**2, cfg.fix_sigma_v_m**2, cfg.baro_sigma_m**2]))
+        R0=np.array([cfg.fix_sigma_h_m**2, cfg.fix_sigma_h_m**2, cfg.fix_sigma_v_m**2, cfg.baro_sigma_m**2]),
+        level_vertical_speed_var=None if model.level_vertical_speed_var is None else KNOWN)
     if regime != "misspecified":
         return truth
     dt = model.dt_nominal

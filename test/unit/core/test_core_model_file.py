@@ -46,6 +46,7 @@ def test_packaged_paper_preset():
     np.testing.assert_array_equal(m.velocity_var, 0.0)
     assert m.process.horizontal == 10.0 and m.process.heading_hold == 0.05  # Q0 / 0.1 s
     assert m.forgetting_factor == 0.9
+    assert m.level_vertical_speed_var is None  # as printed: no vertical-speed evidence
 
 
 @pytest.fixture
@@ -117,6 +118,8 @@ def test_other_field_errors_are_named(doc):
         (("noise", "R0"), [9.0, 9.0], "noise.R0"),
         (("noise", "r_max"), [1, 1, 1, -1], "noise.r_max"),
         (("initial_mode",), "XX", "initial_mode"),
+        (("noise", "level_vertical_speed_var"), -0.01, "noise.level_vertical_speed_var"),
+        (("noise", "vertical_speed_max"), 0.0, "noise.vertical_speed_max"),
     ]
     for path, value, fragment in cases:
         d = copy.deepcopy(doc)
