@@ -16,7 +16,7 @@ kernel                 numpy reference
                        Joseph-form posterior factor by QR)
 ``cholupdate``         ``linalg.cholupdate`` (rank-1 update / downdate, batched)
 ``mixture_moments``    ``bank.mixture_moments``
-``fix_expansion``      the fix rows' geodesy to second order (``GEO_POLY`` below)
+``fix_expansion``      the fix rows' geodesy to second order (``GEO_POLY``, :mod:`.geo_modes`)
 ``input_maps``         ``estimators.step_context``'s input maps (tangent plane)
 =====================  ====================================================================
 
@@ -36,19 +36,8 @@ A filter whose factor cannot be formed (a downdate or Cholesky that loses defini
 non-finite result) is flagged in ``ok``; the caller recomputes those filters with the numpy
 reference, so fallbacks (``linalg.chol_psd``) and their counts are the reference's own.
 
-Geodesy. The fix rows of the tangent-plane model need the exact WGS-84 ned -> geodetic map
-(an iterative latitude, ~15 transcendental calls per sigma point). ``predict_meas`` evaluates
-it either exactly (``GEO_TANGENT``, a port of ``geodesy.ned_to_geodetic``) or, for a cloud of
-filters near one point, by its second-order Taylor expansion around the cloud's centre
-(``GEO_POLY``: ``fix_expansion`` runs the exact algorithm on second-order jets;
-:func:`poly_error_bound` bounds the error, and the bank uses it only when the bound is below
-``bank.POLY_TOLERANCE_M`` = 1e-8 m, a few times the rounding of the exact path itself, whose
-ECEF coordinates of 6.4e6 m carry ~1e-9 m). The great-circle projection is always exact
-(``GEO_GREAT_CIRCLE``).
-
-The switch: environment variable ``SHEPF_KERNELS=numpy`` (or :func:`set_backend` /
-:func:`using`) runs the numpy reference everywhere; the default is ``numba``, and a missing
-numba falls back to numpy with a warning. Every kernel has an explicit signature, so importing
+The geodesy of the fix rows (``GEO_POLY`` and the other modes): :mod:`.geo_modes`; the switch
+(``SHEPF_KERNELS=numpy``): :mod:`.backend`. Every kernel has an explicit signature, so importing
 this module compiles them, or loads them from numba's cache (``__pycache__`` beside this file,
 else numba's user cache directory; ~10 s to compile, ~0.3 s to load): an estimator never
 compiles during a step, and a call with other types raises ``TypeError`` instead of
@@ -57,102 +46,45 @@ compiling. Callers pass C-contiguous float64 arrays (``bank`` does).
 from __future__ import annotations
 
 import math
-import os
 import time
-import warnings
-from contextlib import contextmanager
 
 import numpy as np
 
-TILE = 8  # filters per QR tile (the SIMD width over which the Householder sweep runs)
-GEO_POLY, GEO_TANGENT, GEO_GREAT_CIRCLE = 0, 1, 2
-POLY_SIZE = 42  # GEO_POLY parameters: p0 (3), values (3), gradients (3, 3), half Hessians (3, 3, 3)
-SINC_SERIES_MAX = 0.1  # |theta / 2| up to which sin(y) / y is a series (beyond: sin(y) / y itself)
-ROT_SERIES_MAX = 0.1  # heading offset [rad] from the centre sigma point up to which it is a series
-ATAN_SERIES_MAX = 0.05  # tangent of a track angle offset up to which atan is a series
-POLY_RHO_M = 6.3e6  # below every distance from the earth's centre the filters can be at [m]
-# row kinds (types.ROW_NAMES order; repeated here so that the kernels see plain constants)
-_NORTH, _EAST, _GNSS_UP, _BARO, _TRACK, _TURN_RATE = range(6)
-_V_MIN = 0.5  # dynamics.V_MIN
-_SLOW_SPEED, _CRUISE_SPEED = 1.0, 3.0  # dynamics.SLOW_SPEED, CRUISE_SPEED [m/s]
-_TWO_PI = 2.0 * math.pi
-_PI = math.pi
-_D2R = math.pi / 180.0
-_R2D = 180.0 / math.pi
-_LOG_2PI = math.log(2.0 * math.pi)
-# WGS-84 (geodesy.py)
-_A = 6378137.0
-_F = 1.0 / 298.257223563
-_B = _A * (1.0 - _F)
-_E2 = _F * (2.0 - _F)
-_EP2 = _E2 / (1.0 - _E2)
+from .backend import HAVE_NUMBA, backend, enabled, set_backend, using
+from .constants import (
+    _A,
+    _B,
+    _BARO,
+    _CRUISE_SPEED,
+    _D2R,
+    _E2,
+    _EP2,
+    _GNSS_UP,
+    _LOG_2PI,
+    _NORTH,
+    _PI,
+    _R2D,
+    _SLOW_SPEED,
+    _TRACK,
+    _TURN_RATE,
+    _TWO_PI,
+    _V_MIN,
+    ATAN_SERIES_MAX,
+    ROT_SERIES_MAX,
+    SINC_SERIES_MAX,
+    TILE,
+)
+from .geo_modes import GEO_GREAT_CIRCLE, GEO_POLY, GEO_TANGENT, POLY_SIZE, poly_error_bound
 
-_requested = os.environ.get("SHEPF_KERNELS", "numba").strip().lower() or "numba"
-if _requested not in ("numba", "numpy"):
-    warnings.warn(f"SHEPF_KERNELS={_requested!r} is neither 'numba' nor 'numpy': using numba", stacklevel=1)
-    _requested = "numba"
-
-try:
-    if _requested != "numba":
-        raise ImportError
-    import numba
-
-    HAVE_NUMBA = True
-except ImportError:  # numpy reference only
-    numba = None  # type: ignore[assignment]
-    HAVE_NUMBA = False
-    if _requested == "numba":
-        warnings.warn("numba is not installed: the core runs its numpy reference (slower)", stacklevel=1)
-
-_backend = "numba" if HAVE_NUMBA else "numpy"
 COMPILE_SECONDS = 0.0  # time the import spent compiling or loading the kernels
-
-
-def enabled() -> bool:
-    """Whether the compiled kernels are in use (else the numpy reference)."""
-    return _backend == "numba"
-
-
-def backend() -> str:
-    return _backend
-
-
-def set_backend(name: str) -> None:
-    """``"numba"`` (compiled kernels) or ``"numpy"`` (the reference); numba needs to be installed."""
-    global _backend
-    if name not in ("numba", "numpy"):
-        raise ValueError(f"kernel backend must be 'numba' or 'numpy', got {name!r}")
-    if name == "numba" and not HAVE_NUMBA:
-        raise RuntimeError("numba kernels unavailable (not installed, or SHEPF_KERNELS=numpy at import)")
-    _backend = name
-
-
-@contextmanager
-def using(name: str):
-    """Context manager: run with backend ``name``, then restore the previous one."""
-    old = _backend
-    set_backend(name)
-    try:
-        yield
-    finally:
-        set_backend(old)
-
-
-def poly_error_bound(radius_m: float, lat_deg: float) -> float:
-    """Bound [m] on the error of the fix rows' second-order expansion (``GEO_POLY``) at every
-    point within ``radius_m`` of its centre, near latitude ``lat_deg``.
-
-    The third derivatives of the geodetic map scale as ``1 / (rho^2 cos^2 lat)`` (the east row's
-    ``1 / cos lat`` squared by the curvature), so the remainder is ``C r^3 / (rho^2 cos^2 lat)``;
-    ``C`` measured against the exact geodesy is at most 0.53 at 0-80 deg latitude, heights -1 to
-    10 km, 0.1-5 km from the centre (test_core_kernels.py checks it); the bound takes C = 1.
-    """
-    c = math.cos(math.radians(min(abs(lat_deg), 89.0)))
-    return radius_m**3 / (POLY_RHO_M**2 * c * c)
+__all__ = ["COMPILE_SECONDS", "GEO_GREAT_CIRCLE", "GEO_POLY", "GEO_TANGENT", "HAVE_NUMBA", "POLY_SIZE",
+           "TILE", "backend", "enabled", "poly_error_bound", "set_backend", "using"]
 
 
 # ================================================================== kernels (numba only)
 if HAVE_NUMBA:
+    import numba
+
     _t0 = time.perf_counter()
     _FM = {"contract", "reassoc", "nsz"}  # FMA and reassociation only: NaN / inf semantics kept
     _jit = numba.njit(cache=True, fastmath=_FM, error_model="numpy", nogil=True)
@@ -1049,3 +981,5 @@ if HAVE_NUMBA:
                     w[i] = out[0, i, 0] * v[0] + out[0, i, 1] * v[1] + out[0, i, 2] * v[2]
 
     COMPILE_SECONDS = time.perf_counter() - _t0
+    __all__ += ["_fix_rows_poly", "cholupdate", "cloud_radius", "correct", "fix_expansion", "input_maps",
+                "mixture_moments", "predict_meas", "time_update"]
