@@ -37,11 +37,8 @@ non-finite result) is flagged in ``ok``; the caller recomputes those filters wit
 reference, so fallbacks (``linalg.chol_psd``) and their counts are the reference's own.
 
 The geodesy of the fix rows (``GEO_POLY`` and the other modes): :mod:`.geo_modes`; the switch
-(``SHEPF_KERNELS=numpy``): :mod:`.backend`. Every kernel has an explicit signature, so importing
-this module compiles them, or loads them from numba's cache (``__pycache__`` beside this file,
-else numba's user cache directory; ~10 s to compile, ~0.3 s to load): an estimator never
-compiles during a step, and a call with other types raises ``TypeError`` instead of
-compiling. Callers pass C-contiguous float64 arrays (``bank`` does).
+(``SHEPF_KERNELS=numpy``): :mod:`.backend`; how the kernels are compiled (at import, for one
+signature each) and cached: :mod:`.compilation`.
 """
 from __future__ import annotations
 
@@ -83,18 +80,12 @@ __all__ = ["COMPILE_SECONDS", "GEO_GREAT_CIRCLE", "GEO_POLY", "GEO_TANGENT", "HA
 
 # ================================================================== kernels (numba only)
 if HAVE_NUMBA:
-    import numba
+    from .compilation import jit, signature
 
     _t0 = time.perf_counter()
-    _FM = {"contract", "reassoc", "nsz"}  # FMA and reassociation only: NaN / inf semantics kept
-    _jit = numba.njit(cache=True, fastmath=_FM, error_model="numpy", nogil=True)
-
-    def _sig(signature: str):
-        """Eager compilation (or a cache load) of a kernel with this exact signature."""
-        return numba.njit(signature, cache=True, fastmath=_FM, error_model="numpy", nogil=True)
 
     # ------------------------------------------------------------ small scalar helpers
-    @_jit
+    @jit
     def _wrap_pi(a):
         """frames.wrap_pi: [-pi, pi) (an angle already there is returned as it is, where numpy
         rounds it through a + pi - pi)."""
@@ -102,19 +93,19 @@ if HAVE_NUMBA:
             return a
         return (a + _PI) % _TWO_PI - _PI
 
-    @_jit
+    @jit
     def _wrap_2pi(a):
         """np.mod(a, 2 pi), exactly."""
         if a >= 0.0 and a < _TWO_PI:
             return a
         return a % _TWO_PI
 
-    @_jit
+    @jit
     def _wrap_lon(a):
         return 180.0 - (180.0 - a) % 360.0
 
     # ------------------------------------------------------------ QR of a tile (SoA)
-    @_jit
+    @jit
     def _qr_tile(M, nrows, n, ndense):
         """Householder QR of the tile M (rows, n, TILE) over its first nrows rows, in place.
 
@@ -175,7 +166,7 @@ if HAVE_NUMBA:
             for t in range(TILE):
                 M[k, k, t] = beta[t]
 
-    @_jit
+    @jit
     def _lower_from_tile(M, t, n, S):
         """Lower factor S (n, n) with positive diagonal from the R of lane t (linalg.tria's signs)."""
         for k in range(n):
@@ -185,7 +176,7 @@ if HAVE_NUMBA:
             for j in range(n):
                 S[j, k] = M[k, j, t] * sg if j >= k else 0.0
 
-    @_jit
+    @jit
     def _cholupdate1(S, v, sign):
         """linalg.cholupdate for one lower factor S (n, n) in place; v (n,) is overwritten.
         Returns False when the factor lost definiteness or is not finite."""
@@ -213,7 +204,7 @@ if HAVE_NUMBA:
                         return False
         return good
 
-    @_jit
+    @jit
     def _store_factor(M, t, first, d0, sw0, S):
         """S (n, n): the lower factor of tile lane t, then (first == 1: W0c < 0) the downdate by
         sqrt(-W0c) d0. False when it is not positive definite or not finite."""
@@ -232,23 +223,23 @@ if HAVE_NUMBA:
     # The kernels below hold a tile of TILE filters with the filter index innermost, so that
     # each loop ``for t in range(TILE)`` is one vector operation. Transcendental functions are
     # called per lane only where a series cannot replace them exactly (to rounding).
-    @_jit
+    @jit
     def _vwrap_pi(a):
         """_wrap_pi without a call: branch-free for vectorisation (np.mod to an ulp)."""
         b = a + _PI
         return a if (a >= -_PI and a < _PI) else b - _TWO_PI * math.floor(b / _TWO_PI) - _PI
 
-    @_jit
+    @jit
     def _vwrap_2pi(a):
         return a if (a >= 0.0 and a < _TWO_PI) else a - _TWO_PI * math.floor(a / _TWO_PI)
 
-    @_jit
+    @jit
     def _sinc_series(y):
         """sin(y) / y for |y| <= SINC_SERIES_MAX (truncation below 2e-22)."""
         y2 = y * y
         return 1.0 - y2 / 6.0 * (1.0 - y2 / 20.0 * (1.0 - y2 / 42.0 * (1.0 - y2 / 72.0 * (1.0 - y2 / 110.0))))
 
-    @_jit
+    @jit
     def _cos_sin_series(d):
         """(cos d, sin d) for |d| <= ROT_SERIES_MAX (truncation below 3e-21)."""
         d2 = d * d
@@ -257,14 +248,14 @@ if HAVE_NUMBA:
             1.0 - d2 / 110.0)))))
         return c, s
 
-    @_jit
+    @jit
     def _atan_series(z):
         """atan(z) for |z| <= ATAN_SERIES_MAX (truncation below 1e-19 relative)."""
         z2 = z * z
         return z * (1.0 - z2 * (1.0 / 3.0 - z2 * (1.0 / 5.0 - z2 * (1.0 / 7.0 - z2 * (
             1.0 / 9.0 - z2 * (1.0 / 11.0 - z2 * (1.0 / 13.0 - z2 / 15.0)))))))
 
-    @_jit
+    @jit
     def _lanes(b0, B, lane):
         """Filter index of each lane of the tile at b0 (the last filter repeated); returns the
         number of real lanes."""
@@ -273,7 +264,7 @@ if HAVE_NUMBA:
             lane[t] = b0 + min(t, nt - 1)
         return nt
 
-    @_jit
+    @jit
     def _load_sigma(x, S, lane, gamma, k_psi, xs, X):
         """xs (n, TILE) means and X (2n+1, n, TILE) sigma points of the tile's filters."""
         n = xs.shape[0]
@@ -290,8 +281,8 @@ if HAVE_NUMBA:
 
 
     # ------------------------------------------------------------ time update
-    @_sig("void(f8[:, ::1], f8[:, :, ::1], f8[:, ::1], f8[::1], f8, f8[:, ::1], b1[::1], b1[::1], "
-          "i8, i8, i8, f8, f8[::1], f8[::1], f8[:, ::1], f8[:, :, ::1], b1[::1])")
+    @signature("void(f8[:, ::1], f8[:, :, ::1], f8[:, ::1], f8[::1], f8, f8[:, ::1], b1[::1], b1[::1], "
+               "i8, i8, i8, f8, f8[::1], f8[::1], f8[:, ::1], f8[:, :, ::1], b1[::1])")
     def time_update(x, S, q, u, dt, A, turning, level, k_omega, k_bv, k_psi, gamma, Wm, Wc, x_out, S_out, ok):
         """Fused SR-UKF time update of B filters in their modes (sr_ukf.time_update with
         dynamics.propagate): x (B, n), S (B, n, n), q (B, n) process noise variances ->
@@ -439,7 +430,7 @@ if HAVE_NUMBA:
                 ok[b] = _store_factor(M, t, first, d0[t], sw[0], S_out[b])
 
     # ------------------------------------------------------------ geodesy (exact ports)
-    @_jit
+    @jit
     def _ecef_to_geodetic(x, y, z):
         p = math.sqrt(x * x + y * y)
         lon = math.atan2(y, x)
@@ -456,7 +447,7 @@ if HAVE_NUMBA:
         h = p * cl + z * sl - _A * math.sqrt(1.0 - _E2 * sl * sl)
         return lat * _R2D, _wrap_lon(lon * _R2D), h
 
-    @_jit
+    @jit
     def _fix_rows_exact(X, geo_mode, geo):
         """(north, east, h) of one state: Observer's rows through the exact geodesy."""
         if geo_mode == GEO_TANGENT:
@@ -486,7 +477,7 @@ if HAVE_NUMBA:
         de = _wrap_lon(lon - geo[o + 1]) * _D2R * geo[o + 3]
         return dn, de, h
 
-    @_jit
+    @jit
     def _fix_rows_poly(X, geo):
         """(north, east, h) from the second-order expansion; geo: p0 (3), c (3), G (9), H (27)."""
         d0 = X[0] - geo[0]
@@ -511,9 +502,9 @@ if HAVE_NUMBA:
         return out0, out1, out2
 
     # ------------------------------------------------------------ measurement prediction
-    @_sig("void(f8[:, ::1], f8[:, :, ::1], f8, f8[::1], f8[::1], i8[::1], i8, f8[::1], i8, i8, i8, i8, "
-          "f8[:, ::1], f8[::1], f8[::1], f8[::1], f8[:, ::1], f8[:, :, :, ::1], f8[:, :, ::1], "
-          "f8[:, :, ::1])")
+    @signature("void(f8[:, ::1], f8[:, :, ::1], f8, f8[::1], f8[::1], i8[::1], i8, f8[::1], i8, i8, i8, i8, "
+               "f8[:, ::1], f8[::1], f8[::1], f8[::1], f8[:, ::1], f8[:, :, :, ::1], f8[:, :, ::1], "
+               "f8[:, :, ::1])")
     def predict_meas(x, S, gamma, Wm, Wc, rows, geo_mode, geo, k_bb, k_bv, k_omega, k_psi, A, v_meas, v_in,
                      a_model, zm, Dz, Pzz, Pxz):
         """sr_ukf.predict_measurement with Observer.predict: x (B, n), S (B, n, n) -> zm (B, m),
@@ -661,8 +652,8 @@ if HAVE_NUMBA:
                         Pxz[b0 + t, j, cc] = acc[t]
 
     # ------------------------------------------------------------ measurement update
-    @_sig("void(f8[:, ::1], f8[:, :, ::1], f8, f8[:, ::1], f8[:, :, :, ::1], f8[:, :, ::1], f8[:, :, ::1], "
-          "f8[::1], f8[::1], f8[::1], i8, f8[:, ::1], f8[:, :, ::1], f8[::1], b1[::1])")
+    @signature("void(f8[:, ::1], f8[:, :, ::1], f8, f8[:, ::1], f8[:, :, :, ::1], f8[:, :, ::1], "
+               "f8[:, :, ::1], f8[::1], f8[::1], f8[::1], i8, f8[:, ::1], f8[:, :, ::1], f8[::1], b1[::1])")
     def correct(x, S, gamma, zm, Dz, Pzz, Pxz, y, R, Wc, k_psi, x_out, S_out, log_lik, ok):
         """sr_ukf.measurement_update + bank.log_normal: y (m,), R (m,) diagonal noise, zm, Dz,
         Pzz, Pxz from predict_meas (the sigma-point deviations of x are redrawn from S)."""
@@ -768,7 +759,7 @@ if HAVE_NUMBA:
                     x_out[b, j] = _wrap_2pi(s) if j == k_psi else s
                 ok[b] = _store_factor(M, t, first, d0[t], sw[0], S_out[b]) and good[t]
 
-    @_jit
+    @jit
     def _angle_mean(X, W, k_psi, m):
         """StateLayout.mean over the points X (P, n) with weights W (P,) -> m (n,)."""
         P, n = X.shape
@@ -787,13 +778,13 @@ if HAVE_NUMBA:
         m[k_psi] = _wrap_2pi(m[k_psi])
 
     # ------------------------------------------------------------ rank-1 updates, mixture
-    @_sig("void(f8[:, :, ::1], f8[:, ::1], f8[::1], b1[::1])")
+    @signature("void(f8[:, :, ::1], f8[:, ::1], f8[::1], b1[::1])")
     def cholupdate(S, v, sign, ok):
         """linalg.cholupdate in place: S (B, n, n), v (B, n) (overwritten), sign (B,)."""
         for b in range(S.shape[0]):
             ok[b] = _cholupdate1(S[b], v[b], sign[b])
 
-    @_sig("void(f8[:, ::1], f8[:, :, ::1], f8[::1], i8, f8[::1], f8[:, ::1])")
+    @signature("void(f8[:, ::1], f8[:, :, ::1], f8[::1], i8, f8[::1], f8[:, ::1])")
     def mixture_moments(x, S, w, k_psi, m, P):
         """bank.mixture_moments: mean m (n,) and covariance P (n, n) of sum_b w_b N(x_b, S_b S_b^T)."""
         B, n = x.shape
@@ -823,7 +814,7 @@ if HAVE_NUMBA:
     # A jet is (value, gradient (3), Hessian (3, 3) row-major): 13 floats; the fix rows'
     # exact geodesy (the same algorithm as geodesy.ned_to_geodetic) evaluated on jets gives
     # their Taylor expansion to second order at a point.
-    @_jit
+    @jit
     def _junary(a, f0, f1, f2):
         out = np.empty(13)
         out[0] = f0
@@ -833,14 +824,14 @@ if HAVE_NUMBA:
                 out[4 + 3 * i + j] = f1 * a[4 + 3 * i + j] + f2 * a[1 + i] * a[1 + j]
         return out
 
-    @_jit
+    @jit
     def _jlin(a, s, b, t, c):
         """s a + t b + c."""
         out = s * a + t * b
         out[0] += c
         return out
 
-    @_jit
+    @jit
     def _jmul(a, b):
         out = np.empty(13)
         out[0] = a[0] * b[0]
@@ -851,24 +842,24 @@ if HAVE_NUMBA:
                                       + a[1 + i] * b[1 + j] + b[1 + i] * a[1 + j])
         return out
 
-    @_jit
+    @jit
     def _jsqrt(a):
         r = math.sqrt(a[0])
         return _junary(a, r, 0.5 / r, -0.25 / (a[0] * r))
 
-    @_jit
+    @jit
     def _jsin(a):
         return _junary(a, math.sin(a[0]), math.cos(a[0]), -math.sin(a[0]))
 
-    @_jit
+    @jit
     def _jcos(a):
         return _junary(a, math.cos(a[0]), -math.sin(a[0]), -math.cos(a[0]))
 
-    @_jit
+    @jit
     def _jinv(a):
         return _junary(a, 1.0 / a[0], -1.0 / (a[0] * a[0]), 2.0 / (a[0] * a[0] * a[0]))
 
-    @_jit
+    @jit
     def _jatan2(y, x):
         y0, x0 = y[0], x[0]
         r2 = x0 * x0 + y0 * y0
@@ -884,7 +875,7 @@ if HAVE_NUMBA:
                                       + fxy * (y[1 + i] * x[1 + j] + x[1 + i] * y[1 + j]))
         return out
 
-    @_sig("void(f8[::1], f8[::1], f8[::1])")
+    @signature("void(f8[::1], f8[::1], f8[::1])")
     def fix_expansion(p0, geo, out):
         """Second-order expansion of the fix rows (north, east, h) around p0 (3,) [NED, m].
 
@@ -929,7 +920,7 @@ if HAVE_NUMBA:
                 out[24 + 3 * k + j] = 0.5 * ke * lon[4 + 3 * k + j]
                 out[33 + 3 * k + j] = 0.5 * h[4 + 3 * k + j]
 
-    @_sig("f8(f8[:, ::1], f8[:, :, ::1], f8, f8[::1])")
+    @signature("f8(f8[:, ::1], f8[:, :, ::1], f8, f8[::1])")
     def cloud_radius(x, S, gamma, p0):
         """Centre p0 (3,) of the filters' positions x (B, n) and the radius [m] of the ball
         around it that holds every sigma point (|x_b - p0| + gamma |S_b[:3, i]|)."""
@@ -951,7 +942,7 @@ if HAVE_NUMBA:
                 col = max(col, c)
         return far + gamma * math.sqrt(col)
 
-    @_sig("void(f8[::1], f8[::1], f8, f8[::1], f8[:, :, ::1])")
+    @signature("void(f8[::1], f8[::1], f8, f8[::1], f8[:, :, ::1])")
     def input_maps(p, v, dt, frame, out):
         """estimators.step_context's input maps in the tangent plane: out[0] at the position p
         (3,), out[1], out[2] at p moved by the input v (3,) [local NED] over dt / 2 and dt
