@@ -37,7 +37,7 @@ non-finite result) is flagged in ``ok``; the caller recomputes those filters wit
 reference, so fallbacks (``linalg.chol_psd``) and their counts are the reference's own.
 
 The geodesy of the fix rows (``GEO_POLY`` and the other modes): :mod:`.geo_modes`; the switch
-(``SHEPF_KERNELS=numpy``): :mod:`.backend`; how the kernels are compiled (at import, for one
+(``SHEPF_KERNELS=numpy``): :mod:`.switch`; how the kernels are compiled (at import, for one
 signature each) and cached: :mod:`.compilation`.
 """
 from __future__ import annotations
@@ -47,7 +47,6 @@ import time
 
 import numpy as np
 
-from .backend import HAVE_NUMBA, backend, enabled, set_backend, using
 from .constants import (
     _A,
     _B,
@@ -72,6 +71,7 @@ from .constants import (
     TILE,
 )
 from .geo_modes import GEO_GREAT_CIRCLE, GEO_POLY, GEO_TANGENT, POLY_SIZE, poly_error_bound
+from .switch import HAVE_NUMBA, backend, enabled, set_backend, using
 
 COMPILE_SECONDS = 0.0  # time the import spent compiling or loading the kernels
 __all__ = ["COMPILE_SECONDS", "GEO_GREAT_CIRCLE", "GEO_POLY", "GEO_TANGENT", "HAVE_NUMBA", "POLY_SIZE",

@@ -1,8 +1,8 @@
-"""The kernels' backend: the compiled kernels (numba) or the numpy reference.
+"""The switch between the compiled kernels (numba) and the numpy reference.
 
-The switch: environment variable ``SHEPF_KERNELS=numpy`` (or :func:`set_backend` /
-:func:`using`) runs the numpy reference everywhere; the default is ``numba``, and a missing
-numba falls back to numpy with a warning.
+The environment variable ``SHEPF_KERNELS=numpy`` (or :func:`set_backend` / :func:`using`) runs
+the numpy reference everywhere; the default is ``numba``, and a missing numba falls back to
+numpy with a warning.
 """
 from __future__ import annotations
 
