@@ -319,7 +319,7 @@ def _predict_measurement_kernel(observer: Observer, x, S, y: Measurement, rows, 
 
 
 def _geodesy(observer: Observer, y: Measurement, rows, x: np.ndarray, S: np.ndarray, gamma: float):
-    """The kernel's geodesy mode and parameters for this step's rows (kernels module docstring)."""
+    """The kernel's geodesy mode and parameters for this step's rows (kernels.geo_modes)."""
     datum = observer.datum
     if NORTH in rows:
         h_ref = y.h_m if np.isfinite(y.h_m) else datum.h_m
