@@ -18,7 +18,6 @@ import hashlib
 from pathlib import Path
 
 import numba
-from numba.core import caching
 
 _FM = {"contract", "reassoc", "nsz"}  # FMA and reassociation only: NaN / inf semantics kept
 
@@ -46,18 +45,33 @@ def _stamped(locator: type) -> type[object]:
     return type(locator.__name__, (_PackageStamp, locator), {})
 
 
-class _CacheImpl(caching.CompileResultCacheImpl):
-    _locator_classes = [_stamped(c) for c in caching.CompileResultCacheImpl._locator_classes]
+def _stamped_cache_class():
+    """numba's FunctionCache with the package's digest in its locators' source stamps, or None
+    if this numba's cache internals (``numba.core.caching``) are not the ones this was written
+    against: the kernels then use plain ``cache=True``, whose only loss is the staleness above."""
+    try:
+        from numba.core import caching
+
+        class _CacheImpl(caching.CompileResultCacheImpl):
+            _locator_classes = [_stamped(c) for c in caching.CompileResultCacheImpl._locator_classes]
+
+        class _FunctionCache(caching.FunctionCache):
+            _impl_class = _CacheImpl
+
+        return _FunctionCache
+    except (ImportError, AttributeError, TypeError):
+        return None
 
 
-class _FunctionCache(caching.FunctionCache):
-    _impl_class = _CacheImpl
+_FUNCTION_CACHE = _stamped_cache_class()
 
 
 def jit(func):
     """A helper of the kernels, compiled for the types it is called with (and cached)."""
+    if _FUNCTION_CACHE is None:
+        return numba.njit(fastmath=_FM, error_model="numpy", nogil=True, cache=True)(func)
     dispatcher = numba.njit(fastmath=_FM, error_model="numpy", nogil=True)(func)
-    dispatcher._cache = _FunctionCache(func)  # Dispatcher.enable_caching, with the package's stamp
+    dispatcher._cache = _FUNCTION_CACHE(func)  # Dispatcher.enable_caching, with the package's stamp
     return dispatcher
 
 

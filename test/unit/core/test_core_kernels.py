@@ -307,3 +307,18 @@ def test_step_context_input_maps_kernel_equals_numpy():
         ck, cn = both(lambda state=state, u=u, dt=dt: step_context(model, obs, state, u, dt))
         for a, b in ((ck.A_mid, cn.A_mid), (ck.A_end, cn.A_end)):
             close(a, b, 1e-12)
+
+
+def test_a_numba_without_the_cache_internals_falls_back_to_plain_caching(monkeypatch):
+    """compilation.py stamps numba's cache with the package digest through numba.core.caching;
+    a numba whose internals differ must leave the kernels compiling (plain cache=True)."""
+    from numba.core import caching
+
+    from shepf_ros.core.kernels import compilation
+
+    assert compilation._stamped_cache_class() is not None  # this numba: the stamped cache
+    monkeypatch.delattr(caching.CompileResultCacheImpl, "_locator_classes")
+    assert compilation._stamped_cache_class() is None
+    monkeypatch.setattr(compilation, "_FUNCTION_CACHE", None)
+    twice = compilation.jit(lambda v: 2.0 * v)
+    assert twice(3.0) == 6.0 and twice._cache.__class__ is not caching.NullCache
