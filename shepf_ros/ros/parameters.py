@@ -1,6 +1,7 @@
-"""ROS parameters of a node from its settings schema (``shepf_ros/estimation/params.py``).
+"""ROS parameters of a node from its settings (declared in ``shepf_ros/estimation/params.py``, on
+the schema of ``shepf_ros/estimation/settings.py``).
 
-Each :class:`~shepf_ros.estimation.params.Setting` becomes one statically typed parameter
+Each :class:`~shepf_ros.estimation.settings.Setting` becomes one statically typed parameter
 (``dynamic_typing`` off) whose ``ParameterDescriptor`` carries the description with its unit,
 the range (``FloatingPointRange`` / ``IntegerRange``; an open bound is closed there and stated in
 ``additional_constraints``, as the choices and further rules are) and ``read_only`` unless the
@@ -18,7 +19,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from ..estimation.params import Setting
+from ..estimation.settings import Setting
 
 ROS_TYPES = {bool: Parameter.Type.BOOL, int: Parameter.Type.INTEGER, float: Parameter.Type.DOUBLE,
              str: Parameter.Type.STRING, list: Parameter.Type.DOUBLE_ARRAY}

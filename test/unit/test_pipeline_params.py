@@ -1,4 +1,5 @@
-"""estimation.params: the settings schema, the packaged parameter file, params-file reading, validation."""
+"""estimation.params and estimation.settings: the settings schema, the packaged parameter file,
+params-file reading, validation."""
 import argparse
 import os
 from pathlib import Path
