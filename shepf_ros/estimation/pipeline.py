@@ -19,27 +19,22 @@ order, every step with a time in (previous horizon, horizon]:
   regular when measurements are rare, and no two estimates are more than a period apart. With
   measurements at least as frequent as the grid (10 Hz velocity), there are no such steps.
 
-Inputs. The step from ``t_a`` to ``t_b`` uses ``u = (v(t_a), a(t_a))`` built from the samples
-stamped at or before ``t_b`` only: ``v`` is linearly interpolated between the two velocity
-samples around ``t_a``; after the last one it is carried on with the IMU (the last sample plus
-the IMU acceleration at the interval's midpoint times its length), or held without an IMU;
-``a`` is the IMU acceleration, interpolated and held the same way, or, without a fresh IMU (or
-with ``use_imu`` false), the slope of the velocity between the same two samples (the last two
-when holding). Velocity
-older than ``input_timeout_s`` at ``t_b`` is stale: the filter restarts (datum kept) from the
-next valid fix that has a fresh velocity. A track is *lost* when ``track_loss_fixes`` fixes in
-a row are refused by the outlier gate, or refused fixes in a row span ``track_loss_s`` (sparse
-fixes): the filter restarts from that last fix (no estimate at its stamp). Every restart is
-counted with its reason in :attr:`restarts` and the reason kept in :attr:`last_restart`.
+Inputs. The step from ``t_a`` to ``t_b`` uses ``u = (v(t_a), a(t_a))`` (6,), read from the
+buffered velocity and IMU samples stamped at or before ``t_b`` only (interpolated, held or
+carried on with the IMU: ``estimation/buffer.py``). Velocity older than ``input_timeout_s`` at
+``t_b`` is stale: the filter restarts (datum kept) from the next valid fix that has a fresh
+velocity. A track is *lost* when ``track_loss_fixes`` fixes in a row are refused by the outlier
+gate, or refused fixes in a row span ``track_loss_s`` (sparse fixes): the filter restarts from
+that last fix (no estimate at its stamp). Every restart is counted with its reason in
+:attr:`restarts` and the reason kept in :attr:`last_restart`.
 
-Buffering. Samples may arrive out of order; those stamped after the horizon are sorted in.
-A sample stamped at or before the horizon is *late*: dropped and counted (this is the one
-way live and offline results can differ). Stamps more than ``future_tolerance_s`` after the
-clock are rejected. Measurements of one kind closer than ``1 / max_measurement_rate_hz`` to the
-previous one are dropped, which bounds the work of a burst. A fix with exactly the position of
-the previous one is dropped (``fix_repeated``) when the newest velocity says the vehicle has
-since moved more than ``REPEAT_DISTANCE_M``: ADS-B receivers forward-fill a stale position,
-which 150 m/s later is far behind the aircraft (a vehicle standing still keeps its fixes).
+Buffering (``estimation/buffer.py``). Samples may arrive out of order; those stamped after the
+horizon are sorted in. A sample stamped at or before the horizon is *late*: dropped and counted
+(this is the one way live and offline results can differ). Stamps more than
+``future_tolerance_s`` after the clock are rejected, and so are a fix repeating the previous
+position while the velocity says the vehicle moved (``fix_repeated``) and a velocity sample the
+fixes disagree with. Measurements of one kind closer than ``1 / max_measurement_rate_hz`` to the
+previous one are dropped, which bounds the work of a burst.
 
 Validity and noise. A fix needs ``status >= STATUS_FIX``, finite latitude and longitude,
 |lat| <= 90 and |lon| <= 180 deg; a NaN altitude (REP 145: none) makes it a horizontal-only
@@ -63,42 +58,20 @@ a key of :attr:`stats` (a Counter).
 """
 from __future__ import annotations
 
-import bisect
 import math
 from collections import Counter
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass
 
 import numpy as np
 
 from ..core.geodesy import Datum
 from ..core.types import Estimate, Measurement
-from .fix_velocity import FixVelocity, VelocityCheck
+from .buffer import KINDS, MERGE_EPS_S, Pending, SampleBuffer, kind_of
 from .measurements import altitude_measurement, fix_variances, velocity_measurement
 from .params import EstimatorParams
-from .samples import (
-    AltitudeSample,
-    FixSample,
-    ImuSample,
-    Sample,
-    VelocitySample,
-    sample_problem,
-)
-from .series import InputSeries
+from .samples import FixSample, Sample
 
-MERGE_EPS_S = 1e-6  # stamps this close [s] are one step
 CLOCK_JUMP_BACK_S = 1.0  # a clock going back by more than this [s] (bag loop) restarts everything
-FIX_VELOCITY_AFTER_S = 3.0  # with no velocity sample for this long [s], the velocity comes from the fixes
-REPEAT_DISTANCE_M = 0.5  # a repeated fix is stale once the velocity says the vehicle moved this far [m]
-KINDS = ("fix", "altitude", "velocity")
-_KIND = {FixSample: "fix", AltitudeSample: "altitude", VelocitySample: "velocity", ImuSample: "imu"}
-
-
-@dataclass(frozen=True)
-class _Pending:
-    stamp: float
-    kind: str  # one of KINDS
-    sample: FixSample | AltitudeSample | VelocitySample
 
 
 class EstimationPipeline:
@@ -134,18 +107,8 @@ class EstimationPipeline:
 
     # ------------------------------------------------------------------------- state
     def _clear_buffers(self) -> None:
-        self._pending: list[tuple[tuple, _Pending]] = []  # sorted by (stamp, seq)
-        self._pending_velocity = 0  # velocity samples among them
-        self._last_fix: tuple | None = None  # (stamp, (lat, lon, alt)) of the last fix accepted
-        self._last_recorded_velocity = -math.inf  # stamp [s] of the newest velocity sample pushed
-        self._fix_velocity = FixVelocity()
-        self._velocity_check = VelocityCheck()
-        self._seq = 0
-        self._velocity = InputSeries()
-        self._imu = InputSeries()
-        self._horizon = -math.inf
+        self._buffer = SampleBuffer(self.params, self.stats)
         self._done_horizon = -math.inf  # the horizon of the last tick that finished its steps
-        self._last_now: float | None = None
         self._estimator = None
         self._t = -math.inf  # time of the last estimator step [s]
         self._last_measurement = dict.fromkeys(KINDS, -math.inf)
@@ -173,7 +136,7 @@ class EstimationPipeline:
     def buffered(self) -> int:
         """Number of samples held (measurements waiting, and the inputs kept for interpolation);
         a velocity sample is both a pending measurement and an input, and counts once."""
-        return len(self._pending) - self._pending_velocity + len(self._velocity) + len(self._imu)
+        return len(self._buffer)
 
     @property
     def horizon(self) -> float:
@@ -203,73 +166,16 @@ class EstimationPipeline:
         self.stats[reason] += 1
         return reason
 
-    def _moved(self, t_a: float, t_b: float) -> bool:
-        """Whether the newest velocity at ``t_b`` carries the vehicle more than REPEAT_DISTANCE_M
-        in t_a -> t_b (False without a velocity): a repeated position is then stale."""
-        v = self._velocity.newest_value(t_b)
-        return v is not None and float(np.linalg.norm(v)) * (t_b - t_a) > REPEAT_DISTANCE_M
-
     # -------------------------------------------------------------------------- input
     def push(self, sample: Sample, now: float | None = None) -> str | None:
         """Buffer one sample. Returns None if buffered, else the rejection reason (counted in
         :attr:`stats`). ``now`` [s] is the current clock for the future-stamp check (default:
         the ``now`` of the last tick; no check before the first tick)."""
-        reason = self._check(sample, now)
-        if reason is None and isinstance(sample, FixSample):
-            position = (sample.lat_deg, sample.lon_deg, "nan" if math.isnan(sample.alt_m) else sample.alt_m)
-            last = self._last_fix
-            if last is not None and position == last[1] and self._moved(last[0], sample.stamp):
-                reason = "fix_repeated"  # a receiver forward-filling a stale position: no new measurement
-            else:
-                self._last_fix = (sample.stamp, position)
+        reason = self._buffer.add(sample, now)
         if reason is not None:
             return self.reject(reason)
-        if isinstance(sample, VelocitySample):
-            if not self._velocity_check.trusts(sample):
-                return self.reject("velocity_disagrees_with_fixes")
-            self._last_recorded_velocity = max(self._last_recorded_velocity, sample.stamp)
-        elif isinstance(sample, AltitudeSample):
-            self._fix_velocity.add_height(sample.stamp, sample.alt_m)
-        elif isinstance(sample, FixSample):
-            derived = self._fix_velocity.update(sample)
-            if derived is not None:
-                self._velocity_check.derived = derived
-            silent = sample.stamp - self._last_recorded_velocity > FIX_VELOCITY_AFTER_S
-            if derived is not None and (silent or not self._velocity_check.trusted):
-                self._insert(derived)  # before the fix: the fix's step has a velocity at its stamp
-                self.stats["velocity_from_fixes"] += 1
-        self.accepted[self._insert(sample)] += 1
+        self.accepted[kind_of(sample)] += 1
         return None
-
-    def _insert(self, sample: Sample) -> str:
-        """Buffer one accepted sample; returns its kind."""
-        kind = _KIND[type(sample)]
-        if kind == "imu":
-            self._imu.insert(sample.stamp, np.asarray(sample.a_ned, dtype=float).copy())
-            return kind
-        if kind == "velocity":
-            self._velocity.insert(sample.stamp, np.asarray(sample.v_ned, dtype=float).copy())
-            self._pending_velocity += 1
-        self._seq += 1
-        bisect.insort(self._pending, ((sample.stamp, self._seq), _Pending(sample.stamp, kind, sample)),
-                      key=lambda it: it[0])
-        return kind
-
-    def _check(self, sample, now: float | None) -> str | None:
-        if not isinstance(sample, (FixSample, AltitudeSample, VelocitySample, ImuSample)):
-            raise TypeError(f"not an input sample: {type(sample).__name__}")
-        stamp = sample.stamp
-        if not isinstance(stamp, (int, float)) or not math.isfinite(stamp):
-            return "bad_stamp"
-        ref = now if now is not None else self._last_now
-        if ref is not None and stamp > ref + self.params.future_tolerance_s:
-            return "future_stamp"
-        if stamp <= self._horizon:
-            return "late"
-        if self.buffered >= self.params.buffer_limit:
-            return "buffer_full"
-        return sample_problem(sample, use_altitude=self.params.altitude_source != "none",
-                              use_imu=self.params.use_imu)
 
     # --------------------------------------------------------------------------- tick
     def tick(self, now: float, horizon: float | None = None) -> list[Estimate]:
@@ -280,21 +186,22 @@ class EstimationPipeline:
         latency_s``): the node's wall-clock wait under a fast simulated clock."""
         if not math.isfinite(now):
             raise ValueError(f"tick time must be finite, got {now!r}")
-        if self._last_now is not None and now < self._last_now - CLOCK_JUMP_BACK_S:
+        last_now = self._buffer.last_now
+        if last_now is not None and now < last_now - CLOCK_JUMP_BACK_S:
             datum = self._datum
             self._stop("clock_jumped_back")
             self._clear_buffers()
             self._datum = datum
             self.stats["clock_jumped_back"] += 1
-        self._last_now = now
+        self._buffer.last_now = now
         limit = now - self.params.latency_s
         horizon = limit if horizon is None else min(horizon, limit)
-        if horizon <= self._horizon or self.fatal is not None:
+        if horizon <= self._buffer.horizon or self.fatal is not None:
             return []
-        self._horizon = horizon
+        self._buffer.horizon = horizon
         out: list[Estimate] = []
         while True:
-            group = self._head_group(horizon)
+            group = self._buffer.head_group(horizon)
             if self._estimator is None:
                 if not group:
                     break
@@ -338,22 +245,9 @@ class EstimationPipeline:
             yield from self.tick(last + self.params.latency_s)
 
     # -------------------------------------------------------------------------- steps
-    def _head_group(self, horizon: float) -> list[_Pending]:
-        """The pending measurements of the earliest stamp at or before the horizon (peeked)."""
-        if not self._pending or self._pending[0][1].stamp > horizon:
-            return []
-        t0 = self._pending[0][1].stamp
-        group = []
-        for _, item in self._pending:
-            if item.stamp > t0 + MERGE_EPS_S:
-                break
-            group.append(item)
-        return group
-
-    def _pop(self, group: list[_Pending]) -> list[_Pending]:
+    def _pop(self, group: list[Pending]) -> list[Pending]:
         """Remove ``group`` from the buffer; returns the items not rate-limited, counting the others."""
-        del self._pending[:len(group)]
-        self._pending_velocity -= sum(1 for item in group if item.kind == "velocity")
+        self._buffer.remove(group)
         kept = []
         for item in group:
             if item.stamp < self._last_measurement[item.kind] + self._min_meas_interval:
@@ -362,7 +256,7 @@ class EstimationPipeline:
                 kept.append(item)
         return kept
 
-    def _measurement_step(self, group: list[_Pending]) -> Estimate | None:
+    def _measurement_step(self, group: list[Pending]) -> Estimate | None:
         stamp = group[0].stamp
         items = self._pop(group)
         if not items:
@@ -376,7 +270,7 @@ class EstimationPipeline:
 
     def _step(self, t: float, y: Measurement | None, kinds: tuple[str, ...]) -> Estimate | None:
         """One estimator step to ``t`` with the measurement ``y`` (or none) of ``kinds``."""
-        u = self._inputs(self._t, t)
+        u = self._buffer.inputs(self._t, t)
         if u is None:
             self.stats["input_timeout"] += 1
             for kind in kinds:
@@ -408,7 +302,7 @@ class EstimationPipeline:
                 self.stats["track_lost"] += 1
                 self._stop("track_lost", t)
                 self._lost_at = t
-                self._fix_velocity.restart()  # no derived velocity across the jump
+                self._buffer.fix_velocity.restart()  # no derived velocity across the jump
         return estimate
 
     def _stop(self, reason: str, t: float | None = None) -> None:
@@ -426,11 +320,11 @@ class EstimationPipeline:
         self._stop(reason, t)
         return None
 
-    def _try_initialize(self, group: list[_Pending]) -> None:
+    def _try_initialize(self, group: list[Pending]) -> None:
         """Start the filter at the head group if it holds a fix with a height and a velocity is at hand."""
         self._initialize_from(self._pop(group))
 
-    def _initialize_from(self, items: list[_Pending]) -> None:
+    def _initialize_from(self, items: list[Pending]) -> None:
         """Start the filter from the fix among ``items`` (the rows of one stamp), if it can."""
         for it in items:
             if it.kind == "altitude":
@@ -448,7 +342,7 @@ class EstimationPipeline:
                 return
             height = alt[1]
             self.stats["started_on_baro_height"] += 1
-        u = self._inputs(fix.stamp, fix.stamp)
+        u = self._buffer.inputs(fix.stamp, fix.stamp)
         if u is None:
             self.stats["fix_waiting_for_velocity"] += 1
             return
@@ -479,28 +373,8 @@ class EstimationPipeline:
         self._last_measurement["fix"] = fix.stamp
         self.stats["initializations"] += 1
 
-    def _inputs(self, t_a: float, t_b: float) -> np.ndarray | None:
-        """u (6,) for the step t_a -> t_b, or None when the velocity is stale."""
-        timeout = self.params.input_timeout_s
-        latest = self._velocity.latest_at(t_b)
-        if latest is None or t_b - latest > timeout:
-            return None
-        v_a, v_slope = self._velocity.evaluate(t_a, t_b, timeout)
-        accel = self._imu_at(t_a, t_b)
-        if accel is not None and t_a > latest:  # holding: carry the last sample on with the IMU
-            mid = self._imu_at(0.5 * (latest + t_a), t_b)
-            v_a = v_a + (t_a - latest) * (accel if mid is None else mid)
-        return np.concatenate([v_a, v_slope if accel is None else accel])
-
-    def _imu_at(self, t: float, t_b: float) -> np.ndarray | None:
-        """IMU acceleration (3,) at t from the samples stamped <= t_b, None without a fresh one."""
-        latest = self._imu.latest_at(t_b)
-        if not self.params.use_imu or latest is None or t_b - latest > self.params.input_timeout_s:
-            return None
-        return self._imu.evaluate(t, t_b, self.params.input_timeout_s)[0]
-
     # --------------------------------------------------------------------- measurements
-    def _measurement(self, stamp: float, items: list[_Pending]) -> Measurement:
+    def _measurement(self, stamp: float, items: list[Pending]) -> Measurement:
         """One Measurement with every row that arrived at ``stamp``."""
         y = Measurement()
         for it in items:
@@ -510,7 +384,7 @@ class EstimationPipeline:
                 self._last_altitude = (it.stamp, it.sample.alt_m)
                 part = altitude_measurement(it.sample)
             else:
-                part = velocity_measurement(it.sample, self._imu_at(stamp, stamp))
+                part = velocity_measurement(it.sample, self._buffer.imu_at(stamp, stamp))
             y = y.merge(part)
         return y
 
@@ -524,11 +398,7 @@ class EstimationPipeline:
         return variances
 
     def _prune(self) -> None:
-        t = self._t if self._estimator is not None else self._horizon
-        if math.isfinite(t):
-            held_since = self._velocity.latest_at(t)  # a held velocity is carried on with the IMU since then
-            self._velocity.prune_before(t)
-            self._imu.prune_before(t if held_since is None else min(t, held_since))
+        self._buffer.prune(self._t if self._estimator is not None else self._buffer.horizon)
 
 
 DEFAULT_MODEL = "aircraft"  # the general flight model, for any recording or live feed without a procedure

@@ -10,8 +10,8 @@ import numpy as np
 
 from shepf_ros.core import geodesy
 from shepf_ros.core.frames import wrap_2pi
+from shepf_ros.estimation.buffer import FIX_VELOCITY_AFTER_S
 from shepf_ros.estimation.params import EstimatorParams
-from shepf_ros.estimation.pipeline import FIX_VELOCITY_AFTER_S
 from shepf_ros.io import messages
 from shepf_ros.io.bag import jazzy_typestore
 from shepf_ros.io.replay.metrics import Decimated

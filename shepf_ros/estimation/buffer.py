@@ -1,0 +1,210 @@
+"""The pipeline's sample buffer: what is admitted, held in stamp order until the horizon passes,
+and read as the inputs of a step.
+
+Units: stamps [s] (header stamps, never arrival times); velocities [m/s] and accelerations
+[m/s^2] in the local NED axes (``estimation/samples.py``).
+
+Admission (:meth:`SampleBuffer.add`). A sample stamped at or before the :attr:`horizon` is
+*late* and refused; so is one stamped more than ``future_tolerance_s`` after the clock, one
+beyond ``buffer_limit``, and one whose content :func:`~.samples.sample_problem` refuses. A fix
+with exactly the position of the previous one is refused (``fix_repeated``) when the newest
+velocity says the vehicle has since moved more than ``REPEAT_DISTANCE_M``. A velocity sample
+the fixes disagree with (:class:`~.fix_velocity.VelocityCheck`) is refused. At each fix the
+velocity derived from the fixes (:class:`~.fix_velocity.FixVelocity`) is added, just before the
+fix, when no velocity sample came for ``FIX_VELOCITY_AFTER_S`` or the velocity input is
+distrusted.
+
+Holding. Fixes, altitudes and velocity samples wait as pending measurements, sorted by stamp
+(arrival order within a stamp); velocity and IMU samples are also kept as input series
+(:class:`~.series.InputSeries`) for interpolation.
+
+Inputs (:meth:`SampleBuffer.inputs`). The step from ``t_a`` to ``t_b`` uses
+``u = (v(t_a), a(t_a))`` (6,) built from the samples stamped at or before ``t_b`` only: ``v`` is
+linearly interpolated between the two velocity samples around ``t_a``; after the last one it
+is carried on with the IMU (the last sample plus the IMU acceleration at the interval's
+midpoint times its length), or held without an IMU; ``a`` is the IMU acceleration, interpolated
+and held the same way, or, without a fresh IMU (or with ``use_imu`` false), the slope of the
+velocity between the same two samples (the last two when holding). Velocity older than
+``input_timeout_s`` at ``t_b`` is stale: no ``u``.
+"""
+from __future__ import annotations
+
+import bisect
+import math
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+
+from .fix_velocity import FixVelocity, VelocityCheck
+from .params import EstimatorParams
+from .samples import (
+    AltitudeSample,
+    FixSample,
+    ImuSample,
+    Sample,
+    VelocitySample,
+    sample_problem,
+)
+from .series import InputSeries
+
+MERGE_EPS_S = 1e-6  # stamps this close [s] are one step
+FIX_VELOCITY_AFTER_S = 3.0  # with no velocity sample for this long [s], the velocity comes from the fixes
+REPEAT_DISTANCE_M = 0.5  # a repeated fix is stale once the velocity says the vehicle moved this far [m]
+KINDS = ("fix", "altitude", "velocity")
+_KIND = {FixSample: "fix", AltitudeSample: "altitude", VelocitySample: "velocity", ImuSample: "imu"}
+
+
+@dataclass(frozen=True)
+class Pending:
+    """A measurement waiting for its step: stamp [s], kind (one of KINDS) and the sample."""
+
+    stamp: float
+    kind: str  # one of KINDS
+    sample: FixSample | AltitudeSample | VelocitySample
+
+
+def kind_of(sample: Sample) -> str:
+    """"fix", "altitude", "velocity" or "imu"."""
+    return _KIND[type(sample)]
+
+
+class SampleBuffer:
+    """The samples admitted and not yet stepped over, and the horizon (see the module docstring).
+
+    ``params``: the validated :class:`EstimatorParams` (its ``future_tolerance_s``,
+    ``buffer_limit``, ``altitude_source``, ``use_imu``, ``input_timeout_s``); ``stats``: the
+    Counter that counts ``velocity_from_fixes`` (the pipeline's :attr:`stats`).
+    """
+
+    def __init__(self, params: EstimatorParams, stats: Counter):
+        self.params = params
+        self.stats = stats
+        self.horizon = -math.inf  # samples stamped at or before this [s] are late
+        self.last_now: float | None = None  # the clock [s] of the last tick
+        self.fix_velocity = FixVelocity()
+        self.velocity = InputSeries()
+        self.imu = InputSeries()
+        self._pending: list[tuple[tuple, Pending]] = []  # sorted by (stamp, seq)
+        self._pending_velocity = 0  # velocity samples among them
+        self._last_fix: tuple | None = None  # (stamp, (lat, lon, alt)) of the last fix accepted
+        self._last_recorded_velocity = -math.inf  # stamp [s] of the newest velocity sample pushed
+        self._velocity_check = VelocityCheck()
+        self._seq = 0
+
+    def __len__(self) -> int:
+        """Number of samples held (measurements waiting, and the inputs kept for interpolation);
+        a velocity sample is both a pending measurement and an input, and counts once."""
+        return len(self._pending) - self._pending_velocity + len(self.velocity) + len(self.imu)
+
+    # -------------------------------------------------------------------------- input
+    def add(self, sample: Sample, now: float | None) -> str | None:
+        """Admit one sample: None if buffered, else the reason it is refused (not counted here).
+        ``now`` [s] is the clock for the future-stamp check (None: :attr:`last_now`)."""
+        reason = self._check(sample, now)
+        if reason is None and isinstance(sample, FixSample):
+            position = (sample.lat_deg, sample.lon_deg, "nan" if math.isnan(sample.alt_m) else sample.alt_m)
+            last = self._last_fix
+            if last is not None and position == last[1] and self._moved(last[0], sample.stamp):
+                reason = "fix_repeated"  # a receiver forward-filling a stale position: no new measurement
+            else:
+                self._last_fix = (sample.stamp, position)
+        if reason is not None:
+            return reason
+        if isinstance(sample, VelocitySample):
+            if not self._velocity_check.trusts(sample):
+                return "velocity_disagrees_with_fixes"
+            self._last_recorded_velocity = max(self._last_recorded_velocity, sample.stamp)
+        elif isinstance(sample, AltitudeSample):
+            self.fix_velocity.add_height(sample.stamp, sample.alt_m)
+        elif isinstance(sample, FixSample):
+            derived = self.fix_velocity.update(sample)
+            if derived is not None:
+                self._velocity_check.derived = derived
+            silent = sample.stamp - self._last_recorded_velocity > FIX_VELOCITY_AFTER_S
+            if derived is not None and (silent or not self._velocity_check.trusted):
+                self._insert(derived)  # before the fix: the fix's step has a velocity at its stamp
+                self.stats["velocity_from_fixes"] += 1
+        self._insert(sample)
+        return None
+
+    def _moved(self, t_a: float, t_b: float) -> bool:
+        """Whether the newest velocity at ``t_b`` carries the vehicle more than REPEAT_DISTANCE_M
+        in t_a -> t_b (False without a velocity): a repeated position is then stale."""
+        v = self.velocity.newest_value(t_b)
+        return v is not None and float(np.linalg.norm(v)) * (t_b - t_a) > REPEAT_DISTANCE_M
+
+    def _insert(self, sample: Sample) -> None:
+        """Buffer one accepted sample."""
+        kind = kind_of(sample)
+        if kind == "imu":
+            self.imu.insert(sample.stamp, np.asarray(sample.a_ned, dtype=float).copy())
+            return
+        if kind == "velocity":
+            self.velocity.insert(sample.stamp, np.asarray(sample.v_ned, dtype=float).copy())
+            self._pending_velocity += 1
+        self._seq += 1
+        bisect.insort(self._pending, ((sample.stamp, self._seq), Pending(sample.stamp, kind, sample)),
+                      key=lambda it: it[0])
+
+    def _check(self, sample, now: float | None) -> str | None:
+        if not isinstance(sample, (FixSample, AltitudeSample, VelocitySample, ImuSample)):
+            raise TypeError(f"not an input sample: {type(sample).__name__}")
+        stamp = sample.stamp
+        if not isinstance(stamp, (int, float)) or not math.isfinite(stamp):
+            return "bad_stamp"
+        ref = now if now is not None else self.last_now
+        if ref is not None and stamp > ref + self.params.future_tolerance_s:
+            return "future_stamp"
+        if stamp <= self.horizon:
+            return "late"
+        if len(self) >= self.params.buffer_limit:
+            return "buffer_full"
+        return sample_problem(sample, use_altitude=self.params.altitude_source != "none",
+                              use_imu=self.params.use_imu)
+
+    # ------------------------------------------------------------------------- output
+    def head_group(self, horizon: float) -> list[Pending]:
+        """The pending measurements of the earliest stamp at or before ``horizon`` [s] (peeked)."""
+        if not self._pending or self._pending[0][1].stamp > horizon:
+            return []
+        t0 = self._pending[0][1].stamp
+        group = []
+        for _, item in self._pending:
+            if item.stamp > t0 + MERGE_EPS_S:
+                break
+            group.append(item)
+        return group
+
+    def remove(self, group: list[Pending]) -> None:
+        """Remove ``group`` (a :meth:`head_group`) from the pending measurements."""
+        del self._pending[:len(group)]
+        self._pending_velocity -= sum(1 for item in group if item.kind == "velocity")
+
+    def inputs(self, t_a: float, t_b: float) -> np.ndarray | None:
+        """u (6,) = (v [m/s], a [m/s^2]) for the step t_a -> t_b [s], or None when the velocity is stale."""
+        timeout = self.params.input_timeout_s
+        latest = self.velocity.latest_at(t_b)
+        if latest is None or t_b - latest > timeout:
+            return None
+        v_a, v_slope = self.velocity.evaluate(t_a, t_b, timeout)
+        accel = self.imu_at(t_a, t_b)
+        if accel is not None and t_a > latest:  # holding: carry the last sample on with the IMU
+            mid = self.imu_at(0.5 * (latest + t_a), t_b)
+            v_a = v_a + (t_a - latest) * (accel if mid is None else mid)
+        return np.concatenate([v_a, v_slope if accel is None else accel])
+
+    def imu_at(self, t: float, t_b: float) -> np.ndarray | None:
+        """IMU acceleration (3,) [m/s^2] at t from the samples stamped <= t_b, None without a fresh one."""
+        latest = self.imu.latest_at(t_b)
+        if not self.params.use_imu or latest is None or t_b - latest > self.params.input_timeout_s:
+            return None
+        return self.imu.evaluate(t, t_b, self.params.input_timeout_s)[0]
+
+    def prune(self, t: float) -> None:
+        """Drop the input samples no step starting at or after ``t`` [s] needs (nothing if t is
+        not finite)."""
+        if math.isfinite(t):
+            held_since = self.velocity.latest_at(t)  # a held velocity is carried on with the IMU since then
+            self.velocity.prune_before(t)
+            self.imu.prune_before(t if held_since is None else min(t, held_since))
