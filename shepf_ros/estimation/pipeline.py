@@ -70,6 +70,7 @@ from .buffer import KINDS, MERGE_EPS_S, Pending, SampleBuffer, kind_of
 from .measurements import altitude_measurement, fix_variances, velocity_measurement
 from .params import EstimatorParams
 from .samples import FixSample, Sample
+from .track import TrackLoss
 
 CLOCK_JUMP_BACK_S = 1.0  # a clock going back by more than this [s] (bag loop) restarts everything
 
@@ -112,8 +113,7 @@ class EstimationPipeline:
         self._estimator = None
         self._t = -math.inf  # time of the last estimator step [s]
         self._last_measurement = dict.fromkeys(KINDS, -math.inf)
-        self._gated_fixes = 0  # consecutive fixes refused by the gate
-        self._gated_since = 0.0  # stamp [s] of the first of them
+        self._track = TrackLoss(self.params.track_loss_fixes, self.params.track_loss_s)
         self._lost_at: float | None = None  # stamp [s] of the fix that last showed a lost track
         self._last_altitude: tuple[float, float] | None = None  # (stamp, alt) for a start without height
 
@@ -290,19 +290,11 @@ class EstimationPipeline:
         if estimate.diagnostics.get("rejected"):
             self.stats["+".join(kinds) + "_gated"] += 1
         estimate.diagnostics["source"] = "+".join(kinds) if kinds else "predict"
-        if "fix" in kinds:
-            gated = bool(estimate.diagnostics.get("rejected"))
-            self._gated_fixes = self._gated_fixes + 1 if gated else 0
-            if self._gated_fixes == 1:
-                self._gated_since = t
-            by_count = self.params.track_loss_fixes and self._gated_fixes >= self.params.track_loss_fixes
-            by_time = (self.params.track_loss_s and self._gated_fixes >= 2
-                       and t - self._gated_since >= self.params.track_loss_s)
-            if by_count or by_time:
-                self.stats["track_lost"] += 1
-                self._stop("track_lost", t)
-                self._lost_at = t
-                self._buffer.fix_velocity.restart()  # no derived velocity across the jump
+        if "fix" in kinds and self._track.lost(t, bool(estimate.diagnostics.get("rejected"))):
+            self.stats["track_lost"] += 1
+            self._stop("track_lost", t)
+            self._lost_at = t
+            self._buffer.fix_velocity.restart()  # no derived velocity across the jump
         return estimate
 
     def _stop(self, reason: str, t: float | None = None) -> None:
@@ -312,7 +304,7 @@ class EstimationPipeline:
             self.last_restart = reason if t is None else f"{reason} at t={t:.3f} s"
         self._estimator = None
         self._t = -math.inf
-        self._gated_fixes = 0
+        self._track.clear()
 
     def _fail(self, reason: str, message: str, t: float) -> None:
         self.stats[reason] += 1
