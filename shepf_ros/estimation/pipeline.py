@@ -70,6 +70,7 @@ from .buffer import KINDS, MERGE_EPS_S, Pending, SampleBuffer, kind_of
 from .measurements import altitude_measurement, fix_variances, velocity_measurement
 from .params import EstimatorParams
 from .samples import FixSample, Sample
+from .start import far_datum_problem, load_configured_model
 from .track import TrackLoss
 
 CLOCK_JUMP_BACK_S = 1.0  # a clock going back by more than this [s] (bag loop) restarts everything
@@ -341,12 +342,10 @@ class EstimationPipeline:
         if self._datum is None:
             self._datum = Datum(fix.lat_deg, fix.lon_deg, height)
         elif self._configured_datum is not None and not self.params.datum:
-            far = _distance_km(self._datum, fix.lat_deg, fix.lon_deg)
-            if far > self.params.max_datum_distance_km:
-                d = self._datum
-                self.fatal = (f"the model file's datum ({d.lat_deg:.4f}, {d.lon_deg:.4f}) is {far:.0f} km "
-                              "from the first fix: that model is for another place; give a datum, or a "
-                              "model without one")
+            problem = far_datum_problem(self._datum, fix.lat_deg, fix.lon_deg,
+                                        self.params.max_datum_distance_km)
+            if problem is not None:
+                self.fatal = problem
                 self.stats["datum_too_far"] += 1
                 return
         p = self.params
@@ -392,21 +391,3 @@ class EstimationPipeline:
     def _prune(self) -> None:
         self._buffer.prune(self._t if self._estimator is not None else self._buffer.horizon)
 
-
-DEFAULT_MODEL = "aircraft"  # the general flight model, for any recording or live feed without a procedure
-
-
-def load_configured_model(params: EstimatorParams, default: str = DEFAULT_MODEL):
-    """The model file of ``params.model_file``, or the packaged ``default`` when it is empty.
-    Raises ``core.model_file.ModelFileError`` (a ValueError) naming the file and field."""
-    from ..core.model_file import load_model
-
-    return load_model(params.model_file or default)
-
-
-def _distance_km(datum: Datum, lat_deg: float, lon_deg: float) -> float:
-    """Great-circle distance [km] from the datum to (lat, lon) (haversine, mean earth radius)."""
-    p1, p2 = math.radians(datum.lat_deg), math.radians(lat_deg)
-    dlon = math.radians(lon_deg - datum.lon_deg)
-    a = math.sin(0.5 * (p2 - p1)) ** 2 + math.cos(p1) * math.cos(p2) * math.sin(0.5 * dlon) ** 2
-    return 2.0 * 6371.0088 * math.asin(min(1.0, math.sqrt(a)))

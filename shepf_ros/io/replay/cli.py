@@ -108,7 +108,7 @@ def main(argv=None) -> int:
         args = _parser().parse_args(argv)
         params = _load_params(args)
         from shepf_ros.core.model_file import ModelFileError
-        from shepf_ros.estimation.pipeline import DEFAULT_MODEL, load_configured_model
+        from shepf_ros.estimation.start import DEFAULT_MODEL, load_configured_model
 
         # the embedded recording is the simulated base turn: its procedure model by default
         default = DEFAULT_MODEL if args.input is not None else "base_turn"

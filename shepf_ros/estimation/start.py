@@ -1,0 +1,40 @@
+"""What the filter starts from besides the first fix: the configured model file, and the check
+that a model file's datum is for the place of that fix.
+
+Units: latitudes and longitudes [deg], distances [km].
+"""
+from __future__ import annotations
+
+import math
+
+from ..core.geodesy import Datum
+from .params import EstimatorParams
+
+DEFAULT_MODEL = "aircraft"  # the general flight model, for any recording or live feed without a procedure
+
+
+def load_configured_model(params: EstimatorParams, default: str = DEFAULT_MODEL):
+    """The model file of ``params.model_file``, or the packaged ``default`` when it is empty.
+    Raises ``core.model_file.ModelFileError`` (a ValueError) naming the file and field."""
+    from ..core.model_file import load_model
+
+    return load_model(params.model_file or default)
+
+
+def far_datum_problem(datum: Datum, lat_deg: float, lon_deg: float, max_km: float) -> str | None:
+    """Why a model file's ``datum`` cannot anchor a first fix at (``lat_deg``, ``lon_deg``): it is
+    more than ``max_km`` [km] away, so the model is for another place. None when it is not."""
+    far = _distance_km(datum, lat_deg, lon_deg)
+    if far > max_km:
+        return (f"the model file's datum ({datum.lat_deg:.4f}, {datum.lon_deg:.4f}) is {far:.0f} km "
+                "from the first fix: that model is for another place; give a datum, or a "
+                "model without one")
+    return None
+
+
+def _distance_km(datum: Datum, lat_deg: float, lon_deg: float) -> float:
+    """Great-circle distance [km] from the datum to (lat, lon) (haversine, mean earth radius)."""
+    p1, p2 = math.radians(datum.lat_deg), math.radians(lat_deg)
+    dlon = math.radians(lon_deg - datum.lon_deg)
+    a = math.sin(0.5 * (p2 - p1)) ** 2 + math.cos(p1) * math.cos(p2) * math.sin(0.5 * dlon) ** 2
+    return 2.0 * 6371.0088 * math.asin(min(1.0, math.sqrt(a)))
