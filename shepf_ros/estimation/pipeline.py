@@ -1,13 +1,20 @@
-"""Time-ordered input buffer and tick scheduler: the one driver of the estimator, shared by the
-node, the offline replay and the benchmark.
+"""The tick scheduler: the one driver of the estimator, shared by the node, the offline replay
+and the benchmark. No rclpy import.
 
 :class:`EstimationPipeline` turns asynchronous, time-stamped samples (``estimation/samples.py``)
-into estimator steps. It never looks at arrival times, only at header stamps, so the node and
-the offline replay produce identical estimates for the same samples and seed, whatever the tick
-times, as long as no sample arrives late (see below). No rclpy import.
+into estimator steps. It reads header stamps only, never arrival times, so for the same samples
+and seed the estimates do not depend on when ticks happen, as long as no sample arrives late.
 
-Schedule. ``tick(now)`` advances the *horizon* to ``now - latency_s`` and executes, in stamp
-order, every step with a time in (previous horizon, horizon]:
+Units and frames. Stamps and step times [s]; fixes: latitude, longitude [deg], altitude [m];
+velocities [m/s] and accelerations [m/s^2] in the local NED axes at the aircraft; estimates
+(``core.types.Estimate``) in the NED frame at the :attr:`datum` (``map_ned``): n, e, d [m],
+psi [rad].
+
+Horizon. ``tick(now)`` advances the *horizon* to ``now - latency_s`` and executes, in stamp
+order, every step with a time in (previous horizon, horizon]; a sample stamped at or before
+the horizon is *late* and dropped (the input side, with its admission rules, is
+``estimation/buffer.py``). A clock more than ``CLOCK_JUMP_BACK_S`` behind the previous tick (a
+bag loop) clears the buffer and restarts the filter (datum kept). The steps:
 
 * one measurement step per distinct stamp of the buffered fixes, altitudes and velocity
   samples: the time update over the unequal interval since the previous step, then one
@@ -15,43 +22,30 @@ order, every step with a time in (previous horizon, horizon]:
   it has one, the height; an altitude the baro row; a velocity sample the track row, and with
   an IMU sample at hand the turn-rate row). So there is one estimate per stamp;
 * a time-update-only step where measurements are further apart than ``1 / rate_hz``: at the
-  first point of the stamp grid ``k / rate_hz`` after the previous step, so the output is
-  regular when measurements are rare, and no two estimates are more than a period apart. With
-  measurements at least as frequent as the grid (10 Hz velocity), there are no such steps.
+  first point of the stamp grid ``k / rate_hz`` after the previous step, so no two estimates
+  are more than a period apart. With measurements at least as frequent as the grid (10 Hz
+  velocity), there are no such steps.
+
+Measurements of one kind closer than ``1 / max_measurement_rate_hz`` to the previous one are
+dropped when their step comes. Fix and altitude rows whose innovation is less likely than
+``rejection_probability`` (chi-square of those rows) are counted, not fused (the track and
+turn-rate rows of the same stamp still are). A fix's noise is its reported covariance
+(``estimation/measurements.py``), else the model file's R0.
 
 Inputs. The step from ``t_a`` to ``t_b`` uses ``u = (v(t_a), a(t_a))`` (6,), read from the
 buffered velocity and IMU samples stamped at or before ``t_b`` only (interpolated, held or
-carried on with the IMU: ``estimation/buffer.py``). Velocity older than ``input_timeout_s`` at
-``t_b`` is stale: the filter restarts (datum kept) from the next valid fix that has a fresh
-velocity. A track is *lost* when ``track_loss_fixes`` fixes in a row are refused by the outlier
-gate, or refused fixes in a row span ``track_loss_s`` (sparse fixes): the filter restarts from
-that last fix (no estimate at its stamp). Every restart is counted with its reason in
-:attr:`restarts` and the reason kept in :attr:`last_restart`.
+carried on with the IMU: :meth:`.buffer.SampleBuffer.inputs`).
 
-Buffering (``estimation/buffer.py``). Samples may arrive out of order; those stamped after the
-horizon are sorted in. A sample stamped at or before the horizon is *late*: dropped and counted
-(this is the one way live and offline results can differ). Stamps more than
-``future_tolerance_s`` after the clock are rejected, and so are a fix repeating the previous
-position while the velocity says the vehicle moved (``fix_repeated``) and a velocity sample the
-fixes disagree with. Measurements of one kind closer than ``1 / max_measurement_rate_hz`` to the
-previous one are dropped, which bounds the work of a burst.
+Start and restarts. The filter starts at a fix with a fresh velocity; its height comes from the
+fix, or, for a fix without altitude, from a baro altitude within ``input_timeout_s``. Datum:
+the ``datum`` parameter, else the model file's datum, else the first valid fix. A model file's
+datum further than ``max_datum_distance_km`` from the first fix is fatal: :attr:`fatal` says
+why and nothing is estimated. Velocity older than ``input_timeout_s`` at ``t_b`` is stale: the
+filter restarts (datum kept) from the next valid fix that has a fresh velocity. A lost track
+(``estimation/track.py``) restarts it from the fix that showed the loss (no estimate at its
+stamp). Every restart is counted with its reason in :attr:`restarts` and the reason kept in
+:attr:`last_restart`.
 
-Validity and noise. A fix needs ``status >= STATUS_FIX``, finite latitude and longitude,
-|lat| <= 90 and |lon| <= 180 deg; a NaN altitude (REP 145: none) makes it a horizontal-only
-measurement. Its noise: NavSatFix covariance (ENU m^2) by ``position_covariance_type``: UNKNOWN
--> none reported (the model file's R0, adapted by the adaptive methods); APPROXIMATED /
-DIAGONAL_KNOWN / KNOWN -> the diagonal, reordered to the core's (north, east, up) (the core
-models independent rows, so KNOWN off-diagonal terms are not used); a non-finite or
-non-positive diagonal counts as not reported. Outliers: fix and altitude rows whose innovation
-is less likely than ``rejection_probability`` (chi-square of those rows) are counted, not fused
-(the track and turn-rate rows of the same stamp still are).
-
-Start. The filter starts at a fix with a fresh velocity; its height comes from the fix, or,
-for a fix without altitude, from a baro altitude within ``input_timeout_s`` (with no GNSS height
-at all, baro is the height and its bias cannot be observed). Datum: the ``datum`` parameter,
-else the model file's datum, else the first valid fix. A model file's datum further than
-``max_datum_distance_km`` from the first fix is fatal: :attr:`fatal` says why and nothing is
-estimated (the model was made for another place).
 Each estimate's ``diagnostics`` gains ``source``: the kinds fused at its stamp, joined by "+"
 ("fix", "altitude", "velocity"), or "predict". Every reason a sample is refused or dropped is
 a key of :attr:`stats` (a Counter).
