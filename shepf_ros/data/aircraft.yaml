@@ -59,9 +59,8 @@ noise:
     velocity_bias: 1.0e-6            # (m/s)^2/s
     baro_bias: 1.0e-2                # m^2/s: the pressure field drifts ~6 m per hour
   r_max: [1.0e4, 1.0e4, 1.0e4, 1.0e4]
-  level_vertical_speed_var: 0.09     # m^2/s^2 in level flight (altitude hold wanders ~0.3 m/s): the velocity's
-                                     # vertical component tells level from climb / descent
-  vertical_speed_max: 20.0           # m/s: climb / descent speeds, uniform within +-this
+  # No level_vertical_speed_var: these vertical guards already act on the measured vertical speed,
+  # so its evidence (core/vertical_speed.py) would count it twice (rega: MAP modes 82 -> 79 %).
 filter:
   alpha: 1.0
   beta: 2.0
