@@ -1,0 +1,140 @@
+"""The hybrid model: a procedure's modes, guards, noise and filter settings, as the estimators
+use it (a frozen record, built and validated from a model file by :mod:`.model_file`).
+
+Modes are products of a lateral sub-mode (``LATERAL``) and a vertical one (``VERTICAL``);
+guards act on the features ``FEATURES`` (:mod:`.model_file` gives their meaning, the
+transition probabilities are in :mod:`.transitions`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .geodesy import Datum
+from .state import StateLayout
+
+LATERAL = ("heading_hold", "turning")
+VERTICAL = ("constant_height", "descent", "climb")  # descent and climb follow the vertical input
+FEATURES = ("n", "e", "down", "psi_deg", "turn_rate_deg_s", "climb_rate_mps")
+
+
+@dataclass(frozen=True)
+class ModeSpec:
+    name: str
+    lateral: str  # "heading_hold" | "turning"
+    vertical: str  # "constant_height" | "descent" | "climb"
+
+
+@dataclass(frozen=True)
+class Guard:
+    """State-dependent transition ``src -> dst``: fires when ``L f(x, u) - mu >= 0``.
+
+    ``src``, ``dst`` index the modes (``HybridModel.guards``) or the sub-modes of one axis,
+    ``LATERAL`` / ``VERTICAL`` (``lateral_guards`` / ``vertical_guards``).
+    L: (r, 6) over ``FEATURES``, mu: (r,), Sigma: (r, r) positive definite.
+    """
+
+    src: int
+    dst: int
+    L: np.ndarray
+    mu: np.ndarray
+    Sigma: np.ndarray
+    a: float
+    b: float
+
+    @property
+    def angle_rows(self) -> np.ndarray:
+        return self.L[:, 3] != 0
+
+
+@dataclass(frozen=True)
+class ProcessNoise:
+    """Model-error spectral densities (per second) added to the inputs' noise (noise.py)."""
+
+    horizontal: float = 1e-4  # m^2/s on n and e
+    vertical: float = 1e-4  # m^2/s on d in climb / descent modes
+    level: float = 1e-4  # m^2/s on d in constant-height modes
+    heading_hold: float = 1e-6  # rad^2/s on psi
+    turning: float = 1e-5  # rad^2/s on psi
+    turn_rate: float = 1e-6  # rad^2/s^3 on omega (a random walk)
+    lateral_acceleration: float = 0.0  # m/s^2: unpredictable lateral acceleration, psi noise (a/V)^2
+    velocity_bias: float = 1e-8  # (m/s)^2/s on each velocity bias
+    baro_bias: float = 1e-3  # m^2/s on the baro bias
+
+
+@dataclass(frozen=True)
+class HybridModel:
+    """Everything the estimators need to know about a procedure, validated."""
+
+    name: str
+    modes: tuple[ModeSpec, ...]
+    initial_mode: int
+    datum: Datum | None
+    projection: str
+    dt_nominal: float
+    layout: StateLayout
+    track_measurement: bool
+    guards: tuple[Guard, ...]
+    lateral_guards: tuple[Guard, ...]
+    vertical_guards: tuple[Guard, ...]
+    imm_rates: np.ndarray | None  # (M, M) generator [1/s], rows sum to 0
+    P0: np.ndarray  # (n,) initial variances, layout order
+    velocity_var: np.ndarray  # (3,) velocity input noise per sample [m^2/s^2], local N, E, D
+    acceleration_var: float  # IMU acceleration noise per sample [m^2/s^4] (the turn-rate row)
+    R0: np.ndarray  # (4,) north, east, GNSS up, baro [m^2]
+    r_max: np.ndarray  # (4,) ceilings of the adaptive R, may be inf
+    process: ProcessNoise
+    terminal_modes: tuple[int, ...] = ()
+    unused_modes: tuple[int, ...] = ()
+    alpha: float = 1.0
+    beta: float = 2.0
+    kappa: float = 0.0
+    forgetting_factor: float = 0.99
+    prior_strength: float = 2.0
+    velocity_noise_window: float = 100.0
+    mode_epsilon: float = 1e-6
+    resampling: str = "optimal"
+    level_vertical_speed_var: float | None = None  # [m^2/s^2] (vertical_speed.py); None: no such evidence
+    vertical_speed_max: float = 20.0  # [m/s] climb / descent speeds are uniform within +-this
+
+    @property
+    def mode_names(self) -> tuple[str, ...]:
+        return tuple(m.name for m in self.modes)
+
+    @property
+    def turning(self) -> np.ndarray:  # (M,) bool
+        return np.array([m.lateral == "turning" for m in self.modes])
+
+    @property
+    def level(self) -> np.ndarray:  # (M,) bool
+        return np.array([m.vertical == "constant_height" for m in self.modes])
+
+    @property
+    def lateral_index(self) -> np.ndarray:  # (M,) index into LATERAL
+        return np.array([LATERAL.index(m.lateral) for m in self.modes])
+
+    @property
+    def vertical_index(self) -> np.ndarray:  # (M,) index into VERTICAL
+        return np.array([VERTICAL.index(m.vertical) for m in self.modes])
+
+
+def transition_graph(model: HybridModel) -> np.ndarray:
+    """(M, M) bool: which mode changes the model can make (guards that can fire, rates > 0)."""
+    M = len(model.modes)
+    edge = np.zeros((M, M), bool)
+    for g in model.guards:
+        edge[g.src, g.dst] |= g.a + g.b > 0
+    lat, ver = model.lateral_index, model.vertical_index
+    lat_edge = np.eye(len(LATERAL), dtype=bool)
+    ver_edge = np.eye(len(VERTICAL), dtype=bool)
+    for g in model.lateral_guards:
+        lat_edge[g.src, g.dst] |= g.a + g.b > 0
+    for g in model.vertical_guards:
+        ver_edge[g.src, g.dst] |= g.a + g.b > 0
+    if model.lateral_guards or model.vertical_guards:
+        edge |= lat_edge[lat[:, None], lat[None, :]] & ver_edge[ver[:, None], ver[None, :]]
+    if model.imm_rates is not None:
+        edge |= model.imm_rates > 0
+    edge[np.diag_indices(M)] = False
+    return edge
