@@ -7,8 +7,9 @@ hybrid SR-UKF (the paper's baseline), adaptive hybrid SR-UKF and IMM-UKF (imm.py
 
 The filter itself is the pure function :func:`step` over an :class:`EstimatorState`;
 :class:`HybridEstimator` is a thin wrapper that holds the state and checks its inputs. With
-``record_transitions`` on, every estimate also carries the step's ``smoother.Transition``
-(``Estimate.transition``), which a ``smoother.SmoothingRecorder`` turns into a smoothed track.
+``record_transitions`` on, every estimate also carries the step's
+``smoother_forward.Transition`` (``Estimate.transition``), which a ``smoother.SmoothingRecorder``
+turns into a smoothed track.
 Time ``t`` [s] is any monotonic clock; steps take ``dt = t - t_prev``. Inputs ``u`` (6,) are in
 the aircraft's local NED axes. The same seed gives bit-identical output.
 """
@@ -125,7 +126,7 @@ class HybridEstimator:
         self.observer = Observer(datum, model.projection, model.layout)
         self.state: EstimatorState | None = None
         self.last: Estimate | None = None
-        self.record_transitions = False  # estimates carry their step's smoother.Transition
+        self.record_transitions = False  # estimates carry their step's smoother_forward.Transition
 
     @property
     def initialized(self) -> bool:

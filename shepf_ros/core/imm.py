@@ -15,11 +15,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import bank, smoother, vertical_speed
+from . import bank, vertical_speed
 from .linalg import tria
 from .model_file import HybridModel
 from .noise import NoiseState
 from .observation import Observer
+from .smoother_forward import Transition, covariance, gaussian_transition
 from .transitions import constant_rate_matrix, guard_features, guard_matrix
 from .types import Measurement
 
@@ -45,7 +46,7 @@ class StepOutput(NamedTuple):
     rejected: bool
     n_eff: float
     n_fallback: int
-    transition: smoother.Transition | None = None  # with record=True: what the smoother needs
+    transition: Transition | None = None  # with record=True: what the smoother needs
 
 
 def initial(model: HybridModel, x0: np.ndarray, S0: np.ndarray) -> GaussianBank:
@@ -60,7 +61,7 @@ def step(model: HybridModel, observer: Observer, gb: GaussianBank, ns: NoiseStat
          y: Measurement | None, gate: float | None, adaptive: bool, constant_rates: bool,
          record: bool = False):
     """One Gaussian hybrid step; returns ``(bank, noise, StepOutput)``. ``record``: also the
-    step's :class:`smoother.Transition` in ``StepOutput.transition``."""
+    step's :class:`smoother_forward.Transition` in ``StepOutput.transition``."""
     M = len(model.modes)
     modes = np.arange(M)
     P_prev = gb.S @ np.swapaxes(gb.S, -1, -2)
@@ -106,11 +107,11 @@ def step(model: HybridModel, observer: Observer, gb: GaussianBank, ns: NoiseStat
     xf, Pf = bank.mixture_moments(x[ia], S[ia], a, model)
     tr = None
     if record:
-        P0, alpha_f = smoother.covariance(S0), np.zeros(M)
+        P0, alpha_f = covariance(S0), np.zeros(M)
         alpha_f[ia] = a
-        xp, Pp = (x0, P0) if C is None else (xa, smoother.covariance(Sa))
-        tr = smoother.gaussian_transition(model.layout, gamma * gb.alpha[:, None], gb.x, ia, x0, P0, xp, Pp,
-                                          P0 if C is None else C, x, smoother.covariance(S), alpha_f, MIX_TOL)
+        xp, Pp = (x0, P0) if C is None else (xa, covariance(Sa))
+        tr = gaussian_transition(model.layout, gamma * gb.alpha[:, None], gb.x, ia, x0, P0, xp, Pp,
+                                 P0 if C is None else C, x, covariance(S), alpha_f, MIX_TOL)
     out = StepOutput(xf, Pf, alpha, nis, n_rows, rejected, 1.0, n_fb, tr)
     return GaussianBank(x, S, alpha, active), ns, out
 

@@ -30,8 +30,8 @@ Per step, with particles ``p`` (mode ``m_p``, weight ``w_p``):
 
 Mode probabilities are the weights summed per mode; the output is the mixture's moments. With
 ``record`` the step also summarises its candidates per mode for the smoother
-(``smoother.mixture_transition``: which mode each came from and enters, its prior weight, its
-prior, prediction and their cross-covariance) and its survivors per mode.
+(``smoother_forward.mixture_transition``: which mode each came from and enters, its prior
+weight, its prior, prediction and their cross-covariance) and its survivors per mode.
 """
 from __future__ import annotations
 
@@ -39,12 +39,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import bank, smoother, vertical_speed
+from . import bank, vertical_speed
 from .imm import StepOutput
 from .model_file import HybridModel
 from .noise import NoiseState
 from .observation import Observer
 from .resampling import SCHEMES, optimal_selection
+from .smoother_forward import Transition, covariance, group_moments, mixture_transition
 from .transitions import constant_rate_matrix, guard_features, guard_matrix
 from .types import Measurement
 
@@ -70,7 +71,7 @@ def step(model: HybridModel, observer: Observer, pb: ParticleBank, ns: NoiseStat
          y: Measurement | None, gate: float | None, adaptive: bool, constant_rates: bool, budget: int,
          rng: np.random.Generator, record: bool = False):
     """One hybrid particle step; returns ``(bank, noise, StepOutput)`` (``record``: with the
-    step's ``smoother.Transition``)."""
+    step's ``smoother_forward.Transition``)."""
     if constant_rates:
         gamma = constant_rate_matrix(model, pb.mode, ctx.dt)  # (N, M)
     else:
@@ -117,11 +118,11 @@ def step(model: HybridModel, observer: Observer, pb: ParticleBank, ns: NoiseStat
     tr = None
     if record:
         assert w_prior is not None  # set with record
-        M, P0 = len(model.modes), smoother.covariance(S0)
-        summary = smoother.mixture_transition(model.layout, M, pb.mode[parent], cand, w_prior, x0, P0, xp,
-                                              smoother.covariance(Sp), P0 if C is None else C)
-        xm, Pm, _ = smoother.group_moments(model.layout, x, smoother.covariance(S), w, mode, M)
-        tr = smoother.Transition._make((*summary, xm, Pm, alpha, False))
+        M, P0 = len(model.modes), covariance(S0)
+        summary = mixture_transition(model.layout, M, pb.mode[parent], cand, w_prior, x0, P0, xp,
+                                     covariance(Sp), P0 if C is None else C)
+        xm, Pm, _ = group_moments(model.layout, x, covariance(S), w, mode, M)
+        tr = Transition._make((*summary, xm, Pm, alpha, False))
     out = StepOutput(xf, Pf, alpha, nis, n_rows, rejected, n_eff, n_fb, tr)
     return ParticleBank(x, S, mode, logw), ns, out
 

@@ -122,7 +122,7 @@ class Estimate:
     measurement against the fused prediction (None without one); ``diagnostics``: ``n_eff``
     effective sample size (particle methods), ``downdate_fallbacks`` (cumulative),
     ``resampled``, ``rejected`` (the measurement was gated), noise estimates; ``transition``
-    the step's ``smoother.Transition`` when the estimator records them (else None).
+    the step's ``smoother_forward.Transition`` when the estimator records them (else None).
     """
 
     t: float

@@ -1,0 +1,133 @@
+"""What a recorded forward step gives the smoother (:mod:`.smoother`): the record
+:class:`Transition` and the helpers the hybrid steps build it with. Numpy only.
+
+**Forward pass.** With ``record=True`` a hybrid step (``imm.step``, ``rbpf.step``) also returns a
+:class:`Transition`, what the step k-1 -> k tells the smoother. For each mode q propagated at k:
+the moments of ``x_{k-1}`` given ``m_k = q`` (the mixed prior of eq. 19 in the Gaussian bank; in
+the particle filter the mixture of the candidates that enter q, weighted by their prior
+weights), the predicted moments of ``x_k`` given q, and their cross-covariance, from the sigma
+points of the time update ``C = sum_i Wc_i (X_i - x_{k-1}) (f(X_i) - x_k^-)^T`` (plus, for a
+mixture, the spread of the components' means); the joint mode probabilities
+``Lambda_jq = P(m_{k-1} = j, m_k = q | Y_{k-1})`` (transition rows times mode probabilities; for
+the particles the candidates' prior weights summed per pair of modes, so each particle's own
+guard probability is in them); and the filtered moments of each mode at k.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .state import StateLayout
+
+
+class Transition(NamedTuple):
+    """What one forward step k-1 -> k gives the smoother (module docstring).
+
+    Per mode q propagated at k (``modes`` (K,)): ``x0``, ``P0`` (K, n), (K, n, n) moments of
+    ``x_{k-1}`` given q; ``xp``, ``Pp`` predicted moments of ``x_k`` given q; ``C`` (K, n, n)
+    their cross-covariance. Per pair of modes (j at k-1, q at k) with a nonzero probability
+    (L pairs): ``src`` (L,) j, ``dst`` (L,) the index of q in ``modes``, ``weight`` (L,)
+    ``P(m_{k-1} = j, m_k = q | Y_{k-1})``, ``eps`` (L, n) the mean of the part of q's prior that
+    comes from j minus ``x0_q``, ``delta`` (L, n) the same for the prediction. Filtered at k:
+    ``x``, ``P`` (M, n), (M, n, n), ``alpha`` (M,) of every mode (rows with ``alpha == 0`` are
+    not used); ``start``: the step left the filter's initial state.
+    """
+
+    modes: np.ndarray
+    x0: np.ndarray
+    P0: np.ndarray
+    xp: np.ndarray
+    Pp: np.ndarray
+    C: np.ndarray
+    src: np.ndarray
+    dst: np.ndarray
+    weight: np.ndarray
+    eps: np.ndarray
+    delta: np.ndarray
+    x: np.ndarray
+    P: np.ndarray
+    alpha: np.ndarray
+    start: bool = False
+
+
+def covariance(S: np.ndarray) -> np.ndarray:
+    """``S S^T`` of lower factors (..., n, n)."""
+    return S @ np.swapaxes(S, -1, -2)
+
+
+def group_moments(layout: StateLayout, x: np.ndarray, P: np.ndarray, w: np.ndarray, group: np.ndarray,
+                  n_groups: int):
+    """Moments of the mixtures ``sum_{c in g} w_c N(x_c, P_c)`` of each group g (weights
+    normalised within the group): means (G, n), covariances (G, n, n), and each component's
+    deviation (C, n) from its group's mean. Groups without a component are zero."""
+    n = x.shape[-1]
+    mean, cov, dev = np.zeros((n_groups, n)), np.zeros((n_groups, n, n)), np.zeros_like(x)
+    for g in np.unique(group):
+        sel = np.flatnonzero(group == g)
+        total = w[sel].sum()
+        wg = w[sel] / total if total > 0 else np.full(sel.size, 1.0 / sel.size)
+        mean[g] = layout.mean(x[sel], wg, axis=0)
+        d = layout.residual(x[sel], mean[g][None])
+        cov[g] = np.einsum("c,cij->ij", wg, P[sel] + d[:, :, None] * d[:, None, :])
+        dev[sel] = d
+    return mean, cov, dev
+
+
+def mixture_transition(layout: StateLayout, n_modes: int, src: np.ndarray, dst: np.ndarray, w: np.ndarray,
+                       x0: np.ndarray, P0: np.ndarray, xp: np.ndarray, Pp: np.ndarray,
+                       C: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The per-mode summary of a step's candidates (candidate c: from mode ``src[c]`` into
+    ``dst[c]`` with prior weight ``w[c]``, its prior ``x0, P0``, prediction ``xp, Pp`` and their
+    cross-covariance ``C``): the first eleven fields of a :class:`Transition` (modes entered,
+    their moments, the pairs of modes)."""
+    modes = np.unique(dst)
+    K = modes.size
+    col = np.searchsorted(modes, dst)
+    m0, c0, d0 = group_moments(layout, x0, P0, w, col, K)
+    mp, cp, dp = group_moments(layout, xp, Pp, w, col, K)
+    Cq = np.zeros_like(c0)
+    for i in range(K):
+        sel = np.flatnonzero(col == i)
+        spread = d0[sel][:, :, None] * dp[sel][:, None, :]
+        Cq[i] = np.einsum("c,cij->ij", _normalised(w[sel]), C[sel] + spread)
+    pair, inverse = np.unique(src * K + col, return_inverse=True)  # pairs (j, q), sorted
+    weight = np.bincount(inverse, weights=w, minlength=pair.size)
+    eps, delta = np.zeros((pair.size, x0.shape[1])), np.zeros((pair.size, x0.shape[1]))
+    for i in range(pair.size):  # the pair's share of q's mixture: its mean offsets
+        sel = np.flatnonzero(inverse == i)
+        wi = _normalised(w[sel])
+        eps[i], delta[i] = wi @ d0[sel], wi @ dp[sel]
+    return modes, m0, c0, mp, cp, Cq, pair // K, pair % K, weight, eps, delta
+
+
+def gaussian_transition(layout: StateLayout, mix: np.ndarray, x_prev: np.ndarray, ia: np.ndarray,
+                        x0: np.ndarray, P0: np.ndarray, xp: np.ndarray, Pp: np.ndarray, C: np.ndarray,
+                        x: np.ndarray, P: np.ndarray, alpha: np.ndarray, tol: float) -> Transition:
+    """The :class:`Transition` of a Gaussian bank's step: ``mix`` (M, M) the joint probabilities
+    ``gamma_jq alpha_j``, ``x_prev`` (M, n) the modes' filtered means at k-1, ``ia`` (K,) the
+    modes propagated, with their mixed priors ``x0, P0``, predictions ``xp, Pp``, cross ``C``;
+    filtered ``x, P, alpha`` at k. Mixing weights below ``tol`` are no pair (as in the mixing).
+    The offset of the prediction from mode j is linearised: ``delta = F eps`` with the
+    statistically linearised transition ``F = C^T P0^-1`` of the mode's time update."""
+    sub = mix[:, ia]
+    mu = sub / np.where(sub.sum(axis=0) > 0, sub.sum(axis=0), 1.0)
+    src, dst = np.nonzero(mu > tol)
+    eps = layout.residual(x_prev[src], x0[dst])
+    F_T = solve_spd(P0, C)  # (K, n, n) = P0^-1 C = F^T
+    delta = np.einsum("li,lij->lj", eps, F_T[dst])
+    return Transition(ia, x0, P0, xp, Pp, C, src, dst, sub[src, dst], eps, delta, x, P, alpha)
+
+
+def _normalised(w: np.ndarray) -> np.ndarray:
+    total = w.sum()
+    return w / total if total > 0 else np.full(w.size, 1.0 / w.size)
+
+
+def solve_spd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``A^-1 B`` for symmetric positive (semi-)definite A (..., n, n); a singular A by least
+    squares (a state with no variance gets no gain)."""
+    try:
+        return np.linalg.solve(A, B)
+    except np.linalg.LinAlgError:
+        return np.linalg.pinv(A, hermitian=True) @ B
