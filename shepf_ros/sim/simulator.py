@@ -29,24 +29,8 @@ ellipsoidal and equal to MSL (zero geoid undulation, a simulator simplification)
 vectors (velocity, acceleration) are in the aircraft's *local* NED axes, obtained from the
 datum-axis truth with the exact rotation of :func:`shepf_ros.core.geodesy.rotate_local_ned_to_datum`.
 
-Sensors (each on its own rate grid from t = 0, optional Gaussian stamp jitter):
-
-* GNSS fix: true lat/lon/h plus white noise of std ``fix_sigma_h_m`` north/east and
-  ``fix_sigma_v_m`` up [m]; NavSatFix-style diagonal ENU covariance (REP 145) with those values;
-* barometric altitude: true altitude + a per-run bias + white noise ``baro_sigma_m``; the bias is
-  ``baro_bias_m`` plus, when ``baro_bias_sigma_m > 0``, a per-run draw ``N(0, baro_bias_sigma_m)``;
-* velocity: true local-NED ground velocity + a per-run constant bias (each axis drawn
-  ``N(0, velocity_bias_sigma_mps)``) + white noise ``velocity_sigma_mps``;
-* IMU: true local-NED kinematic acceleration (gravity removed) + per-run bias
-  (``N(0, imu_bias_sigma_mps2)``) + white noise ``imu_sigma_mps2``; ``imu_rate_hz = 0`` means no IMU.
-
-Reception gaps (``gap_every_s`` not None): outages of the receiver that delivers the fixes,
-velocities and baro altitudes (one source, as ADS-B messages seen from the ground; the IMU, if
-any, is on board and unaffected). From t = 0 the time to the next gap start is drawn uniformly
-from ``gap_every_s`` and each gap's duration from ``gap_duration_s``; no fix, velocity or
-altitude is recorded with a stamp in a closed gap [t0, t1]. The noise is drawn for every
-stamp before the gaps are cut out, so a flight with gaps is the same flight without them minus
-the dropped samples. :meth:`SimConfig.surveillance` gives that regime's configuration.
+Sensors (rates, noise, biases, reception gaps): :mod:`shepf_ros.sim.sensors`. The
+configuration and the flight record: :mod:`shepf_ros.sim.flight`.
 
 Attitude (roll, pitch, yaw of body FRD w.r.t. local NED): yaw along the air-relative velocity,
 pitch equal to the air-relative flight-path angle (zero angle of attack), roll the coordinated
@@ -56,237 +40,14 @@ Wind (constant, horizontal, local NED) only changes the attitude: the ground tra
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
 from shepf_ros.core import geodesy
 from shepf_ros.core.frames import GRAVITY, wrap_2pi
-from shepf_ros.estimation.samples import (
-    COVARIANCE_TYPE_DIAGONAL_KNOWN,
-    AltitudeSample,
-    FixSample,
-    ImuSample,
-    Sample,
-    VelocitySample,
-)
-from shepf_ros.sim.trajectory import ProfilePlan, kinematics, plan_profile
-
-MODE_NAMES = ("HH_CH", "TN_CH", "HH_DT", "TN_DT")  # model-file order (config/base_turn.yaml)
-
-# Paper Table 1: (mean, std) of the switch heights [m above the aerodrome] and azimuths [deg].
-TABLE1 = {
-    "wpt1_height": (2241.767, 3.046),
-    "wpt1_azimuth": (108.127, 1.862),
-    "wpt2_height": (2086.072, 2.536),
-    "wpt2_azimuth": (274.845, 1.387),
-    "level_height": (1786.758, 1.653),
-}
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    """Simulator configuration. Units: s, Hz, m, m/s, m/s^2, deg, deg/s.
-
-    ``switch_stats`` maps the Table-1 keys to (mean, std); ``randomize_switches=False`` flies
-    the means. ``duration_scale`` (see :meth:`scaled`) is recorded for provenance only.
-    """
-
-    dt: float = 0.1
-    datum_lat_deg: float = 29.3  # illustrative VOR / IAF position
-    datum_lon_deg: float = 90.9
-    aerodrome_elevation_m: float = 3567.5  # datum height h0 [m MSL]
-    magnetic_variation_deg: float = -0.3  # east positive: true = magnetic + variation
-    iaf_altitude_m: float = 7200.0  # [m MSL]
-    outbound_track_mag_deg: float = 107.0  # charted (the flown track is drawn, see the module doc)
-    inbound_track_mag_deg: float = 274.0
-    switch_stats: dict = field(default_factory=lambda: dict(TABLE1))
-    randomize_switches: bool = True
-    outbound_speed_mps: float = 115.0  # ground speed IAF -> WPT1
-    inbound_speed_mps: float = 100.0  # ground speed after the turn
-    outbound_descent_rate_mps: float = 3.5
-    final_descent_rate_mps: float = 4.4
-    turn_rate_deg_s: float = 1.2  # demanded; limited by the bank limit
-    bank_limit_deg: float = 25.0
-    turn_direction: str = "left"
-    roll_time_s: float = 5.0  # roll-in / roll-out ramp of the turn rate
-    pitch_time_s: float = 8.0  # descent-rate transitions at both ends of the turn
-    capture_time_s: float = 10.0  # level-off capture (descent rate -> 0)
-    level_duration_s: float = 72.0
-    earth: str = "curved"  # "curved" (fly altitude) or "flat" (fly the tangent plane)
-    wind_ne_mps: tuple[float, float] = (0.0, 0.0)  # constant wind towards (north, east) [m/s]
-    fix_rate_hz: float = 1.0
-    baro_rate_hz: float = 5.0
-    velocity_rate_hz: float = 10.0
-    imu_rate_hz: float = 10.0
-    stamp_jitter_s: float = 0.0  # std of Gaussian stamp jitter (clipped to 0.4 period)
-    fix_sigma_h_m: float = 3.0
-    fix_sigma_v_m: float = 5.0
-    baro_sigma_m: float = 2.0
-    baro_bias_m: float = 0.0
-    baro_bias_sigma_m: float = 0.0  # per-run baro bias ~ baro_bias_m + N(0, this) when > 0
-    velocity_sigma_mps: float = 0.1
-    velocity_bias_sigma_mps: float = 0.05
-    imu_sigma_mps2: float = 0.05
-    imu_bias_sigma_mps2: float = 0.01
-    gap_every_s: tuple[float, float] | None = None  # uniform range of the time between gaps [s]
-    gap_duration_s: tuple[float, float] = (5.0, 20.0)  # uniform range of a gap's duration [s]
-    duration_scale: float = 1.0
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, float) and not math.isfinite(value):
-                raise ValueError(f"SimConfig.{f.name} must be finite, got {value!r}")
-        positive = ("dt", "fix_rate_hz", "baro_rate_hz", "velocity_rate_hz")
-        for name in positive:
-            if getattr(self, name) <= 0:
-                raise ValueError(f"SimConfig.{name} must be positive, got {getattr(self, name)!r}")
-        nonneg = ("imu_rate_hz", "stamp_jitter_s", "fix_sigma_h_m", "fix_sigma_v_m", "baro_sigma_m",
-                  "baro_bias_sigma_m", "velocity_sigma_mps", "velocity_bias_sigma_mps", "imu_sigma_mps2",
-                  "imu_bias_sigma_mps2")
-        for name in nonneg:
-            if getattr(self, name) < 0:
-                raise ValueError(f"SimConfig.{name} must be >= 0, got {getattr(self, name)!r}")
-        if self.earth not in ("curved", "flat"):
-            raise ValueError(f"SimConfig.earth must be 'curved' or 'flat', got {self.earth!r}")
-        missing = set(TABLE1) - set(self.switch_stats)
-        if missing:
-            raise ValueError(f"SimConfig.switch_stats lacks {sorted(missing)}")
-        for name in ("gap_every_s", "gap_duration_s"):
-            value = getattr(self, name)
-            if value is None and name == "gap_every_s":
-                continue
-            ok = isinstance(value, tuple) and len(value) == 2 and all(map(math.isfinite, value))
-            if not ok or not 0 < value[0] <= value[1]:
-                raise ValueError(f"SimConfig.{name} must be (low, high) with 0 < low <= high, got {value!r}")
-
-    @classmethod
-    def surveillance(cls, **overrides) -> SimConfig:
-        """The ``surveillance`` regime: the aircraft as a ground receiver sees it over ADS-B.
-
-        Fixes 1 Hz, 10 m noise horizontal and vertical; ground velocity from the same messages,
-        1 Hz, 0.5 m/s noise (the default per-run velocity bias kept); barometric altitude 1 Hz
-        with a 60 m bias and 8 m noise (ADS-B reports pressure altitude in 25 ft = 7.6 m steps,
-        and pressure and geometric height differ by weather: 8 m lumps both); no IMU;
-        reception gaps every 20-60 s lasting 5-20 s, dropping all three. The switch draws and
-        the flight are the default ones. ``overrides`` replace any field.
-        """
-        values = dict(
-            fix_rate_hz=1.0, fix_sigma_h_m=10.0, fix_sigma_v_m=10.0,
-            velocity_rate_hz=1.0, velocity_sigma_mps=0.5,
-            baro_rate_hz=1.0, baro_bias_m=60.0, baro_sigma_m=8.0,
-            imu_rate_hz=0.0, gap_every_s=(20.0, 60.0), gap_duration_s=(5.0, 20.0),
-        )
-        values.update(overrides)
-        return cls(**values)
-
-    def scaled(self, factor: float) -> SimConfig:
-        """A shorter (factor < 1) flight for tests and previews, not the paper's flight.
-
-        Durations scale by ``factor``: speeds x factor, descent and turn rates / factor (so the
-        bank angle is unchanged), level duration x factor; the ramps of the turn and the
-        level-off x factor. Heights, azimuths and sensors are unchanged.
-        """
-        if not 0 < factor <= 1:
-            raise ValueError(f"duration scale must be in (0, 1], got {factor!r}")
-        return replace(
-            self,
-            outbound_speed_mps=self.outbound_speed_mps * factor,
-            inbound_speed_mps=self.inbound_speed_mps * factor,
-            outbound_descent_rate_mps=self.outbound_descent_rate_mps / factor,
-            final_descent_rate_mps=self.final_descent_rate_mps / factor,
-            turn_rate_deg_s=self.turn_rate_deg_s / factor,
-            roll_time_s=max(self.roll_time_s * factor, 2 * self.dt),
-            pitch_time_s=max(self.pitch_time_s * factor, 2 * self.dt),
-            capture_time_s=max(self.capture_time_s * factor, 2 * self.dt),
-            level_duration_s=self.level_duration_s * factor,
-            duration_scale=self.duration_scale * factor,
-        )
-
-    @property
-    def charted_tracks_true_deg(self) -> tuple[float, float]:
-        """The procedure's outbound and inbound tracks [deg true]: magnetic + variation."""
-        return (self.outbound_track_mag_deg + self.magnetic_variation_deg,
-                self.inbound_track_mag_deg + self.magnetic_variation_deg)
-
-    @property
-    def datum(self) -> geodesy.Datum:
-        return geodesy.Datum(self.datum_lat_deg, self.datum_lon_deg, self.aerodrome_elevation_m)
-
-
-@dataclass
-class SimulatedFlight:
-    """One simulated flight. Truth arrays are on the grid ``t`` (K,), see the module docstring.
-
-    ``geodetic_true`` (K, 3) lat, lon [deg], h [m]; ``v_true_local`` / ``a_true_local`` (K, 3)
-    the true velocity / acceleration in the aircraft's local NED axes; ``switch_times`` (3,)
-    [s] of m3->m4, m4->m3, m3->m1; ``waypoints`` name -> dict of ``t`` [s], ``n``, ``e``, ``d``
-    [m], ``height_m`` (above the aerodrome) and ``psi_deg`` at IAF, WPT1, WPT2, LEVEL (level-off)
-    and FAF (end of the run); ``gaps`` the reception gaps (t0, t1) [s] (closed; empty without).
-    """
-
-    config: SimConfig
-    seed: int
-    datum: geodesy.Datum
-    plan: ProfilePlan
-    t: np.ndarray
-    x_true: np.ndarray
-    v_true_ned: np.ndarray
-    a_true_ned: np.ndarray
-    v_true_local: np.ndarray
-    a_true_local: np.ndarray
-    geodetic_true: np.ndarray
-    attitude_rpy: np.ndarray
-    mode_true: np.ndarray
-    fixes: list[FixSample]
-    altitudes: list[AltitudeSample]
-    velocities: list[VelocitySample]
-    imu: list[ImuSample]
-    true_noise: dict
-    switch_times: np.ndarray
-    waypoints: dict
-    mode_names: tuple[str, ...] = MODE_NAMES
-    gaps: list[tuple[float, float]] = field(default_factory=list)
-
-    def samples(self) -> list[Sample]:
-        """All samples merged and sorted by stamp; at equal stamps inputs (velocity, IMU) come
-        before measurements (altitude, fix)."""
-        order = {VelocitySample: 0, ImuSample: 1, AltitudeSample: 2, FixSample: 3}
-        merged = [*self.velocities, *self.imu, *self.altitudes, *self.fixes]
-        return sorted(merged, key=lambda s: (s.stamp, order[type(s)]))
-
-    def truth_at(self, times, projection: str = "tangent_plane") -> np.ndarray:
-        """True state (T, 4) at ``times`` (T,) [s], linear interpolation (psi unwrapped first).
-
-        ``projection="great_circle"`` gives the state in the paper's spherical convention
-        (:func:`shepf_ros.core.geodesy.great_circle_geodetic_to_ned`, ``d = h0 - h``, psi the
-        track azimuth of that map), the frame of a model file using that projection.
-        """
-        x = self.x_in(projection)
-        times = np.asarray(times, dtype=float)
-        out = np.empty((times.size, 4))
-        psi = np.unwrap(x[:, 3])
-        for i, col in enumerate((x[:, 0], x[:, 1], x[:, 2], psi)):
-            out[:, i] = np.interp(times, self.t, col)
-        out[:, 3] = wrap_2pi(out[:, 3])
-        return out
-
-    def x_in(self, projection: str) -> np.ndarray:
-        """The true state (K, 4) in the NED convention of ``projection`` (see :meth:`truth_at`)."""
-        if projection == "tangent_plane":
-            return self.x_true
-        if projection != "great_circle":
-            raise ValueError(f"unknown projection {projection!r}")
-        lat, lon, h = self.geodetic_true.T
-        n, e, d = geodesy.great_circle_geodetic_to_ned(lat, lon, h, self.datum)
-        psi = wrap_2pi(np.arctan2(np.gradient(e, self.t), np.gradient(n, self.t)))
-        return np.column_stack([n, e, d, psi])
-
-    def mode_at(self, times) -> np.ndarray:
-        """True mode (T,) at ``times`` [s]: the mode of the last truth step at or before each time."""
-        idx = np.searchsorted(self.t, np.asarray(times, dtype=float) + 1e-9, side="right") - 1
-        return self.mode_true[np.clip(idx, 0, self.t.size - 1)]
+from shepf_ros.sim.flight import TABLE1, SimConfig, SimulatedFlight
+from shepf_ros.sim.sensors import simulate_sensors
+from shepf_ros.sim.trajectory import kinematics, plan_profile
 
 
 def _draw_switches(cfg: SimConfig, rng: np.random.Generator) -> dict:
@@ -311,40 +72,6 @@ def _local_axes(lat, lon, datum) -> np.ndarray:
     return np.stack(cols, axis=-1)
 
 
-def _stamps(rate_hz: float, t_end: float, jitter: float, rng: np.random.Generator) -> np.ndarray:
-    period = 1.0 / rate_hz
-    base = np.arange(math.floor(t_end / period + 1e-9) + 1) * period  # (S,)
-    if jitter > 0:
-        base = base + np.clip(rng.normal(0.0, jitter, base.size), -0.4 * period, 0.4 * period)
-        base = np.sort(np.clip(base, 0.0, t_end))
-    return base
-
-
-def _draw_gaps(cfg: SimConfig, t_end: float, rng: np.random.Generator) -> list[tuple[float, float]]:
-    """Reception gaps (t0, t1) [s] starting before ``t_end`` (see the module docstring)."""
-    gaps: list[tuple[float, float]] = []
-    if cfg.gap_every_s is None:
-        return gaps
-    t = 0.0
-    while (t0 := t + rng.uniform(*cfg.gap_every_s)) < t_end:
-        t = t0 + rng.uniform(*cfg.gap_duration_s)
-        gaps.append((float(t0), float(t)))
-    return gaps
-
-
-def _outside(stamps: np.ndarray, gaps) -> np.ndarray:
-    """Mask (S,) of the stamps lying in no closed gap."""
-    keep = np.ones(stamps.size, dtype=bool)
-    for t0, t1 in gaps:
-        keep &= (stamps < t0) | (stamps > t1)
-    return keep
-
-
-def _interp(times, t, values) -> np.ndarray:
-    """Linear interpolation of the columns of ``values`` (K, C) at ``times`` (S,) -> (S, C)."""
-    return np.column_stack([np.interp(times, t, values[:, i]) for i in range(values.shape[1])])
-
-
 def simulate_flight(config: SimConfig | None = None, seed: int = 0) -> SimulatedFlight:
     """Simulate one base-turn approach; the same (config, seed) gives the same flight.
 
@@ -357,7 +84,7 @@ def simulate_flight(config: SimConfig | None = None, seed: int = 0) -> Simulated
     if int(seed) != seed or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     streams = [np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(8)]
-    rng_switch, rng_bias, rng_fix, rng_baro, rng_vel, rng_imu, rng_jit, rng_gap = streams
+    rng_switch, *rng_sensors = streams
     datum = cfg.datum
     sw = _draw_switches(cfg, rng_switch)
     plan = plan_profile(
@@ -401,61 +128,7 @@ def simulate_flight(config: SimConfig | None = None, seed: int = 0) -> Simulated
         wrap_2pi(np.arctan2(v_air[:, 1], v_air[:, 0])),
     ])
 
-    t_end = float(t[-1])
-    jit = cfg.stamp_jitter_s
-    vel_bias = rng_bias.normal(0.0, cfg.velocity_bias_sigma_mps, 3)
-    imu_bias = rng_bias.normal(0.0, cfg.imu_bias_sigma_mps2, 3)
-    baro_bias = cfg.baro_bias_m
-    if cfg.baro_bias_sigma_m > 0:  # the stream's 7th draw, only then (flights without it unchanged)
-        baro_bias += float(rng_bias.normal(0.0, cfg.baro_bias_sigma_m))
-    gaps = _draw_gaps(cfg, t_end, rng_gap)
-
-    ts = _stamps(cfg.fix_rate_hz, t_end, jit, rng_jit)
-    geo = _interp(ts, t, geodetic_true)
-    noise = rng_fix.normal(0.0, 1.0, (ts.size, 3)) * [cfg.fix_sigma_h_m, cfg.fix_sigma_h_m, cfg.fix_sigma_v_m]
-    keep = _outside(ts, gaps)
-    dlat, dlon = geodesy.metres_to_geodetic_residual(noise[:, 0], noise[:, 1], geo[:, 0], geo[:, 2])
-    cov_enu = np.diag([cfg.fix_sigma_h_m**2, cfg.fix_sigma_h_m**2, cfg.fix_sigma_v_m**2])
-    fixes = [
-        FixSample(float(s), float(la), float(lo), float(hh), covariance_enu=cov_enu.copy(),
-                  covariance_type=COVARIANCE_TYPE_DIAGONAL_KNOWN)
-        for s, la, lo, hh in zip(ts, geo[:, 0] + dlat, geodesy.wrap_lon_deg(geo[:, 1] + dlon),
-                                 geo[:, 2] + noise[:, 2], strict=True)
-    ]
-    fixes = [s for s, k in zip(fixes, keep, strict=True) if k]
-
-    ts = _stamps(cfg.baro_rate_hz, t_end, jit, rng_jit)
-    alt = np.interp(ts, t, h) + baro_bias + rng_baro.normal(0.0, cfg.baro_sigma_m, ts.size)
-    var = cfg.baro_sigma_m**2
-    keep = _outside(ts, gaps)
-    altitudes = [AltitudeSample(float(s), float(a), var) for s, a in zip(ts[keep], alt[keep], strict=True)]
-
-    ts = _stamps(cfg.velocity_rate_hz, t_end, jit, rng_jit)
-    vel = _interp(ts, t, v_loc) + vel_bias + rng_vel.normal(0.0, cfg.velocity_sigma_mps, (ts.size, 3))
-    keep = _outside(ts, gaps)
-    velocities = [VelocitySample(float(s), v) for s, v in zip(ts[keep], vel[keep], strict=True)]
-
-    imu = []
-    if cfg.imu_rate_hz > 0:
-        ts = _stamps(cfg.imu_rate_hz, t_end, jit, rng_jit)
-        acc = _interp(ts, t, a_loc) + imu_bias + rng_imu.normal(0.0, cfg.imu_sigma_mps2, (ts.size, 3))
-        imu = [ImuSample(float(s), a) for s, a in zip(ts, acc, strict=True)]
-
-    true_noise = {
-        "fix_sigma_h_m": cfg.fix_sigma_h_m,
-        "fix_sigma_v_m": cfg.fix_sigma_v_m,
-        "baro_sigma_m": cfg.baro_sigma_m,
-        "baro_bias_m": baro_bias,
-        "baro_bias_sigma_m": cfg.baro_bias_sigma_m,
-        "velocity_sigma_mps": cfg.velocity_sigma_mps,
-        "velocity_bias_mps": vel_bias.tolist(),
-        "velocity_bias_sigma_mps": cfg.velocity_bias_sigma_mps,
-        "imu_sigma_mps2": cfg.imu_sigma_mps2,
-        "imu_bias_mps2": imu_bias.tolist(),
-        "imu_bias_sigma_mps2": cfg.imu_bias_sigma_mps2,
-        "stamp_jitter_s": jit,
-        "gaps_s": [list(g) for g in gaps],
-    }
+    sensors = simulate_sensors(cfg, t, geodetic_true, v_loc, a_loc, rng_sensors)
     switch_times = np.array(plan.switch_times)
     idx = {"IAF": 0, "WPT1": 0, "WPT2": 0, "LEVEL": 0, "FAF": t.size - 1}
     for name, ts_ in zip(("WPT1", "WPT2", "LEVEL"), switch_times, strict=True):
@@ -468,7 +141,7 @@ def simulate_flight(config: SimConfig | None = None, seed: int = 0) -> Simulated
     return SimulatedFlight(
         config=cfg, seed=int(seed), datum=datum, plan=plan, t=t, x_true=x_true, v_true_ned=v_ned,
         a_true_ned=a_ned, v_true_local=v_loc, a_true_local=a_loc, geodetic_true=geodetic_true,
-        attitude_rpy=attitude, mode_true=kin.mode, fixes=fixes, altitudes=altitudes,
-        velocities=velocities, imu=imu, true_noise=true_noise, switch_times=switch_times,
-        waypoints=waypoints, gaps=gaps,
+        attitude_rpy=attitude, mode_true=kin.mode, fixes=sensors.fixes, altitudes=sensors.altitudes,
+        velocities=sensors.velocities, imu=sensors.imu, true_noise=sensors.true_noise,
+        switch_times=switch_times, waypoints=waypoints, gaps=sensors.gaps,
     )
