@@ -1,5 +1,6 @@
-"""The replay's streaming metrics (io/replay/metrics.py) against the batch reference functions,
-and the replay's memory: flat in the recording's length (issue 11: no per-estimate lists)."""
+"""The replay's streaming metrics (io/replay/metrics.py, fix_follow.py, decimated.py) against the
+batch reference functions, and the replay's memory: flat in the recording's length (issue 11: no
+per-estimate lists)."""
 from __future__ import annotations
 
 import math
@@ -11,7 +12,7 @@ import pytest
 from shepf_ros.core import geodesy
 from shepf_ros.core.model_file import data_path, load_model
 from shepf_ros.estimation.params import EstimatorParams
-from shepf_ros.io.replay import metrics, outputs, run, sources
+from shepf_ros.io.replay import decimated, fix_follow, metrics, outputs, run, sources
 from shepf_ros.sim import record
 from shepf_ros.sim.simulator import SimConfig, simulate_flight
 
@@ -46,7 +47,7 @@ def _streams(seed: int, n_truth: int = 400):
 def _feed(tt, truth, mode_t, mode_v, et, ex, em, fixes, datum, projection, lag=0.35):
     """Interleave the streams as a replay does (an estimate comes ``lag`` s after its time)."""
     cmp = metrics.TruthComparison(MODES)
-    follow = metrics.FixFollow()
+    follow = fix_follow.FixFollow()
     events = [(t, 0, i) for i, t in enumerate(tt)] + [(t, 1, i) for i, t in enumerate(mode_t)]
     events += [(t + lag, 2, i) for i, t in enumerate(et)] + [(t, 3, i) for i, t in enumerate(fixes[:, 0])]
     framed = False
@@ -111,7 +112,7 @@ def test_online_metrics_edge_cases():
 
 
 def test_decimated_buffer_is_bounded_and_keeps_the_ends():
-    buf = metrics.Decimated(capacity=16)
+    buf = decimated.Decimated(capacity=16)
     for i in range(1000):
         buf.add((float(i),))
     a = buf.array(1)[:, 0]
@@ -137,7 +138,7 @@ def test_replay_memory_does_not_grow_with_the_length(tmp_path, monkeypatch):
     """Replays of 60 s and 300 s of the same flight: the Python memory traced at the peak may
     not grow with the number of estimates (the old per-estimate lists cost ~0.5 kB each, ~1.2 MB
     for the 2,400 more estimates here). The plot buffers are capped small for the test."""
-    monkeypatch.setattr(metrics, "PLOT_ROWS", 64)
+    monkeypatch.setattr(decimated, "PLOT_ROWS", 64)
     flight = simulate_flight(SimConfig(), seed=2)
     bags = {}
     for length in (30.0, 60.0, 300.0):

@@ -12,17 +12,20 @@ for estimates, truth and fixes in time order, as a replay gives them:
   (:func:`~.outputs.truth_in_model_frame`'s conversion; psi from the non-uniform central
   difference of ``np.gradient``, which for equally spaced samples differs from numpy's
   uniform formula by rounding only).
-- :class:`FixFollow`: horizontal RMS distance between each fix and the estimate interpolated at
-  its stamp.
-- :class:`Decimated`: a bounded buffer of rows for ``track.png``.
+- :class:`~.fix_follow.FixFollow` (:mod:`.fix_follow`): horizontal RMS distance between each fix
+  and the estimate interpolated at its stamp.
+- :class:`~.decimated.Decimated` (:mod:`.decimated`): a bounded buffer of rows for ``track.png``.
+
+What they share (the horizon, the running sum, numpy's formulas one sample at a time) is in
+:mod:`.online`.
 
 Memory: estimates wait (:attr:`TruthComparison.pending`) only until the truth has passed their
 time, and the truth, mode and fix windows hold only what later estimates can still need, so
 each holds a few samples while the streams interleave. When one stream stalls (no estimate or
-no truth for a long time), :data:`HORIZON_S` bounds the windows: what is older than the newest
-record time minus the horizon is settled with the data at hand (a pending estimate whose truth
-has not come within the horizon is not compared; the batch comparison would have interpolated
-the truth across that gap).
+no truth for a long time), :data:`~.online.HORIZON_S` bounds the windows: what is older than the
+newest record time minus the horizon is settled with the data at hand (a pending estimate whose
+truth has not come within the horizon is not compared; the batch comparison would have
+interpolated the truth across that gap).
 """
 from __future__ import annotations
 
@@ -33,63 +36,9 @@ import numpy as np
 
 from shepf_ros.core import geodesy
 from shepf_ros.core.frames import wrap_2pi
+from shepf_ros.io.replay.online import HORIZON_S, RunningSum, gradient, interp, slope
 
-HORIZON_S = 600.0  # [s] the longest a sample waits for the other streams (module docstring)
 TWO_PI = 2.0 * np.pi  # np.unwrap's period
-RECENT_ESTIMATES = 8192  # estimates kept for late fixes (FixFollow), ~14 min at 10 Hz
-PLOT_ROWS = 8192  # the plot buffers' capacity (rows): the demo's 7,059 estimates are kept whole
-
-
-class RunningSum:
-    """A compensated (Neumaier) running sum: the error does not grow with the count."""
-
-    __slots__ = ("s", "c")
-
-    def __init__(self):
-        self.s = 0.0
-        self.c = 0.0
-
-    def add(self, x: float) -> None:
-        s = self.s
-        t = s + x
-        if abs(s) >= abs(x):
-            self.c += (s - t) + x
-        else:
-            self.c += (x - t) + s
-        self.s = t
-
-    @property
-    def value(self) -> float:
-        return self.s + self.c if math.isfinite(self.s) else self.s
-
-
-def _interp(x: float, x0: float, x1: float, y0: float, y1: float) -> float:
-    """``np.interp`` between two samples (x0 <= x < x1), with numpy's arithmetic."""
-    if x == x0:
-        return y0
-    slope = (y1 - y0) / (x1 - x0)
-    y = slope * (x - x0) + y0
-    if math.isnan(y):
-        y = slope * (x - x1) + y1
-        if math.isnan(y) and y0 == y1:
-            y = y0
-    return y
-
-
-def _gradient(f0, f1, f2, t0, t1, t2) -> float:
-    """``np.gradient``'s second-order interior formula for non-uniform spacing."""
-    with np.errstate(all="ignore"):
-        dx1, dx2 = np.float64(t1 - t0), np.float64(t2 - t1)
-        a = -dx2 / (dx1 * (dx1 + dx2))
-        b = (dx2 - dx1) / (dx1 * dx2)
-        c = dx1 / (dx2 * (dx1 + dx2))
-        return float(a * f0 + b * f1 + c * f2)
-
-
-def _slope(f0, f1, t0, t1) -> float:
-    """``np.gradient``'s first-order edge formula."""
-    with np.errstate(all="ignore"):
-        return float(np.float64(f1 - f0) / np.float64(t1 - t0))
 
 
 class _Pose:
@@ -214,16 +163,16 @@ class TruthComparison:
         if nxt is None and prev is None:  # a single truth sample: psi as recorded
             p.psi = p.raw[3]
         elif nxt is None:
-            dn = _slope(prev.ned[0], p.ned[0], prev.t, p.t)
-            de = _slope(prev.ned[1], p.ned[1], prev.t, p.t)
+            dn = slope(prev.ned[0], p.ned[0], prev.t, p.t)
+            de = slope(prev.ned[1], p.ned[1], prev.t, p.t)
             p.psi = float(wrap_2pi(np.arctan2(de, dn)))
         elif prev is None:
-            dn = _slope(p.ned[0], nxt.ned[0], p.t, nxt.t)
-            de = _slope(p.ned[1], nxt.ned[1], p.t, nxt.t)
+            dn = slope(p.ned[0], nxt.ned[0], p.t, nxt.t)
+            de = slope(p.ned[1], nxt.ned[1], p.t, nxt.t)
             p.psi = float(wrap_2pi(np.arctan2(de, dn)))
         else:
-            dn = _gradient(prev.ned[0], p.ned[0], nxt.ned[0], prev.t, p.t, nxt.t)
-            de = _gradient(prev.ned[1], p.ned[1], nxt.ned[1], prev.t, p.t, nxt.t)
+            dn = gradient(prev.ned[0], p.ned[0], nxt.ned[0], prev.t, p.t, nxt.t)
+            de = gradient(prev.ned[1], p.ned[1], nxt.ned[1], prev.t, p.t, nxt.t)
             p.psi = float(wrap_2pi(np.arctan2(de, dn)))
         self._unwrap()
 
@@ -280,8 +229,8 @@ class TruthComparison:
                 self._converted_psi(j + 1, last=j + 2 == len(poses))
             if left.up is None or right.up is None:
                 return False
-            ref = [_interp(t, left.t, right.t, left.ned[i], right.ned[i]) for i in range(3)]
-            ref.append(_interp(t, left.t, right.t, left.up, right.up))
+            ref = [interp(t, left.t, right.t, left.ned[i], right.ned[i]) for i in range(3)]
+            ref.append(interp(t, left.t, right.t, left.up, right.up))
         elif final and t == left.t and self.n_poses >= 2 and left.up is not None:
             ref = [*left.ned, left.up]
         else:
@@ -334,109 +283,3 @@ class TruthComparison:
         if self.first_mode is not None:
             out["mode_accuracy"] = self.matches / k
         return out
-
-
-class FixFollow:
-    """Horizontal RMS distance [m] between the fixes and the estimates interpolated at their
-    stamps (:func:`~.outputs.fix_follow_rms`), online. A fix waits for the next estimate; the
-    last :data:`RECENT_ESTIMATES` estimates are kept (a preallocated ring) for a fix that comes
-    after them (a stamp older than the record order, e.g. a late receiver); a fix older still
-    is not compared."""
-
-    def __init__(self):
-        self.pending: deque[tuple] = deque()  # fixes (t, lat, lon, alt) after the last estimate
-        self.ring = np.empty((RECENT_ESTIMATES, 3))  # estimates (t, n, e), in time order from head
-        self.head = 0  # the next row to write
-        self.count_est = 0
-        self.last: tuple[float, float, float] | None = None
-        self.first_t: float | None = None  # the first estimate's stamp
-        self.sq = RunningSum()
-        self.count = 0
-        self.to_ned = None  # (lat, lon, alt) -> (n, e) in the estimator's frame, with the datum
-
-    def add_fix(self, t: float, lat: float, lon: float, alt: float) -> None:
-        f = (float(t), lat, lon, alt)
-        if self.last is None or f[0] >= self.last[0]:
-            self.pending.append(f)
-            if self.last is not None:
-                while len(self.pending) > 1 and self.pending[0][0] < self.pending[-1][0] - HORIZON_S:
-                    self.pending.popleft()  # a stalled estimator: bounded
-            return
-        if f[0] < self.first_t:
-            return  # before the first estimate: not compared
-        rows = self._recent()  # a late fix: the estimates around it
-        k = int(np.searchsorted(rows[:, 0], f[0], side="right")) - 1
-        if k >= 0:
-            self._between(f, tuple(rows[k]), tuple(rows[k + 1]))
-
-    def _recent(self) -> np.ndarray:
-        if self.count_est < RECENT_ESTIMATES:
-            return self.ring[:self.count_est]
-        return np.concatenate([self.ring[self.head:], self.ring[:self.head]])
-
-    def add_estimate(self, t: float, n: float, e: float) -> None:
-        est = (float(t), float(n), float(e))
-        if self.last is None:
-            self.first_t = est[0]
-            while self.pending and self.pending[0][0] < est[0]:
-                self.pending.popleft()  # before the first estimate: not compared
-        else:
-            while self.pending and self.pending[0][0] < est[0]:
-                self._between(self.pending.popleft(), self.last, est)
-        self.last = est
-        self.ring[self.head] = est
-        self.head = (self.head + 1) % RECENT_ESTIMATES
-        self.count_est += 1
-
-    def _between(self, f, a, b) -> None:
-        """Fix ``f`` against the estimates ``a``, ``b`` around it (``np.interp``)."""
-        if a[0] == b[0] or f[0] < a[0]:
-            return
-        self._add(f, _interp(f[0], a[0], b[0], a[1], b[1]), _interp(f[0], a[0], b[0], a[2], b[2]))
-
-    def _add(self, f, n: float, e: float) -> None:
-        fn, fe = self.to_ned(f[1], f[2], f[3])
-        self.sq.add((n - fn) ** 2 + (e - fe) ** 2)
-        self.count += 1
-
-    def result(self) -> float:
-        if self.last is not None:
-            t, n, e = self.last
-            while self.pending:  # a fix at the last estimate's stamp takes its value
-                f = self.pending.popleft()
-                if f[0] == t:
-                    self._add(f, n, e)
-        return math.sqrt(self.sq.value / self.count) if self.count else float("nan")
-
-
-class Decimated:
-    """At most ``capacity`` rows (tuples) for the plot, evenly thinned: when full, every second
-    row is dropped and from then on only every ``stride``-th row is kept (the stride doubles).
-    A recording shorter than ``capacity`` rows is kept whole; a longer one at a stride of
-    2^k rows plus the last row, so a short excursion (under ``stride`` rows) may not show."""
-
-    def __init__(self, capacity: int | None = None):
-        self.capacity = capacity or PLOT_ROWS
-        self.rows: list[tuple] = []
-        self.stride = 1
-        self.seen = 0
-        self.last: tuple | None = None  # the newest row when it was not kept
-
-    def add(self, row: tuple) -> None:
-        if self.seen % self.stride == 0:
-            self.rows.append(row)
-            self.last = None
-            if len(self.rows) >= self.capacity:
-                self.rows = self.rows[::2]
-                self.stride *= 2
-                self.last = None if self.rows[-1] is row else row
-        else:
-            self.last = row
-        self.seen += 1
-
-    def array(self, width: int) -> np.ndarray:
-        rows = self.rows if self.last is None else [*self.rows, self.last]
-        return np.asarray(rows, dtype=float).reshape(-1, width)
-
-    def __len__(self) -> int:
-        return self.seen

@@ -14,7 +14,7 @@ from shepf_ros.estimation.buffer import FIX_VELOCITY_AFTER_S
 from shepf_ros.estimation.params import EstimatorParams
 from shepf_ros.io import messages
 from shepf_ros.io.bag import jazzy_typestore
-from shepf_ros.io.replay.metrics import Decimated
+from shepf_ros.io.replay.decimated import Decimated
 
 OUT_POSE, OUT_PROBS = "/shepf/pose", "/shepf/mode_probabilities"
 OUT_MODE, OUT_ODOM = "/shepf/mode", "/shepf/odometry"
@@ -41,7 +41,7 @@ class OutputMessages:
 
 class EstimateLog:
     """estimates.csv rows, written as they come, the count, and for the plot a decimated
-    buffer (:class:`~shepf_ros.io.replay.metrics.Decimated`: t, n, e, d, the mode
+    buffer (:class:`~shepf_ros.io.replay.decimated.Decimated`: t, n, e, d, the mode
     probabilities), bounded whatever the length."""
 
     def __init__(self, path: Path, mode_names: tuple[str, ...]):

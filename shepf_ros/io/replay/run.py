@@ -23,7 +23,9 @@ import numpy as np
 from shepf_ros.estimation.params import EstimatorParams
 from shepf_ros.estimation.samples import FixSample, Sample
 from shepf_ros.io.bag import BagError, BagWriter, seconds_to_ns
-from shepf_ros.io.replay.metrics import Decimated, FixFollow, TruthComparison
+from shepf_ros.io.replay.decimated import Decimated
+from shepf_ros.io.replay.fix_follow import FixFollow
+from shepf_ros.io.replay.metrics import TruthComparison
 from shepf_ros.io.replay.outputs import (
     OUTPUT_TOPICS,
     EstimateLog,
