@@ -68,16 +68,13 @@ from .hybrid_model import (
     ProcessNoise,
     transition_graph,
 )
+from .model_fields import ModelFileError, array, boolean, mapping, no_unknown, number, positive, variances
 from .state import StateLayout
 
 PROJECTIONS = ("tangent_plane", "great_circle")
 RESAMPLING = ("optimal", "systematic", "multinomial", "stratified", "residual")
 PROCESS_KEYS = ("horizontal", "vertical", "level", "heading_hold", "turning", "turn_rate",
                 "lateral_acceleration", "velocity_bias", "baro_bias")
-
-
-class ModelFileError(ValueError):
-    """A model file that cannot be used; the message names the offending field."""
 
 
 def data_path(name: str) -> Path:
@@ -116,9 +113,9 @@ def parse_model(doc: dict) -> HybridModel:
     """Validate a model document (the parsed YAML mapping) and build the model."""
     if not isinstance(doc, dict):
         raise ModelFileError("top level must be a mapping")
-    _no_unknown(doc, {"name", "datum", "projection", "dt_nominal", "states", "track_measurement", "modes",
-                      "initial_mode", "terminal_modes", "unused_modes", "transitions", "lateral_transitions",
-                      "vertical_transitions", "imm_rates", "noise", "filter"}, "top level")
+    no_unknown(doc, {"name", "datum", "projection", "dt_nominal", "states", "track_measurement", "modes",
+                     "initial_mode", "terminal_modes", "unused_modes", "transitions", "lateral_transitions",
+                     "vertical_transitions", "imm_rates", "noise", "filter"}, "top level")
     if doc.get("transitions") and (doc.get("lateral_transitions") or doc.get("vertical_transitions")):
         raise ModelFileError("transitions: give either mode transitions or lateral/vertical ones, not both")
     modes = _modes(doc.get("modes"))
@@ -127,60 +124,60 @@ def parse_model(doc: dict) -> HybridModel:
     projection = doc.get("projection", "tangent_plane")
     if projection not in PROJECTIONS:
         raise ModelFileError(f"projection: {projection!r} is not one of {PROJECTIONS}")
-    states = _mapping(doc.get("states"), "states")
-    _no_unknown(states, {"velocity_bias", "baro_bias", "turn_rate"}, "states")
-    layout = StateLayout.build(_bool(states.get("velocity_bias", False), "states.velocity_bias"),
-                               _bool(states.get("baro_bias", False), "states.baro_bias"),
-                               _bool(states.get("turn_rate", False), "states.turn_rate"))
-    noise = _mapping(doc.get("noise"), "noise")
-    _no_unknown(noise, {"P0", "velocity_var", "acceleration_var", "R0", "R0_baro", "process", "r_max",
-                        "level_vertical_speed_var", "vertical_speed_max"}, "noise")
-    filt = _mapping(doc.get("filter"), "filter")
-    _no_unknown(filt, {"alpha", "beta", "kappa", "forgetting_factor", "prior_strength",
-                       "velocity_noise_window", "mode_epsilon", "resampling"}, "filter")
+    states = mapping(doc.get("states"), "states")
+    no_unknown(states, {"velocity_bias", "baro_bias", "turn_rate"}, "states")
+    layout = StateLayout.build(boolean(states.get("velocity_bias", False), "states.velocity_bias"),
+                               boolean(states.get("baro_bias", False), "states.baro_bias"),
+                               boolean(states.get("turn_rate", False), "states.turn_rate"))
+    noise = mapping(doc.get("noise"), "noise")
+    no_unknown(noise, {"P0", "velocity_var", "acceleration_var", "R0", "R0_baro", "process", "r_max",
+                       "level_vertical_speed_var", "vertical_speed_max"}, "noise")
+    filt = mapping(doc.get("filter"), "filter")
+    no_unknown(filt, {"alpha", "beta", "kappa", "forgetting_factor", "prior_strength",
+                      "velocity_noise_window", "mode_epsilon", "resampling"}, "filter")
     resampling = filt.get("resampling", "optimal")
     if resampling not in RESAMPLING:
         raise ModelFileError(f"filter.resampling: {resampling!r} is not one of {RESAMPLING}")
-    b = _number(filt.get("forgetting_factor", 0.99), "filter.forgetting_factor")
+    b = number(filt.get("forgetting_factor", 0.99), "filter.forgetting_factor")
     if not 0 < b <= 1:
         raise ModelFileError(f"filter.forgetting_factor: must be in (0, 1], got {b}")
-    R0 = _variances(noise.get("R0"), 3, "noise.R0")
+    R0 = variances(noise.get("R0"), 3, "noise.R0")
     model = HybridModel(
         name=str(doc.get("name", "unnamed")),
         modes=modes,
         initial_mode=initial,
         datum=_datum(doc.get("datum")),
         projection=projection,
-        dt_nominal=_positive(doc.get("dt_nominal", 0.1), "dt_nominal"),
+        dt_nominal=positive(doc.get("dt_nominal", 0.1), "dt_nominal"),
         layout=layout,
-        track_measurement=_bool(doc.get("track_measurement", True), "track_measurement"),
+        track_measurement=boolean(doc.get("track_measurement", True), "track_measurement"),
         guards=tuple(_guard(g, index, f"transitions[{k}]")
                      for k, g in enumerate(doc.get("transitions") or [])),
         lateral_guards=_axis_guards(doc.get("lateral_transitions"), LATERAL, "lateral_transitions"),
         vertical_guards=_axis_guards(doc.get("vertical_transitions"), VERTICAL, "vertical_transitions"),
         imm_rates=_imm_rates(doc.get("imm_rates"), index),
         P0=_initial_variances(noise.get("P0"), layout),
-        velocity_var=_variances(noise.get("velocity_var", [0.01] * 3), 3, "noise.velocity_var", zero_ok=True),
-        acceleration_var=_positive(noise.get("acceleration_var", 0.0025), "noise.acceleration_var"),
+        velocity_var=variances(noise.get("velocity_var", [0.01] * 3), 3, "noise.velocity_var", zero_ok=True),
+        acceleration_var=positive(noise.get("acceleration_var", 0.0025), "noise.acceleration_var"),
         R0=np.append(R0, R0[2] if noise.get("R0_baro") is None
-                     else _positive(noise["R0_baro"], "noise.R0_baro")),
+                     else positive(noise["R0_baro"], "noise.R0_baro")),
         r_max=_r_max(noise.get("r_max")),
         process=_process(noise.get("process")),
         terminal_modes=tuple(_mode_index(n, index, "terminal_modes")
                              for n in doc.get("terminal_modes") or []),
         unused_modes=tuple(_mode_index(n, index, "unused_modes") for n in doc.get("unused_modes") or []),
-        alpha=_positive(filt.get("alpha", 1.0), "filter.alpha"),
-        beta=_number(filt.get("beta", 2.0), "filter.beta"),
-        kappa=_number(filt.get("kappa", 0.0), "filter.kappa"),
+        alpha=positive(filt.get("alpha", 1.0), "filter.alpha"),
+        beta=number(filt.get("beta", 2.0), "filter.beta"),
+        kappa=number(filt.get("kappa", 0.0), "filter.kappa"),
         forgetting_factor=b,
-        prior_strength=_positive(filt.get("prior_strength", 2.0), "filter.prior_strength"),
-        velocity_noise_window=_positive(filt.get("velocity_noise_window", 100.0),
-                                        "filter.velocity_noise_window"),
-        mode_epsilon=_positive(filt.get("mode_epsilon", 1e-6), "filter.mode_epsilon"),
+        prior_strength=positive(filt.get("prior_strength", 2.0), "filter.prior_strength"),
+        velocity_noise_window=positive(filt.get("velocity_noise_window", 100.0),
+                                       "filter.velocity_noise_window"),
+        mode_epsilon=positive(filt.get("mode_epsilon", 1e-6), "filter.mode_epsilon"),
         resampling=resampling,
         level_vertical_speed_var=None if noise.get("level_vertical_speed_var") is None
-        else _positive(noise["level_vertical_speed_var"], "noise.level_vertical_speed_var"),
-        vertical_speed_max=_positive(noise.get("vertical_speed_max", 20.0), "noise.vertical_speed_max"),
+        else positive(noise["level_vertical_speed_var"], "noise.level_vertical_speed_var"),
+        vertical_speed_max=positive(noise.get("vertical_speed_max", 20.0), "noise.vertical_speed_max"),
     )
     _check_rows(model)
     _check_graph(model)
@@ -191,92 +188,31 @@ def parse_model(doc: dict) -> HybridModel:
     return model
 
 
-def _mapping(value, field: str) -> dict:
-    if value is None:
-        return {}
-    if not isinstance(value, dict):
-        raise ModelFileError(f"{field}: must be a mapping")
-    return value
-
-
-def _bool(value, field: str) -> bool:
-    if not isinstance(value, bool):
-        raise ModelFileError(f"{field}: must be true or false, got {value!r}")
-    return value
-
-
-def _no_unknown(d: dict, allowed: set, where: str) -> None:
-    extra = set(d) - allowed
-    if extra:
-        raise ModelFileError(f"{where}: unknown field(s) {sorted(extra)} (allowed: {sorted(allowed)})")
-
-
-def _number(value, field: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ModelFileError(f"{field}: must be a number, got {value!r}") from None
-    if not np.isfinite(v):
-        raise ModelFileError(f"{field}: must be finite, got {value!r}")
-    return v
-
-
-def _positive(value, field: str, zero_ok: bool = False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ModelFileError(f"{field}: must be a number, got {value!r}") from None
-    if not (np.isfinite(v) and (v > 0 or (zero_ok and v == 0))):
-        raise ModelFileError(f"{field}: must be a finite number {'>=' if zero_ok else '>'} 0, got {value!r}")
-    return v
-
-
-def _array(value, shape: tuple, field: str) -> np.ndarray:
-    try:
-        a = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ModelFileError(f"{field}: must be numeric, got {value!r}") from None
-    if a.shape != shape:
-        raise ModelFileError(f"{field}: wrong shape {a.shape}, expected {shape}")
-    if not np.isfinite(a).all():
-        raise ModelFileError(f"{field}: contains NaN or infinity")
-    return a
-
-
-def _variances(value, n: int, field: str, zero_ok: bool = False) -> np.ndarray:
-    if value is None:
-        raise ModelFileError(f"{field}: missing ({n} variances)")
-    a = _array(value, (n,), field)
-    if (a < 0).any() or (not zero_ok and (a == 0).any()):
-        raise ModelFileError(f"{field}: variances must be {'>=' if zero_ok else '>'} 0, got {a.tolist()}")
-    return a
-
-
 def _initial_variances(value, layout: StateLayout) -> np.ndarray:
     """P0 mapping {position: (3,), psi, turn_rate, velocity_bias: (3,), baro_bias} -> (n,) layout order."""
-    p0 = _mapping(value, "noise.P0")
-    _no_unknown(p0, {"position", "psi", "turn_rate", "velocity_bias", "baro_bias"}, "noise.P0")
-    out: list[np.ndarray] = [_variances(p0.get("position", [100.0] * 3), 3, "noise.P0.position"),
-                             np.array([_positive(p0.get("psi", 0.01), "noise.P0.psi")])]
+    p0 = mapping(value, "noise.P0")
+    no_unknown(p0, {"position", "psi", "turn_rate", "velocity_bias", "baro_bias"}, "noise.P0")
+    out: list[np.ndarray] = [variances(p0.get("position", [100.0] * 3), 3, "noise.P0.position"),
+                             np.array([positive(p0.get("psi", 0.01), "noise.P0.psi")])]
     if layout.has("omega"):
-        out.append(np.array([_positive(p0.get("turn_rate", 3e-3), "noise.P0.turn_rate")]))
+        out.append(np.array([positive(p0.get("turn_rate", 3e-3), "noise.P0.turn_rate")]))
     if layout.has("bv_n"):
-        out.append(_variances(p0.get("velocity_bias", [0.01] * 3), 3, "noise.P0.velocity_bias"))
+        out.append(variances(p0.get("velocity_bias", [0.01] * 3), 3, "noise.P0.velocity_bias"))
     if layout.has("b_baro"):
-        out.append(np.array([_positive(p0.get("baro_bias", 1.0e4), "noise.P0.baro_bias")]))
+        out.append(np.array([positive(p0.get("baro_bias", 1.0e4), "noise.P0.baro_bias")]))
     return np.concatenate(out).astype(float)
 
 
 def _process(value) -> ProcessNoise:
-    d = _mapping(value, "noise.process")
-    _no_unknown(d, set(PROCESS_KEYS), "noise.process")
-    return ProcessNoise(**{k: _positive(v, f"noise.process.{k}", zero_ok=True) for k, v in d.items()})
+    d = mapping(value, "noise.process")
+    no_unknown(d, set(PROCESS_KEYS), "noise.process")
+    return ProcessNoise(**{k: positive(v, f"noise.process.{k}", zero_ok=True) for k, v in d.items()})
 
 
 def _r_max(value) -> np.ndarray:
     if value is None:
         return np.full(4, np.inf)
-    a = _array(value, (4,), "noise.r_max")
+    a = array(value, (4,), "noise.r_max")
     if (a <= 0).any():
         raise ModelFileError(f"noise.r_max: ceilings must be > 0, got {a.tolist()}")
     return a
@@ -289,7 +225,7 @@ def _modes(value) -> tuple[ModeSpec, ...]:
     for k, m in enumerate(value):
         if not isinstance(m, dict) or "name" not in m:
             raise ModelFileError(f"modes[{k}]: must be a mapping with a name")
-        _no_unknown(m, {"name", "lateral", "vertical"}, f"modes[{k}]")
+        no_unknown(m, {"name", "lateral", "vertical"}, f"modes[{k}]")
         lat, ver = m.get("lateral"), m.get("vertical")
         if lat not in LATERAL:
             raise ModelFileError(f"modes[{k}].lateral: {lat!r} is not one of {LATERAL}")
@@ -311,7 +247,7 @@ def _mode_index(name, index: dict, field: str) -> int:
 def _guard(g, index: dict, where: str) -> Guard:
     if not isinstance(g, dict):
         raise ModelFileError(f"{where}: must be a mapping")
-    _no_unknown(g, {"from", "to", "L", "mu", "Sigma", "a", "b"}, where)
+    no_unknown(g, {"from", "to", "L", "mu", "Sigma", "a", "b"}, where)
     src = _mode_index(g.get("from"), index, f"{where}.from")
     dst = _mode_index(g.get("to"), index, f"{where}.to")
     if src == dst:
@@ -325,11 +261,11 @@ def _guard(g, index: dict, where: str) -> Guard:
                              f"(features {', '.join(FEATURES)}), got {g.get('L')!r}")
     L = np.pad(L, ((0, 0), (0, len(FEATURES) - L.shape[1])))
     r = L.shape[0]
-    mu = _array(np.atleast_1d(np.array(g.get("mu"), dtype=float)), (r,), f"{where}.mu")
-    Sigma = _array(np.atleast_2d(np.array(g.get("Sigma"), dtype=float)), (r, r), f"{where}.Sigma")
+    mu = array(np.atleast_1d(np.array(g.get("mu"), dtype=float)), (r,), f"{where}.mu")
+    Sigma = array(np.atleast_2d(np.array(g.get("Sigma"), dtype=float)), (r, r), f"{where}.Sigma")
     if not np.allclose(Sigma, Sigma.T) or np.linalg.eigvalsh(Sigma).min() <= 0:
         raise ModelFileError(f"{where}.Sigma: must be symmetric positive definite")
-    a, b = _number(g.get("a", 0.0), f"{where}.a"), _number(g.get("b", 1.0), f"{where}.b")
+    a, b = number(g.get("a", 0.0), f"{where}.a"), number(g.get("b", 1.0), f"{where}.b")
     if not (0 <= a <= 1 and 0 <= a + b <= 1 and 0 <= b):
         raise ModelFileError(f"{where}: a and a + b must lie in [0, 1] (a={a}, b={b})")
     return Guard(src, dst, L, mu, Sigma, a, b)
@@ -352,7 +288,7 @@ def _imm_rates(value, index: dict) -> np.ndarray | None:
             raise ModelFileError(f"imm_rates.{src}: must be a mapping {{to: rate_per_s}}")
         for dst, rate in row.items():
             j = _mode_index(dst, index, f"imm_rates.{src}")
-            rate = _number(rate, f"imm_rates.{src}.{dst}")
+            rate = number(rate, f"imm_rates.{src}.{dst}")
             if i == j or not rate >= 0:
                 raise ModelFileError(f"imm_rates.{src}.{dst}: must be a rate >= 0 to another mode")
             G[i, j] = rate
