@@ -317,7 +317,7 @@ def test_a_numba_without_the_cache_internals_falls_back_to_plain_caching(monkeyp
     from shepf_ros.core.kernels import compilation
 
     assert compilation._stamped_cache_class() is not None  # this numba: the stamped cache
-    monkeypatch.delattr(caching.CompileResultCacheImpl, "_locator_classes")
+    monkeypatch.delattr(caching, "CompileResultCacheImpl")  # as if a numba release renamed it
     assert compilation._stamped_cache_class() is None
     monkeypatch.setattr(compilation, "_FUNCTION_CACHE", None)
     twice = compilation.jit(lambda v: 2.0 * v)  # plain numba caching (where numba finds a cache directory)
