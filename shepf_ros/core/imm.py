@@ -7,7 +7,9 @@ moment-matched mixture of the modes that lead into it), time update of each *act
 (predicted probability above ``mode_epsilon``; the others are skipped and keep their prior
 probability), then with a measurement: the mixture's NIS for gating, the VB noise update on the
 mixture (adaptive methods), each mode's SR-UKF update, its likelihood ``N(r; 0, S_y S_y^T)``
-(eq. 23) and the posterior mode probabilities (eq. 24). Output: the fused mixture (eq. 25).
+(eq. 23), times the velocity's vertical-speed evidence where the model has it
+(``vertical_speed.py``; also when the gate refused the position rows), and the posterior mode
+probabilities (eq. 24). Output: the fused mixture (eq. 25).
 """
 from __future__ import annotations
 

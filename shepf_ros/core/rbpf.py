@@ -21,7 +21,8 @@ Per step, with particles ``p`` (mode ``m_p``, weight ``w_p``):
    two-stage selection is too), which bounds the cost of a step;
 2. each candidate's SR-UKF time update in mode q;
 3. with a measurement: each candidate's SR-UKF update and its weight times the likelihood
-   ``N(r; 0, S_y S_y^T)`` (the exact marginal likelihood of the mode history's Gaussian);
+   ``N(r; 0, S_y S_y^T)`` (the exact marginal likelihood of the mode history's Gaussian), and
+   times the velocity's vertical-speed evidence where the model has it (``vertical_speed.py``);
 4. selection of at most N candidates by Fearnhead & Clifford's optimal resampling: candidates
    with weight above ``1/c`` are kept as they are, the rest are resampled (stratified) to
    weight ``1/c`` where ``c`` solves ``sum min(c w, 1) = N``. It is unbiased and keeps no
