@@ -16,6 +16,14 @@ vertical sub-model:
 * climb and descent: any vertical speed the mode allows; without a prior on the rate it is
   uniform over ``[-v_max, v_max]``, density ``1 / (2 v_max)``.
 
+The level density is capped at the climb / descent one: the evidence can only count *against*
+a level mode (a vertical speed too large for level flight), never for it. A climb or descent
+holds its rate from sample to sample, so a sample that fits level flight fits a rate near zero
+as well, which the per-sample uniform density does not see; uncapped, an inflated velocity
+noise (the paper's 10 m/s) made a 4 m/s descent more likely under level flight at every sample
+(constant-rate IMM, misspecified, seeds 0-1: height 12.6 / 15.4x the limit, capped 6.3 / 9.3x;
+the guarded filters and the matched and surveillance regimes unchanged on those seeds).
+
 The step adds this log density to each filter's (mode history's) weight whenever a velocity
 sample comes with the measurement. It updates no state: the level sub-model keeps ignoring the
 vertical input, and the climb / descent ones integrate it as before.
@@ -52,5 +60,6 @@ def log_likelihood(model: HybridModel, var_vd: float, x: np.ndarray, S: np.ndarr
         r -= x[level, k]
         var += np.sum(S[level, k, :] ** 2, axis=-1)
     log_hold = -0.5 * (r * r / var + np.log(var) + LOG_2PI)
-    out[level] = np.logaddexp(np.log1p(-OUTLIER_FRACTION) + log_hold, np.log(OUTLIER_FRACTION) + log_free)
+    mixed = np.logaddexp(np.log1p(-OUTLIER_FRACTION) + log_hold, np.log(OUTLIER_FRACTION) + log_free)
+    out[level] = np.minimum(mixed, log_free)
     return out

@@ -1,8 +1,9 @@
 """The vertical-speed mode evidence (core/vertical_speed.py).
 
 Oracles: scipy.stats for the level density (a normal contaminated by the uniform climb /
-descent density) and the uniform density itself; and the simulator's truth at the level-off,
-where a guard that fires while the aircraft still descends left the height 2.4 m off.
+descent density, capped at that density) and the uniform density itself; and the simulator's
+truth at the level-off, where a guard that fires while the aircraft still descends left the
+height 2.4 m off.
 """
 from __future__ import annotations
 
@@ -39,10 +40,19 @@ def test_densities_against_scipy():
     for b in range(len(mode)):
         if model.level[mode[b]]:
             sd = np.sqrt(model.level_vertical_speed_var + var_vd + S[b, k] @ S[b, k])
-            expected = (1 - eps) * stats.norm(x[b, k], sd).pdf(V_D[2]) + eps * free
+            expected = min((1 - eps) * stats.norm(x[b, k], sd).pdf(V_D[2]) + eps * free, free)
         else:
             expected = free
         assert got[b] == pytest.approx(np.log(expected), rel=1e-12, abs=1e-12)
+
+
+def test_a_level_looking_sample_never_favours_level():
+    """A zero vertical speed: the level density exceeds the uniform one, and is capped at it."""
+    model = load_model("base_turn")
+    x, S, mode = _bank(model, [0, 2], np.random.default_rng(2))
+    x[:, model.layout.index("bv_d")] = 0.0
+    ll = vertical_speed.log_likelihood(model, 0.01, x, S, mode, Measurement.track(np.zeros(3)))
+    assert ll[0] == ll[1] == pytest.approx(-np.log(2 * model.vertical_speed_max), rel=1e-12)
 
 
 def test_no_evidence_without_velocity_or_without_the_setting():
