@@ -22,7 +22,8 @@ holds its rate from sample to sample, so a sample that fits level flight fits a 
 as well, which the per-sample uniform density does not see; uncapped, an inflated velocity
 noise (the paper's 10 m/s) made a 4 m/s descent more likely under level flight at every sample
 (constant-rate IMM, misspecified, seeds 0-1: height 12.6 / 15.4x the limit, capped 6.3 / 9.3x;
-the guarded filters and the matched and surveillance regimes unchanged on those seeds).
+the paper's SR-UKF 5.9 / 9.3x -> 5.9 / 9.0x; the matched and surveillance regimes unchanged
+on those seeds).
 
 The step adds this log density to each filter's (mode history's) weight whenever a velocity
 sample comes with the measurement. It updates no state: the level sub-model keeps ignoring the
