@@ -33,10 +33,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from .bank import LOG_2PI
 from .model_file import HybridModel
 from .types import Measurement
 
-LOG_2PI = float(np.log(2.0 * np.pi))
 OUTLIER_FRACTION = 0.01  # of the level density that is the climb / descent one (a corrupt sample)
 
 

@@ -73,21 +73,27 @@ def test_a_corrupt_sample_costs_a_level_mode_a_bounded_factor():
     assert ll[0] - ll[1] == pytest.approx(np.log(vertical_speed.OUTLIER_FRACTION), abs=1e-9)
 
 
-@pytest.mark.parametrize("method, particles", [("sr_ukf", 0), ("asr_upf", 100)])
-def test_an_early_level_off_does_not_cost_metres_of_height(method, particles):
-    """Seed 1 levels off where the guard lets the filters switch 2.7 s early, while the aircraft
-    still descends: without the evidence the height was 2.4 (SR-UKF) / 2.8 m (ASR-UPF) off
-    after the switch; with it 0.4-0.6 m. Bound: 1 m from 5 s before the level-off to 30 s after."""
+def _level_off_run(model, method, particles=0):
+    """Estimates of ``method`` on seed 1 up to 30 s after its level-off, and the height errors
+    [m] (with their times relative to the level-off [s]) from 5 s before it."""
     fl = flight(0.5, 1)
     t_level = fl.switch_times[2]
-    model = load_model("base_turn")
     out = run_estimator(make_estimator(model, method, particles=particles, seed=1), fl, t_end=t_level + 30.0)
     t = np.array([e.t for e in out])
     d = np.array([e.x[2] for e in out])
     sel = t >= t_level - 5.0
     err = np.abs(d[sel] - fl.truth_at(t[sel], model.projection)[:, 2])
-    worst = t[sel][err.argmax()] - t_level
-    assert err.max() <= 1.0, f"height {err.max():.2f} m off at t - t_level = {worst:.1f} s"
+    return out, t_level, t[sel] - t_level, err
+
+
+@pytest.mark.parametrize("method, particles", [("sr_ukf", 0), ("asr_upf", 100)])
+def test_an_early_level_off_does_not_cost_metres_of_height(method, particles):
+    """Seed 1 levels off where the guard lets the filters switch 2.7 s early, while the aircraft
+    still descends: without the evidence the height was 2.4 (SR-UKF) / 2.8 m (ASR-UPF) off
+    after the switch; with it 0.4-0.6 m. Bound: 1 m from 5 s before the level-off to 30 s after."""
+    model = load_model("base_turn")
+    out, t_level, dt, err = _level_off_run(model, method, particles)
+    assert err.max() <= 1.0, f"height {err.max():.2f} m off at t - t_level = {dt[err.argmax()]:.1f} s"
     q = model.mode_names.index("HH_CH")
     won = [e.t for e in out if e.t >= t_level - 10.0 and e.mode_probabilities[q] > 0.5]
     assert won and abs(won[0] - t_level) <= 2.0
@@ -96,11 +102,5 @@ def test_an_early_level_off_does_not_cost_metres_of_height(method, particles):
 def test_without_the_setting_the_early_level_off_is_metres_off():
     """The same flight without the evidence: the failure the evidence removes (so the bound above
     is not met by the flight alone)."""
-    fl = flight(0.5, 1)
-    t_level = fl.switch_times[2]
     model = dataclasses.replace(load_model("base_turn"), level_vertical_speed_var=None)
-    out = run_estimator(make_estimator(model, "sr_ukf"), fl, t_end=t_level + 30.0)
-    t = np.array([e.t for e in out])
-    d = np.array([e.x[2] for e in out])
-    sel = t >= t_level - 5.0
-    assert np.abs(d[sel] - fl.truth_at(t[sel], model.projection)[:, 2]).max() > 1.5
+    assert _level_off_run(model, "sr_ukf")[3].max() > 1.5
