@@ -27,7 +27,10 @@ from .types import BARO, EAST, GNSS_UP, NORTH, TRACK, TURN_RATE, Measurement
 LOG_2PI = float(np.log(2.0 * np.pi))
 PSI_MAX_SD = np.radians(45.0)  # psi is never more uncertain: its sigma points must not wrap around
 PSI_RESET_SD = np.radians(20.0)  # psi more uncertain than this is set by a track row, not corrected
-GATED_ROWS = (NORTH, EAST, GNSS_UP, BARO)  # rows the outlier gate may refuse
+# The outlier gate's groups: the rows of one sensor, tested and refused together, each apart from
+# the others (a corrupt baro sample must not take a good fix with it, nor the GNSS height the
+# horizontal position). The track and turn-rate rows are never gated (``update``).
+GATE_GROUPS = {"fix": (NORTH, EAST), "fix_height": (GNSS_UP,), "altitude": (BARO,)}
 # The fix rows of a cloud of filters come from the second-order expansion of the exact geodesy
 # around the cloud's centre when its error bound (kernels.poly_error_bound) is below this [m]:
 # a few times the rounding error of the exact evaluation itself (~3e-9 m: latitudes in degrees).
@@ -46,8 +49,9 @@ class StepContext(NamedTuple):
 
 class MeasurementResult(NamedTuple):
     """Outcome of a bank's measurement update: new x, S, per-filter log likelihood (B,), the
-    fused NIS over ``n_rows`` rows, whether the measurement was gated out, the noise state
-    after VB, fallbacks."""
+    fused NIS over ``n_rows`` rows, whether the gate refused the measurement's position (the
+    fix's horizontal rows; without a fix, its altitude row), the noise state after VB,
+    fallbacks. A refused group is not fused; the other rows are (``x``, ``S``, ``log_lik``)."""
 
     x: np.ndarray
     S: np.ndarray
@@ -57,6 +61,7 @@ class MeasurementResult(NamedTuple):
     rejected: bool
     noise: NoiseState
     n_fallback: int
+    refused: tuple[str, ...] = ()  # the GATE_GROUPS names the gate refused
 
 
 def sigma_weights(model: HybridModel) -> SigmaWeights:
@@ -193,11 +198,13 @@ def update(model: HybridModel, observer: Observer, ns: NoiseState, x: np.ndarray
 
     w_prior (B,): the filters' prior weights (mixture for the NIS and the VB statistics);
     gate: probability of rejecting a consistent position measurement, or None to fuse
-    everything. The gate acts on the position rows (fix and altitude, ``GATED_ROWS``): when
-    their NIS against the mixture exceeds the chi-square quantile ``1 - gate`` they are not
-    fused (``rejected``), and the track and turn-rate rows still are. Those two are never
-    gated: they are what tells the modes apart, and a mode switch the filter has not yet
-    made is exactly when they disagree most with its prediction.
+    everything. The gate tests each sensor's position rows apart (``GATE_GROUPS``: the fix's
+    north / east, its height, the baro altitude): a group whose NIS against the mixture exceeds
+    the chi-square quantile ``1 - gate`` of its size is not fused, and the other rows still
+    are. The track and turn-rate rows are never gated: they are what tells the modes apart,
+    and a mode switch the filter has not yet made is exactly when they disagree most with its
+    prediction. ``rejected`` says whether the position was refused: the fix's horizontal
+    group, or, in a step without a fix, the altitude.
     """
     layout = observer.layout
     rows = observer.rows(y, ctx.A_end, ctx.u[:3])
@@ -228,16 +235,21 @@ def update(model: HybridModel, observer: Observer, ns: NoiseState, x: np.ndarray
     spread = np.einsum("b,bij->ij", w_prior, pm.Pzz + dr[:, :, None] * dr[:, None, :])  # (m, m)
     Pyy = spread + np.diag(R)
     nis = float(rbar @ np.linalg.solve(Pyy, rbar))
-    gated = np.isin(rows, GATED_ROWS)
-    rejected = False
-    if gate is not None and gated.any():
-        g = np.flatnonzero(gated)
-        nis_g = float(rbar[g] @ np.linalg.solve(Pyy[np.ix_(g, g)], rbar[g]))
-        rejected = nis_g > chi2.isf(gate, g.size)
-    if rejected:
-        keep = np.flatnonzero(~gated)
+    refused = np.zeros(rows.size, dtype=bool)
+    names: list[str] = []
+    if gate is not None:
+        for name, group in GATE_GROUPS.items():
+            g = np.flatnonzero(np.isin(rows, group))
+            if g.size and rbar[g] @ np.linalg.solve(Pyy[np.ix_(g, g)], rbar[g]) > chi2.isf(gate, g.size):
+                refused[g] = True
+                names.append(name)
+    horizontal = np.isin(rows, (NORTH, EAST))
+    rejected = bool(refused[horizontal].any()) if horizontal.any() else bool(refused.any())
+    if refused.any():
+        keep = np.flatnonzero(~refused)
         if keep.size == 0:
-            return MeasurementResult(x, S, np.zeros(x.shape[0]), nis, rows.size, True, ns, 0)
+            return MeasurementResult(x, S, np.zeros(x.shape[0]), nis, rows.size, rejected, ns, 0,
+                                     tuple(names))
         rows, yv, ref, R, r, rbar = rows[keep], yv[keep], ref[keep], R[keep], r[:, keep], rbar[keep]
         spread = spread[np.ix_(keep, keep)]
         pm = _keep_rows(pm, keep)
@@ -245,7 +257,7 @@ def update(model: HybridModel, observer: Observer, ns: NoiseState, x: np.ndarray
         ns, R_vb = noise.vb_update(ns, model, rows, ref, reported, rbar, np.diag(spread))
         R = np.where(np.isnan(R_vb), R, R_vb)
     if isinstance(pm, _KernelPrediction):
-        keep_rows = None if not rejected else keep
+        keep_rows = None if not refused.any() else keep
 
         def reference(f):  # the numpy reference's prediction for the filters f
             p = predict_measurement(x[f], S[f], lambda X: observer.predict(X, y, all_rows, ctx.A_end,
@@ -257,7 +269,7 @@ def update(model: HybridModel, observer: Observer, ns: NoiseState, x: np.ndarray
     else:
         x_post, S_post, Sy, n_fb = measurement_update(x, S, pm, yv, R[None, :], sw, layout.normalize)
         log_lik = log_normal(r, Sy)
-    return MeasurementResult(x_post, S_post, log_lik, nis, rows.size, rejected, ns, n_fb)
+    return MeasurementResult(x_post, S_post, log_lik, nis, rows.size, rejected, ns, n_fb, tuple(names))
 
 
 class _KernelPrediction(NamedTuple):

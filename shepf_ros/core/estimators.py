@@ -199,7 +199,7 @@ class HybridEstimator:
             mode_names=self.mode_names, state_names=self.model.layout.names, v_ned=res.v_ned,
             innovation_nis=out.nis,
             diagnostics={"n_eff": out.n_eff, "downdate_fallbacks": state.n_fallback,
-                         "rejected": out.rejected, "rows": out.n_rows,
+                         "rejected": out.rejected, "refused": out.refused, "rows": out.n_rows,
                          "particles": int(state.bank.x.shape[0]) if self.cfg.particles else 0},
             transition=transition,
         )

@@ -61,6 +61,7 @@ class ProcessNoise:
     lateral_acceleration: float = 0.0  # m/s^2: unpredictable lateral acceleration, psi noise (a/V)^2
     velocity_bias: float = 1e-8  # (m/s)^2/s on each velocity bias
     baro_bias: float = 1e-3  # m^2/s on the baro bias
+    timing: float = 0.0  # s^2/s: diffusion of the data's timing error; n and e get timing * V^2
 
 
 @dataclass(frozen=True)
@@ -97,6 +98,7 @@ class HybridModel:
     resampling: str = "optimal"
     level_vertical_speed_var: float | None = None  # [m^2/s^2] (vertical_speed.py); None: no such evidence
     vertical_speed_max: float = 20.0  # [m/s] climb / descent speeds are uniform within +-this
+    reported_scale_min: float = 1.0  # floor of the adaptive R scale of a row that reports its variance
 
     @property
     def mode_names(self) -> tuple[str, ...]:

@@ -49,6 +49,7 @@ class StepOutput(NamedTuple):
     n_eff: float
     n_fallback: int
     transition: Transition | None = None  # with record=True: what the smoother needs
+    refused: tuple[str, ...] = ()  # the sensors the outlier gate refused (bank.GATE_GROUPS)
 
 
 def initial(model: HybridModel, x0: np.ndarray, S0: np.ndarray) -> GaussianBank:
@@ -87,23 +88,20 @@ def step(model: HybridModel, observer: Observer, gb: GaussianBank, ns: NoiseStat
         x[ia], S[ia] = xa, Sa
         C = cross[0] if record else None
     alpha = prior.copy()
-    nis, n_rows, rejected = None, 0, False
+    nis, n_rows, rejected, refused = None, 0, False, ()
     if y is not None:
         w_prior = prior[ia] / prior[ia].sum()
         res = bank.update(model, observer, ns, x[ia], S[ia], w_prior, y, ctx, sw, adaptive, gate)
-        nis, n_rows, rejected, ns = res.nis, res.n_rows, res.rejected, res.noise
+        nis, n_rows, rejected, refused, ns = res.nis, res.n_rows, res.rejected, res.refused, res.noise
         n_fb += res.n_fallback
-        log_lik = None
-        if not rejected:
-            x[ia], S[ia] = res.x, res.S
-            log_lik = res.log_lik
+        x[ia], S[ia] = res.x, res.S  # the rows the gate kept (all of them, or none)
+        log_lik = res.log_lik
         evidence = vertical_speed.log_likelihood(model, float(ns.var_v[2]), x[ia], S[ia], ia, y)
         if evidence is not None:
-            log_lik = evidence if log_lik is None else log_lik + evidence
-        if log_lik is not None:  # eq. 24
-            lp = np.log(np.maximum(prior[ia], 1e-300)) + log_lik
-            lp = np.exp(lp - lp.max())
-            alpha[ia] = prior[ia].sum() * lp / lp.sum()
+            log_lik = log_lik + evidence
+        lp = np.log(np.maximum(prior[ia], 1e-300)) + log_lik  # eq. 24
+        lp = np.exp(lp - lp.max())
+        alpha[ia] = prior[ia].sum() * lp / lp.sum()
     alpha = alpha / alpha.sum()
     a = alpha[ia] / alpha[ia].sum()
     xf, Pf = bank.mixture_moments(x[ia], S[ia], a, model)
@@ -114,7 +112,7 @@ def step(model: HybridModel, observer: Observer, gb: GaussianBank, ns: NoiseStat
         xp, Pp = (x0, P0) if C is None else (xa, covariance(Sa))
         tr = gaussian_transition(model.layout, gamma * gb.alpha[:, None], gb.x, ia, x0, P0, xp, Pp,
                                  P0 if C is None else C, x, covariance(S), alpha_f, MIX_TOL)
-    out = StepOutput(xf, Pf, alpha, nis, n_rows, rejected, 1.0, n_fb, tr)
+    out = StepOutput(xf, Pf, alpha, nis, n_rows, rejected, 1.0, n_fb, tr, refused)
     return GaussianBank(x, S, alpha, active), ns, out
 
 

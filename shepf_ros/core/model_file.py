@@ -35,6 +35,8 @@ A new procedure is a new file, not new code. Format (``data/base_turn.yaml`` is 
                                          # hold); with it the velocity's vertical component is mode
                                          # evidence (core/vertical_speed.py)
       vertical_speed_max: 20.0           # [m/s]: climb / descent speeds, uniform within +-this
+      reported_scale_min: 1.0            # the adaptive R's floor, as a fraction of a variance the
+                                         # measurement reports (1: never below what it says)
     filter: {alpha: 1.0, beta: 2.0, kappa: 0.0, forgetting_factor: 0.99, prior_strength: 2.0,
              velocity_noise_window: 100, mode_epsilon: 1.0e-6, resampling: optimal}
 
@@ -74,7 +76,7 @@ from .state import StateLayout
 PROJECTIONS = ("tangent_plane", "great_circle")
 RESAMPLING = ("optimal", "systematic", "multinomial", "stratified", "residual")
 PROCESS_KEYS = ("horizontal", "vertical", "level", "heading_hold", "turning", "turn_rate",
-                "lateral_acceleration", "velocity_bias", "baro_bias")
+                "lateral_acceleration", "velocity_bias", "baro_bias", "timing")
 
 
 def data_path(name: str) -> Path:
@@ -131,7 +133,7 @@ def parse_model(doc: dict) -> HybridModel:
                                boolean(states.get("turn_rate", False), "states.turn_rate"))
     noise = mapping(doc.get("noise"), "noise")
     no_unknown(noise, {"P0", "velocity_var", "acceleration_var", "R0", "R0_baro", "process", "r_max",
-                       "level_vertical_speed_var", "vertical_speed_max"}, "noise")
+                       "level_vertical_speed_var", "vertical_speed_max", "reported_scale_min"}, "noise")
     filt = mapping(doc.get("filter"), "filter")
     no_unknown(filt, {"alpha", "beta", "kappa", "forgetting_factor", "prior_strength",
                       "velocity_noise_window", "mode_epsilon", "resampling"}, "filter")
@@ -178,6 +180,7 @@ def parse_model(doc: dict) -> HybridModel:
         level_vertical_speed_var=None if noise.get("level_vertical_speed_var") is None
         else positive(noise["level_vertical_speed_var"], "noise.level_vertical_speed_var"),
         vertical_speed_max=positive(noise.get("vertical_speed_max", 20.0), "noise.vertical_speed_max"),
+        reported_scale_min=_fraction(noise.get("reported_scale_min", 1.0), "noise.reported_scale_min"),
     )
     _check_rows(model)
     _check_graph(model)
@@ -207,6 +210,13 @@ def _process(value) -> ProcessNoise:
     d = mapping(value, "noise.process")
     no_unknown(d, set(PROCESS_KEYS), "noise.process")
     return ProcessNoise(**{k: positive(v, f"noise.process.{k}", zero_ok=True) for k, v in d.items()})
+
+
+def _fraction(value, field: str) -> float:
+    f = positive(value, field)
+    if f > 1.0:
+        raise ModelFileError(f"{field}: must be in (0, 1], got {f}")
+    return f
 
 
 def _r_max(value) -> np.ndarray:

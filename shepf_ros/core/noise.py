@@ -4,9 +4,16 @@
 the velocity input's noise carried through the model, plus small model-error densities from
 the model file (``ProcessNoise``). Per step of ``dt`` and per filter:
 
-* n, e: ``(var_vh T_v + q_horizontal) dt`` with ``var_vh`` the velocity noise variance per
-  sample (mean of north and east) and ``T_v`` the velocity sample period: a sample's error is
-  held for ``T_v``, so position error grows as a random walk of ``var_v T_v`` per second;
+* n, e: ``(var_vh T_v + q_horizontal + q_timing V^2) dt`` with ``var_vh`` the velocity noise
+  variance per sample (mean of north and east) and ``T_v`` the velocity sample period: a
+  sample's error is held for ``T_v``, so position error grows as a random walk of
+  ``var_v T_v`` per second. ``q_timing`` [s^2/s] is the diffusion of the data's timing error,
+  ``V`` the ground speed: a surveillance fix is stamped when it was sent on, not when it was
+  measured (an ADS-B state vector carries a position up to seconds old, and the age wanders
+  from one report to the next), so the fixes' along-track error is a slowly varying
+  ``V tau`` that is modelled as a random walk of the position the fixes measure, not as white
+  noise (fixes with white noise of that size would be averaged, and the track would then lag
+  or lead every run of them). Diagonal, so on both axes;
 * d: climb / descent modes ``(var_vd T_v + q_vertical) dt``; level modes ``q_level dt``;
 * psi: ``(q_heading_hold + (a_lat / V)^2) dt`` or ``(q_turning + (a_lat / V)^2) dt``, with
   ``a_lat`` the model's unpredictable lateral acceleration [m/s^2] and V the ground speed: a
@@ -31,8 +38,10 @@ the step's predicted moments (exact for a linear row): ``R = (beta / alpha) r_re
 ``S = P_zz + R``, posterior residual ``e = R r / S``, posterior spread
 ``P+_zz = P_zz - P_zz^2 / S``, ``alpha = rho alpha + 1/2``,
 ``beta = rho beta + (e^2 + P+_zz) / (2 r_ref)``. When the measurement reports its variance, the
-scale never goes below one (a receiver that says 2 m is not trusted to 0.5 m); ``r_max`` caps
-R. The rows are treated as independent (diagonal R), as the paper's ``diag(diag(.))``.
+scale never goes below the model's ``reported_scale_min`` (1: a receiver that says 2 m is never
+trusted to 0.5 m; below 1 for sources whose report is a bound, not an estimate: an ADS-B NACp,
+or a fixed guess written by a converter); ``r_max`` caps R. The rows are treated as
+independent (diagonal R), as the paper's ``diag(diag(.))``.
 """
 from __future__ import annotations
 
@@ -113,7 +122,7 @@ def process_noise(ns: NoiseState, model: HybridModel, turning: np.ndarray, level
     B = turning.shape[0]
     q = np.zeros((B, layout.dim))
     var_vh = 0.5 * (ns.var_v[0] + ns.var_v[1])
-    q[:, 0] = q[:, 1] = (var_vh * ns.t_v + p.horizontal) * dt
+    q[:, 0] = q[:, 1] = (var_vh * ns.t_v + p.horizontal + p.timing * speed**2) * dt
     q[:, 2] = np.where(level, p.level, ns.var_v[2] * ns.t_v + p.vertical) * dt
     lateral = (p.lateral_acceleration / max(speed, V_MIN)) ** 2  # a slow vehicle turns at will
     q[:, 3] = (np.where(turning, p.turning, p.heading_hold) + lateral) * dt
@@ -151,7 +160,8 @@ def measurement_variances(ns: NoiseState, model: HybridModel, rows: np.ndarray, 
             R[k] = model.acceleration_var / speeds[TURN_RATE] ** 2
             continue
         s = ns.beta[r] / ns.alpha[r] if adaptive else 1.0
-        R[k] = _bounded(s, ref[k], np.isfinite(reported[r]) and reported[r] > 0, model.r_max[r])
+        R[k] = _bounded(s, ref[k], np.isfinite(reported[r]) and reported[r] > 0, model.r_max[r],
+                        model.reported_scale_min)
     return R
 
 
@@ -172,13 +182,14 @@ def vb_update(ns: NoiseState, model: HybridModel, rows: np.ndarray, ref: np.ndar
         has_report = bool(np.isfinite(reported[row]) and reported[row] > 0)
         a = rho * alpha[row] + 0.5
         b0 = rho * beta[row]
-        R = _bounded(beta[row] / alpha[row], ref[k], has_report, model.r_max[row])
+        floor = model.reported_scale_min
+        R = _bounded(beta[row] / alpha[row], ref[k], has_report, model.r_max[row], floor)
         for _ in range(VB_ITERATIONS):
             S = Pzz[k] + R
             e = R * r[k] / S
             post = Pzz[k] - Pzz[k] ** 2 / S
             b = b0 + 0.5 * (e * e + post) / ref[k]
-            R_new = _bounded(b / a, ref[k], has_report, model.r_max[row])
+            R_new = _bounded(b / a, ref[k], has_report, model.r_max[row], floor)
             converged = abs(R_new - R) <= VB_TOLERANCE * R
             R = R_new
             if converged:
@@ -188,7 +199,7 @@ def vb_update(ns: NoiseState, model: HybridModel, rows: np.ndarray, ref: np.ndar
     return ns._replace(alpha=alpha, beta=beta), R_out
 
 
-def _bounded(scale: float, ref: float, has_report: bool, r_max: float) -> float:
-    s = max(scale, 1.0) if has_report else scale
+def _bounded(scale: float, ref: float, has_report: bool, r_max: float, floor: float) -> float:
+    s = max(scale, floor) if has_report else scale
     return float(min(s * ref, max(r_max, ref)))
 

@@ -95,15 +95,14 @@ def step(model: HybridModel, observer: Observer, pb: ParticleBank, ns: NoiseStat
         x, S, n_fb, *cross = bank.predict(model, ns, x, S, mode, ctx, sw, cross=record)
         C = cross[0] if record else None
     xp, Sp = x, S
-    nis, n_rows, rejected = None, 0, False
+    nis, n_rows, rejected, refused = None, 0, False, ()
     if y is not None:
         res = bank.update(model, observer, ns, x, S, np.exp(logw), y, ctx, sw, adaptive, gate)
-        nis, n_rows, rejected, ns = res.nis, res.n_rows, res.rejected, res.noise
+        nis, n_rows, rejected, refused, ns = res.nis, res.n_rows, res.rejected, res.refused, res.noise
         n_fb += res.n_fallback
-        if not rejected:
-            x, S = res.x, res.S
-            logw = logw + res.log_lik
-            logw -= _logsumexp(logw)
+        x, S = res.x, res.S  # the rows the gate kept (all of them, or none)
+        logw = logw + res.log_lik
+        logw -= _logsumexp(logw)
     evidence = vertical_speed.log_likelihood(model, float(ns.var_v[2]), x, S, mode, y)
     if evidence is not None:
         logw = logw + evidence
@@ -124,7 +123,7 @@ def step(model: HybridModel, observer: Observer, pb: ParticleBank, ns: NoiseStat
                                      covariance(Sp), P0 if C is None else C)
         xm, Pm, _ = group_moments(model.layout, x, covariance(S), w, mode, M)
         tr = Transition._make((*summary, xm, Pm, alpha, False))
-    out = StepOutput(xf, Pf, alpha, nis, n_rows, rejected, n_eff, n_fb, tr)
+    out = StepOutput(xf, Pf, alpha, nis, n_rows, rejected, n_eff, n_fb, tr, refused)
     return ParticleBank(x, S, mode, logw), ns, out
 
 

@@ -282,8 +282,8 @@ class EstimationPipeline:
         self._t = t
         for kind in kinds:
             self._last_measurement[kind] = t
-        if estimate.diagnostics.get("rejected"):
-            self.stats["+".join(kinds) + "_gated"] += 1
+        for sensor in estimate.diagnostics.get("refused", ()):
+            self.stats[f"{sensor}_gated"] += 1
         estimate.diagnostics["source"] = "+".join(kinds) if kinds else "predict"
         if "fix" in kinds and self._track.lost(t, bool(estimate.diagnostics.get("rejected"))):
             self.stats["track_lost"] += 1

@@ -120,6 +120,9 @@ def test_other_field_errors_are_named(doc):
         (("initial_mode",), "XX", "initial_mode"),
         (("noise", "level_vertical_speed_var"), -0.01, "noise.level_vertical_speed_var"),
         (("noise", "vertical_speed_max"), 0.0, "noise.vertical_speed_max"),
+        (("noise", "reported_scale_min"), 1.5, "noise.reported_scale_min"),
+        (("noise", "reported_scale_min"), 0.0, "noise.reported_scale_min"),
+        (("noise", "process", "timing"), -0.1, "noise.process.timing"),
     ]
     for path, value, fragment in cases:
         d = copy.deepcopy(doc)

@@ -222,3 +222,36 @@ def test_reported_variance_is_a_floor_of_the_adapted_R():
         assert np.all(R >= reported)
     ns = adaptive.state.noise
     assert np.all(ns.beta[:3] / ns.alpha[:3] < 0.2)  # the data alone would have trusted them more
+
+
+def test_a_lower_reported_scale_min_lets_vb_go_below_the_report_down_to_that_fraction():
+    """The same fixes, ten times better than they report, with ``reported_scale_min`` 0.05 (a
+    report that is a bound, as ADS-B's NACp): R goes below the report, never below 5 % of it."""
+    reported = np.array([4.0, 4.0, 9.0])
+    model = dataclasses.replace(rest_model(np.array([9.0, 9.0, 25.0, 4.0]), forgetting=0.98),
+                                reported_scale_min=0.05)
+    est = make_estimator(model, "asr_ukf")
+    rng = np.random.default_rng(1)
+    lat, lon, h = rest_position()
+    est.initialize_from_fix(0.0, Measurement.fix(lat, lon, h), np.zeros(6))
+    R_actual = np.r_[reported / 100.0, 1e-4]
+    for k in range(1, 301):
+        y = noisy_fix(rng, lat, lon, h, R_actual, reported)
+        y = Measurement.fix(y.lat_deg, y.lon_deg, y.h_m, reported)
+        est.step(float(k), np.zeros(6), y)
+        R = noise.measurement_variances(est.state.noise, model, y.rows, reported,
+                                        np.r_[reported, np.nan, np.nan, np.nan], {}, True)
+        assert np.all(R >= 0.05 * reported * (1 - 1e-12))
+    assert np.all(R < 0.2 * reported)  # the data took it below the report, towards the floor
+
+
+def test_timing_noise_adds_its_density_times_the_squared_speed_on_n_and_e():
+    base = load_model()
+    timed = dataclasses.replace(base, process=dataclasses.replace(base.process, timing=0.05))
+    ns = noise.initial_noise(base)
+    flags = np.array([False, True])
+    dt, speed = 0.1, 120.0
+    q0 = noise.process_noise(ns, base, flags, flags, dt, speed)
+    q1 = noise.process_noise(ns, timed, flags, flags, dt, speed)
+    np.testing.assert_allclose(q1[:, :2] - q0[:, :2], 0.05 * speed**2 * dt, rtol=1e-12)
+    np.testing.assert_array_equal(q1[:, 2:], q0[:, 2:])
