@@ -88,7 +88,8 @@ def step(model: HybridModel, observer: Observer, gb: GaussianBank, ns: NoiseStat
         x[ia], S[ia] = xa, Sa
         C = cross[0] if record else None
     alpha = prior.copy()
-    nis, n_rows, rejected, refused = None, 0, False, ()
+    nis, n_rows, rejected = None, 0, False
+    refused: tuple[str, ...] = ()
     if y is not None:
         w_prior = prior[ia] / prior[ia].sum()
         res = bank.update(model, observer, ns, x[ia], S[ia], w_prior, y, ctx, sw, adaptive, gate)

@@ -95,7 +95,8 @@ def step(model: HybridModel, observer: Observer, pb: ParticleBank, ns: NoiseStat
         x, S, n_fb, *cross = bank.predict(model, ns, x, S, mode, ctx, sw, cross=record)
         C = cross[0] if record else None
     xp, Sp = x, S
-    nis, n_rows, rejected, refused = None, 0, False, ()
+    nis, n_rows, rejected = None, 0, False
+    refused: tuple[str, ...] = ()
     if y is not None:
         res = bank.update(model, observer, ns, x, S, np.exp(logw), y, ctx, sw, adaptive, gate)
         nis, n_rows, rejected, refused, ns = res.nis, res.n_rows, res.rejected, res.refused, res.noise
