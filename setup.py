@@ -25,11 +25,12 @@ setup(
         ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
         ("share/" + PACKAGE + "/launch", glob("launch/*.launch.py")),
     ],
-    install_requires=["numpy", "scipy", "numba", "pyyaml", "rosbags", "pymavlink", "matplotlib", "tqdm"],
+    install_requires=["numpy", "scipy", "numba", "pyyaml", "rosbags", "pymavlink", "matplotlib", "tqdm",
+                      "pandas", "pyarrow"],
     extras_require={
         # Only for machines without a ROS 2 install: a ROS machine already has rclpy.
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
-        "test": ["pytest", "filterpy", "pymap3d", "ruff", "mypy"],
+        "test": ["pytest", "filterpy", "pymap3d", "ruff", "mypy", "polars"],
     },
     zip_safe=True,
     entry_points={

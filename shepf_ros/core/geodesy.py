@@ -178,6 +178,15 @@ def great_circle_geodetic_to_ned(lat_deg, lon_deg, h_m, datum: Datum, radius_m: 
     return dist * np.cos(bearing), dist * np.sin(bearing), datum.h_m - h
 
 
+def model_ned_to_geodetic(n, e, d, datum: Datum, projection: str):
+    """(n, e, d) [m] in a model's projection at ``datum`` -> geodetic (lat, lon [deg], h [m]):
+    :func:`great_circle_ned_to_geodetic` for ``"great_circle"``, else the tangent plane's
+    :func:`ned_to_geodetic`."""
+    if projection == "great_circle":
+        return great_circle_ned_to_geodetic(n, e, d, datum)
+    return ned_to_geodetic(n, e, d, datum)
+
+
 def radii_of_curvature(lat_deg):
     """Meridian radius M and prime-vertical radius N [m] of WGS-84 at latitude ``lat_deg`` [deg]."""
     sl = np.sin(np.radians(np.asarray(lat_deg, dtype=float)))
