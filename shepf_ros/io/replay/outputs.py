@@ -42,21 +42,27 @@ class OutputMessages:
 class EstimateLog:
     """estimates.csv rows, written as they come, the count, and for the plot a decimated
     buffer (:class:`~shepf_ros.io.replay.decimated.Decimated`: t, n, e, d, the mode
-    probabilities), bounded whatever the length."""
+    probabilities), bounded whatever the length. Beside n, e, d [m] the rows carry the
+    estimate's ``latitude``, ``longitude`` [deg] and ``altitude_m`` (WGS-84 ellipsoidal height
+    [m]): the model's projection inverted at the datum (:func:`to_geodetic`)."""
 
     def __init__(self, path: Path, mode_names: tuple[str, ...]):
         self.mode_names = mode_names
         self._file = open(path, "w", newline="")
         self._csv = csv.writer(self._file)
-        self._csv.writerow(["t_s", "n_m", "e_m", "d_m", "psi_deg", "sigma_n_m", "sigma_e_m",
-                            "sigma_d_m", "sigma_psi_deg", "map_mode", *[f"p_{m}" for m in mode_names],
+        self._csv.writerow(["t_s", "n_m", "e_m", "d_m", "latitude", "longitude", "altitude_m",
+                            "psi_deg", "sigma_n_m", "sigma_e_m", "sigma_d_m", "sigma_psi_deg",
+                            "map_mode", *[f"p_{m}" for m in mode_names],
                             "nis", "source"])
         self.count = 0
         self.track = Decimated()
 
-    def add(self, est) -> None:
+    def add(self, est, datum: geodesy.Datum, projection: str) -> None:
+        """Write one estimate, in the NED frame of the model's ``projection`` at ``datum``."""
         sig = np.sqrt(np.clip(np.diag(est.P), 0.0, None))
+        lat, lon, h = geodesy.model_ned_to_geodetic(*est.x[:3], datum, projection)
         self._csv.writerow([f"{est.t:.6f}", *(f"{v:.4f}" for v in est.x[:3]),
+                            f"{float(lat):.9f}", f"{float(lon):.9f}", f"{float(h):.4f}",
                             f"{math.degrees(est.x[3]):.4f}", *(f"{v:.4f}" for v in sig[:3]),
                             f"{math.degrees(sig[3]):.4f}", est.map_mode_name,
                             *(f"{p:.6f}" for p in est.mode_probabilities),

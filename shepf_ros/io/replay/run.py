@@ -14,12 +14,13 @@ import math
 import sys
 import time
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from shepf_ros.core.types import Estimate
 from shepf_ros.estimation.params import EstimatorParams
 from shepf_ros.estimation.samples import FixSample, Sample
 from shepf_ros.io.bag import BagError, BagWriter, seconds_to_ns
@@ -35,10 +36,51 @@ from shepf_ros.io.replay.outputs import (
     truth_in_model_frame,
     truth_metrics,
 )
-from shepf_ros.io.replay.smoothing import ReplaySmoothing, add_smoothed_columns, estimator_factory
+from shepf_ros.io.replay.smoothing import (
+    ReplaySmoothing,
+    SmoothedTrack,
+    add_smoothed_columns,
+    estimator_factory,
+)
 from shepf_ros.io.replay.sources import TRUTH_MODE, TRUTH_POSE, Event
 
 FAR_DATUM_M = 200e3  # a first fix farther than this from the datum gets a warning
+
+
+NOT_REJECTIONS = ("initializations", "resets", "started_on_baro_height", "track_lost",
+                  "velocity_from_fixes")  # pipeline.stats keys that count events, not refused samples
+
+
+class FilterPass:
+    """The estimation pipeline over one recording's samples, with the smoother's recorder when
+    smoothing: the part every replay shares (a bag, a ``.tlog``, each flight of a table).
+
+    :meth:`estimates` streams the pipeline's estimates (:meth:`EstimationPipeline.iter_run`, the
+    samples in the order given); :meth:`smoothed` runs the backward pass after it;
+    :meth:`rejected` counts the refused samples by reason."""
+
+    def __init__(self, params: EstimatorParams, model, smooth: bool = False):
+        from shepf_ros.estimation.pipeline import EstimationPipeline
+
+        self.model = model
+        self.pipeline = EstimationPipeline(params, model, estimator_factory() if smooth else None)
+        self.smoothing = ReplaySmoothing(model, params.frame_id) if smooth else None
+
+    def estimates(self, samples: Iterable[Sample]) -> Iterator[Estimate]:
+        for est in self.pipeline.iter_run(samples):
+            if self.smoothing is not None:
+                self.smoothing.add(est)
+            yield est
+
+    def smoothed(self) -> SmoothedTrack | None:
+        """The smoothed track of the steps so far (None without smoothing or steps)."""
+        return None if self.smoothing is None else self.smoothing.smoothed()
+
+    def rejected(self, source_rejected: Counter | None = None) -> Counter:
+        """Refused samples by reason: the source's (unreadable messages) and the pipeline's."""
+        stats = self.pipeline.stats
+        return Counter(source_rejected or {}) + Counter(
+            {k: v for k, v in stats.items() if k not in NOT_REJECTIONS})
 
 
 @dataclass
@@ -140,12 +182,11 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
            progress: bool = True, plot: bool = True, model=None, smooth: bool = False) -> ReplayResult:
     """Run the pipeline over ``source`` events and write every output into ``out_dir``;
     ``smooth``: also the smoothed track (``smoothing.py``)."""
-    from shepf_ros.estimation.pipeline import EstimationPipeline
     from shepf_ros.estimation.start import load_configured_model
 
     model = model if model is not None else load_configured_model(params)
-    pipeline = EstimationPipeline(params, model, estimator_factory() if smooth else None)
-    smoothing = ReplaySmoothing(model, params.frame_id) if smooth else None
+    filter_pass = FilterPass(params, model, smooth)
+    pipeline, smoothing = filter_pass.pipeline, filter_pass.smoothing
     track = None
     builder = OutputMessages(params)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -157,10 +198,8 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
     try:
         with BagWriter(out_dir / "bag", storage=storage) as bag:
             try:
-                for est in pipeline.iter_run(rec.samples(bag)):
-                    if smoothing is not None:
-                        smoothing.add(est)
-                    log.add(est)
+                for est in filter_pass.estimates(rec.samples(bag)):
+                    log.add(est, pipeline.datum, model.projection)
                     rec.estimate(est, pipeline, model)
                     for topic, msg in builder.build(est):
                         bag.write(topic, seconds_to_ns(est.t), msg)
@@ -199,10 +238,7 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
         if math.isfinite(rms):  # nan: no fix inside the estimates' span
             metrics["fix_follow_rms_m"] = rms
     duration = source.duration_s
-    not_rejections = ("initializations", "resets", "started_on_baro_height", "track_lost",
-                      "velocity_from_fixes")
-    rejected = Counter(source.rejected) + Counter({k: v for k, v in pipeline.stats.items()
-                                                   if k not in not_rejections})
+    rejected = filter_pass.rejected(source.rejected)
     if smoothing is not None:
         # against the plot's truth (decimated beyond 8192 samples); no mode truth is kept for it
         metrics_smoothed = {} if track is None else truth_metrics(

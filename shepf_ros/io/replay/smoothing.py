@@ -53,6 +53,12 @@ class SmoothedTrack:
     def map_mode(self) -> np.ndarray:
         return np.argmax(self.alpha, axis=1)
 
+    def steps(self) -> list[SmoothedStep]:
+        """Each smoothed step as an estimate-like record (what the message builders and
+        ``io.tables.output.estimates_frame`` read)."""
+        return [SmoothedStep(self.t[i], self.x[i], self.P[i], self.alpha[i], self.mode_names)
+                for i in range(self.t.size)]
+
 
 class ReplaySmoothing:
     """The recorder hook of a replay and the smoothed outputs."""
@@ -68,6 +74,16 @@ class ReplaySmoothing:
 
     def finish(self, bag) -> SmoothedTrack | None:
         """Run the backward pass and write the smoothed messages to ``bag``; None without steps."""
+        track = self.smoothed()
+        if track is not None:
+            for est in track.steps():
+                stamp = seconds_to_ns(est.t)
+                bag.write(OUT_SMOOTHED_POSE, stamp, messages.pose_msg(est, self.types, self.frame_id))
+                bag.write(OUT_SMOOTHED_PROBS, stamp, messages.mode_probabilities_msg(est, self.types))
+        return track
+
+    def smoothed(self) -> SmoothedTrack | None:
+        """Run the backward pass over the recorded steps; None without steps."""
         rec = self.recorder
         T = rec.steps
         if T == 0:
@@ -78,13 +94,7 @@ class ReplaySmoothing:
         for i, (ti, xi, Pi, ai) in zip(range(T - 1, -1, -1), rec.iter_smoothed(), strict=True):
             t[i], x[i], P[i], alpha[i] = ti, xi[:4], Pi[:4, :4], ai
         self.backward_s = time.perf_counter() - t0
-        track = SmoothedTrack(t, x, P, alpha, rec.mode_names)
-        for i in range(T):
-            est = _Smoothed(t[i], x[i], P[i], alpha[i], rec.mode_names)
-            stamp = seconds_to_ns(t[i])
-            bag.write(OUT_SMOOTHED_POSE, stamp, messages.pose_msg(est, self.types, self.frame_id))
-            bag.write(OUT_SMOOTHED_PROBS, stamp, messages.mode_probabilities_msg(est, self.types))
-        return track
+        return SmoothedTrack(t, x, P, alpha, rec.mode_names)
 
     def summary(self, track: SmoothedTrack | None) -> dict:
         return {"steps": self.recorder.steps, "segments": len(self.recorder.segments),
@@ -93,14 +103,18 @@ class ReplaySmoothing:
 
 
 @dataclass
-class _Smoothed:
-    """What the message builders read of an estimate."""
+class SmoothedStep:
+    """One smoothed step: ``t`` [s], ``x`` (4,), ``P`` (4, 4), ``mode_probabilities`` (M,)."""
 
     t: float
     x: np.ndarray
     P: np.ndarray
     mode_probabilities: np.ndarray
     mode_names: tuple[str, ...]
+
+    @property
+    def map_mode(self) -> int:
+        return int(np.argmax(self.mode_probabilities))
 
 
 def add_smoothed_columns(path: Path, track: SmoothedTrack) -> None:
