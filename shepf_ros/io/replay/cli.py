@@ -15,6 +15,9 @@ from shepf_ros.io.bag import BagError
 from shepf_ros.io.replay.outputs import format_summary
 from shepf_ros.io.replay.run import replay
 from shepf_ros.io.replay.sources import ReplayError, embedded_recording, open_source, parse_topic_map
+from shepf_ros.io.tables import cli as table_cli
+from shepf_ros.io.tables.columns import TableError
+from shepf_ros.io.tables.reading import is_table_path
 
 OVERRIDES = ("method", "particles", "seed")
 
@@ -33,8 +36,10 @@ def _parser() -> argparse.ArgumentParser:
                     "parameter file as the node, no ROS runtime) and write a rosbag2 with the estimates, "
                     "estimates.csv, track.png and summary.json.")
     p.add_argument("input", nargs="?", type=Path,
-                   help="rosbag2 directory, .db3, .mcap, ROS 1 .bag or MAVLink .tlog "
-                        "(default: the embedded simulated base-turn recording)")
+                   help="rosbag2 directory, .db3, .mcap, ROS 1 .bag, MAVLink .tlog, or a trajectory "
+                        "table (.parquet, .csv, .jsonl; traffic / OpenSky columns, many aircraft: "
+                        "one Parquet dataset of estimates by flight) (default: the embedded "
+                        "simulated base-turn recording)")
     p.add_argument("--out", type=Path, default=None,
                    help="output directory (default ./shepf_replay_<input name>); must not hold a "
                         "previous replay unless --force")
@@ -61,6 +66,7 @@ def _parser() -> argparse.ArgumentParser:
                         "estimates.csv, the smoothed track in track.png; prints the peak memory")
     p.add_argument("--no-plot", action="store_true", help="do not draw track.png")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    table_cli.add_arguments(p)
     return p
 
 
@@ -118,11 +124,15 @@ def main(argv=None) -> int:
             raise ReplayError(" ".join(str(exc).split())) from None
         path = args.input if args.input is not None else embedded_recording()
         out = args.out or Path(f"shepf_replay_{path.stem or 'input'}")
+        if is_table_path(path):
+            return table_cli.run(args, params, model, path, out)
+        if table_cli.table_only_options(args):
+            raise ReplayError(f"{', '.join(table_cli.table_only_options(args))}: for table inputs only")
         source = open_source(path, params, parse_topic_map(args.topic_map))
         _prepare_out(out, args.force)
         result = replay(source, params, out, storage=args.format, progress=not args.no_progress,
                         plot=not args.no_plot, model=model, smooth=args.smooth)
-    except ReplayError as exc:
+    except (ReplayError, TableError) as exc:
         print(f"shepf-replay: error: {exc}", file=sys.stderr)
         return 2
     except BagError as exc:

@@ -124,24 +124,10 @@ class FlightDataset:
         self.summary_rows.append(dict(row))
 
     def summary(self) -> pd.DataFrame:
-        """This run's summary rows over a previous run's (those of other flights kept), sorted
-        by start time, then ``flight_id``; count columns (``rejected_*``, ``rows_*``) 0-filled."""
-        new = pd.DataFrame(self.summary_rows)
+        """This run's summary rows over a previous run's (those of other flights kept):
+        :func:`summary_table`."""
         previous = self.out_dir / "summary.parquet"
-        if previous.is_file():
-            old = pd.read_parquet(previous)
-            if len(new):
-                old = old[~old["flight_id"].isin(new["flight_id"])]
-            frames = [df for df in (old, new) if len(df)]
-            new = pd.concat(frames, ignore_index=True) if frames else new
-        if new.empty:
-            return pd.DataFrame({"flight_id": pd.Series(dtype=object)})
-        new = new.drop_duplicates("flight_id", keep="last")
-        for name in new.columns:
-            if name.startswith(("rejected_", "rows_")):
-                new[name] = new[name].fillna(0).astype(np.int64)
-        keys = [k for k in ("start", "flight_id") if k in new.columns]
-        return new.sort_values(keys, kind="stable").reset_index(drop=True)
+        return summary_table(self.summary_rows, pd.read_parquet(previous) if previous.is_file() else None)
 
     def close(self) -> pd.DataFrame:
         """Write ``summary.parquet`` and ``summary.csv``; returns the summary."""
@@ -149,3 +135,21 @@ class FlightDataset:
         table.to_parquet(self.out_dir / "summary.parquet", index=False)
         table.to_csv(self.out_dir / "summary.csv", index=False)
         return table
+
+
+def summary_table(rows: list[dict], previous: pd.DataFrame | None = None) -> pd.DataFrame:
+    """Summary rows (dicts with a ``flight_id``) as a table, over ``previous`` (its rows of other
+    flights kept), sorted by ``start``, then ``flight_id``; the count columns (``rejected_*``,
+    ``rows_*``) 0-filled where a flight had none."""
+    new = pd.DataFrame(rows)
+    if previous is not None and len(previous):
+        kept = previous[~previous["flight_id"].isin(new["flight_id"])] if len(new) else previous
+        new = pd.concat([df for df in (kept, new) if len(df)], ignore_index=True)
+    if new.empty:
+        return pd.DataFrame({"flight_id": pd.Series(dtype=object)})
+    new = new.drop_duplicates("flight_id", keep="last")
+    for name in new.columns:
+        if name.startswith(("rejected_", "rows_")):
+            new[name] = new[name].fillna(0).astype(np.int64)
+    keys = [k for k in ("start", "flight_id") if k in new.columns]
+    return new.sort_values(keys, kind="stable").reset_index(drop=True)
