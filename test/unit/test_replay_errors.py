@@ -40,7 +40,7 @@ def test_missing_file(tmp_path, capsys):
 
 
 def test_unknown_format(tmp_path, capsys):
-    f = tmp_path / "flight.csv"
+    f = tmp_path / "flight.xlsx"  # (a .csv is a trajectory table now: test_tables_flights.py)
     f.write_text("t,lat\n")
     assert "unknown input format" in _run_error(capsys, [str(f), "--out", str(tmp_path / "o")])
 

@@ -43,22 +43,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None,
                    help="output directory (default ./shepf_replay_<input name>); must not hold a "
                         "previous replay unless --force")
-    p.add_argument("--params", type=Path, default=None,
-                   help="estimator parameter file (ROS 2 format, as config/estimator.yaml; "
-                        "default: the packaged one)")
-    p.add_argument("--model", default=None,
-                   help="hybrid model file or packaged model name: aircraft (the general model, the "
-                        "default), base_turn (the paper's procedure; the default for the embedded "
-                        "recording), base_turn_paper, ground_vehicle (overrides the parameter file's "
-                        "model_file)")
+    add_estimator_arguments(p)
     p.add_argument("--topic-map", default=None, metavar="ROLE=TOPIC,...",
                    help="input topics by role: fix, altitude, pressure, velocity, imu "
                         "(e.g. fix=/gps/fix,imu=/imu/data)")
     p.add_argument("--format", choices=("sqlite3", "mcap"), default="sqlite3", help="output bag storage")
-    for name in OVERRIDES:  # the parameter file's settings these options override (the schema's help)
-        s = SETTINGS[name]
-        p.add_argument(f"--{name}", type=s.cli_type(), default=None, metavar=name.upper(),
-                       help=f"override the parameter file's {name}: {s.help()}")
     p.add_argument("--force", action="store_true", help="replace the outputs of a previous replay in --out")
     p.add_argument("--smooth", action="store_true",
                    help="also smooth the whole recording (after the pass): /shepf/smoothed_pose and "
@@ -70,7 +59,25 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _load_params(args) -> EstimatorParams:
+def add_estimator_arguments(p: argparse.ArgumentParser) -> None:
+    """--params, --model and the overrides of the parameter file (shared with ``shepf-fleet``)."""
+    p.add_argument("--params", type=Path, default=None,
+                   help="estimator parameter file (ROS 2 format, as config/estimator.yaml; "
+                        "default: the packaged one)")
+    p.add_argument("--model", default=None,
+                   help="hybrid model file or packaged model name: aircraft (the general model, the "
+                        "default), base_turn (the paper's procedure; the default for the embedded "
+                        "recording), base_turn_paper, ground_vehicle (overrides the parameter file's "
+                        "model_file)")
+    for name in OVERRIDES:  # the parameter file's settings these options override (the schema's help)
+        s = SETTINGS[name]
+        p.add_argument(f"--{name}", type=s.cli_type(), default=None, metavar=name.upper(),
+                       help=f"override the parameter file's {name}: {s.help()}")
+
+
+def load_params(args) -> EstimatorParams:
+    """The parameter file of ``args.params`` (else the packaged one) with the overrides given;
+    raises :class:`ReplayError` (one line)."""
     try:
         params = EstimatorParams.from_yaml(args.params or EstimatorParams.default_yaml_path())
         overrides = {name: getattr(args, name) for name in OVERRIDES if getattr(args, name) is not None}
@@ -112,7 +119,7 @@ def main(argv=None) -> int:
     """Entry point of ``shepf-replay``; returns the exit status."""
     try:
         args = _parser().parse_args(argv)
-        params = _load_params(args)
+        params = load_params(args)
         from shepf_ros.core.model_file import ModelFileError
         from shepf_ros.estimation.start import DEFAULT_MODEL, load_configured_model
 

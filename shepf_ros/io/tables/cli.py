@@ -27,8 +27,9 @@ OUTPUT_NAMES = ("estimates", "summary.parquet", "summary.csv")
 EXIT_NOTHING_ESTIMATED = 3
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    """The options of table inputs (refused with a bag or a ``.tlog``)."""
+def add_arguments(p: argparse.ArgumentParser, resume: bool = True) -> None:
+    """The options of table inputs (refused with a bag or a ``.tlog``); ``resume``: with
+    ``--resume`` (``shepf-fleet`` always resumes)."""
     p.add_argument("--columns", default=None, metavar="NEW=OLD,...",
                    help="table inputs: rename the table's columns to the traffic / OpenSky names "
                         "(e.g. timestamp=time,icao24=hex,altitude=baro_ft)")
@@ -39,9 +40,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="table inputs: only these aircraft")
     p.add_argument("--limit", type=int, default=None, metavar="N",
                    help="table inputs: only the first N flights (by start time)")
-    p.add_argument("--resume", action="store_true",
-                   help="table inputs: continue a previous table replay in --out, skipping the "
-                        "flights already written")
+    if resume:
+        p.add_argument("--resume", action="store_true",
+                       help="table inputs: continue a previous table replay in --out, skipping the "
+                            "flights already written")
 
 
 TABLE_ONLY = ("columns", "flight_gap", "icao24", "limit")
@@ -98,7 +100,7 @@ def run(args, params: EstimatorParams, model, path: Path, out: Path) -> int:
     dataset = FlightDataset(out)
     done = dataset.done_flights() if args.resume else set()
     todo = [f for f in flights if f.flight_id not in done]
-    bar = _progress_bar(len(todo), not args.no_progress)
+    bar = progress_bar(len(todo), not args.no_progress)
     wall0 = time.perf_counter()
     interrupted = False
     try:
@@ -120,12 +122,12 @@ def run(args, params: EstimatorParams, model, path: Path, out: Path) -> int:
 
 
 def format_summary(path: Path, out: Path, summary: pd.DataFrame, rows: int, flights: int,
-                   skipped_done: int, wall_s: float) -> str:
+                   skipped_done: int, wall_s: float, prog: str = "shepf-replay") -> str:
     """The printed summary of a table replay (a few lines)."""
     status = summary["status"].value_counts().to_dict() if "status" in summary else {}
-    lines = [f"shepf-replay: {path} ({rows} rows, {flights} flights selected)"]
+    lines = [f"{prog}: {path} ({rows} rows, {flights} flights selected)"]
     if skipped_done:
-        lines.append(f"  {skipped_done} flights already written (--resume): not run again")
+        lines.append(f"  {skipped_done} flights already written: not run again")
     ran = summary[summary["wall_s"].notna()] if "wall_s" in summary else summary.iloc[:0]
     per_flight = ran["wall_s"].mean() if len(ran) else float("nan")
     lines.append("  flights: " + ", ".join(f"{k} {v}" for k, v in sorted(status.items()))
@@ -145,8 +147,9 @@ def format_summary(path: Path, out: Path, summary: pd.DataFrame, rows: int, flig
     return "\n".join(lines)
 
 
-def _progress_bar(total: int, enabled: bool):
+def progress_bar(total: int, enabled: bool, desc: str = "shepf-replay"):
+    """A tqdm bar over ``total`` flights on stderr (off when not ``enabled`` or not a terminal)."""
     from tqdm import tqdm
 
-    return tqdm(total=total, unit="flight", desc="shepf-replay", file=sys.stderr,
+    return tqdm(total=total, unit="flight", desc=desc, file=sys.stderr,
                 disable=None if enabled else True)

@@ -1,0 +1,56 @@
+"""``shepf-fleet``: flights as dask tasks give the serial replay's estimates bit for bit; a
+failed flight is a summary row, the others go on; a rerun skips the flights written."""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+from table_flights import T0, fast_params, flight_rows, interleaved
+
+from shepf_ros.io.replay import cli
+from shepf_ros.io.tables import fleet
+
+NUMERIC = ["t_s", "latitude", "longitude", "altitude_m", "n_m", "e_m", "d_m", "psi_deg",
+           "sigma_n_m", "sigma_e_m", "sigma_d_m", "sigma_psi_deg"]
+NEAR = {"lat0": 29.25, "lon0": 90.85}  # beside the base_turn model's datum (29.3, 90.9)
+
+
+def test_fleet_equals_the_serial_replay_reports_a_failed_flight_and_reruns_only_what_is_missing(
+        tmp_path, capsys):
+    params = fast_params(tmp_path)
+    table = interleaved(flight_rows("780a1b", T0, 30, **NEAR),
+                        flight_rows("780a2c", T0 + 3, 30, track_deg=180.0, vertical_rate_fpm=900.0, **NEAR),
+                        flight_rows("4b43ac", T0 + 7, 30))  # 7000 km from the model's datum: fails
+    table.to_parquet(tmp_path / "t.parquet")
+    common = ["--params", str(params), "--model", "base_turn", "--no-progress"]
+    assert fleet.main([str(tmp_path / "t.parquet"), "--out", str(tmp_path / "fleet"), "--workers", "2",
+                       *common]) == 0
+    assert cli.main([str(tmp_path / "t.parquet"), "--out", str(tmp_path / "serial"), *common]) == 0
+    summary = pd.read_csv(tmp_path / "fleet" / "summary.csv").set_index("flight_id")
+    assert summary.loc["4b43ac_20180801T070007Z", "status"] == "failed"
+    assert "is for another place" in summary.loc["4b43ac_20180801T070007Z", "reason"]
+    assert (summary.drop(index="4b43ac_20180801T070007Z")["status"] == "ok").all()
+    fleet_est = pd.read_parquet(tmp_path / "fleet" / "estimates")
+    serial_est = pd.read_parquet(tmp_path / "serial" / "estimates")
+    assert set(fleet_est["flight_id"].astype(str)) == {"780a1b_20180801T070000Z", "780a2c_20180801T070003Z"}
+    for flight_id, mine in fleet_est.groupby("flight_id", observed=True):
+        theirs = serial_est[serial_est["flight_id"] == flight_id]
+        assert len(mine) == len(theirs) > 20
+        np.testing.assert_array_equal(mine.sort_values("t_s")[NUMERIC].to_numpy(),
+                                      theirs.sort_values("t_s")[NUMERIC].to_numpy())
+    written = {p: p.stat().st_mtime_ns for p in (tmp_path / "fleet" / "estimates").rglob("*.parquet")}
+    capsys.readouterr()
+    # a rerun of the flights done: nothing to do (no cluster started), the files untouched
+    assert fleet.main([str(tmp_path / "t.parquet"), "--out", str(tmp_path / "fleet"), "--icao24",
+                       "780a1b,780a2c", *common]) == 0
+    assert "2 flights already written" in capsys.readouterr().out
+    assert written == {p: p.stat().st_mtime_ns for p in (tmp_path / "fleet" / "estimates").rglob("*.parquet")}
+    assert len(pd.read_csv(tmp_path / "fleet" / "summary.csv")) == 3  # the failed row kept
+
+
+def test_fleet_errors_are_one_line_exit_2(tmp_path, capsys):
+    flight_rows("4b43ac", T0, 5).drop(columns=["icao24"]).to_csv(tmp_path / "t.csv", index=False)
+    assert fleet.main([str(tmp_path / "t.csv"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "missing required column 'icao24'" in err
+    assert fleet.main([str(tmp_path / "t.csv")]) == 2  # no --out
+    assert "--out" in capsys.readouterr().err
