@@ -113,3 +113,14 @@ def test_a_rerun_keeps_the_summary_rows_of_the_flights_it_did_not_redo(tmp_path)
     second.add_summary({"flight_id": "b", "status": "ok"})
     table = second.close()
     assert dict(zip(table["flight_id"], table["status"], strict=True)) == {"a": "ok", "b": "ok"}
+
+
+def test_the_dataset_has_what_traffic_needs_and_traffic_reads_it_where_it_imports(tmp_path):
+    ds = FlightDataset(tmp_path)
+    ds.write("4b43ac_20190524T211839Z", frame())
+    back = pd.read_parquet(tmp_path / "estimates")
+    # traffic's Traffic(df) needs these; timestamp tz-aware UTC, altitude in ft
+    assert {"timestamp", "icao24", "latitude", "longitude", "altitude", "callsign"} <= set(back.columns)
+    assert str(back["timestamp"].dt.tz) == "UTC"
+    traffic_core = pytest.importorskip("traffic.core")  # traffic 2.13 does not import with pandas 3
+    assert sum(1 for _ in traffic_core.Traffic(back)) == 1  # one flight
