@@ -75,12 +75,16 @@ def test_bad_rows_are_counted_in_the_summary_none_lost(tmp_path):
     rows.loc[[3, 17], ["latitude", "longitude"]] = np.nan  # NaN position: no fix from these rows
     duplicate = rows.iloc[[10, 11]]  # the same times again (another receiver): dropped
     ground = flight_rows("4b43ac", T0 - 30, 5).assign(onground=True)  # taxiing before take-off
-    table = pd.concat([rows.iloc[:20], duplicate, rows.iloc[25:], rows.iloc[20:25], ground],
+    parked = flight_rows("3c6444", T0, 3).assign(onground=True)  # never airborne: no flight to run
+    table = pd.concat([rows.iloc[:20], duplicate, rows.iloc[25:], rows.iloc[20:25], ground, parked],
                       ignore_index=True)  # rows 20-24 after 25-39: 15 rows above them are later
     table.to_csv(tmp_path / "t.csv", index=False)
     assert replay_table(tmp_path / "t.csv", tmp_path / "o", params) == 0
-    s = pd.read_csv(tmp_path / "o" / "summary.csv").iloc[0]
-    assert s["rows"] == len(table) == 40 + 2 + 5
+    summary = pd.read_csv(tmp_path / "o" / "summary.csv").set_index("icao24")
+    assert summary["rows"].sum() == len(table)
+    assert summary.loc["3c6444", "status"] == "skipped" and summary.loc["3c6444", "rows_on_ground"] == 3
+    s = summary.loc["4b43ac"]
+    assert s["rows"] == 40 + 2 + 5
     assert s["rows_position_missing"] == 2
     assert s["rows_duplicate_timestamp"] == 2
     assert s["rows_on_ground"] == 5

@@ -1,16 +1,19 @@
 """A normalised table (:func:`~shepf_ros.io.tables.columns.normalise`) -> flights.
 
 A flight is one aircraft (``icao24``) without a gap in its airborne rows longer than
-``gap_s`` (traffic's default: 10 minutes). Every row is accounted for in its flight's
+``gap_s`` (traffic's default: 10 minutes). Every row is accounted for in a flight's
 :attr:`Flight.counts`: ``rows`` (all rows of the flight, dropped ones included) and the
-reasons rows were dropped or repaired:
+reasons rows were dropped or repaired, each counted in the aircraft's flight that began last
+before the row's time (else its first):
 
-* ``on_ground``: ``onground`` true (dropped; counted in the flight nearest in time before it,
-  else the aircraft's first);
+* ``on_ground``: ``onground`` true (dropped);
 * ``time_missing``: no timestamp (dropped; counted in the aircraft's first flight);
-* ``unsorted``: a row earlier than a row above it (kept, sorted into place);
-* ``duplicate_timestamp``: a second row of the same aircraft at the same time (dropped, the first
-  one in the file kept).
+* ``duplicate_timestamp``: a second row of the aircraft at a time already seen (dropped, the
+  first one in the file kept);
+* ``unsorted``: a row earlier than a row above it in the file (kept, sorted into place).
+
+An aircraft without an airborne row with a time gives one flight without rows (all counted):
+the runner reports it skipped.
 """
 from __future__ import annotations
 
@@ -33,19 +36,16 @@ class Flight:
     icao24: str
     callsign: str
     rows: pd.DataFrame
+    start_s: float  # [s] epoch of the first row (NaN: no row had a time)
+    end_s: float  # [s] epoch of the last row
     counts: Counter = field(default_factory=Counter)
-
-    @property
-    def start_s(self) -> float:
-        return float(self.rows["t_s"].iloc[0])
-
-    @property
-    def end_s(self) -> float:
-        return float(self.rows["t_s"].iloc[-1])
 
 
 def flight_id(icao24: str, start_s: float) -> str:
-    """``icao24`` + the start time (UTC, to the second): ``4b43ac_20190524T211839Z``."""
+    """``icao24`` + the start time (UTC, to the second): ``4b43ac_20190524T211839Z``
+    (``4b43ac_notime`` without one)."""
+    if not np.isfinite(start_s):
+        return f"{icao24}_notime"
     start = datetime.fromtimestamp(start_s, tz=timezone.utc)
     return f"{icao24}_{start:%Y%m%dT%H%M%SZ}"
 
@@ -57,7 +57,7 @@ def split_flights(table: pd.DataFrame, gap_s: float = DEFAULT_GAP_S) -> list[Fli
     flights: list[Flight] = []
     for icao24, rows in table.groupby("icao24", sort=True):
         flights += _aircraft_flights(str(icao24), rows, gap_s)
-    flights.sort(key=lambda f: (f.start_s, f.icao24))
+    flights.sort(key=lambda f: (np.nan_to_num(f.start_s, nan=np.inf), f.icao24))
     return flights
 
 
@@ -69,8 +69,12 @@ def _aircraft_flights(icao24: str, rows: pd.DataFrame, gap_s: float) -> list[Fli
     duplicate = timed["t_s"].duplicated(keep="first").to_numpy()
     ground = timed["onground"].to_numpy(dtype=bool)
     airborne = timed[~duplicate & ~ground]
-    if airborne.empty:
-        return []  # an aircraft only on the ground: no flight (its rows are not flights)
+    if airborne.empty:  # only on the ground, or no time: a flight without rows, its rows counted
+        start = float(timed["t_s"].iloc[0]) if len(timed) else np.nan
+        counts = Counter(rows=len(rows), on_ground=int(ground.sum()), time_missing=len(rows) - len(timed),
+                         duplicate_timestamp=int(duplicate.sum()))
+        return [Flight(flight_id(icao24, start), icao24, "", airborne.drop(columns="unsorted"), start,
+                       float(timed["t_s"].iloc[-1]) if len(timed) else np.nan, +counts)]
     t = airborne["t_s"].to_numpy()  # (A,)
     starts = np.flatnonzero(np.r_[True, np.diff(t) > gap_s])  # (F,) first row of each flight
     ends = np.r_[starts[1:], len(t)]
@@ -79,8 +83,8 @@ def _aircraft_flights(icao24: str, rows: pd.DataFrame, gap_s: float) -> list[Fli
         part = airborne.iloc[a:b].drop(columns="unsorted").reset_index(drop=True)
         names = part["callsign"][part["callsign"] != ""]
         callsign = str(names.mode().iloc[0]) if len(names) else ""
-        flights.append(Flight(flight_id(icao24, float(t[a])), icao24, callsign, part,
-                              Counter(rows=int(b - a))))
+        flights.append(Flight(flight_id(icao24, float(t[a])), icao24, callsign, part, float(t[a]),
+                              float(t[b - 1]), Counter(rows=int(b - a))))
 
     def count(reason: str, at_s: np.ndarray) -> None:  # rows at these times [s]: the flight before
         for i in np.clip(np.searchsorted(t[starts], at_s, side="right") - 1, 0, None):

@@ -61,9 +61,9 @@ def estimates_frame(estimates: Sequence, *, flight_id: str, icao24: str, callsig
     else:
         lat = lon = h = np.empty(0)
     frame = pd.DataFrame({
-        "flight_id": np.full(count, flight_id, dtype=object),
-        "icao24": np.full(count, icao24, dtype=object),
-        "callsign": np.full(count, callsign, dtype=object),
+        "flight_id": _text(np.full(count, flight_id, dtype=object)),
+        "icao24": _text(np.full(count, icao24, dtype=object)),
+        "callsign": _text(np.full(count, callsign, dtype=object)),
         "timestamp": pd.to_datetime(np.round(t * 1e9).astype(np.int64), unit="ns", utc=True),
         "t_s": t,
         "latitude": np.asarray(lat, dtype=float),
@@ -74,14 +74,19 @@ def estimates_frame(estimates: Sequence, *, flight_id: str, icao24: str, callsig
         "psi_deg": np.degrees(x[:, 3]),
         "sigma_n_m": sigma[:, 0], "sigma_e_m": sigma[:, 1], "sigma_d_m": sigma[:, 2],
         "sigma_psi_deg": np.degrees(sigma[:, 3]),
-        "map_mode": np.array([mode_names[int(e.map_mode)] for e in estimates], dtype=object),
+        "map_mode": _text(np.array([mode_names[int(e.map_mode)] for e in estimates], dtype=object)),
     })
     for i, name in enumerate(mode_names):
         frame[f"p_{name}"] = probs[:, i]
     frame["nis"] = np.array([_nis(e) for e in estimates], dtype=float)
-    frame["source"] = np.array([getattr(e, "diagnostics", {}).get("source", "") for e in estimates],
-                               dtype=object)
+    frame["source"] = _text(np.array([getattr(e, "diagnostics", {}).get("source", "") for e in estimates],
+                                     dtype=object))
     return frame
+
+
+def _text(values: np.ndarray) -> pd.Series:
+    """A string column, typed even when empty (an empty flight's file has the others' schema)."""
+    return pd.Series(values, dtype="str")
 
 
 def _nis(estimate) -> float:

@@ -62,6 +62,8 @@ def estimate_flight(flight: Flight, params: EstimatorParams, model, smooth: bool
     pipeline = filter_pass.pipeline
     if status == "ok" and pipeline.fatal:
         status, reason = "failed", pipeline.fatal
+    elif status == "ok" and flight.rows.empty:
+        status, reason = "skipped", "no airborne row with a time (on the ground, or no timestamp)"
     elif status == "ok" and not estimates:
         status, reason = "skipped", _nothing_estimated(filter_pass.rejected(), pipeline.accepted)
     frame = estimates_frame(steps if status == "ok" else [], flight_id=flight.flight_id,
