@@ -25,11 +25,12 @@ setup(
         ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
         ("share/" + PACKAGE + "/launch", glob("launch/*.launch.py")),
     ],
-    install_requires=["numpy", "scipy", "numba", "pyyaml", "rosbags", "pymavlink", "matplotlib", "tqdm"],
+    install_requires=["numpy", "scipy", "numba", "pyyaml", "rosbags", "pymavlink", "matplotlib", "tqdm",
+                      "pandas", "pyarrow", "dask", "distributed"],
     extras_require={
         # Only for machines without a ROS 2 install: a ROS machine already has rclpy.
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
-        "test": ["pytest", "filterpy", "pymap3d", "ruff", "mypy"],
+        "test": ["pytest", "filterpy", "pymap3d", "ruff", "mypy", "polars"],
     },
     zip_safe=True,
     entry_points={
@@ -40,6 +41,7 @@ setup(
             "shepf-replay = shepf_ros.io.replay.cli:main",
             "shepf-bench = shepf_ros.sim.benchmark:main",
             "shepf-sim = shepf_ros.sim.record:main",
+            "shepf-fleet = shepf_ros.io.tables.fleet:main",
         ],
     },
 )
