@@ -58,7 +58,11 @@ noise:
                                      # wanders by 0.3 deg/s^0.5, and a hovering vehicle leaves on any track
     velocity_bias: 1.0e-6            # (m/s)^2/s
     baro_bias: 1.0e-2                # m^2/s: the pressure field drifts ~6 m per hour
+    timing: 0.05                     # s^2/s: a surveillance fix's age wanders by ~0.2 s/s^0.5, so its
+                                     # along-track error is a random walk of V * 0.22 m/s^0.5
   r_max: [1.0e4, 1.0e4, 1.0e4, 1.0e4]
+  reported_scale_min: 0.01           # a reported fix variance may be 100x pessimistic: ADS-B's NACp is
+                                     # a 95 % bound, the OpenSky bags' 15 m a converter's guess
   # No level_vertical_speed_var: these vertical guards already act on the measured vertical speed,
   # so its evidence (core/vertical_speed.py) would count it twice (rega: MAP modes 82 -> 79 %).
 filter:

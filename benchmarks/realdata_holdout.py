@@ -1,0 +1,238 @@
+"""Real flights, measured on the fixes they were not given (issue 16's protocol), defaults only.
+
+    python benchmarks/realdata_holdout.py [--realdata ../shared/realdata] [--swiss 50]
+                                          [--protocol every5,gaps] [--traffic] [--only NAME]
+
+For every ADS-B recording in ``--realdata`` (the three bags of ``adsb_opensky``, and ``--swiss``
+flights of ``switzerland_2018-08-01.parquet`` read by the product's table reader; the bags' CSVs
+also as tables, whose fixes are stamped at OpenSky's ``last_position``) and the PX4 log, with
+the packaged parameter file and default model (what a user gets):
+
+* ``every5``: every 5th measured fix held out (its position only: the baro and the velocity of
+  its stamp stay); ``gaps``: 10 s of every 60 s removed (every input), the fixes inside asked
+  for (:mod:`shepf_ros.evaluation`);
+* predictors of a held-out fix: the product's filter and smoother (the estimate at the fix's
+  stamp, linear between estimates), the straight line in time between the neighbouring kept
+  fixes, and with ``--traffic`` the traffic library's KalmanFilter6D / KalmanSmoother6D on the
+  kept rows resampled to 1 s (ADS-B only; its own venv: ``benchmarks/baselines/setup_traffic.sh``);
+* per recording and pooled: median / RMS / p99 horizontal distance [m], the ratio of the
+  product's medians to the line's, the estimates more than 500 m from the fix nearest in time,
+  restarts, and the speed (x real time, filter and smoother in one pass).
+
+Prints one markdown table; ``--out FILE`` also writes it.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+ADSB_BAGS = ("rega_helicopter_zurich", "noisy_takeoff", "toulouse_vor_calibration")
+PREDICTORS = ("filter", "smoother", "line", "traffic_kf", "traffic_ks")
+
+
+def _params_and_model():
+    from shepf_ros.estimation.params import EstimatorParams
+    from shepf_ros.estimation.start import load_configured_model
+
+    params = EstimatorParams.from_yaml(EstimatorParams.default_yaml_path())
+    return params, load_configured_model(params)
+
+
+def bag_samples(path: Path, params) -> list:
+    from shepf_ros.io.replay.sources import open_source
+
+    src = open_source(path, params, {})
+    try:
+        return [ev.sample for ev in src.events() if ev.sample is not None and ev.role not in (None, "truth")]
+    finally:
+        src.close()
+
+
+def table_flights(path: Path, count: int | None = None, min_rows: int = 30) -> list[tuple[str, list, object]]:
+    """Flights of a trajectory table read by the product's table reader: (flight_id, samples,
+    rows in the traffic convention); ``count`` of them spread over the table (None: all)."""
+    from shepf_ros.io.tables.flights import split_flights
+    from shepf_ros.io.tables.reading import read_table
+    from shepf_ros.io.tables.samples import flight_samples
+
+    flights = [f for f in split_flights(read_table(path)) if len(f.rows) >= min_rows]
+    if count is not None:
+        flights = flights[::max(1, len(flights) // max(count, 1))][:count]
+    out = []
+    for f in flights:
+        rows = f.rows.copy()
+        rows["timestamp"] = rows["t_s"].to_numpy(float)  # [s] epoch, as the traffic baseline reads it
+        out.append((f.flight_id, flight_samples(f.rows)[0], rows))
+    return out
+
+
+def traffic_predictions(rows, held_t: np.ndarray, kept_mask_t, datum, projection) -> dict:
+    """traffic's KF / KS predictions (Q, 2) n, e [m] at ``held_t``, from the rows whose stamps are
+    kept (``kept_mask_t(t) -> bool array``); {} where the baseline's venv is absent."""
+    import pandas as pd
+
+    from shepf_ros.io.replay.outputs import fix_to_model_ned
+
+    py = HERE / ".venv-traffic" / "bin" / "python"
+    if not py.exists():
+        return {}
+    stamps = rows["timestamp"]
+    t = stamps.astype("int64").to_numpy() / 1e9 if hasattr(stamps, "dt") else stamps.to_numpy(float)  # [s]
+    keep = kept_mask_t(t)
+    kept = rows[keep].copy()
+    kept["timestamp"] = pd.to_datetime(t[keep], unit="s", utc=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        kept.to_parquet(tmp / "in.parquet")
+        pd.DataFrame({"timestamp": pd.to_datetime(held_t, unit="s", utc=True)}).to_parquet(tmp / "q.parquet")
+        proc = subprocess.run([str(py), str(HERE / "baselines" / "traffic_kf.py"), str(tmp / "in.parquet"),
+                               str(tmp / "out.parquet"), "--query", str(tmp / "q.parquet")],
+                              capture_output=True, text=True)
+        if proc.returncode != 0:
+            print(f"realdata_holdout: traffic baseline failed: {proc.stderr.strip()[-200:]}", file=sys.stderr)
+            return {}
+        out = pd.read_parquet(tmp / "out.parquet")
+    res = {}
+    for k in ("kf", "ks"):
+        lat, lon = out[f"{k}_latitude"].to_numpy(float), out[f"{k}_longitude"].to_numpy(float)
+        n, e, _ = fix_to_model_ned(lat, lon, np.full(lat.size, np.nan), datum, projection)
+        res[f"traffic_{k}"] = np.column_stack([n, e])
+    return res
+
+
+def measure(name: str, samples: list, params, model, protocol: str, rows=None, traffic=False) -> dict:
+    from shepf_ros.evaluation.holdout import periodic_gaps
+    from shepf_ros.evaluation.protocol import run_holdout
+
+    r = run_holdout(samples, params, model, protocol, smooth=True)
+    preds = dict(r.predictions)
+    if traffic and rows is not None:
+        held = set(np.round(r.t, 3))
+        t0 = min(s.stamp for s in samples)
+        if protocol == "every5":
+            def kept(t):
+                return ~np.isin(np.round(t, 3), list(held))
+        else:
+            def kept(t):
+                return ~periodic_gaps(t, t0)
+        preds.update(traffic_predictions(rows, r.t, kept, r.datum, model.projection))
+    span = max(s.stamp for s in samples) - min(s.stamp for s in samples)
+    return {"name": name, "protocol": protocol, "fixes": r.fixes_ne,
+            "distances": {k: np.hypot(*(p - r.fixes_ne).T) for k, p in preds.items()},
+            "far": r.far_estimates, "estimates": r.estimates,
+            "restarts": sum(r.restarts.values()), "speed": span / r.wall_s if r.wall_s > 0 else math.nan}
+
+
+def _stats(d: np.ndarray) -> tuple[float, float, float]:
+    d = d[np.isfinite(d)]
+    if not d.size:
+        return math.nan, math.nan, math.nan
+    return float(np.median(d)), float(np.sqrt(np.mean(d**2))), float(np.percentile(d, 99))
+
+
+def table(results: list[dict]) -> str:
+    present = [p for p in PREDICTORS if any(p in r["distances"] for r in results)]
+    head = ["recording", "protocol", "held-out fixes"] + [f"{p} median / RMS / p99" for p in present] + \
+           ["filter / line", "smoother / line", "> 500 m", "restarts", "x real time"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+
+    def row(label, protocol, group):
+        cells = [label, protocol, str(sum(int(np.isfinite(r["distances"]["line"]).sum()) for r in group))]
+        med = {}
+        for p in present:
+            d = np.concatenate([r["distances"].get(p, np.full(0, np.nan)) for r in group])
+            m, rms, p99 = _stats(d)
+            med[p] = m
+            cells.append(f"{m:.1f} / {rms:.1f} / {p99:.0f}")
+        cells += [f"{med['filter'] / med['line']:.2f}", f"{med.get('smoother', math.nan) / med['line']:.2f}",
+                  str(sum(r["far"] for r in group)), str(sum(r["restarts"] for r in group)),
+                  f"{np.nanmedian([r['speed'] for r in group]):.0f}"]
+        lines.append("| " + " | ".join(cells) + " |")
+
+    for protocol in dict.fromkeys(r["protocol"] for r in results):
+        group = [r for r in results if r["protocol"] == protocol]
+        singles = [r for r in group if not r["name"].startswith("swiss/")]
+        for r in singles:
+            row(r["name"], protocol, [r])
+        swiss = [r for r in group if r["name"].startswith("swiss/")]
+        if swiss:
+            row(f"swiss day, {len(swiss)} flights (pooled)", protocol, swiss)
+        adsb = [r for r in group if r["name"] != "px4_ulog_15864"]
+        if len(adsb) > 1:
+            row("ADS-B pooled", protocol, adsb)
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--realdata", type=Path, default=HERE.parent.parent / "shared" / "realdata")
+    p.add_argument("--swiss", type=int, default=50, help="flights of the Swiss day (0: none)")
+    p.add_argument("--protocol", default="every5,gaps", help="comma-separated: every5, gaps")
+    p.add_argument("--traffic", action="store_true", help="also traffic's KalmanFilter6D / KalmanSmoother6D")
+    p.add_argument("--only", help="only the recordings whose name contains this")
+    p.add_argument("--out", type=Path, help="also write the table to this file")
+    args = p.parse_args(argv)
+    rd = args.realdata
+    if not rd.is_dir():
+        p.error(f"--realdata {rd}: no such directory")
+    params, model = _params_and_model()
+    cases = []  # (name, samples loader, rows loader)
+    for name in ADSB_BAGS:
+        bag, csv = rd / "adsb_opensky" / name, rd / "adsb_opensky" / f"{name}.csv"
+        cases.append((name, lambda b=bag: bag_samples(b, params), lambda c=csv: _csv_rows(c)))
+    cases.append(("px4_ulog_15864", lambda: bag_samples(rd / "px4_ulog_15864" / "bag", params), lambda: None))
+    for name in ADSB_BAGS:  # the same flights' rows as tables: fixes stamped at OpenSky's last_position
+        csv = rd / "adsb_opensky" / f"{name}.csv"
+        if csv.exists():
+            (fid, samples, rows), = table_flights(csv, min_rows=2)[:1]
+            cases.append((f"{name} (table)", lambda s=samples: s, lambda r=rows: r))
+    swiss = rd / "adsb_opensky" / "switzerland_2018-08-01.parquet"
+    results = []
+    for protocol in args.protocol.split(","):
+        for name, load, rows in cases:
+            if args.only and args.only not in name:
+                continue
+            print(f"realdata_holdout: {name} {protocol} ...", file=sys.stderr, flush=True)
+            results.append(measure(name, load(), params, model, protocol, rows(), args.traffic))
+            _partial(args.out, results)
+        if args.swiss and swiss.exists() and (not args.only or args.only in "swiss"):
+            for fid, samples, rows in table_flights(swiss, args.swiss):
+                print(f"realdata_holdout: swiss/{fid} {protocol} ...", file=sys.stderr, flush=True)
+                try:
+                    results.append(measure(f"swiss/{fid}", samples, params, model, protocol, rows,
+                                           args.traffic))
+                    _partial(args.out, results)
+                except ValueError as exc:
+                    print(f"realdata_holdout: swiss/{fid}: {exc}", file=sys.stderr)
+    text = table(results)
+    print(text)
+    if args.out:
+        args.out.write_text(text + "\n")
+    return 0
+
+
+def _partial(out: Path | None, results: list[dict]) -> None:
+    """The table so far to ``out`` (a long run can be read, or stopped, at any time)."""
+    if out is not None:
+        out.write_text(f"(partial: {len(results)} measured so far)\n\n{table(results)}\n")
+
+
+def _csv_rows(path: Path):
+    import pandas as pd
+
+    if not path.exists():
+        return None
+    df = pd.read_csv(path)
+    df["timestamp"] = df["t"].astype(float)
+    return df
+
+
+if __name__ == "__main__":
+    sys.exit(main())

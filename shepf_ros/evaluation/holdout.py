@@ -1,0 +1,73 @@
+"""Held-out fixes: how well a track predicts real fixes it was not given.
+
+Real recordings have no truth, so a track is judged by the fixes it did not see. Two protocols
+(issue 16), both on the fix stamps [s]:
+
+* :func:`every_nth` holds out every ``n``-th fix (its position only: the baro altitude and the
+  velocity of that stamp stay);
+* :func:`periodic_gaps` removes ``gap_s`` of every ``period_s`` (every input) and asks for the
+  fixes inside the gaps.
+
+A track predicts a held-out fix by linear interpolation in time between its estimates
+(:func:`interpolate_track`); the baseline is the straight line in time between the neighbouring
+kept fixes (:func:`straight_line`). Positions are horizontal (n, e) [m] in one local frame
+(the replay's ``map_ned``); :func:`distance_stats` summarises the horizontal distances.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def every_nth(t: np.ndarray, n: int = 5, offset: int = 0) -> np.ndarray:
+    """(K,) bool: True for every ``n``-th fix of ``t`` (K,) in stamp order, from index ``offset``;
+    the first and the last fix are always kept (a held-out fix needs neighbours on both sides)."""
+    t = np.asarray(t, dtype=float)
+    if n < 2:
+        raise ValueError(f"hold out every n-th fix needs n >= 2, got {n}")
+    held = np.zeros(t.size, dtype=bool)
+    order = np.argsort(t, kind="stable")
+    held[order[offset::n]] = True
+    if t.size:
+        held[order[0]] = held[order[-1]] = False
+    return held
+
+
+def periodic_gaps(t: np.ndarray, t0: float, gap_s: float = 10.0, period_s: float = 60.0,
+                  start_s: float = 50.0) -> np.ndarray:
+    """(K,) bool: True for stamps ``t`` (K,) [s] inside the gaps ``[t0 + start_s + k period_s,
+    ... + gap_s)``, k = 0, 1, ... (the first gap after ``start_s``, so the filter has started)."""
+    t = np.asarray(t, dtype=float)
+    if not 0.0 < gap_s < period_s:
+        raise ValueError(f"gap {gap_s} s must be in (0, period {period_s} s)")
+    phase = np.mod(t - t0 - start_s, period_s)
+    return (t - t0 >= start_s) & (phase < gap_s)
+
+
+def interpolate_track(track_t: np.ndarray, track_ne: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(Q, 2) n, e [m] of the track (T,) stamps, (T, 2) positions at the query stamps ``t`` (Q,),
+    linear in time between estimates; NaN outside the track's span."""
+    track_t, track_ne, t = np.asarray(track_t, float), np.asarray(track_ne, float), np.asarray(t, float)
+    out = np.full((t.size, 2), np.nan)
+    if track_t.size < 2:
+        return out
+    inside = (t >= track_t[0]) & (t <= track_t[-1])
+    for j in range(2):
+        out[inside, j] = np.interp(t[inside], track_t, track_ne[:, j])
+    return out
+
+
+def straight_line(kept_t: np.ndarray, kept_ne: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The baseline: (Q, 2) n, e [m] on the straight line in time between the kept fixes (K,)
+    stamps, (K, 2) positions that neighbour each query stamp ``t`` (Q,); NaN outside their span."""
+    return interpolate_track(kept_t, kept_ne, t)
+
+
+def distance_stats(predicted_ne: np.ndarray, fixes_ne: np.ndarray) -> dict[str, float]:
+    """Horizontal distances (Q,) between predictions and held-out fixes, both (Q, 2) [m]:
+    ``median``, ``rms``, ``p99`` [m] and ``count`` over the finite pairs (NaN where none)."""
+    d = np.hypot(*(np.asarray(predicted_ne, float) - np.asarray(fixes_ne, float)).T)
+    d = d[np.isfinite(d)]
+    if not d.size:
+        return {"median": np.nan, "rms": np.nan, "p99": np.nan, "count": 0}
+    return {"median": float(np.median(d)), "rms": float(np.sqrt(np.mean(d**2))),
+            "p99": float(np.percentile(d, 99)), "count": int(d.size)}

@@ -1,0 +1,131 @@
+"""The held-out-fix protocol over one flight's samples: hold out, replay, predict, compare.
+
+:func:`run_holdout` takes the samples of one recording (any source: a bag, a table, a log),
+removes what the protocol holds out (:mod:`.holdout`), runs them through the estimation
+pipeline (the replay's code path, with the smoother when asked), and returns the horizontal
+distances [m] of the filter's, the smoother's and the straight line's predictions to the
+held-out fixes, in the pipeline's ``map_ned`` frame at its datum.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from shepf_ros.estimation.samples import FixSample
+from shepf_ros.evaluation.holdout import (
+    distance_stats,
+    every_nth,
+    interpolate_track,
+    periodic_gaps,
+    straight_line,
+)
+
+PROTOCOLS = ("every5", "gaps")
+FAR_M = 500.0  # an estimate this far from the nearest fix (in time) is an excursion
+
+
+@dataclass
+class HoldoutResult:
+    """Per-fix predictions (Q, 2) n, e [m] of the held-out fixes ``fixes_ne`` at stamps ``t`` (Q,)."""
+
+    protocol: str
+    t: np.ndarray
+    fixes_ne: np.ndarray
+    predictions: dict[str, np.ndarray]  # "filter", "smoother", "line" -> (Q, 2)
+    far_estimates: int  # estimates > FAR_M from the fix nearest in time
+    estimates: int
+    restarts: dict = field(default_factory=dict)
+    wall_s: float = math.nan
+    datum: object = None  # the replay's datum (core.geodesy.Datum): the frame of every position
+
+    def stats(self) -> dict[str, dict[str, float]]:
+        return {k: distance_stats(p, self.fixes_ne) for k, p in self.predictions.items()}
+
+
+def measured_fixes(samples: list) -> np.ndarray:
+    """Indices of the fixes of ``samples`` (in stamp order) that are measurements: a finite
+    position that differs from the previous fix's. A receiver that forward-fills repeats a
+    stale position; such a repeat measures nothing, so it is neither held out nor a neighbour
+    of the straight line (it stays in the replay: the product gets what a user gives it)."""
+    out, last = [], None
+    for i, s in enumerate(samples):
+        if isinstance(s, FixSample) and math.isfinite(s.lat_deg) and math.isfinite(s.lon_deg):
+            if (s.lat_deg, s.lon_deg) != last:
+                out.append(i)
+            last = (s.lat_deg, s.lon_deg)
+    return np.array(out, dtype=int)
+
+
+def held_out_mask(samples: list, protocol: str) -> tuple[np.ndarray, np.ndarray]:
+    """(S,) bool over ``samples`` (stamp order): removed from the replay; (S,) bool: the held-out
+    fixes (among :func:`measured_fixes`)."""
+    fix_idx = measured_fixes(samples)
+    t_fix = np.array([samples[i].stamp for i in fix_idx])
+    removed = np.zeros(len(samples), dtype=bool)
+    held = np.zeros(len(samples), dtype=bool)
+    if protocol == "every5":
+        held[fix_idx[every_nth(t_fix, 5)]] = True
+        removed |= held
+    elif protocol == "gaps":
+        stamps = np.array([s.stamp for s in samples])
+        removed = periodic_gaps(stamps, float(t_fix.min()) if t_fix.size else 0.0)
+        held[fix_idx] = removed[fix_idx]
+    else:
+        raise ValueError(f"protocol {protocol!r}: one of {', '.join(PROTOCOLS)}")
+    return removed, held
+
+
+def run_holdout(samples: list, params, model, protocol: str = "every5", smooth: bool = True
+                ) -> HoldoutResult:
+    """Replay ``samples`` (one flight, any order) without what ``protocol`` holds out and predict
+    the held-out fixes; ``params``: :class:`EstimatorParams`, ``model``: a ``HybridModel``."""
+    import time
+
+    from shepf_ros.core.smoother import SmoothingRecorder
+    from shepf_ros.estimation.pipeline import EstimationPipeline
+    from shepf_ros.io.replay.outputs import fix_to_model_ned
+    from shepf_ros.io.replay.smoothing import estimator_factory
+
+    samples = sorted(samples, key=lambda s: s.stamp)
+    removed, held = held_out_mask(samples, protocol)
+    kept = [s for s, r in zip(samples, removed, strict=True) if not r]
+    pipeline = EstimationPipeline(params, model, estimator_factory() if smooth else None)
+    recorder = SmoothingRecorder(model.layout, model.mode_names) if smooth else None
+    wall0 = time.perf_counter()
+    est_t, est_ne = [], []
+    for est in pipeline.iter_run(kept):
+        est_t.append(est.t)
+        est_ne.append((est.x[0], est.x[1]))
+        if recorder is not None:
+            recorder.add_estimate(est)
+    track_t, track_ne = np.array(est_t), np.array(est_ne).reshape(-1, 2)
+    predictions: dict[str, np.ndarray] = {}
+    fix_idx = measured_fixes(samples)
+    fixes = [samples[i] for i in fix_idx]
+    datum = pipeline.datum
+    if datum is None or not track_t.size:
+        raise ValueError("nothing was estimated")
+    lat = np.array([f.lat_deg for f in fixes])
+    lon = np.array([f.lon_deg for f in fixes])
+    alt = np.array([f.alt_m for f in fixes])
+    t_fix = np.array([f.stamp for f in fixes])
+    n, e, _ = fix_to_model_ned(lat, lon, alt, datum, model.projection)
+    ne = np.column_stack([n, e])
+    is_held = held[fix_idx]
+    q = t_fix[is_held]
+    predictions["filter"] = interpolate_track(track_t, track_ne, q)
+    if recorder is not None:
+        sm = recorder.smooth()
+        sm_t = np.array([s.t for s in sm])
+        sm_ne = np.array([s.x[:2] for s in sm]).reshape(-1, 2)
+        predictions["smoother"] = interpolate_track(sm_t, sm_ne, q)
+    predictions["line"] = straight_line(t_fix[~is_held], ne[~is_held], q)
+    wall = time.perf_counter() - wall0
+    # excursions: estimates far from the fix nearest in time
+    j = np.clip(np.searchsorted(t_fix, track_t), 1, t_fix.size - 1)
+    j = np.where(np.abs(t_fix[j - 1] - track_t) < np.abs(t_fix[j] - track_t), j - 1, j)
+    far = int(np.sum(np.hypot(*(track_ne - ne[j]).T) > FAR_M))
+    return HoldoutResult(protocol, q, ne[is_held], predictions, far, int(track_t.size),
+                         dict(pipeline.restarts), wall, datum)

@@ -1,0 +1,61 @@
+"""The held-out-fix measure against closed forms (a constant-velocity track with known noise)."""
+import numpy as np
+import pytest
+
+from shepf_ros.evaluation.holdout import (
+    distance_stats,
+    every_nth,
+    interpolate_track,
+    periodic_gaps,
+    straight_line,
+)
+
+SIGMA = 7.0  # m, per axis
+
+
+def _flight(seed=0, k=20000):
+    rng = np.random.default_rng(seed)
+    t = np.arange(k, dtype=float)  # 1 Hz
+    truth = np.column_stack([30.0 * t, -40.0 * t])  # 50 m/s, straight
+    return t, truth, truth + rng.normal(0.0, SIGMA, truth.shape)
+
+
+def test_a_perfect_track_predicts_held_out_fixes_to_their_noise():
+    t, truth, fixes = _flight()
+    held = every_nth(t, 5)
+    s = distance_stats(interpolate_track(t, truth, t[held]), fixes[held])
+    # the distance of a 2-D Gaussian error is Rayleigh: median sigma sqrt(2 ln 2), RMS sigma sqrt(2)
+    assert s["median"] == pytest.approx(SIGMA * np.sqrt(2 * np.log(2)), rel=0.1)
+    assert s["rms"] == pytest.approx(SIGMA * np.sqrt(2), rel=0.1)
+
+
+def test_the_straight_line_adds_half_the_neighbours_noise():
+    t, _, fixes = _flight(1)
+    held = every_nth(t, 5)
+    s = distance_stats(straight_line(t[~held], fixes[~held], t[held]), fixes[held])
+    # midway between two noisy neighbours: per-axis variance sigma^2 (1 + 1/2)
+    assert s["rms"] == pytest.approx(SIGMA * np.sqrt(3.0), rel=0.1)
+    assert s["median"] == pytest.approx(SIGMA * np.sqrt(1.5) * np.sqrt(2 * np.log(2)), rel=0.1)
+
+
+def test_every_nth_holds_out_one_in_n_and_keeps_the_ends():
+    t = np.arange(101.0)
+    held = every_nth(t, 5)
+    assert not held[0] and not held[-1]
+    assert held.sum() == 19  # indices 5, 10, ..., 95 (0 and 100 kept)
+    assert np.all(np.flatnonzero(held) % 5 == 0)
+    with pytest.raises(ValueError):
+        every_nth(t, 1)
+
+
+def test_periodic_gaps_remove_ten_seconds_of_every_minute():
+    t = np.arange(0.0, 600.0, 0.5)
+    gap = periodic_gaps(t, 0.0)
+    assert gap.sum() * 0.5 == 100.0  # ten gaps of 10 s, from 50 s to 600 s
+    assert not gap[t < 50].any() and gap[(t >= 50) & (t < 60)].all() and not gap[(t >= 60) & (t < 110)].any()
+
+
+def test_outside_the_track_span_is_not_predicted():
+    p = interpolate_track(np.array([0.0, 1.0]), np.zeros((2, 2)), np.array([-1.0, 0.5, 2.0]))
+    assert np.isnan(p[0]).all() and np.isfinite(p[1]).all() and np.isnan(p[2]).all()
+    assert distance_stats(p, np.zeros((3, 2)))["count"] == 1
