@@ -177,6 +177,7 @@ def main(argv=None) -> int:
     p.add_argument("--protocol", default="every5,gaps", help="comma-separated: every5, gaps")
     p.add_argument("--traffic", action="store_true", help="also traffic's KalmanFilter6D / KalmanSmoother6D")
     p.add_argument("--only", help="only the recordings whose name contains this")
+    p.add_argument("--skip", default="", help="comma-separated: leave out recordings whose name contains one")
     p.add_argument("--out", type=Path, help="also write the table to this file")
     args = p.parse_args(argv)
     rd = args.realdata
@@ -197,7 +198,7 @@ def main(argv=None) -> int:
     results = []
     for protocol in args.protocol.split(","):
         for name, load, rows in cases:
-            if args.only and args.only not in name:
+            if (args.only and args.only not in name) or any(k and k in name for k in args.skip.split(",")):
                 continue
             print(f"realdata_holdout: {name} {protocol} ...", file=sys.stderr, flush=True)
             results.append(measure(name, load(), params, model, protocol, rows(), args.traffic))
