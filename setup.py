@@ -26,7 +26,7 @@ setup(
         ("share/" + PACKAGE + "/launch", glob("launch/*.launch.py")),
     ],
     install_requires=["numpy", "scipy", "numba", "pyyaml", "rosbags", "pymavlink", "matplotlib", "tqdm",
-                      "pandas", "pyarrow"],
+                      "pandas", "pyarrow", "rs1090>=0.7,<0.8"],
     extras_require={
         # Only for machines without a ROS 2 install: a ROS machine already has rclpy.
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
@@ -41,6 +41,8 @@ setup(
             "shepf-replay = shepf_ros.io.replay.cli:main",
             "shepf-bench = shepf_ros.sim.benchmark:main",
             "shepf-sim = shepf_ros.sim.record:main",
+            "shepf-adsb = shepf_ros.io.adsb.cli:main",
+            "adsb_tracker = shepf_ros.ros.adsb_tracker_node:main",
         ],
     },
 )

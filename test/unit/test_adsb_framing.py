@@ -20,7 +20,8 @@ def test_escapes_and_the_three_types():
     raw = _stream()
     assert raw.count(b"\x1a\x1a") >= 4  # counter, signal and data bytes were escaped
     msgs = BeastReader().feed(raw)
-    assert [(m.kind, m.data) for m in msgs] == [(MODE_S_LONG, LONG), (MODE_S_SHORT, SHORT), (MODE_AC, MODE_AC_DATA)]
+    expected = [(MODE_S_LONG, LONG), (MODE_S_SHORT, SHORT), (MODE_AC, MODE_AC_DATA)]
+    assert [(m.kind, m.data) for m in msgs] == expected
     assert msgs[0].counter == 0x1A1A1A000001 and msgs[0].signal == 0x1A
     assert msgs[1].counter == 12_000_000 and msgs[1].signal == 200
 
