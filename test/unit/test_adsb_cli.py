@@ -1,0 +1,58 @@
+"""``shepf-adsb``: a recording in, one Parquet flight per aircraft out; bad input is one line
+and exit code 2, never a traceback."""
+import json
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from shepf_ros.core.geodesy import Datum
+from shepf_ros.io.adsb.cli import main
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from adsb_synthetic import straight_flight  # noqa: E402
+
+RECEIVER = Datum(48.7, 2.3, 100.0)
+
+
+def _recording(tmp_path) -> Path:
+    rows = []
+    for icao, start in ((0x4840D6, (0.0, 0.0, -3000.0)), (0x3C6444, (8e3, 3e3, -5000.0))):
+        rows += straight_flight(icao, RECEIVER, 1.7e9, 8.0, start_ned=start, callsign="CLI")
+    rows.sort(key=lambda r: r.stamp)
+    path = tmp_path / "two.jsonl"
+    path.write_text("".join(json.dumps({"timestamp": r.stamp, "frame": r.hex}) + "\n" for r in rows)
+                    + '{"timestamp": 1.0, "frame": "zz"}\n')
+    return path
+
+
+def test_two_aircraft_two_flights(tmp_path, capsys):
+    out = tmp_path / "out"
+    code = main([str(_recording(tmp_path)), "--out", str(out), "--particles", "20",
+                 "--receiver", "[48.7, 2.3, 100.0]"])
+    assert code == 0
+    table = pd.read_parquet(out / "estimates")
+    assert set(table["icao24"]) == {"4840d6", "3c6444"} and set(table["callsign"]) == {"CLI"}
+    assert table["latitude"].between(48.6, 48.9).all() and (table["altitude_m"] > 2000).all()
+    summary = pd.read_csv(out / "summary.csv")
+    assert len(summary) == 2 and (summary["rows_estimates"] > 10).all()
+    assert "2 flights written" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("source, words", [("missing.jsonl", "no such file"),
+                                           ("no-such-host.invalid:30005", "cannot resolve"),
+                                           ("data.csv", "unknown recording type")])
+def test_bad_sources_one_line_exit_2(tmp_path, capsys, source, words):
+    code = main([str(tmp_path / source) if "." in source and ":" not in source else source,
+                 "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert code == 2 and len(lines) == 1 and words in lines[0], err
+    assert lines[0].startswith("shepf-adsb: error:")
+
+
+def test_bad_option_names_the_parameter(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main([str(tmp_path / "x.jsonl"), "--out", str(tmp_path), "--particles", "1"])
+    assert exc.value.code == 2 and "particles" in capsys.readouterr().err
