@@ -16,6 +16,7 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>launch</exec_depend>
@@ -26,8 +27,10 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-pandas</exec_depend>
   <!-- pip only (no rosdep key): rosbags (the replay's bag I/O), pymavlink (the MAVLink bridge
-       and .tlog replay); setup.py's install_requires brings them. -->
+       and .tlog replay), rs1090 (the ADS-B tracker's Mode S decoder); setup.py's install_requires
+       brings them. -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>rosgraph_msgs</test_depend>

@@ -40,7 +40,8 @@ class AdsbParams(Settings):
     receiver: list = setting([], "Receiver position [lat_deg, lon_deg, alt_m]: the CPR reference (surface "
                                  "positions need one) and the origin of the shared NED frame of every "
                                  "track; empty = the first position seen", unit="deg, deg, m",
-                             extra=_receiver_problem,
+                             extra=_receiver_problem, read_only=False,  # declared writable: a list
+                             # parameter must be (ros/parameters.py); the node refuses a change
                              constraints="empty or 3 numbers, |lat| <= 90, |lon| <= 180")
     silence_s: float = setting(60.0, "An aircraft silent this long is dropped (its track ends)", unit="s",
                                low=0.0, high=86400.0, open_low=True)
