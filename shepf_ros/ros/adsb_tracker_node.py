@@ -3,9 +3,10 @@
 ``ros2 run shepf_ros adsb_tracker --ros-args -p source:=localhost:30005`` (Beast), or
 ``source:=host:30002`` (AVR), or a recording (``.jsonl[.gz]``, ``.avr``, ``.bin``, replayed at
 ``rate``). A thin shell around :class:`shepf_ros.io.adsb.tracker.AdsbTracker` (the engine of
-``shepf-adsb``): a reader thread takes frames from the source; a steady-clock timer every
-``publish_period_s`` feeds them to the tracker, advances every track (the newest reception
-time, carried on by the wall clock between frames) and publishes the new estimates.
+``shepf-adsb``) and its live loop (:class:`~shepf_ros.io.adsb.live.LiveFeed`: a reader thread
+takes frames from the source; a steady-clock timer every ``publish_period_s`` feeds them to the
+tracker, advances every track to the newest reception time carried on by the wall clock, and
+this node publishes the new estimates).
 
 Publications, per aircraft (``icao_`` + the 24-bit address in hex: a ROS name token cannot
 start with a digit, and most addresses do): ``/adsb/icao_<icao24>/pose``
@@ -20,8 +21,6 @@ parameters are :class:`~shepf_ros.io.adsb.params.AdsbParams` (``config/adsb_trac
 from __future__ import annotations
 
 import argparse
-import collections
-import math
 import sys
 import threading
 import time
@@ -36,14 +35,13 @@ from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ..io import messages
-from ..io.adsb.files import FileSource, SourceError, paced
+from ..io.adsb.live import LiveFeed
 from ..io.adsb.params import NODE_NAME, SETTINGS, AdsbParams
 from ..io.adsb.sources import open_source
 from ..io.adsb.tracker import AdsbTracker
 from . import parameters
 from .lifecycle import run_node
 
-LATENCY_WINDOW = 2000  # latencies kept for the diagnostics' median / p99
 MARKER_SCALE_M = 500.0  # text height of the /adsb/tracks markers [m]
 
 
@@ -58,15 +56,11 @@ class AdsbTrackerNode(Node):
         self.source = open_source(p.source, log=self.get_logger().warning, stop=self._stop,
                                   clock_resync_s=p.clock_resync_s, backoff_max_s=p.reconnect_max_s)
         self._types = messages.MessageTypes.ros()
-        self._inbox: collections.deque = collections.deque()  # (frame, arrival monotonic [s])
-        self._arrivals: dict[float, float] = {}  # frame stamp -> arrival monotonic [s], for latency
-        self.latencies: collections.deque = collections.deque(maxlen=LATENCY_WINDOW)  # [s]
+        self.feed = LiveFeed(self.tracker, self.source, p.rate, self.get_logger().error, self._stop)
         self._pubs: dict[str, tuple] = {}
         self._latest: dict[str, object] = {}  # icao -> TrackEstimate
         self._gone: list[str] = []
         self.published = 0
-        self.source_error: str | None = None
-        self._newest_wall = time.monotonic()
         self._rate_window = (time.monotonic(), 0)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.pub_tracks = self.create_publisher(MarkerArray, "/adsb/tracks", 10)
@@ -74,8 +68,7 @@ class AdsbTrackerNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(p.publish_period_s, self._on_cycle, clock=steady)
         self.create_timer(p.tracks_period_s, self._on_tracks, clock=steady)
-        self._reader = threading.Thread(target=self._read, name="adsb-reader", daemon=True)
-        self._reader.start()
+        self.feed.start()
         self.get_logger().info(f"reading {self.source.description}; publishing /adsb/icao_<icao24>/pose "
                                f"in {p.frame_id}")
 
@@ -85,48 +78,12 @@ class AdsbTrackerNode(Node):
         names = ", ".join(p.name for p in params)
         return SetParametersResult(successful=False, reason=f"{names}: fixed at start-up; restart the node")
 
-    # ------------------------------------------------------------------------ input
-    def _read(self) -> None:
-        """The reader thread: frames of the source into the inbox (a None ends nothing)."""
-        frames = self.source.frames()
-        if isinstance(self.source, FileSource):
-            frames = paced(frames, self.params.rate)
-        try:
-            for frame in frames:
-                if frame is not None:
-                    self._inbox.append((frame, time.monotonic()))
-                if self._stop.is_set():
-                    return
-        except SourceError as exc:
-            self.source_error = str(exc)
-            self.get_logger().error(self.source_error)
-            return
-        if isinstance(self.source, FileSource):
-            self.get_logger().info(f"end of {self.source.description}")
-
     def _on_cycle(self) -> None:
-        """Feed the inbox to the tracker (for at most one period: the executor stays responsive
-        under a flood, the rest waits for the next cycle), advance, publish."""
-        tracker, out = self.tracker, []
-        deadline = time.monotonic() + self.params.publish_period_s
-        while self._inbox and time.monotonic() < deadline:
-            frame, arrival = self._inbox.popleft()
-            self._arrivals[frame.stamp] = arrival
-            self._newest_wall = arrival
-            out += tracker.process(frame)
-        if math.isfinite(tracker.newest) and not self._inbox:
-            carry = (time.monotonic() - self._newest_wall) * (self.params.rate or 1.0)
-            if isinstance(self.source, FileSource) and self.params.rate == 0:
-                carry = 0.0
-            out += tracker.advance(tracker.newest + carry)
-        for item in out:
+        for item in self.feed.cycle(self.params.publish_period_s):
             self._publish(item)
-        for track in tracker.ended:
+        for track in self.tracker.ended:
             self._drop(track.icao24)
-        tracker.ended.clear()
-        if len(self._arrivals) > 10 * LATENCY_WINDOW:  # stamps that gave no pose (not fixes, gated)
-            horizon = tracker.newest - 2.0 * (self.params.latency_s + 1.0)
-            self._arrivals = {t: a for t, a in self._arrivals.items() if t >= horizon}
+        self.tracker.ended.clear()
 
     # ----------------------------------------------------------------------- output
     def _aircraft_pubs(self, icao: str) -> tuple:
@@ -145,9 +102,7 @@ class AdsbTrackerNode(Node):
         probs_pub.publish(messages.mode_probabilities_msg(est, self._types))
         self.published += 1
         self._latest[item.icao24] = item
-        arrival = self._arrivals.pop(est.t, None)
-        if arrival is not None and "fix" in est.diagnostics.get("source", ""):
-            self.latencies.append(time.monotonic() - arrival)
+        self.feed.delivered(item)
 
     def _drop(self, icao: str) -> None:
         for pub in self._pubs.pop(icao, ()):
@@ -182,10 +137,10 @@ class AdsbTrackerNode(Node):
         t0, frames0 = self._rate_window
         rate = (st["frames"] - frames0) / max(now - t0, 1e-9)
         self._rate_window = (now, st["frames"])
-        lat = np.asarray(self.latencies, dtype=float)
+        lat = np.asarray(self.feed.latencies, dtype=float)
         level, message = DiagnosticStatus.OK, "tracking"
-        if self.source_error:
-            level, message = DiagnosticStatus.ERROR, self.source_error
+        if self.feed.source_error:
+            level, message = DiagnosticStatus.ERROR, self.feed.source_error
         elif not self.tracker.tracks:
             level, message = DiagnosticStatus.WARN, "no aircraft tracked"
         values = {
@@ -203,7 +158,7 @@ class AdsbTrackerNode(Node):
             "tracks_dropped": str(self.tracker.stats["tracks_dropped"]),
             "latency_median_ms": f"{1e3 * np.median(lat):.1f}" if lat.size else "none",
             "latency_p99_ms": f"{1e3 * np.percentile(lat, 99):.1f}" if lat.size else "none",
-            "inbox": str(len(self._inbox)),
+            "inbox": str(len(self.feed.inbox)),
         }
         status = DiagnosticStatus(level=level, name=f"{self.get_name()}: ADS-B tracks", message=message,
                                   hardware_id=self.source.description,
@@ -213,8 +168,7 @@ class AdsbTrackerNode(Node):
         self.pub_diag.publish(array)
 
     def destroy_node(self):
-        self._stop.set()
-        self._reader.join(timeout=1.0)
+        self.feed.close()
         return super().destroy_node()
 
 
