@@ -26,6 +26,13 @@ class CounterClock:
         self._last = 0  # last raw counter
         self._wraps = 0
 
+    @property
+    def utc_of_zero(self) -> float | None:
+        """The UTC [s] the current anchor gives counter 0 (unwrapped), or None before the first frame."""
+        if self._anchor_utc is None:
+            return None
+        return self._anchor_utc - self._anchor_ticks / COUNTER_HZ
+
     def reset(self) -> None:
         """Forget the anchor (a new connection: the receiver may have restarted)."""
         self._anchor_utc = None
