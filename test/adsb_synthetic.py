@@ -81,11 +81,10 @@ def identification(icao: int, callsign: str) -> str:
 
 @dataclass(frozen=True)
 class FrameRow:
-    """A synthetic frame: reception time [s] and hex, with the truth it encodes."""
+    """A synthetic frame: reception time [s] and hex."""
 
     stamp: float
     hex: str
-    kind: str  # position, velocity, identification
 
 
 def straight_flight(icao: int, datum: Datum, t0: float, duration_s: float, *, start_ned=(0.0, 0.0, -3000.0),
@@ -101,8 +100,8 @@ def straight_flight(icao: int, datum: Datum, t0: float, duration_s: float, *, st
         n, e, d = (start_ned[0] + vn * t, start_ned[1] + ve * t, start_ned[2] + vd * t)
         lat, lon, h = ned_to_geodetic(n, e, d, datum)
         frame = position(icao, float(lat), float(lon), float(h) / FT, bool(k % 2))
-        rows.append(FrameRow(t0 + t, frame, "position"))
-        rows.append(FrameRow(t0 + t + period / 4, velocity(icao, vn / KT, ve / KT, -vd / FPM), "velocity"))
+        rows.append(FrameRow(t0 + t, frame))
+        rows.append(FrameRow(t0 + t + period / 4, velocity(icao, vn / KT, ve / KT, -vd / FPM)))
         if k % int(5 * rate_hz) == 0:
-            rows.append(FrameRow(t0 + t + period / 2, identification(icao, callsign), "identification"))
+            rows.append(FrameRow(t0 + t + period / 2, identification(icao, callsign)))
     return rows

@@ -13,7 +13,6 @@ from .files import SUFFIXES, FileSource, SourceError
 from .tcp import TcpSource
 
 AVR_PORT = 30002
-BEAST_PORT = 30005
 
 
 def parse_address(spec: str) -> tuple[str, str, int] | None:
@@ -43,5 +42,3 @@ def open_source(spec: str, *, log: Callable[[str], None], stop: threading.Event 
     return TcpSource(host, port, fmt, log=log, stop=stop, clock_resync_s=clock_resync_s,
                      backoff_max_s=backoff_max_s)
 
-
-__all__ = ["BEAST_PORT", "SourceError", "open_source", "parse_address"]
