@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from .files import FileSource, SourceError, paced
-from .params import SETTINGS, AdsbParams
+from .params import NODE_ONLY, SETTINGS, AdsbParams
 from .sources import open_source
 from .table import TrackTable
 from .tracker import AdsbTracker
@@ -43,7 +43,7 @@ def _parser() -> argparse.ArgumentParser:
             parser.add_argument("--rate", type=s.cli_type(), default=None, metavar="X",
                                 help="replay speed of a recording: 1 = as recorded, 0 = as fast as possible "
                                      "(the default here)")
-        elif name != "source":
+        elif name not in ("source", *NODE_ONLY):
             metavar = "[LAT,LON,ALT]" if s.kind is list else s.kind.__name__.upper()
             parser.add_argument("--" + name.replace("_", "-"), dest=name, type=s.cli_type(), help=s.help(),
                                 default=None, metavar=metavar)

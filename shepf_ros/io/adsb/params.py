@@ -21,6 +21,7 @@ NODE_NAME = "adsb_tracker"
 ESTIMATOR_SETTINGS = ("model_file", "method", "particles", "seed", "rate_hz", "latency_s",
                       "input_timeout_s", "rejection_probability", "track_loss_fixes", "track_loss_s",
                       "frame_id")
+NODE_ONLY = ("frame_id", "publish_period_s", "tracks_period_s")  # not options of shepf-adsb
 
 
 def _receiver_problem(value: list) -> str | None:
