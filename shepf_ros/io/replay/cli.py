@@ -15,6 +15,9 @@ from shepf_ros.io.bag import BagError
 from shepf_ros.io.replay.outputs import format_summary
 from shepf_ros.io.replay.run import replay
 from shepf_ros.io.replay.sources import ReplayError, embedded_recording, open_source, parse_topic_map
+from shepf_ros.io.tables import cli as table_cli
+from shepf_ros.io.tables.columns import TableError
+from shepf_ros.io.tables.reading import is_table_path
 
 OVERRIDES = ("method", "particles", "seed")
 
@@ -33,11 +36,31 @@ def _parser() -> argparse.ArgumentParser:
                     "parameter file as the node, no ROS runtime) and write a rosbag2 with the estimates, "
                     "estimates.csv, track.png and summary.json.")
     p.add_argument("input", nargs="?", type=Path,
-                   help="rosbag2 directory, .db3, .mcap, ROS 1 .bag or MAVLink .tlog "
-                        "(default: the embedded simulated base-turn recording)")
+                   help="rosbag2 directory, .db3, .mcap, ROS 1 .bag, MAVLink .tlog, or a trajectory "
+                        "table (.parquet, .csv, .jsonl; traffic / OpenSky columns, many aircraft: "
+                        "one Parquet dataset of estimates by flight) (default: the embedded "
+                        "simulated base-turn recording)")
     p.add_argument("--out", type=Path, default=None,
                    help="output directory (default ./shepf_replay_<input name>); must not hold a "
                         "previous replay unless --force")
+    add_estimator_arguments(p)
+    p.add_argument("--topic-map", default=None, metavar="ROLE=TOPIC,...",
+                   help="input topics by role: fix, altitude, pressure, velocity, imu "
+                        "(e.g. fix=/gps/fix,imu=/imu/data)")
+    p.add_argument("--format", choices=("sqlite3", "mcap"), default="sqlite3", help="output bag storage")
+    p.add_argument("--force", action="store_true", help="replace the outputs of a previous replay in --out")
+    p.add_argument("--smooth", action="store_true",
+                   help="also smooth the whole recording (after the pass): /shepf/smoothed_pose and "
+                        "/shepf/smoothed_mode_probabilities in the bag, smoothed_* columns in "
+                        "estimates.csv, the smoothed track in track.png; prints the peak memory")
+    p.add_argument("--no-plot", action="store_true", help="do not draw track.png")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    table_cli.add_arguments(p)
+    return p
+
+
+def add_estimator_arguments(p: argparse.ArgumentParser) -> None:
+    """--params, --model and the overrides of the parameter file (shared with ``shepf-fleet``)."""
     p.add_argument("--params", type=Path, default=None,
                    help="estimator parameter file (ROS 2 format, as config/estimator.yaml; "
                         "default: the packaged one)")
@@ -46,25 +69,15 @@ def _parser() -> argparse.ArgumentParser:
                         "default), base_turn (the paper's procedure; the default for the embedded "
                         "recording), base_turn_paper, ground_vehicle (overrides the parameter file's "
                         "model_file)")
-    p.add_argument("--topic-map", default=None, metavar="ROLE=TOPIC,...",
-                   help="input topics by role: fix, altitude, pressure, velocity, imu "
-                        "(e.g. fix=/gps/fix,imu=/imu/data)")
-    p.add_argument("--format", choices=("sqlite3", "mcap"), default="sqlite3", help="output bag storage")
     for name in OVERRIDES:  # the parameter file's settings these options override (the schema's help)
         s = SETTINGS[name]
         p.add_argument(f"--{name}", type=s.cli_type(), default=None, metavar=name.upper(),
                        help=f"override the parameter file's {name}: {s.help()}")
-    p.add_argument("--force", action="store_true", help="replace the outputs of a previous replay in --out")
-    p.add_argument("--smooth", action="store_true",
-                   help="also smooth the whole recording (after the pass): /shepf/smoothed_pose and "
-                        "/shepf/smoothed_mode_probabilities in the bag, smoothed_* columns in "
-                        "estimates.csv, the smoothed track in track.png; prints the peak memory")
-    p.add_argument("--no-plot", action="store_true", help="do not draw track.png")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    return p
 
 
-def _load_params(args) -> EstimatorParams:
+def load_params(args) -> EstimatorParams:
+    """The parameter file of ``args.params`` (else the packaged one) with the overrides given;
+    raises :class:`ReplayError` (one line)."""
     try:
         params = EstimatorParams.from_yaml(args.params or EstimatorParams.default_yaml_path())
         overrides = {name: getattr(args, name) for name in OVERRIDES if getattr(args, name) is not None}
@@ -106,7 +119,7 @@ def main(argv=None) -> int:
     """Entry point of ``shepf-replay``; returns the exit status."""
     try:
         args = _parser().parse_args(argv)
-        params = _load_params(args)
+        params = load_params(args)
         from shepf_ros.core.model_file import ModelFileError
         from shepf_ros.estimation.start import DEFAULT_MODEL, load_configured_model
 
@@ -118,11 +131,15 @@ def main(argv=None) -> int:
             raise ReplayError(" ".join(str(exc).split())) from None
         path = args.input if args.input is not None else embedded_recording()
         out = args.out or Path(f"shepf_replay_{path.stem or 'input'}")
+        if is_table_path(path):
+            return table_cli.run(args, params, model, path, out)
+        if table_cli.table_only_options(args):
+            raise ReplayError(f"{', '.join(table_cli.table_only_options(args))}: for table inputs only")
         source = open_source(path, params, parse_topic_map(args.topic_map))
         _prepare_out(out, args.force)
         result = replay(source, params, out, storage=args.format, progress=not args.no_progress,
                         plot=not args.no_plot, model=model, smooth=args.smooth)
-    except ReplayError as exc:
+    except (ReplayError, TableError) as exc:
         print(f"shepf-replay: error: {exc}", file=sys.stderr)
         return 2
     except BagError as exc:
