@@ -29,7 +29,8 @@
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-pandas</exec_depend>
   <!-- pip only (no rosdep key): rosbags (the replay's bag I/O), pymavlink (the MAVLink bridge
-       and .tlog replay), rs1090 (the ADS-B tracker's Mode S decoder); setup.py's install_requires
+       and .tlog replay), rs1090 (the ADS-B tracker's Mode S decoder), dask / distributed
+       (shepf-fleet); setup.py's install_requires
        brings them. -->
 
   <test_depend>python3-pytest</test_depend>

@@ -9,7 +9,7 @@ ROOT = Path(__file__).resolve().parents[2]
 ROSDEP_KEYS = {"numpy": "python3-numpy", "scipy": "python3-scipy", "yaml": "python3-yaml",
                "matplotlib": "python3-matplotlib", "tqdm": "python3-tqdm",
                "numba": "python3-numba", "pandas": "python3-pandas"}
-PIP_ONLY = {"rosbags", "pymavlink", "rs1090"}  # no rosdep key: setup.py's install_requires
+PIP_ONLY = {"rosbags", "pymavlink", "rs1090", "dask"}  # no rosdep key: setup.py's install_requires
 
 
 def _imported_top_level(paths) -> set[str]:
