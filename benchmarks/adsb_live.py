@@ -146,14 +146,14 @@ def accounting(run: dict) -> list[tuple[str, int]]:
     rx = run["tracker"].receiver.stats
     tracks = [*run["tracker"].tracks.values(), *run["tracker"].ended]
     fix_steps = [e.estimate for e in run["estimates"] if "fix" in e.estimate.diagnostics.get("source", "")]
-    gated = sum(1 for e in fix_steps if e.diagnostics.get("rejected"))
+    gated = sum(1 for e in fix_steps if "fix" in e.diagnostics.get("refused", ()))  # the horizontal rows
     stats = sum((t.pipeline.stats for t in tracks), start=collections.Counter())
     inits = stats["initializations"]
     lines = [("resolved by the decoder", rx["positions"] + rx["positions_rejected"]),
              ("  rejected: implausible jump / range", rx["positions_rejected"]),
              ("  used: fused in a step", len(fix_steps) - gated),
              ("  used: started a filter", inits),
-             ("  rejected: outlier gate (fix rows of the step)", gated)]
+             ("  rejected: outlier gate (the fix's horizontal rows)", gated)]
     fix_keys = sorted(k for k in stats if k.startswith("fix") and not k.endswith("_gated")
                       and k not in ("fix_from_velocity",))
     lines += [(f"  rejected: {k}", stats[k]) for k in fix_keys]
