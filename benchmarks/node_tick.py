@@ -17,7 +17,8 @@ ASR-UPF particle count with no overrun. The node adds message conversion and pub
 (a fraction of a millisecond per estimate) on top.
 
 The core's compiled kernels are compiled, or loaded from numba's cache, when the pipeline is
-built (it imports ``core.estimators``, which also runs ``warm_up``), as in the node; the
+built (it imports ``core.estimators``), and ``warm_up`` runs before the first replay, as in the
+node's constructor; the
 "start" columns are the CPU time of the tick in which the filter started (its first step
 included) and the largest of the ten ticks after it (not in the other columns).
 ``--backend numpy`` runs the core's numpy reference instead.
@@ -111,6 +112,9 @@ def main(argv=None) -> int:
     from shepf_ros.core import kernels
 
     kernels.set_backend(args.backend)
+    from shepf_ros.core.estimators import warm_up
+
+    warm_up()  # as the node's constructor does, so the "start" columns measure the same tick
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
     samples = [replace(s, stamp=s.stamp + args.offset) for s in flight.samples()]

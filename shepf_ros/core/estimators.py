@@ -24,11 +24,10 @@ from . import bank, imm, kernels, noise, rbpf
 from .dynamics import input_map
 from .geodesy import Datum, geodetic_to_ned, great_circle_geodetic_to_ned, ned_to_geodetic
 from .linalg import chol_psd
+from .methods import METHODS
 from .model_file import RESAMPLING, HybridModel
 from .observation import Observer
 from .types import INPUT_DIM, Estimate, Measurement
-
-METHODS = ("asr_upf", "sr_ukf", "asr_ukf", "imm_ukf")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -257,9 +256,11 @@ def warm_up() -> float:
     so that no first-call cost (numba dispatch, numpy / scipy set-up) lands in a live step.
 
     The compiled kernels themselves are compiled, or loaded from numba's cache, when
-    ``core.kernels`` is imported (this module imports it). Run when this module is imported
-    (a node's pipeline imports it when it is built, before its first tick) and by
-    :func:`make_estimator`; only the first call does anything. Returns the seconds it took.
+    ``core.kernels`` is imported (this module imports it). Called where a start is: the
+    estimator node's constructor (before its first tick, so that the tick that starts the
+    filter does not pay it), the replay's start, and :func:`make_estimator`; never on import
+    (the MAVLink bridge, the parameter schema and the replay's argument parsing load no model
+    and step no filter). Only the first call does anything. Returns the seconds it took.
     """
     global _warm
     if _warm:
@@ -334,8 +335,3 @@ def _check_measurement(y: Measurement) -> None:
         v = np.asarray(y.velocity, float)
         if v.shape != (3,) or not np.isfinite(v).all():
             raise ValueError(f"Measurement.velocity must be 3 finite values [m/s], got {y.velocity!r}")
-
-
-# A live node imports this module when it builds its pipeline, before its first tick: the
-# first-call costs are paid there, not in the tick that starts the filter.
-warm_up()

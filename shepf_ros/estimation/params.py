@@ -21,7 +21,7 @@ from pathlib import Path
 
 import yaml
 
-from ..core.estimators import METHODS
+from ..core.methods import METHODS
 from ..core.model_file import RESAMPLING as MODEL_RESAMPLING
 from .settings import Settings, setting, settings_of
 

@@ -54,7 +54,7 @@ from sensor_msgs.msg import FluidPressure, Imu, NavSatFix
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from ..core.estimators import make_estimator
+from ..core.estimators import make_estimator, warm_up
 from ..core.smoother import FixedLagSmoother
 from ..estimation.params import NODE_NAME, SETTINGS, EstimatorParams
 from ..estimation.pipeline import EstimationPipeline
@@ -77,6 +77,9 @@ class EstimatorNode(Node):
         lagged = p.smoothing_lag_s > 0
         factory = functools.partial(make_estimator, record_transitions=True) if lagged else None
         self.pipeline = EstimationPipeline(self.params, estimator_factory=factory)
+        # First-call costs (numba dispatch, numpy / scipy set-up) now, not in the tick that
+        # starts the filter (the estimator is built there, at the first usable fix).
+        warm_up()
         self._lagged = self._new_lagged() if lagged else None
         qos = sensor_qos(p.qos_depth)
         # Inputs have their own callback group: with a multi-threaded executor (the console

@@ -140,9 +140,11 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
            progress: bool = True, plot: bool = True, model=None, smooth: bool = False) -> ReplayResult:
     """Run the pipeline over ``source`` events and write every output into ``out_dir``;
     ``smooth``: also the smoothed track (``smoothing.py``)."""
+    from shepf_ros.core.estimators import warm_up
     from shepf_ros.estimation.pipeline import EstimationPipeline
     from shepf_ros.estimation.start import load_configured_model
 
+    warm_up()  # first-call costs before the timed pass (not in its speed-up over real time)
     model = model if model is not None else load_configured_model(params)
     pipeline = EstimationPipeline(params, model, estimator_factory() if smooth else None)
     smoothing = ReplaySmoothing(model, params.frame_id) if smooth else None
