@@ -29,7 +29,7 @@ setup(
     extras_require={
         # Only for machines without a ROS 2 install: a ROS machine already has rclpy.
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
-        "test": ["pytest", "filterpy", "pymap3d", "ruff", "mypy"],
+        "test": ["pytest", "pytest-xdist", "filterpy", "pymap3d", "ruff", "mypy"],
     },
     zip_safe=True,
     entry_points={

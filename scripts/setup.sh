@@ -2,7 +2,7 @@
 # Set up shepf_ros in a virtual environment inside the repository (.venv).
 #
 #   bash scripts/setup.sh          # runtime: the package + its dependencies
-#   bash scripts/setup.sh --test   # also the test tools and oracles (pytest, filterpy, pymap3d, ruff, mypy)
+#   bash scripts/setup.sh --test   # also the test tools and oracles (pytest, pytest-xdist, filterpy, pymap3d, ruff, mypy)
 #
 # rclpy and the ROS message packages: when a ROS 2 install is sourced (rclpy importable by the
 # system python), the venv sees it (--system-site-packages) and no second rclpy is installed;
