@@ -355,3 +355,22 @@ def test_rcl_reads_the_packaged_parameter_file():
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
+
+
+def test_node_warms_up_in_its_constructor(monkeypatch):
+    """The first-call costs are paid when the node starts, not in the tick that starts the
+    filter (importing the core no longer warms it up)."""
+    from shepf_ros.ros import estimator_node
+
+    calls = []
+    monkeypatch.setattr(estimator_node, "warm_up", lambda: calls.append("warm_up") or 0.0)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        overrides = [Parameter("model_file", value="base_turn")]
+        node = EstimatorNode(context=context, parameter_overrides=overrides)
+        assert calls == ["warm_up"]
+        assert node.pipeline.initialized is False  # nothing else has stepped a filter yet
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
