@@ -26,6 +26,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-pandas</exec_depend>
   <!-- pip only (no rosdep key): rosbags (the replay's bag I/O), pymavlink (the MAVLink bridge
        and .tlog replay); setup.py's install_requires brings them. -->
 

@@ -8,8 +8,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 ROSDEP_KEYS = {"numpy": "python3-numpy", "scipy": "python3-scipy", "yaml": "python3-yaml",
                "matplotlib": "python3-matplotlib", "tqdm": "python3-tqdm",
-               "numba": "python3-numba"}
-PIP_ONLY = {"rosbags", "pymavlink"}  # no rosdep key: setup.py's install_requires
+               "numba": "python3-numba", "pandas": "python3-pandas"}
+PIP_ONLY = {"rosbags", "pymavlink", "dask"}  # no rosdep key: setup.py's install_requires
 
 
 def _imported_top_level(paths) -> set[str]:

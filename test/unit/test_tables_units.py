@@ -76,5 +76,7 @@ def test_column_map_and_its_errors():
         parse_column_map("timestamp")
     with pytest.raises(TableError, match="'latitude' is not numeric"):
         normalise(pd.DataFrame([row(latitude="north")]))
+    with pytest.raises(TableError, match="no usable aircraft address in row 1"):
+        normalise(pd.DataFrame([row(), row(icao24="../etc")]))  # it names an output folder
     with pytest.raises(TableError, match="neither datetimes nor epoch seconds"):
         normalise(pd.DataFrame([row(timestamp="yesterday")]))

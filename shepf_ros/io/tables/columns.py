@@ -89,7 +89,7 @@ def normalise(table: pd.DataFrame, renames: dict[str, str] | None = None) -> pd.
     out["t_s"] = epoch_seconds(df["timestamp"], "timestamp")
     out["fix_t_s"] = epoch_seconds(df["last_position"], "last_position") \
         if "last_position" in df.columns else np.nan
-    out["icao24"] = df["icao24"].astype(str).str.strip().str.lower().to_numpy()
+    out["icao24"] = _addresses(df["icao24"])
     out["callsign"] = df["callsign"].astype("string").str.strip().fillna("").to_numpy() \
         if "callsign" in df.columns else ""
     for name in ("latitude", "longitude", *ALTITUDES, *VELOCITY, "nacp"):
@@ -116,6 +116,17 @@ def _datetime_seconds(column: pd.Series) -> np.ndarray:
     ts = column.dt.tz_localize("UTC") if column.dt.tz is None else column.dt.tz_convert("UTC")
     ns = ts.dt.as_unit("ns").to_numpy(dtype="datetime64[ns]").astype(np.int64)  # NaT: int64 min
     return np.where(ts.isna().to_numpy(), np.nan, ns / 1e9)
+
+
+def _addresses(column: pd.Series) -> np.ndarray:
+    """``icao24`` (N,) as lower-case strings; an empty one, or one that cannot name a folder of
+    the output (``/``, ``\\``, a leading ``.``), is an error naming its row."""
+    text = column.astype("string").str.strip().str.lower()
+    bad = text.isna() | (text == "") | text.str.contains(r"[/\\]", regex=True) | text.str.startswith(".")
+    if bad.any():
+        i = int(np.flatnonzero(bad.to_numpy(dtype=bool, na_value=True))[0])
+        raise TableError(f"column 'icao24' has no usable aircraft address in row {i} ({column.iloc[i]!r})")
+    return text.to_numpy(dtype=object)
 
 
 def _numbers(column: pd.Series, name: str) -> np.ndarray:
