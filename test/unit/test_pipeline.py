@@ -52,7 +52,8 @@ class Recorder:
         m = len(self.mode_names)
         x = np.array([t, 0.0, 0.0, 0.0]) if self.x is None else np.array(self.x, dtype=float)
         return Estimate(t=t, x=x, P=np.eye(4), mode_probabilities=np.ones(m) / m,
-                        map_mode=0, mode_names=self.mode_names, diagnostics={"rejected": rejected})
+                        map_mode=0, mode_names=self.mode_names,
+                        diagnostics={"rejected": rejected, "refused": ("fix",) if rejected else ()})
 
 
 def kinds_of(y):

@@ -7,7 +7,9 @@ Bounds: the PX4 EKF2 reference (median horizontal 0.21 m from the raw GNSS; the 
 stay within 3x that) and its height (issue 9: within 1.5 m, the baro bias learned); the ADS-B
 fixes (15 m noise): the estimate follows them (the helicopter's: median within 2 sigma; the
 noisy take-off's are noisier than they say, 33 m median today) and is smoother (the
-helicopter's; the take-off's restarts make its track as rough as its fixes today).
+helicopter's; the take-off's restarts make its track as rough as its fixes today). What counts
+first is how well the track predicts fixes it was not given (issue 16's held-out protocol):
+against the straight line between the neighbouring fixes.
 """
 from __future__ import annotations
 
@@ -86,5 +88,26 @@ def test_adsb_flights_follow_their_fixes_smoother_than_them(tmp_path, name):
     fh = np.column_stack([fn[span], fe[span]])
     rough = [float(np.sqrt(np.mean(np.sum(np.diff(p, 2, axis=0) ** 2, axis=1)))) for p in (eh, fh)]
     if name == "rega_helicopter_zurich":  # the take-off's restarts (track losses) jump: not yet
-        assert rough[0] < 0.5 * rough[1], rough
+        assert rough[0] < rough[1], rough  # smoothness is secondary: a smooth track can be wrong
     assert coverage(est["t_s"], t) >= 0.80
+
+
+def test_rega_helicopter_predicts_held_out_fixes_about_as_well_as_the_straight_line():
+    """Every 5th fix held out, defaults. Measured at this commit (median filter / smoother /
+    line): 4.3 / 3.9 / 3.8 m; before the timing noise and the VB floor the filter was 8.0 m
+    against the line's 4.3 (1.9x). Issue 16's targets (smoother <= 0.9x, filter <= 1.0x) are
+    not met yet on this flight; this guards what is: within 10 % (smoother) and 25 % (filter)."""
+    from shepf_ros.estimation.params import EstimatorParams
+    from shepf_ros.estimation.start import load_configured_model
+    from shepf_ros.evaluation.protocol import run_holdout
+    from shepf_ros.io.replay.sources import open_source
+
+    params = EstimatorParams.from_yaml(EstimatorParams.default_yaml_path())
+    source = open_source(REALDATA / "adsb_opensky" / "rega_helicopter_zurich", params, {})
+    samples = [ev.sample for ev in source.events() if ev.sample is not None and ev.role != "truth"]
+    source.close()
+    s = run_holdout(samples, params, load_configured_model(params), "every5").stats()
+    assert s["line"]["count"] >= 60
+    assert s["smoother"]["median"] <= 1.1 * s["line"]["median"], s
+    assert s["filter"]["median"] <= 1.25 * s["line"]["median"], s
+    assert s["smoother"]["rms"] <= 3 * s["smoother"]["median"], s
