@@ -53,6 +53,7 @@ class BeastServer:
         self.port = self.server.getsockname()[1]
         self.rows, self.close_after = rows, close_after
         self.stop = threading.Event()
+        self.closed = threading.Event()  # the first connection was closed
         threading.Thread(target=self._serve, daemon=True).start()
 
     def _serve(self):
@@ -73,6 +74,7 @@ class BeastServer:
                         break
                     k += 1
                     if k == self.close_after:
+                        self.closed.set()
                         break
                 if k == len(rows):
                     self.stop.wait()  # the last connection stays open
@@ -113,6 +115,9 @@ def test_node_tracks_aircraft_from_a_beast_receiver_and_exits_cleanly(tmp_path):
         along = (last[1:3] - first[1:3]) @ direction
         assert along == pytest.approx(np.hypot(*V[:2]) * (last[0] - first[0]), abs=60.0)
         wait_for(lambda: _value(got["diag"], "positions") not in (None, "0"), 10.0, "diagnostics")
+        wait_for(server.closed.is_set, 30.0, "the receiver closing the connection")
+        seen = len(got["pose"])
+        wait_for(lambda: len(got["pose"]) > seen + 5, 30.0, "poses after the reconnection")
     finally:
         proc.send_signal(signal.SIGINT)
         try:
