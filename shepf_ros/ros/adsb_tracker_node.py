@@ -34,6 +34,7 @@ from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
+from ..core.estimators import warm_up
 from ..io import messages
 from ..io.adsb.live import LiveFeed
 from ..io.adsb.params import NODE_NAME, SETTINGS, AdsbParams
@@ -52,6 +53,7 @@ class AdsbTrackerNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         self.params = p = AdsbParams.from_dict(parameters.declare(self, SETTINGS))
         self.tracker = AdsbTracker(p)
+        warm_up()  # the first aircraft's start must not pay the filters' first-call cost
         self._stop = threading.Event()
         self.source = open_source(p.source, log=self.get_logger().warning, stop=self._stop,
                                   clock_resync_s=p.clock_resync_s, backoff_max_s=p.reconnect_max_s)

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from ...core.estimators import METHODS
+from ...core.methods import METHODS
 from ...estimation.params import ROS_OWNED, EstimatorParams, _datum_problem, read_parameter_file
 from ...estimation.settings import Settings, setting, settings_of
 from .positions import PositionRules
