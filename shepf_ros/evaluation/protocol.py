@@ -9,6 +9,7 @@ held-out fixes, in the pipeline's ``map_ned`` frame at its datum.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -58,10 +59,9 @@ def measured_fixes(samples: list) -> np.ndarray:
     return np.array(out, dtype=int)
 
 
-def held_out_mask(samples: list, protocol: str) -> tuple[np.ndarray, np.ndarray]:
+def held_out_mask(samples: list, protocol: str, fix_idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(S,) bool over ``samples`` (stamp order): removed from the replay; (S,) bool: the held-out
-    fixes (among :func:`measured_fixes`)."""
-    fix_idx = measured_fixes(samples)
+    fixes among ``fix_idx`` (:func:`measured_fixes` of ``samples``)."""
     t_fix = np.array([samples[i].stamp for i in fix_idx])
     removed = np.zeros(len(samples), dtype=bool)
     held = np.zeros(len(samples), dtype=bool)
@@ -81,30 +81,20 @@ def run_holdout(samples: list, params, model, protocol: str = "every5", smooth: 
                 ) -> HoldoutResult:
     """Replay ``samples`` (one flight, any order) without what ``protocol`` holds out and predict
     the held-out fixes; ``params``: :class:`EstimatorParams`, ``model``: a ``HybridModel``."""
-    import time
-
-    from shepf_ros.core.smoother import SmoothingRecorder
-    from shepf_ros.estimation.pipeline import EstimationPipeline
     from shepf_ros.io.replay.outputs import fix_to_model_ned
-    from shepf_ros.io.replay.smoothing import estimator_factory
+    from shepf_ros.io.replay.run import FilterPass
 
     samples = sorted(samples, key=lambda s: s.stamp)
-    removed, held = held_out_mask(samples, protocol)
-    kept = [s for s, r in zip(samples, removed, strict=True) if not r]
-    pipeline = EstimationPipeline(params, model, estimator_factory() if smooth else None)
-    recorder = SmoothingRecorder(model.layout, model.mode_names) if smooth else None
-    wall0 = time.perf_counter()
-    est_t, est_ne = [], []
-    for est in pipeline.iter_run(kept):
-        est_t.append(est.t)
-        est_ne.append((est.x[0], est.x[1]))
-        if recorder is not None:
-            recorder.add_estimate(est)
-    track_t, track_ne = np.array(est_t), np.array(est_ne).reshape(-1, 2)
-    predictions: dict[str, np.ndarray] = {}
     fix_idx = measured_fixes(samples)
+    removed, held = held_out_mask(samples, protocol, fix_idx)
+    kept = [s for s, r in zip(samples, removed, strict=True) if not r]
+    replay = FilterPass(params, model, smooth)  # the replay's pipeline and smoother
+    wall0 = time.perf_counter()
+    track = [(est.t, est.x[0], est.x[1]) for est in replay.estimates(kept)]
+    track_t, track_ne = np.array([r[0] for r in track]), np.array([r[1:] for r in track]).reshape(-1, 2)
+    predictions: dict[str, np.ndarray] = {}
     fixes = [samples[i] for i in fix_idx]
-    datum = pipeline.datum
+    datum = replay.pipeline.datum
     if datum is None or not track_t.size:
         raise ValueError("nothing was estimated")
     lat = np.array([f.lat_deg for f in fixes])
@@ -116,11 +106,9 @@ def run_holdout(samples: list, params, model, protocol: str = "every5", smooth: 
     is_held = held[fix_idx]
     q = t_fix[is_held]
     predictions["filter"] = interpolate_track(track_t, track_ne, q)
-    if recorder is not None:
-        sm = recorder.smooth()
-        sm_t = np.array([s.t for s in sm])
-        sm_ne = np.array([s.x[:2] for s in sm]).reshape(-1, 2)
-        predictions["smoother"] = interpolate_track(sm_t, sm_ne, q)
+    smoothed = replay.smoothed()
+    if smoothed is not None:
+        predictions["smoother"] = interpolate_track(smoothed.t, smoothed.x[:, :2], q)
     predictions["line"] = straight_line(t_fix[~is_held], ne[~is_held], q)
     wall = time.perf_counter() - wall0
     # excursions: estimates far from the fix nearest in time
@@ -128,4 +116,4 @@ def run_holdout(samples: list, params, model, protocol: str = "every5", smooth: 
     j = np.where(np.abs(t_fix[j - 1] - track_t) < np.abs(t_fix[j] - track_t), j - 1, j)
     far = int(np.sum(np.hypot(*(track_ne - ne[j]).T) > FAR_M))
     return HoldoutResult(protocol, q, ne[is_held], predictions, far, int(track_t.size),
-                         dict(pipeline.restarts), wall, datum)
+                         dict(replay.pipeline.restarts), wall, datum)
