@@ -125,42 +125,42 @@ def test_bad_input_raises_and_leaves_the_state_untouched(method):
     assert np.array_equal(a.x, b.x) and np.array_equal(a.P, b.P)
 
 
+def _run_replacing_fix(method, replace, k_fix=15, t_end=22.0):
+    """Gated steps of ``flight(0.5, 0)`` whose ``k_fix``-th fix measurement is ``replace(y)``
+    (None: no measurement at that step). Returns (every estimate, the replaced step's)."""
+    est = make_estimator(load_model(), method, particles=8, seed=2)
+    outs, u_prev, k, gate, replaced = [], None, 0, None, None
+    for t, u, y in ticks(flight(0.5, 0)):
+        if t > t_end:
+            break
+        if not est.initialized:
+            if u is not None and y is not None and y.has_fix:
+                est.initialize_from_fix(t, y, u)
+                u_prev = u
+            continue
+        this = False
+        if y is not None and y.has_fix:
+            k += 1
+            if k == k_fix:
+                y, this = replace(y), True
+        gate = gate_for(est, t, u_prev) if gate is None else gate
+        e = est.step(t, u_prev, y, gate=gate)
+        replaced = e if this else replaced
+        outs.append(e)
+        if u is not None:
+            u_prev = u
+    return outs, replaced
+
+
 @pytest.mark.parametrize("method", ["asr_upf", "asr_ukf", "sr_ukf"])
 def test_gated_outlier_leaves_the_run_identical(method):
     """Run A gets a fix 1 km off horizontally and vertically (alone) at one step; its twin B gets
     nothing at that step. The gate tests the fix's horizontal rows and its height apart: both
     are refused, so nothing of the step is fused."""
-    fl = flight(0.5, 0)
-    runs = []
-    rejected = []
-    for with_outlier in (True, False):
-        est = make_estimator(load_model(), method, particles=8, seed=2)
-        outs = []
-        u_prev = None
-        k_fix = 0
-        gate = None
-        for t, u, y in ticks(fl):
-            if t > 22.0:
-                break
-            if not est.initialized:
-                if u is not None and y is not None and y.has_fix:
-                    est.initialize_from_fix(t, y, u)
-                    u_prev = u
-                continue
-            if y is not None and y.has_fix:
-                k_fix += 1
-                if k_fix == 15:  # an outlier instead of the whole measurement of this step
-                    y = Measurement.fix(y.lat_deg + 0.01, y.lon_deg, y.h_m + 1000.0) if with_outlier else None
-            gate = gate_for(est, t, u_prev) if gate is None else gate
-            e = est.step(t, u_prev, y, gate=gate)
-            if k_fix == 15 and with_outlier and y is not None and y.has_fix:
-                rejected.append(e.diagnostics["rejected"])
-            outs.append(e)
-            if u is not None:
-                u_prev = u
-        runs.append(outs)
-    assert rejected == [True]
-    a, b = runs
+    a, outlier = _run_replacing_fix(method, lambda y: Measurement.fix(y.lat_deg + 0.01, y.lon_deg,
+                                                                      y.h_m + 1000.0))
+    b, _ = _run_replacing_fix(method, lambda y: None)
+    assert outlier.diagnostics["rejected"] is True
     assert len(a) == len(b) > 200
     for x, y in zip(a, b, strict=True):
         assert np.array_equal(x.x, y.x) and np.array_equal(x.P, y.P)
@@ -171,33 +171,12 @@ def test_gated_outlier_leaves_the_run_identical(method):
 def test_a_corrupt_baro_sample_beside_a_good_fix_leaves_the_fix_used(method):
     """Run A's 15th fix comes with a baro altitude 1 km off; twin B gets the fix alone. The gate
     refuses the baro only: A fuses the fix as B does (same state after the step, to rounding)."""
-    fl = flight(0.5, 0)
-    runs, refused = [], []
-    for corrupt_baro in (True, False):
-        est = make_estimator(load_model(), method, particles=8, seed=2)
-        u_prev, k_fix, gate, out = None, 0, None, None
-        for t, u, y in ticks(fl):
-            if not est.initialized:
-                if u is not None and y is not None and y.has_fix:
-                    est.initialize_from_fix(t, y, u)
-                    u_prev = u
-                continue
-            if y is not None and y.has_fix:
-                k_fix += 1
-                if k_fix == 15:
-                    fix = Measurement.fix(y.lat_deg, y.lon_deg, y.h_m)
-                    y = fix.merge(Measurement.height(y.h_m + 1000.0)) if corrupt_baro else fix
-            gate = gate_for(est, t, u_prev) if gate is None else gate
-            e = est.step(t, u_prev, y, gate=gate)
-            if u is not None:
-                u_prev = u
-            if k_fix == 15:
-                out = e
-                refused.append(e.diagnostics["refused"])
-                break
-        runs.append(out)
-    assert refused == [("altitude",), ()]
-    a, b = runs
+    def fix(y):
+        return Measurement.fix(y.lat_deg, y.lon_deg, y.h_m)
+
+    _, a = _run_replacing_fix(method, lambda y: fix(y).merge(Measurement.height(y.h_m + 1000.0)))
+    _, b = _run_replacing_fix(method, fix)
+    assert (a.diagnostics["refused"], b.diagnostics["refused"]) == (("altitude",), ())
     assert not a.diagnostics["rejected"] and a.diagnostics["rows"] == b.diagnostics["rows"] == 3
     np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-9)
     np.testing.assert_allclose(a.P, b.P, rtol=0, atol=1e-9)
