@@ -96,6 +96,10 @@ def px4_row(path: Path, out: Path, s: dict, smoothed: bool = False) -> dict:
 def adsb_row(csv_path: Path, out: Path, s: dict) -> dict:
     est = estimates(out)
     datum = Datum(*s["datum"])
+    # estimates and fixes compared as latitude / longitude, both put at the datum's height (the
+    # fixes have no height; an estimate's own n, e at altitude differ by h * distance / R)
+    hn, he, _ = geodetic_to_ned(est["latitude"], est["longitude"], np.full(est["t_s"].size, datum.h_m), datum)
+    est = {**est, "n_m": hn, "e_m": he}
     rows = [r for r in csv.DictReader(csv_path.open()) if r.get("latitude") and r.get("longitude")]
     t = np.array([float(r["t"]) for r in rows])
     order = np.argsort(t)

@@ -78,7 +78,7 @@ def traffic_predictions(rows, held_t: np.ndarray, kept_mask_t, datum, projection
     kept (``kept_mask_t(t) -> bool array``); {} where the baseline's venv is absent."""
     import pandas as pd
 
-    from shepf_ros.io.replay.outputs import fix_to_model_ned
+    from shepf_ros.io.replay.outputs import horizontal_ne
 
     py = HERE / ".venv-traffic" / "bin" / "python"
     if not py.exists():
@@ -102,7 +102,7 @@ def traffic_predictions(rows, held_t: np.ndarray, kept_mask_t, datum, projection
     res = {}
     for k in ("kf", "ks"):
         lat, lon = out[f"{k}_latitude"].to_numpy(float), out[f"{k}_longitude"].to_numpy(float)
-        n, e, _ = fix_to_model_ned(lat, lon, np.full(lat.size, np.nan), datum, projection)
+        n, e = horizontal_ne(lat, lon, datum, projection)
         res[f"traffic_{k}"] = np.column_stack([n, e])
     return res
 

@@ -43,16 +43,16 @@ def periodic_gaps(t: np.ndarray, t0: float, gap_s: float = 10.0, period_s: float
     return (t - t0 >= start_s) & (phase < gap_s)
 
 
-def interpolate_track(track_t: np.ndarray, track_ne: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """(Q, 2) n, e [m] of the track (T,) stamps, (T, 2) positions at the query stamps ``t`` (Q,),
-    linear in time between estimates; NaN outside the track's span."""
-    track_t, track_ne, t = np.asarray(track_t, float), np.asarray(track_ne, float), np.asarray(t, float)
-    out = np.full((t.size, 2), np.nan)
+def interpolate_track(track_t: np.ndarray, track_x: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(Q, k) positions of the track (T,) stamps, (T, k) positions (n, e [, d] [m]) at the query
+    stamps ``t`` (Q,), linear in time between estimates; NaN outside the track's span."""
+    track_t, track_x, t = np.asarray(track_t, float), np.asarray(track_x, float), np.asarray(t, float)
+    out = np.full((t.size, track_x.shape[1]), np.nan)
     if track_t.size < 2:
         return out
     inside = (t >= track_t[0]) & (t <= track_t[-1])
-    for j in range(2):
-        out[inside, j] = np.interp(t[inside], track_t, track_ne[:, j])
+    for j in range(track_x.shape[1]):
+        out[inside, j] = np.interp(t[inside], track_t, track_x[:, j])
     return out
 
 

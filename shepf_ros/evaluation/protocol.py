@@ -4,7 +4,9 @@
 removes what the protocol holds out (:mod:`.holdout`), runs them through the estimation
 pipeline (the replay's code path, with the smoother when asked), and returns the horizontal
 distances [m] of the filter's, the smoother's and the straight line's predictions to the
-held-out fixes, in the pipeline's ``map_ned`` frame at its datum.
+held-out fixes. Every position is compared as latitude / longitude: estimates and fixes are put
+at the datum's height in the pipeline's ``map_ned`` frame (``horizontal_ne``), so that an
+estimate at its own height is not compared with the n, e of a fix computed at another.
 """
 from __future__ import annotations
 
@@ -24,7 +26,7 @@ from shepf_ros.evaluation.holdout import (
 )
 
 PROTOCOLS = ("every5", "gaps")
-FAR_M = 500.0  # an estimate this far from the nearest fix (in time) is an excursion
+FAR_M = 500.0  # an estimate this far from the line between the fixes around it is an excursion
 
 
 @dataclass
@@ -35,7 +37,7 @@ class HoldoutResult:
     t: np.ndarray
     fixes_ne: np.ndarray
     predictions: dict[str, np.ndarray]  # "filter", "smoother", "line" -> (Q, 2)
-    far_estimates: int  # estimates > FAR_M from the fix nearest in time
+    far_estimates: int  # estimates > FAR_M from the straight line between the fixes around them
     estimates: int
     restarts: dict = field(default_factory=dict)
     wall_s: float = math.nan
@@ -81,7 +83,7 @@ def run_holdout(samples: list, params, model, protocol: str = "every5", smooth: 
                 ) -> HoldoutResult:
     """Replay ``samples`` (one flight, any order) without what ``protocol`` holds out and predict
     the held-out fixes; ``params``: :class:`EstimatorParams`, ``model``: a ``HybridModel``."""
-    from shepf_ros.io.replay.outputs import fix_to_model_ned
+    from shepf_ros.io.replay.outputs import estimate_horizontal_ne, horizontal_ne
     from shepf_ros.io.replay.run import FilterPass
 
     samples = sorted(samples, key=lambda s: s.stamp)
@@ -90,30 +92,30 @@ def run_holdout(samples: list, params, model, protocol: str = "every5", smooth: 
     kept = [s for s, r in zip(samples, removed, strict=True) if not r]
     replay = FilterPass(params, model, smooth)  # the replay's pipeline and smoother
     wall0 = time.perf_counter()
-    track = [(est.t, est.x[0], est.x[1]) for est in replay.estimates(kept)]
-    track_t, track_ne = np.array([r[0] for r in track]), np.array([r[1:] for r in track]).reshape(-1, 2)
-    predictions: dict[str, np.ndarray] = {}
-    fixes = [samples[i] for i in fix_idx]
+    track = [(est.t, *est.x[:3]) for est in replay.estimates(kept)]
+    track_t, track_ned = np.array([r[0] for r in track]), np.array([r[1:] for r in track]).reshape(-1, 3)
     datum = replay.pipeline.datum
     if datum is None or not track_t.size:
         raise ValueError("nothing was estimated")
-    lat = np.array([f.lat_deg for f in fixes])
-    lon = np.array([f.lon_deg for f in fixes])
-    alt = np.array([f.alt_m for f in fixes])
+
+    def horizontal(ned: np.ndarray) -> np.ndarray:  # (Q, 3) n, e, d -> (Q, 2) n, e at the datum's height
+        return np.column_stack(estimate_horizontal_ne(*ned.T, datum, model.projection))
+
+    fixes = [samples[i] for i in fix_idx]
     t_fix = np.array([f.stamp for f in fixes])
-    n, e, _ = fix_to_model_ned(lat, lon, alt, datum, model.projection)
-    ne = np.column_stack([n, e])
+    ne = np.column_stack(horizontal_ne([f.lat_deg for f in fixes], [f.lon_deg for f in fixes],
+                                       datum, model.projection))
     is_held = held[fix_idx]
     q = t_fix[is_held]
-    predictions["filter"] = interpolate_track(track_t, track_ne, q)
+    predictions = {"filter": horizontal(interpolate_track(track_t, track_ned, q))}
     smoothed = replay.smoothed()
     if smoothed is not None:
-        predictions["smoother"] = interpolate_track(smoothed.t, smoothed.x[:, :2], q)
+        predictions["smoother"] = horizontal(interpolate_track(smoothed.t, smoothed.x[:, :3], q))
     predictions["line"] = straight_line(t_fix[~is_held], ne[~is_held], q)
     wall = time.perf_counter() - wall0
-    # excursions: estimates far from the fix nearest in time
-    j = np.clip(np.searchsorted(t_fix, track_t), 1, t_fix.size - 1)
-    j = np.where(np.abs(t_fix[j - 1] - track_t) < np.abs(t_fix[j] - track_t), j - 1, j)
-    far = int(np.sum(np.hypot(*(track_ne - ne[j]).T) > FAR_M))
+    # excursions: estimates far from the straight line between the measured fixes around them
+    inside = (track_t >= t_fix[0]) & (track_t <= t_fix[-1])
+    off = horizontal(track_ned[inside]) - straight_line(t_fix, ne, track_t[inside])
+    far = int(np.sum(np.hypot(*off.T) > FAR_M))
     return HoldoutResult(protocol, q, ne[is_held], predictions, far, int(track_t.size),
                          dict(replay.pipeline.restarts), wall, datum)

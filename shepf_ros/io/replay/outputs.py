@@ -166,6 +166,22 @@ def to_model_ned(lat_deg, lon_deg, h_m, datum: geodesy.Datum, projection: str):
     return geodesy.geodetic_to_ned(lat_deg, lon_deg, h_m, datum)
 
 
+def horizontal_ne(lat_deg, lon_deg, datum: geodesy.Datum, projection: str):
+    """(n, e) [m] of geodetic positions put at the datum's height: the one horizontal frame in
+    which estimates and fixes are compared. The n, e of a point depend on its height (the
+    local vertical tilts by distance / R against the datum's), so an estimate 5 km up and 60 km
+    from the datum is ~50 m off the n, e of a fix below it computed without height."""
+    lat_deg = np.asarray(lat_deg, float)
+    n, e, _ = to_model_ned(lat_deg, lon_deg, np.full(lat_deg.shape, datum.h_m), datum, projection)
+    return n, e
+
+
+def estimate_horizontal_ne(n, e, d, datum: geodesy.Datum, projection: str):
+    """(n, e) [m] of estimates (n, e, d in the model frame) in :func:`horizontal_ne`'s frame."""
+    lat, lon, _ = geodesy.model_ned_to_geodetic(n, e, d, datum, projection)
+    return horizontal_ne(lat, lon, datum, projection)
+
+
 def fix_to_model_ned(lat_deg, lon_deg, alt_m, datum: geodesy.Datum, projection: str):
     """A fix's (n, e, d) [m] as :func:`to_model_ned`; a NaN altitude (REP 145: none) is put at
     the datum's height, so n and e stay defined (d is then 0)."""

@@ -31,7 +31,9 @@ from shepf_ros.io.replay.outputs import (
     OUTPUT_TOPICS,
     EstimateLog,
     OutputMessages,
+    estimate_horizontal_ne,
     fix_to_model_ned,
+    horizontal_ne,
     plot_track,
     truth_in_model_frame,
     truth_metrics,
@@ -106,6 +108,7 @@ class RecordingPass:
         self.compare = TruthComparison(mode_names, wait_for_modes=TRUTH_MODE in topics) \
             if TRUTH_POSE in topics else None
         self.follow = FixFollow()
+        self.follow_estimate = None  # x (n,) -> (n, e) [m] at the datum's height, with the datum
         self.first_fix: tuple[float, float, float, float] | None = None  # t, lat, lon, alt
         self.fix_plot = Decimated()  # (t, lat, lon, alt)
         self.truth_plot = Decimated()  # (t, n, e, d, psi) in the truth's frame
@@ -160,14 +163,16 @@ class RecordingPass:
             if self.compare is not None:
                 self.compare.set_frame(truth_datum, datum, projection)
 
-            def fix_ne(lat, lon, alt):
-                n, e, _ = fix_to_model_ned(lat, lon, alt, datum, projection)
+            def fix_ne(lat, lon, alt):  # compared as latitude / longitude (horizontal_ne)
+                n, e = horizontal_ne(lat, lon, datum, projection)
                 return float(n), float(e)
 
             self.follow.to_ned = fix_ne
+            self.follow_estimate = lambda x: estimate_horizontal_ne(x[0], x[1], x[2], datum, projection)
         if self.compare is not None:
             self.compare.add_estimate(est.t, est.x, est.map_mode)
-        self.follow.add_estimate(est.t, est.x[0], est.x[1])
+        n, e = self.follow_estimate(est.x)
+        self.follow.add_estimate(est.t, float(n), float(e))
 
     def _copy(self, bag: BagWriter, ev: Event) -> None:
         topic, msgtype, msg = ev.copy
