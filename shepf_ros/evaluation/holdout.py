@@ -17,6 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 
+FAR_M = 500.0  # an estimate this far from the line between the fixes around it is an excursion
+FAR_BRACKET_S = 30.0  # ... where those fixes are at most this far apart [s]
+
 
 def every_nth(t: np.ndarray, n: int = 5, offset: int = 0) -> np.ndarray:
     """(K,) bool: True for every ``n``-th fix of ``t`` (K,) in stamp order, from index ``offset``;
@@ -71,3 +74,17 @@ def distance_stats(predicted_ne: np.ndarray, fixes_ne: np.ndarray) -> dict[str, 
         return {"median": np.nan, "rms": np.nan, "p99": np.nan, "count": 0}
     return {"median": float(np.median(d)), "rms": float(np.sqrt(np.mean(d**2))),
             "p99": float(np.percentile(d, 99)), "count": int(d.size)}
+
+
+def excursions(track_t: np.ndarray, track_ne: np.ndarray, fix_t: np.ndarray, fix_ne: np.ndarray) -> int:
+    """Estimates (T,) stamps, (T, 2) n, e [m] more than :data:`FAR_M` from the straight line
+    between the fixes (K,) stamps, (K, 2) around them, counted where those fixes are at most
+    :data:`FAR_BRACKET_S` apart (across a longer gap no fix says where the aircraft was)."""
+    track_t, fix_t = np.asarray(track_t, float), np.asarray(fix_t, float)
+    if fix_t.size < 2:
+        return 0
+    after = np.clip(np.searchsorted(fix_t, track_t), 1, fix_t.size - 1)
+    short = fix_t[after] - fix_t[after - 1] <= FAR_BRACKET_S
+    inside = (track_t >= fix_t[0]) & (track_t <= fix_t[-1]) & short
+    off = np.asarray(track_ne, float)[inside] - straight_line(fix_t, fix_ne, track_t[inside])
+    return int(np.sum(np.hypot(*off.T) > FAR_M))

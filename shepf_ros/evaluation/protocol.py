@@ -20,13 +20,13 @@ from shepf_ros.estimation.samples import FixSample
 from shepf_ros.evaluation.holdout import (
     distance_stats,
     every_nth,
+    excursions,
     interpolate_track,
     periodic_gaps,
     straight_line,
 )
 
 PROTOCOLS = ("every5", "gaps")
-FAR_M = 500.0  # an estimate this far from the line between the fixes around it is an excursion
 
 
 @dataclass
@@ -37,7 +37,7 @@ class HoldoutResult:
     t: np.ndarray
     fixes_ne: np.ndarray
     predictions: dict[str, np.ndarray]  # "filter", "smoother", "line" -> (Q, 2)
-    far_estimates: int  # estimates > FAR_M from the straight line between the fixes around them
+    far_estimates: int  # estimates far from the line between the fixes around them (holdout.excursions)
     estimates: int
     restarts: dict = field(default_factory=dict)
     wall_s: float = math.nan
@@ -113,9 +113,6 @@ def run_holdout(samples: list, params, model, protocol: str = "every5", smooth: 
         predictions["smoother"] = horizontal(interpolate_track(smoothed.t, smoothed.x[:, :3], q))
     predictions["line"] = straight_line(t_fix[~is_held], ne[~is_held], q)
     wall = time.perf_counter() - wall0
-    # excursions: estimates far from the straight line between the measured fixes around them
-    inside = (track_t >= t_fix[0]) & (track_t <= t_fix[-1])
-    off = horizontal(track_ned[inside]) - straight_line(t_fix, ne, track_t[inside])
-    far = int(np.sum(np.hypot(*off.T) > FAR_M))
+    far = excursions(track_t, horizontal(track_ned), t_fix, ne)
     return HoldoutResult(protocol, q, ne[is_held], predictions, far, int(track_t.size),
                          dict(replay.pipeline.restarts), wall, datum)

@@ -5,6 +5,7 @@ import pytest
 from shepf_ros.evaluation.holdout import (
     distance_stats,
     every_nth,
+    excursions,
     interpolate_track,
     periodic_gaps,
     straight_line,
@@ -59,3 +60,17 @@ def test_outside_the_track_span_is_not_predicted():
     p = interpolate_track(np.array([0.0, 1.0]), np.zeros((2, 2)), np.array([-1.0, 0.5, 2.0]))
     assert np.isnan(p[0]).all() and np.isfinite(p[1]).all() and np.isnan(p[2]).all()
     assert distance_stats(p, np.zeros((3, 2)))["count"] == 1
+
+
+def test_an_excursion_is_counted_between_close_fixes_not_across_a_gap():
+    fix_t = np.array([0.0, 1.0, 2.0, 3.0, 63.0, 64.0])  # a 60 s gap between 3 s and 63 s
+    fix_ne = np.column_stack([100.0 * fix_t, np.zeros(6)])  # 100 m/s due north
+    track_t = np.arange(0.0, 64.01, 0.5)
+    track_ne = np.column_stack([100.0 * track_t, np.zeros(track_t.size)])
+    assert excursions(track_t, track_ne, fix_t, fix_ne) == 0
+    off = track_ne.copy()
+    off[(track_t > 1.2) & (track_t < 1.8), 1] = 501.0  # 501 m east between close fixes: 1 estimate
+    off[(track_t > 10.0) & (track_t < 50.0), 1] = 5000.0  # inside the gap: the line knows nothing
+    assert excursions(track_t, off, fix_t, fix_ne) == 1
+    off[(track_t > 1.2) & (track_t < 1.8), 1] = 499.0
+    assert excursions(track_t, off, fix_t, fix_ne) == 0
