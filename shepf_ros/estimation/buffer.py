@@ -118,9 +118,8 @@ class SampleBuffer:
         elif isinstance(sample, AltitudeSample):
             self.fix_velocity.add_height(sample.stamp, sample.alt_m)
         elif isinstance(sample, FixSample):
+            self._velocity_check.add_fix(sample)
             derived = self.fix_velocity.update(sample)
-            if derived is not None:
-                self._velocity_check.derived = derived
             silent = sample.stamp - self._last_recorded_velocity > FIX_VELOCITY_AFTER_S
             if derived is not None and (silent or not self._velocity_check.trusted):
                 self._insert(derived)  # before the fix: the fix's step has a velocity at its stamp

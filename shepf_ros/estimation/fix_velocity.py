@@ -34,7 +34,7 @@ CHECK_RUN, CHECK_S = 3, 15.0  # comparisons in a row, and their span [s], that l
 class FixVelocity:
     """Least-squares velocity (local NED, m/s) from the recent fixes and heights."""
 
-    def __init__(self, window_s: float = 2.0, min_fixes: int = 3, max_window_s: float = 10.0):
+    def __init__(self, window_s: float = 2.0, min_fixes: int = 3, max_window_s: float = 25.0):
         self.window_s = float(window_s)
         self.min_fixes = int(min_fixes)
         self.max_window_s = max(float(max_window_s), self.window_s)
@@ -96,14 +96,23 @@ class VelocityCheck:
     A velocity sample stamped within ``CHECK_DT_S`` of the derived one is compared with it: trust
     is lost when they have disagreed at every comparison for ``CHECK_S`` (at least ``CHECK_RUN``
     comparisons), and regained the same way. A jump in the fixes spoils the derived velocity for
-    one window only (at most ``FixVelocity.max_window_s``, shorter than ``CHECK_S``).
+    one window only (``FixVelocity.window_s`` at 1 Hz; fixes 10 s apart stretch it to three fixes,
+    up to ``max_window_s``, and a jump then spoils two comparisons, fewer than ``CHECK_RUN``).
     """
 
     def __init__(self) -> None:
         self.derived: VelocitySample | None = None  # the velocity derived at the newest fix
+        self._from_fixes = FixVelocity()  # its own: not restarted with a lost track (the input's
+        # velocity is what loses a track when it is wrong, and must then be judged)
         self.trusted = True
         self._votes = 0  # comparisons in a row against the current trust
         self._since = 0.0  # stamp [s] of the first of them
+
+    def add_fix(self, fix: FixSample) -> None:
+        """A fix: the velocity derived from the fixes up to it becomes :attr:`derived`."""
+        derived = self._from_fixes.update(fix)
+        if derived is not None:
+            self.derived = derived
 
     def trusts(self, v: VelocitySample) -> bool:
         """Compare ``v`` (when a derived velocity is close in time) and return the trust."""

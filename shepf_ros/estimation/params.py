@@ -84,11 +84,12 @@ class EstimatorParams(Settings):
                                            "and the mode model, through a reception gap); a fix silent "
                                            "this long is reported in diagnostics",
                                      unit="s", low=0.0, high=3600.0, open_low=True)
-    track_loss_fixes: int = setting(5, "Consecutive fixes refused by the outlier gate after which the track "
-                                       "counts as lost and the filter restarts from the next fix; 0 = never",
+    track_loss_fixes: int = setting(5, "Consecutive fixes (or baro altitudes) refused by the outlier gate "
+                                       "after which the track (or its height) counts as lost and the filter "
+                                       "restarts from the next fix; 0 = never",
                                     low=0, high=10**6)
-    track_loss_s: float = setting(4.0, "Refused fixes in a row spanning this long also mean a lost track "
-                                       "(sparse fixes: two ADS-B fixes 5 s apart); 0 = never",
+    track_loss_s: float = setting(4.0, "Refused fixes (or baro altitudes) in a row over this long also mean "
+                                       "a lost track (sparse fixes: two ADS-B fixes 5 s apart); 0 never",
                                   unit="s", low=0.0, high=3600.0)
     max_datum_distance_km: float = setting(500.0, "A model file's datum further than this from the first "
                                                   "fix is an error (the model is for another place)",

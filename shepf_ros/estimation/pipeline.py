@@ -109,6 +109,7 @@ class EstimationPipeline:
         self._t = -math.inf  # time of the last estimator step [s]
         self._last_measurement = dict.fromkeys(KINDS, -math.inf)
         self._track = TrackLoss(self.params.track_loss_fixes, self.params.track_loss_s)
+        self._height = TrackLoss(self.params.track_loss_fixes, self.params.track_loss_s)  # the baro's
         self._lost_at: float | None = None  # stamp [s] of the fix that last showed a lost track
         self._last_altitude: tuple[float, float] | None = None  # (stamp, alt) for a start without height
 
@@ -290,6 +291,13 @@ class EstimationPipeline:
             self._stop("track_lost", t)
             self._lost_at = t
             self._buffer.fix_velocity.restart()  # no derived velocity across the jump
+        elif "altitude" in kinds and self._height.lost(
+                t, "altitude" in estimate.diagnostics.get("refused", ())):
+            # the baro refused as often: the height ran away and the gate keeps out what would
+            # bring it back (a vertical rate that was wrong); restart on the baro height
+            self.stats["height_lost"] += 1
+            self._stop("height_lost", t)
+            self._lost_at = t
         return estimate
 
     def _stop(self, reason: str, t: float | None = None) -> None:
@@ -300,6 +308,7 @@ class EstimationPipeline:
         self._estimator = None
         self._t = -math.inf
         self._track.clear()
+        self._height.clear()
 
     def _fail(self, reason: str, message: str, t: float) -> None:
         self.stats[reason] += 1

@@ -49,7 +49,7 @@ from shepf_ros.io.replay.sources import TRUTH_MODE, TRUTH_POSE, Event
 FAR_DATUM_M = 200e3  # a first fix farther than this from the datum gets a warning
 
 
-NOT_REJECTIONS = ("initializations", "resets", "started_on_baro_height", "track_lost",
+NOT_REJECTIONS = ("initializations", "resets", "started_on_baro_height", "track_lost", "height_lost",
                   "velocity_from_fixes")  # pipeline.stats keys that count events, not refused samples
 
 
