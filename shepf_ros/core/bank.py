@@ -75,37 +75,52 @@ def predict(model: HybridModel, ns: NoiseState, x: np.ndarray, S: np.ndarray, mo
     consistent with the capped psi spread."""
     turning, level = model.turning[mode], model.level[mode]
     q = noise.process_noise(ns, model, turning, level, ctx.dt, speed(ctx.u[:3], ctx.A_mid))  # (B, n)
-    k_omega, k_bv, k_bb, k_psi = layout_indices(model.layout)
-    if cross:  # the smoother's record: the numpy path, which has the cross-covariance
-        x, S, n_fb, C = _predict_numpy(model, q, x, S, turning, level, ctx, w, cross=True)
-        S_cap = _cap_angle_spread(S, k_psi)
-        # the cap scales psi's row of S: the same factor on psi's column of C
-        var, var_cap = np.sum(S[:, k_psi, :] ** 2, axis=-1), np.sum(S_cap[:, k_psi, :] ** 2, axis=-1)
-        C[:, :, k_psi] *= np.sqrt(var_cap / np.where(var > 0, var, 1.0))[:, None]
-        return x, S_cap, n_fb, C
-    if not kernels.enabled():
-        x, S, n_fb = _predict_numpy(model, q, x, S, turning, level, ctx, w)
-        return x, _cap_angle_spread(S, k_psi), n_fb
+    k_psi = model.layout.angles[0]
+    time_update_ = _predict_kernel if kernels.enabled() else _predict_numpy
+    x, S_pred, n_fb, C = time_update_(model, q, x, S, turning, level, ctx, w, cross)
+    S_cap = _cap_angle_spread(S_pred, k_psi)
+    if C is None:
+        return x, S_cap, n_fb
+    # the cap scales psi's row of S: the same factor on psi's column of C
+    var, var_cap = np.sum(S_pred[:, k_psi, :] ** 2, axis=-1), np.sum(S_cap[:, k_psi, :] ** 2, axis=-1)
+    C[:, :, k_psi] *= np.sqrt(var_cap / np.where(var > 0, var, 1.0))[:, None]
+    return x, S_cap, n_fb, C
+
+
+def _predict_kernel(model: HybridModel, q, x, S, turning, level, ctx: StepContext, w: SigmaWeights,
+                    cross: bool):
+    """_predict_numpy by the compiled kernel; the numpy reference redoes the filters the kernel
+    could not factor."""
+    k_omega, k_bv, _, k_psi = layout_indices(model.layout)
     x, S = _f64(x), _f64(S)
-    B = x.shape[0]
+    B, n = x.shape
     x_out, S_out, ok = np.empty_like(x), np.empty_like(S), np.empty(B, bool)
+    C_out = np.empty((B if cross else 0, n, n))
     kernels.time_update(x, S, _f64(q), _f64(ctx.u), float(ctx.dt), _f64(ctx.A_mid), _bool(turning),
-                        _bool(level), k_omega, k_bv, k_psi, w.gamma, w.Wm, w.Wc, x_out, S_out, ok)
+                        _bool(level), k_omega, k_bv, k_psi, w.gamma, w.Wm, w.Wc, x_out, S_out, C_out, ok)
     n_fb = 0
     if not ok.all():  # the numpy reference redoes what the kernel could not factor
         f = ~ok
-        x_out[f], S_out[f], n_fb = _predict_numpy(model, q[f], x[f], S[f], turning[f], level[f], ctx, w)
-    return x_out, _cap_angle_spread(S_out, k_psi), n_fb
+        x_out[f], S_out[f], n_fb, C = _predict_numpy(model, q[f], x[f], S[f], turning[f], level[f], ctx, w,
+                                                     cross)
+        if cross:
+            C_out[f] = C
+    return x_out, S_out, n_fb, C_out if cross else None
 
 
-def _predict_numpy(model, q, x, S, turning, level, ctx, w, cross: bool = False):
+def _predict_numpy(model: HybridModel, q, x, S, turning, level, ctx: StepContext, w: SigmaWeights,
+                   cross: bool):
+    """sr_ukf.time_update with dynamics.propagate of x (B, n), S (B, n, n) with process noise
+    variances q (B, n) in the modes' turning, level (B,): (x, S, fallbacks, C (B, n, n) with
+    ``cross``, else None)."""
     layout = model.layout
     sqrtQ = np.sqrt(q)[..., None] * np.eye(layout.dim)
 
     def fx(X):  # (B, 2n+1, n)
         return propagate(X, ctx.u, ctx.dt, ctx.A_mid, layout, turning, level)
 
-    return time_update(x, S, sqrtQ, fx, w, layout.residual, layout.mean, cross=cross)
+    out = time_update(x, S, sqrtQ, fx, w, layout.residual, layout.mean, cross=cross)
+    return out if cross else (*out, None)
 
 
 def _cap_angle_spread(S: np.ndarray, k: int) -> np.ndarray:

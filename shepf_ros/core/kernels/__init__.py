@@ -7,8 +7,9 @@ implementation (the oracle of the tests, and the fallback):
 kernel (module)        numpy reference
 =====================  ====================================================================
 ``time_update``        ``sr_ukf.time_update`` with ``dynamics.propagate`` as the process
-(:mod:`.process`)      model (sigma points, propagation, angle-aware mean, factor by QR, and
-                       the rank-1 downdate of the centre point when W0c < 0)
+(:mod:`.process`)      model (sigma points, propagation, angle-aware mean, factor by QR, the
+                       rank-1 downdate of the centre point when W0c < 0, and on request the
+                       smoother's cross-covariance, ``cross``)
 ``predict_meas``       ``sr_ukf.predict_measurement`` with ``Observer.predict`` (every row
 (:mod:`.measurement`)  kind: fix north / east, GNSS height, baro, track, turn rate)
 ``correct``            ``sr_ukf.measurement_update`` + ``bank.log_normal`` (S_y by Cholesky

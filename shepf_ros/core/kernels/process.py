@@ -6,20 +6,72 @@ import math
 import numpy as np
 
 from .angles import _cos_sin_series, _sinc_series, _vwrap_2pi, _vwrap_pi
-from .compilation import signature
+from .compilation import jit, signature
 from .constants import _CRUISE_SPEED, _PI, _SLOW_SPEED, _TWO_PI, _V_MIN, ROT_SERIES_MAX, SINC_SERIES_MAX, TILE
 from .factor import _qr_tile, _store_factor
 from .tiles import _lanes, _load_sigma
 
 
+@jit
+def _load_offsets(S, lane, gamma, G):
+    """G (n, n, TILE): gamma S of the tile's filters (column i: sigma point 1 + i's offset)."""
+    n = G.shape[0]
+    for j in range(n):
+        for i in range(n):
+            for t in range(TILE):
+                G[j, i, t] = gamma * S[lane[t], j, i]
+
+
+@jit
+def _cross_tile(X, xm, G, Wc, k_psi, C):
+    """C (n, n, TILE): sum_i Wc_i (X0_i - x) (X_i - xm)^T over the sigma points of the tile.
+
+    X (2n+1, n, TILE) propagated points, xm (n, TILE) their mean, G the prior's offsets
+    (``_load_offsets``): point 1 + i is at x + G[:, i], point 1 + n + i at x - G[:, i], the centre
+    (no offset) adds nothing. psi's differences are wrapped to [-pi, pi), as the residual's."""
+    n = xm.shape[0]
+    d = np.empty((n, TILE))
+    a = np.empty(TILE)
+    for j in range(n):
+        for k in range(n):
+            for t in range(TILE):
+                C[j, k, t] = 0.0
+    for i in range(n):
+        for sign in (1.0, -1.0):
+            p = 1 + i if sign > 0.0 else 1 + n + i
+            wp = Wc[p]
+            for k in range(n):
+                for t in range(TILE):
+                    d[k, t] = X[p, k, t] - xm[k, t]
+            for t in range(TILE):
+                d[k_psi, t] = _vwrap_pi(X[p, k_psi, t] - xm[k_psi, t])
+            for j in range(n):
+                for t in range(TILE):
+                    a[t] = sign * G[j, i, t]
+                if j == k_psi:
+                    for t in range(TILE):
+                        a[t] = _vwrap_pi(a[t])
+                for t in range(TILE):
+                    a[t] *= wp
+                for k in range(n):
+                    for t in range(TILE):
+                        C[j, k, t] += a[t] * d[k, t]
+
+
 @signature("void(f8[:, ::1], f8[:, :, ::1], f8[:, ::1], f8[::1], f8, f8[:, ::1], b1[::1], b1[::1], "
-           "i8, i8, i8, f8, f8[::1], f8[::1], f8[:, ::1], f8[:, :, ::1], b1[::1])")
-def time_update(x, S, q, u, dt, A, turning, level, k_omega, k_bv, k_psi, gamma, Wm, Wc, x_out, S_out, ok):
+           "i8, i8, i8, f8, f8[::1], f8[::1], f8[:, ::1], f8[:, :, ::1], f8[:, :, ::1], b1[::1])")
+def time_update(x, S, q, u, dt, A, turning, level, k_omega, k_bv, k_psi, gamma, Wm, Wc, x_out, S_out, C_out,
+                ok):
     """Fused SR-UKF time update of B filters in their modes (sr_ukf.time_update with
     dynamics.propagate): x (B, n), S (B, n, n), q (B, n) process noise variances ->
-    x_out, S_out; ok (B,) False where the numpy reference must redo the filter."""
+    x_out, S_out; ok (B,) False where the numpy reference must redo the filter.
+
+    C_out (B, n, n): the cross-covariances of the prior and the predicted state (sr_ukf's
+    ``cross``: ``sum_i Wc_i (X_i - x) (f(X_i) - x_pred)^T``, psi's differences wrapped), or
+    (0, n, n) to skip them."""
     B, n = x.shape
     P = 2 * n + 1
+    cross = C_out.shape[0] > 0
     first = 0 if Wc[0] >= 0.0 else 1
     nrows = P - first + n
     M = np.empty((nrows, n, TILE))
@@ -27,6 +79,8 @@ def time_update(x, S, q, u, dt, A, turning, level, k_omega, k_bv, k_psi, gamma, 
     xs = np.empty((n, TILE))
     xm = np.empty((n, TILE))
     d0 = np.empty((TILE, n))
+    G = np.empty((n, n, TILE))  # gamma S of the tile's filters: the prior's sigma-point offsets
+    C = np.empty((n, n, TILE))
     sw = np.empty(P)
     for i in range(P):
         sw[i] = math.sqrt(abs(Wc[i]))
@@ -59,6 +113,8 @@ def time_update(x, S, q, u, dt, A, turning, level, k_omega, k_bv, k_psi, gamma, 
             turn[t] = turning[lane[t]]
             lev[t] = level[lane[t]]
         _load_sigma(x, S, lane, gamma, k_psi, xs, X)
+        if cross:
+            _load_offsets(S, lane, gamma, G)
         # dynamics.propagate, point by point, lane-wise
         for i in range(P):
             for t in range(TILE):
@@ -143,6 +199,8 @@ def time_update(x, S, q, u, dt, A, turning, level, k_omega, k_bv, k_psi, gamma, 
                     M[r, j, t] = sw[i] * (X[i, j, t] - xm[j, t])
             for t in range(TILE):
                 M[r, k_psi, t] = sw[i] * _vwrap_pi(X[i, k_psi, t] - xm[k_psi, t])
+        if cross:
+            _cross_tile(X, xm, G, Wc, k_psi, C)
         for j in range(n):
             for t in range(TILE):
                 d0[t, j] = X[0, j, t] - xm[j, t]
@@ -159,3 +217,8 @@ def time_update(x, S, q, u, dt, A, turning, level, k_omega, k_bv, k_psi, gamma, 
             for j in range(n):
                 x_out[b, j] = xm[j, t]
             ok[b] = _store_factor(M, t, first, d0[t], sw[0], S_out[b])
+            if cross:
+                for j in range(n):
+                    for k in range(n):
+                        C_out[b, j, k] = C[j, k, t]
+
