@@ -113,6 +113,38 @@ def test_time_update_kernel_equals_numpy(name, dt, velocity):
         assert sw.Wc[0] < 0
 
 
+@pytest.mark.parametrize("name", ["base_turn", "paper", "w0c_negative"])
+@pytest.mark.parametrize("dt", [0.1, 20.0])  # 20 s: psi's spread capped (its column of C scaled)
+@pytest.mark.parametrize("velocity", [(-40.0, 70.0, 3.0), (-1.2, 1.5, 0.2)])
+def test_time_update_cross_covariance_kernel_equals_numpy(name, dt, velocity):
+    """The smoother's record (``cross``): the kernel's prior-predicted cross-covariance C is the
+    numpy reference's (sr_ukf.time_update's, then scaled with the psi cap) to 1e-10 of each
+    filter's largest |C|, in every kind of mode (turning or not, level or not); x and S are
+    the ones the kernel gives without C."""
+    model = models()[name]
+    rng = np.random.default_rng(2)
+    B = 37
+    x, S = random_bank(model, B, rng)
+    if model.layout.has("omega"):
+        x[:, model.layout.index("omega")] = rng.normal(0, 0.03, B)
+    mode = rng.permutation(np.arange(B) % len(model.modes))
+    kinds = set(zip(model.turning[mode], model.level[mode], strict=True))
+    assert kinds == {(turn, level) for turn in (False, True) for level in (False, True)}
+    ctx = context(model, rng, dt, velocity)
+    ns = initial_noise(model)
+    sw = bank.sigma_weights(model)
+    (xk, Sk, fk, Ck), (xn, Sn, fn, Cn) = both(lambda: bank.predict(model, ns, x, S, mode, ctx, sw,
+                                                                    cross=True))
+    assert fk == fn == 0
+    err = np.abs(Ck - Cn).max(axis=(1, 2)) / np.abs(Cn).max(axis=(1, 2))
+    assert err.max() <= 1e-10, float(err.max())
+    with kernels.using("numba"):
+        x1, S1, _ = bank.predict(model, ns, x, S, mode, ctx, sw)
+    assert np.array_equal(xk, x1) and np.array_equal(Sk, S1)
+    if dt == 20.0:  # the cap is exercised
+        assert np.any(np.sqrt(np.sum(Sn[:, 3, :] ** 2, axis=-1)) >= bank.PSI_MAX_SD * (1 - 1e-12))
+
+
 def measurement(model, rng, rows="all"):
     datum = model.datum
     lat, lon, h = ned_to_geodetic(25e3 + rng.normal(0, 5), -31e3 + rng.normal(0, 5), -1800.0, datum)
@@ -211,6 +243,40 @@ def test_failed_factor_goes_to_the_numpy_fallback():
     assert fk == fn
     close(Sk, Sn)
     close(xk, xn)
+
+
+@pytest.mark.parametrize("cross", [False, True])
+def test_filters_the_time_update_kernel_refuses_are_redone_by_numpy(monkeypatch, cross):
+    """Filters the kernel flags (``ok`` False; here forced, their outputs spoilt) get the numpy
+    reference's x, S and, with ``cross``, C; the others keep the kernel's."""
+    model = models()["base_turn"]
+    rng = np.random.default_rng(7)
+    x, S = random_bank(model, 11, rng)
+    mode = np.arange(11) % len(model.modes)
+    ctx = context(model, rng)
+    ns = initial_noise(model)
+    sw = bank.sigma_weights(model)
+    compiled = kernels.time_update
+    refused = [2, 9]
+
+    def failing(*args):
+        compiled(*args)
+        x_out, S_out, C_out, ok = args[-4:]
+        x_out[refused], S_out[refused], ok[refused] = np.nan, np.nan, False
+        if cross:
+            C_out[refused] = np.nan
+
+    (xk, Sk, _, *Ck), (xn, Sn, _, *Cn) = both(lambda: bank.predict(model, ns, x, S, mode, ctx, sw,
+                                                                  cross=cross))
+    monkeypatch.setattr(kernels, "time_update", failing)
+    with kernels.using("numba"):
+        xf, Sf, _, *Cf = bank.predict(model, ns, x, S, mode, ctx, sw, cross=cross)
+    assert np.array_equal(xf[refused], xn[refused]) and np.array_equal(Sf[refused], Sn[refused])
+    kept = np.setdiff1d(np.arange(11), refused)
+    assert np.array_equal(xf[kept], xk[kept]) and np.array_equal(Sf[kept], Sk[kept])
+    assert len(Cf) == cross
+    if cross:
+        assert np.array_equal(Cf[0][refused], Cn[0][refused]) and np.array_equal(Cf[0][kept], Ck[0][kept])
 
 
 @pytest.mark.parametrize("lat0", [0.0, 29.3, 60.0, 80.0, -45.0])
