@@ -28,34 +28,46 @@ def _cross_tile(X, xm, G, Wc, k_psi, C):
 
     X (2n+1, n, TILE) propagated points, xm (n, TILE) their mean, G the prior's offsets
     (``_load_offsets``): point 1 + i is at x + G[:, i], point 1 + n + i at x - G[:, i], the centre
-    (no offset) adds nothing. psi's differences are wrapped to [-pi, pi), as the residual's."""
+    (no offset) adds nothing. psi's differences are wrapped to [-pi, pi), as the residual's; the
+    other rows of the pair's offsets are opposite, so they take one product with
+    ``Wc_p d_p - Wc_m d_m``."""
     n = xm.shape[0]
-    d = np.empty((n, TILE))
-    a = np.empty(TILE)
+    dp = np.empty((n, TILE))  # deviations of the pair's propagated points from the mean
+    dm = np.empty((n, TILE))
+    e = np.empty((n, TILE))
+    ap = np.empty(TILE)
+    am = np.empty(TILE)
     for j in range(n):
         for k in range(n):
             for t in range(TILE):
                 C[j, k, t] = 0.0
     for i in range(n):
-        for sign in (1.0, -1.0):
-            p = 1 + i if sign > 0.0 else 1 + n + i
-            wp = Wc[p]
-            for k in range(n):
-                for t in range(TILE):
-                    d[k, t] = X[p, k, t] - xm[k, t]
+        p = 1 + i
+        m = 1 + n + i
+        wp = Wc[p]
+        wm = Wc[m]
+        for k in range(n):
             for t in range(TILE):
-                d[k_psi, t] = _vwrap_pi(X[p, k_psi, t] - xm[k_psi, t])
-            for j in range(n):
+                dp[k, t] = X[p, k, t] - xm[k, t]
+                dm[k, t] = X[m, k, t] - xm[k, t]
+        for t in range(TILE):
+            dp[k_psi, t] = _vwrap_pi(X[p, k_psi, t] - xm[k_psi, t])
+            dm[k_psi, t] = _vwrap_pi(X[m, k_psi, t] - xm[k_psi, t])
+        for k in range(n):
+            for t in range(TILE):
+                e[k, t] = wp * dp[k, t] - wm * dm[k, t]
+        for j in range(n):
+            if j == k_psi:
                 for t in range(TILE):
-                    a[t] = sign * G[j, i, t]
-                if j == k_psi:
-                    for t in range(TILE):
-                        a[t] = _vwrap_pi(a[t])
-                for t in range(TILE):
-                    a[t] *= wp
+                    ap[t] = wp * _vwrap_pi(G[j, i, t])
+                    am[t] = wm * _vwrap_pi(-G[j, i, t])
                 for k in range(n):
                     for t in range(TILE):
-                        C[j, k, t] += a[t] * d[k, t]
+                        C[j, k, t] += ap[t] * dp[k, t] + am[t] * dm[k, t]
+            else:
+                for k in range(n):
+                    for t in range(TILE):
+                        C[j, k, t] += G[j, i, t] * e[k, t]
 
 
 @signature("void(f8[:, ::1], f8[:, :, ::1], f8[:, ::1], f8[::1], f8, f8[:, ::1], b1[::1], b1[::1], "
