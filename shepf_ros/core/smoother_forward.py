@@ -60,18 +60,32 @@ def group_moments(layout: StateLayout, x: np.ndarray, P: np.ndarray, w: np.ndarr
                   n_groups: int):
     """Moments of the mixtures ``sum_{c in g} w_c N(x_c, P_c)`` of each group g (weights
     normalised within the group): means (G, n), covariances (G, n, n), and each component's
-    deviation (C, n) from its group's mean. Groups without a component are zero."""
-    n = x.shape[-1]
-    mean, cov, dev = np.zeros((n_groups, n)), np.zeros((n_groups, n, n)), np.zeros_like(x)
-    for g in np.unique(group):
-        sel = np.flatnonzero(group == g)
-        total = w[sel].sum()
-        wg = w[sel] / total if total > 0 else np.full(sel.size, 1.0 / sel.size)
-        mean[g] = layout.mean(x[sel], wg, axis=0)
-        d = layout.residual(x[sel], mean[g][None])
-        cov[g] = np.einsum("c,cij->ij", wg, P[sel] + d[:, :, None] * d[:, None, :])
-        dev[sel] = d
-    return mean, cov, dev
+    deviation (C, n) from its group's mean. Groups without a component are zero. The means are
+    StateLayout.mean's (angles as wrapped offsets from the group's first component)."""
+    W = group_weights(w, group, n_groups)
+    present, first = np.unique(group, return_index=True)
+    ref = np.zeros((n_groups, x.shape[-1]))
+    ref[present] = x[first]
+    mean = layout.normalize(ref + W @ layout.residual(x, ref[group]))
+    dev = layout.residual(x, mean[group])
+    return mean, weighted_sum(W, P, dev, dev), dev
+
+
+def group_weights(w: np.ndarray, group: np.ndarray, n_groups: int) -> np.ndarray:
+    """(G, C): the weights w (C,) of each group's components normalised within the group
+    (uniform where they sum to zero), zero outside it."""
+    total = np.bincount(group, weights=w, minlength=n_groups)[group]
+    count = np.bincount(group, minlength=n_groups)[group]
+    W = np.zeros((n_groups, w.size))
+    W[group, np.arange(w.size)] = np.where(total > 0, w / np.where(total > 0, total, 1.0), 1.0 / count)
+    return W
+
+
+def weighted_sum(W: np.ndarray, P: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``sum_c W_gc (P_c + a_c b_c^T)`` (G, n, n) of W (G, C), P (C, n, n), a, b (C, n)."""
+    G, (C, n) = W.shape[0], a.shape
+    spread = np.swapaxes(W[:, :, None] * a[None], -1, -2) @ b  # (G, n, n)
+    return (W @ P.reshape(C, n * n)).reshape(G, n, n) + spread
 
 
 def mixture_transition(layout: StateLayout, n_modes: int, src: np.ndarray, dst: np.ndarray, w: np.ndarray,
@@ -86,19 +100,11 @@ def mixture_transition(layout: StateLayout, n_modes: int, src: np.ndarray, dst: 
     col = np.searchsorted(modes, dst)
     m0, c0, d0 = group_moments(layout, x0, P0, w, col, K)
     mp, cp, dp = group_moments(layout, xp, Pp, w, col, K)
-    Cq = np.zeros_like(c0)
-    for i in range(K):
-        sel = np.flatnonzero(col == i)
-        spread = d0[sel][:, :, None] * dp[sel][:, None, :]
-        Cq[i] = np.einsum("c,cij->ij", _normalised(w[sel]), C[sel] + spread)
+    Cq = weighted_sum(group_weights(w, col, K), C, d0, dp)
     pair, inverse = np.unique(src * K + col, return_inverse=True)  # pairs (j, q), sorted
     weight = np.bincount(inverse, weights=w, minlength=pair.size)
-    eps, delta = np.zeros((pair.size, x0.shape[1])), np.zeros((pair.size, x0.shape[1]))
-    for i in range(pair.size):  # the pair's share of q's mixture: its mean offsets
-        sel = np.flatnonzero(inverse == i)
-        wi = _normalised(w[sel])
-        eps[i], delta[i] = wi @ d0[sel], wi @ dp[sel]
-    return modes, m0, c0, mp, cp, Cq, pair // K, pair % K, weight, eps, delta
+    Wp = group_weights(w, inverse, pair.size)  # the pair's share of q's mixture: its mean offsets
+    return modes, m0, c0, mp, cp, Cq, pair // K, pair % K, weight, Wp @ d0, Wp @ dp
 
 
 def gaussian_transition(layout: StateLayout, mix: np.ndarray, x_prev: np.ndarray, ia: np.ndarray,
@@ -117,11 +123,6 @@ def gaussian_transition(layout: StateLayout, mix: np.ndarray, x_prev: np.ndarray
     F_T = solve_spd(P0, C)  # (K, n, n) = P0^-1 C = F^T
     delta = np.einsum("li,lij->lj", eps, F_T[dst])
     return Transition(ia, x0, P0, xp, Pp, C, src, dst, sub[src, dst], eps, delta, x, P, alpha)
-
-
-def _normalised(w: np.ndarray) -> np.ndarray:
-    total = w.sum()
-    return w / total if total > 0 else np.full(w.size, 1.0 / w.size)
 
 
 def solve_spd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
