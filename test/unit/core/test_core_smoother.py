@@ -44,7 +44,7 @@ from test_core_sr_ukf import (
     x_mean_fn,
 )
 
-from shepf_ros.core import imm, noise, rbpf, smoother
+from shepf_ros.core import imm, noise, rbpf, smoother, smoother_forward
 from shepf_ros.core.estimators import make_estimator
 from shepf_ros.core.linalg import chol_psd
 from shepf_ros.core.sigma_points import SigmaWeights
@@ -357,6 +357,59 @@ def test_backward_step_exact_where_kims_assumptions_hold():
         np.testing.assert_allclose(alpha[0], probs[0], rtol=0, atol=1e-9)
         np.testing.assert_allclose(xm[0], mean[0], rtol=1e-12, atol=1e-9)
         np.testing.assert_allclose(Pm[0], cov[0], rtol=1e-9, atol=1e-12)
+
+
+def test_group_moments_and_mixture_transition_equal_their_per_group_loops():
+    """The record's mixture moments (matrix products over all groups at once) against the per
+    group / per pair sums they stand for, with StateLayout.mean for the means: angles on both
+    sides of 0 / 2 pi, a group without components, a group whose weights are all zero."""
+    rng = np.random.default_rng(3)
+    n_c, n = 60, LAYOUT.dim
+    x = rng.normal(0, 5, (n_c, n))
+    dst = rng.choice([0, 2, 3], n_c)  # mode 1 entered by no candidate
+    # the angle: across 0 / 2 pi (the wrapped offsets), around pi in mode 2 (offsets from a member)
+    x[:, LAYOUT.angles[0]] = (np.where(dst == 2, np.pi, 0.0) + rng.uniform(-0.3, 0.3, n_c)) % (2 * np.pi)
+    P = chol_psd(np.eye(n) + 0.1 * rng.normal(size=(n_c, n, n)) @ rng.normal(size=(n_c, n, n)).swapaxes(1, 2))
+    src = rng.integers(0, 4, n_c)
+    w = np.where(dst == 3, 0.0, rng.random(n_c))
+    xp, Pp, C = x[::-1] + 1.0, P[::-1], rng.normal(size=(n_c, n, n))
+
+    def normalised(sel):  # the weights of the components sel, normalised (uniform if all zero)
+        return w[sel] / w[sel].sum() if w[sel].sum() > 0 else np.full(sel.sum(), 1.0 / sel.sum())
+
+    def loop(x, P, group, G):  # the oracle: group by group
+        mean, cov, dev = np.zeros((G, n)), np.zeros((G, n, n)), np.zeros_like(x)
+        for g in np.unique(group):
+            sel = group == g
+            wg = normalised(sel)
+            mean[g] = LAYOUT.mean(x[sel], wg, axis=0)
+            dev[sel] = LAYOUT.residual(x[sel], mean[g][None])
+            cov[g] = sum(wc * (Pc + np.outer(d, d)) for wc, Pc, d in zip(wg, P[sel], dev[sel], strict=True))
+        return mean, cov, dev
+
+    for got, want in zip(smoother_forward.group_moments(LAYOUT, x, P, w, dst, 4), loop(x, P, dst, 4),
+                         strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+    modes, m0, c0, mp, cp, Cq, pair_src, pair_dst, weight, eps, delta = smoother_forward.mixture_transition(
+        LAYOUT, 4, src, dst, w, x, P, xp, Pp, C)
+    col = np.searchsorted(modes, dst)
+    (m0_, c0_, d0), (mp_, cp_, dp) = loop(x, P, col, 3), loop(xp, Pp, col, 3)
+    assert list(modes) == [0, 2, 3]
+    for got, want in ((m0, m0_), (c0, c0_), (mp, mp_), (cp, cp_)):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+    for q in range(3):
+        sel = col == q
+        terms = zip(normalised(sel), C[sel], d0[sel], dp[sel], strict=True)
+        want = sum(wc * (Cc + np.outer(a, b)) for wc, Cc, a, b in terms)
+        np.testing.assert_allclose(Cq[q], want, rtol=1e-12, atol=1e-12)
+    pairs = sorted(set(zip(src, col, strict=True)))
+    assert list(zip(pair_src, pair_dst, strict=True)) == pairs
+    for i, (j, q) in enumerate(pairs):
+        sel = (src == j) & (col == q)
+        np.testing.assert_allclose(weight[i], w[sel].sum(), rtol=1e-12)
+        wi = normalised(sel)
+        np.testing.assert_allclose(eps[i], wi @ d0[sel], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(delta[i], wi @ dp[sel], rtol=1e-12, atol=1e-12)
 
 
 # ------------------------------------------------------------------ the estimators, seeded
