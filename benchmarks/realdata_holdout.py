@@ -171,6 +171,7 @@ def table(results: list[dict]) -> str:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--realdata", type=Path, default=HERE.parent.parent / "shared" / "realdata")
     p.add_argument("--swiss", type=int, default=50, help="flights of the Swiss day (0: none)")
@@ -202,27 +203,37 @@ def main(argv=None) -> int:
                 continue
             print(f"realdata_holdout: {name} {protocol} ...", file=sys.stderr, flush=True)
             results.append(measure(name, load(), params, model, protocol, rows(), args.traffic))
-            _partial(args.out, results)
+            _write(args.out, results, argv, done=False)
         if args.swiss and swiss.exists() and (not args.only or args.only in "swiss"):
             for fid, samples, rows in table_flights(swiss, args.swiss):
                 print(f"realdata_holdout: swiss/{fid} {protocol} ...", file=sys.stderr, flush=True)
                 try:
                     results.append(measure(f"swiss/{fid}", samples, params, model, protocol, rows,
                                            args.traffic))
-                    _partial(args.out, results)
+                    _write(args.out, results, argv, done=False)
                 except ValueError as exc:
                     print(f"realdata_holdout: swiss/{fid}: {exc}", file=sys.stderr)
-    text = table(results)
-    print(text)
-    if args.out:
-        args.out.write_text(text + "\n")
+    print(table(results))
+    _write(args.out, results, argv, done=True)
     return 0
 
 
-def _partial(out: Path | None, results: list[dict]) -> None:
+NOTES = """Defaults (the packaged parameter file and model), 2 CPUs shared with other work. Distances are
+horizontal [m] from each predictor to the held-out fixes, positions compared as latitude /
+longitude; ratios are of medians. "> 500 m": estimates more than 500 m from the line between the
+fixes around them (where those are <= 30 s apart). traffic's filters do not apply to PX4 (nan).
+Pooled rows pool each predictor over the recordings it has. "(table)" rows read the bags' CSVs
+with the product's table reader (fixes at OpenSky's last_position); the bags and the Swiss day
+stamp fixes at the state vectors' timestamps."""
+
+
+def _write(out: Path | None, results: list[dict], argv: list[str], done: bool) -> None:
     """The table so far to ``out`` (a long run can be read, or stopped, at any time)."""
-    if out is not None:
-        out.write_text(f"(partial: {len(results)} measured so far)\n\n{table(results)}\n")
+    if out is None:
+        return
+    state = "" if done else f"(partial: {len(results)} measured so far)\n\n"
+    command = f"python benchmarks/realdata_holdout.py {' '.join(argv)}"
+    out.write_text(f"# Real flights, held-out fixes (`{command}`)\n\n{NOTES}\n\n{state}{table(results)}\n")
 
 
 def _csv_rows(path: Path):
