@@ -23,8 +23,9 @@ Inputs (:meth:`SampleBuffer.inputs`). The step from ``t_a`` to ``t_b`` uses
 linearly interpolated between the two velocity samples around ``t_a``; after the last one it
 is carried on with the IMU (the last sample plus the IMU acceleration at the interval's
 midpoint times its length), or held without an IMU; ``a`` is the IMU acceleration, interpolated
-and held the same way, or, without a fresh IMU (or with ``use_imu`` false), the slope of the
-velocity between the same two samples (the last two when holding). Velocity older than
+and held the same way (for at most ``IMU_FRESH_S``), or, without a fresh IMU (or with
+``use_imu`` false), the slope of the velocity between the same two samples (the last two when
+holding). Velocity older than
 ``input_timeout_s`` at ``t_b`` is stale: no ``u``.
 """
 from __future__ import annotations
@@ -50,6 +51,8 @@ from .series import InputSeries
 
 MERGE_EPS_S = 1e-6  # stamps this close [s] are one step
 FIX_VELOCITY_AFTER_S = 3.0  # with no velocity sample for this long [s], the velocity comes from the fixes
+IMU_FRESH_S = 1.0  # an IMU acceleration older than this [s] is not carried on: held for a whole gap
+# it would carry a held velocity on quadratically (PX4, 10 s without input: 75 m off)
 REPEAT_DISTANCE_M = 0.5  # a repeated fix is stale once the velocity says the vehicle moved this far [m]
 KINDS = ("fix", "altitude", "velocity")
 _KIND = {FixSample: "fix", AltitudeSample: "altitude", VelocitySample: "velocity", ImuSample: "imu"}
@@ -194,11 +197,12 @@ class SampleBuffer:
         return np.concatenate([v_a, v_slope if accel is None else accel])
 
     def imu_at(self, t: float, t_b: float) -> np.ndarray | None:
-        """IMU acceleration (3,) [m/s^2] at t from the samples stamped <= t_b, None without a fresh one."""
+        """IMU acceleration (3,) [m/s^2] at t from the samples stamped <= t_b, None without one
+        from the last ``IMU_FRESH_S`` before t_b."""
         latest = self.imu.latest_at(t_b)
-        if not self.params.use_imu or latest is None or t_b - latest > self.params.input_timeout_s:
+        if not self.params.use_imu or latest is None or t_b - latest > IMU_FRESH_S:
             return None
-        return self.imu.evaluate(t, t_b, self.params.input_timeout_s)[0]
+        return self.imu.evaluate(t, t_b, IMU_FRESH_S)[0]
 
     def prune(self, t: float) -> None:
         """Drop the input samples no step starting at or after ``t`` [s] needs (nothing if t is

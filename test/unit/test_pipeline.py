@@ -194,6 +194,12 @@ def test_velocity_held_after_the_last_sample_and_imu_used_when_present(model):
     # sample (0.8); the input acceleration is that held IMU sample
     np.testing.assert_allclose(by_t[1.5], np.r_[linear_velocity(1.0) + 0.4 * np.array([0.8, 0.0, -0.8]),
                                                0.8, 0.0, -0.8])
+    pl.tick(2.001)
+    by_t = {round(c[1], 6): c[3] for c in steps(f)}
+    # step 1.9 -> 2.0: the last IMU sample (0.8) is 1.2 s old, no longer carried on (IMU_FRESH_S):
+    # the velocity held at its last sample, the acceleration the slope of the last two
+    slope = (linear_velocity(1.0) - linear_velocity(0.5)) / 0.5
+    np.testing.assert_allclose(by_t[2.0], np.r_[linear_velocity(1.0), slope])
 
 
 def flight_samples(t_end=6.0, seed=0):
