@@ -120,11 +120,15 @@ class SampleBuffer:
             self._last_recorded_velocity = max(self._last_recorded_velocity, sample.stamp)
         elif isinstance(sample, AltitudeSample):
             self.fix_velocity.add_height(sample.stamp, sample.alt_m)
+            self._velocity_check.add_height(sample.stamp, sample.alt_m)
         elif isinstance(sample, FixSample):
             self._velocity_check.add_fix(sample)
             derived = self.fix_velocity.update(sample)
             silent = sample.stamp - self._last_recorded_velocity > FIX_VELOCITY_AFTER_S
-            if derived is not None and (silent or not self._velocity_check.trusted):
+            check = self._velocity_check
+            if not check.trusted and check.derived is not None and check.derived.stamp == sample.stamp:
+                derived = check.derived  # the input judged wrong: the check's longer derivation
+            if derived is not None and (silent or not check.trusted):
                 self._insert(derived)  # before the fix: the fix's step has a velocity at its stamp
                 self.stats["velocity_from_fixes"] += 1
         self._insert(sample)

@@ -29,12 +29,13 @@ MIN_SPAN = 0.4  # the fixes (or heights) used must span this share of the window
 AGREE_M_S, AGREE_SHARE = 10.0, 0.5
 CHECK_DT_S = 1.0  # a velocity sample is compared when stamped this close to the fix [s]
 CHECK_RUN, CHECK_S = 3, 15.0  # comparisons in a row, and their span [s], that lose (or regain) the trust
+CHECK_WINDOW_S = 25.0  # the check's derivation stretches this far back [s] (three 10 s fixes)
 
 
 class FixVelocity:
     """Least-squares velocity (local NED, m/s) from the recent fixes and heights."""
 
-    def __init__(self, window_s: float = 2.0, min_fixes: int = 3, max_window_s: float = 25.0):
+    def __init__(self, window_s: float = 2.0, min_fixes: int = 3, max_window_s: float = 10.0):
         self.window_s = float(window_s)
         self.min_fixes = int(min_fixes)
         self.max_window_s = max(float(max_window_s), self.window_s)
@@ -102,11 +103,16 @@ class VelocityCheck:
 
     def __init__(self) -> None:
         self.derived: VelocitySample | None = None  # the velocity derived at the newest fix
-        self._from_fixes = FixVelocity()  # its own: not restarted with a lost track (the input's
-        # velocity is what loses a track when it is wrong, and must then be judged)
+        # its own derivation: not restarted with a lost track (the input's velocity is what loses
+        # a track when it is wrong, and must then be judged), stretched to three 10 s fixes
+        self._from_fixes = FixVelocity(max_window_s=CHECK_WINDOW_S)
         self.trusted = True
         self._votes = 0  # comparisons in a row against the current trust
         self._since = 0.0  # stamp [s] of the first of them
+
+    def add_height(self, stamp: float, alt_m: float) -> None:
+        """An altitude sample, for the derivation's vertical (:meth:`FixVelocity.add_height`)."""
+        self._from_fixes.add_height(stamp, alt_m)
 
     def add_fix(self, fix: FixSample) -> None:
         """A fix: the velocity derived from the fixes up to it becomes :attr:`derived`."""
