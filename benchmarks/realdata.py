@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from shepf_ros.core.geodesy import Datum, geodetic_to_ned
+from shepf_ros.io.replay.outputs import horizontal_ne
 
 HERE = Path(__file__).resolve().parent
 FT = 0.3048
@@ -98,7 +99,7 @@ def adsb_row(csv_path: Path, out: Path, s: dict) -> dict:
     datum = Datum(*s["datum"])
     # estimates and fixes compared as latitude / longitude, both put at the datum's height (the
     # fixes have no height; an estimate's own n, e at altitude differ by h * distance / R)
-    hn, he, _ = geodetic_to_ned(est["latitude"], est["longitude"], np.full(est["t_s"].size, datum.h_m), datum)
+    hn, he = horizontal_ne(est["latitude"], est["longitude"], datum, "tangent_plane")
     est = {**est, "n_m": hn, "e_m": he}
     rows = [r for r in csv.DictReader(csv_path.open()) if r.get("latitude") and r.get("longitude")]
     t = np.array([float(r["t"]) for r in rows])
@@ -106,7 +107,7 @@ def adsb_row(csv_path: Path, out: Path, s: dict) -> dict:
     rows, t = [rows[i] for i in order], t[order]
     lat = np.array([float(r["latitude"]) for r in rows])
     lon = np.array([float(r["longitude"]) for r in rows])
-    fn, fe, _ = geodetic_to_ned(lat, lon, np.full(t.size, datum.h_m), datum)
+    fn, fe = horizontal_ne(lat, lon, datum, "tangent_plane")
     track = np.array([float(r["track"]) if r.get("track") else np.nan for r in rows])
     vrate = np.array([float(r["vertical_rate"]) * FT / 60.0 if r.get("vertical_rate") else np.nan
                       for r in rows])

@@ -108,7 +108,6 @@ class RecordingPass:
         self.compare = TruthComparison(mode_names, wait_for_modes=TRUTH_MODE in topics) \
             if TRUTH_POSE in topics else None
         self.follow = FixFollow()
-        self.follow_estimate = None  # x (n,) -> (n, e) [m] at the datum's height, with the datum
         self.first_fix: tuple[float, float, float, float] | None = None  # t, lat, lon, alt
         self.fix_plot = Decimated()  # (t, lat, lon, alt)
         self.truth_plot = Decimated()  # (t, n, e, d, psi) in the truth's frame
@@ -167,12 +166,15 @@ class RecordingPass:
                 n, e = horizontal_ne(lat, lon, datum, projection)
                 return float(n), float(e)
 
+            def estimate_ne(n, e, d):
+                n, e = estimate_horizontal_ne(n, e, d, datum, projection)
+                return float(n), float(e)
+
             self.follow.to_ned = fix_ne
-            self.follow_estimate = lambda x: estimate_horizontal_ne(x[0], x[1], x[2], datum, projection)
+            self.follow.estimate_ne = estimate_ne
         if self.compare is not None:
             self.compare.add_estimate(est.t, est.x, est.map_mode)
-        n, e = self.follow_estimate(est.x)
-        self.follow.add_estimate(est.t, float(n), float(e))
+        self.follow.add_estimate(est.t, est.x[0], est.x[1], est.x[2])
 
     def _copy(self, bag: BagWriter, ev: Event) -> None:
         topic, msgtype, msg = ev.copy

@@ -64,3 +64,20 @@ def test_the_held_out_score_of_a_high_flight_is_its_noise_not_its_height():
     assert s["line"]["count"] > 20
     assert s["filter"]["median"] < 6.0, s  # the fixes' noise is 2 m per axis
     assert s["filter"]["median"] < 2.0 * s["line"]["median"], s
+
+
+def test_the_replay_fix_following_compares_at_the_datum_height():
+    """FixFollow with the replay's frame: estimates 5 km up along the datum's meridian, 30-60 km
+    out, and height-less fixes at their latitude / longitude follow at 0 m (with the estimates'
+    own n, e they would be ~h * s / R = 24-47 m off)."""
+    from shepf_ros.io.replay.fix_follow import FixFollow
+
+    follow = FixFollow()
+    follow.to_ned = lambda lat, lon, alt: horizontal_ne(lat, lon, DATUM, "tangent_plane")
+    follow.estimate_ne = lambda n, e, d: estimate_horizontal_ne(n, e, d, DATUM, "tangent_plane")
+    for k in range(31):
+        t = float(k)
+        n, e, d = geodetic_to_ned(47.4 + 0.27 + 0.009 * k, 8.5, 5_000.0, DATUM)
+        follow.add_fix(t, 47.4 + 0.27 + 0.009 * k, 8.5, math.nan)
+        follow.add_estimate(t, float(n), float(e), float(d))
+    assert follow.result() < 0.05
