@@ -39,12 +39,16 @@ POLY_TOLERANCE_M = 1e-8
 
 class StepContext(NamedTuple):
     """Per-step quantities computed once for every filter: inputs u (6,) [local NED], dt [s],
-    input maps at the step's midpoint ``A_mid`` and end ``A_end`` (3, 3)."""
+    input maps at the step's midpoint ``A_mid`` and end ``A_end`` (3, 3), and how the velocity
+    was read [s]: interpolated between two samples ``span_s`` apart, else held ``held_s`` after
+    its sample (noise.held_velocity_variance)."""
 
     u: np.ndarray
     dt: float
     A_mid: np.ndarray
     A_end: np.ndarray
+    held_s: float = 0.0
+    span_s: float = 0.0
 
 
 class MeasurementResult(NamedTuple):
@@ -74,7 +78,8 @@ def predict(model: HybridModel, ns: NoiseState, x: np.ndarray, S: np.ndarray, mo
     with ``cross`` also the prior-predicted cross-covariance (B, n, n) (sr_ukf.time_update),
     consistent with the capped psi spread."""
     turning, level = model.turning[mode], model.level[mode]
-    q = noise.process_noise(ns, model, turning, level, ctx.dt, speed(ctx.u[:3], ctx.A_mid))  # (B, n)
+    q = noise.process_noise(ns, model, turning, level, ctx.dt, speed(ctx.u[:3], ctx.A_mid),
+                            ctx.held_s, ctx.span_s)  # (B, n)
     k_psi = model.layout.angles[0]
     time_update_ = _predict_kernel if kernels.enabled() else _predict_numpy
     x, S_pred, n_fb, C = time_update_(model, q, x, S, turning, level, ctx, w, cross)

@@ -65,8 +65,14 @@ def initial_state(model: HybridModel, cfg: FilterConfig, t: float, x0: np.ndarra
 
 
 def step_context(model: HybridModel, observer: Observer, state: EstimatorState, u: np.ndarray,
-                 dt: float) -> bank.StepContext:
-    """Input maps at the step's midpoint and end, from the last estimate moved by the input."""
+                 dt: float, held_s: float = 0.0, span_s: float = 0.0) -> bank.StepContext:
+    """Input maps at the step's midpoint and end, from the last estimate moved by the input;
+    ``held_s``, ``span_s`` [s]: how the velocity was read (``bank.StepContext``)."""
+    return _maps(model, observer, state, u, dt)._replace(held_s=held_s, span_s=span_s)
+
+
+def _maps(model: HybridModel, observer: Observer, state: EstimatorState, u: np.ndarray,
+          dt: float) -> bank.StepContext:
     x = state.x
     v = u[:3] - (x[model.layout.slice_of(("bv_n", "bv_e", "bv_d"))] if model.layout.has("bv_n") else 0.0)
     if kernels.enabled() and model.projection == "tangent_plane":  # the same maps, compiled
@@ -89,11 +95,12 @@ def step_context(model: HybridModel, observer: Observer, state: EstimatorState, 
 
 def step(model: HybridModel, observer: Observer, cfg: FilterConfig, state: EstimatorState, t: float,
          u: np.ndarray, y: Measurement | None, gate: float | None, rng: np.random.Generator,
-         record: bool = False):
+         record: bool = False, held_s: float = 0.0, span_s: float = 0.0):
     """One estimator step from ``state`` to time t; returns ``(state, StepResult)``. Pure but for rng.
-    ``record``: ``StepResult.output.transition`` holds what the smoother needs of the step."""
+    ``record``: ``StepResult.output.transition`` holds what the smoother needs of the step;
+    ``held_s``, ``span_s``: how the velocity was read (``HybridEstimator.step``)."""
     dt = t - state.t
-    ctx = step_context(model, observer, state, u, dt)
+    ctx = step_context(model, observer, state, u, dt, held_s, span_s)
     ns = state.noise
     if y is not None and y.velocity is not None:
         ns = noise.observe_velocity(ns, t, y.velocity, model, cfg.adaptive)
@@ -164,8 +171,15 @@ class HybridEstimator:
         x0[:4] = n, e, d, np.arctan2(w[1], w[0])
         self.initialize(t, x0)
 
-    def step(self, t: float, u, y: Measurement | None = None, gate: float | None = None) -> Estimate:
+    def step(self, t: float, u, y: Measurement | None = None, gate: float | None = None,
+             held_s: float = 0.0, span_s: float = 0.0) -> Estimate:
         """Advance to time t [s] with inputs u (6,) and an optional measurement.
+
+        ``span_s`` [s]: the velocity in u is interpolated between two samples that far apart;
+        else (``span_s`` 0) it is held, ``held_s`` [s] after its sample (a gap without input;
+        0: a sample at the step's start). Either way the position's process noise is widened by
+        the vehicle's acceleration the samples miss (``noise.held_velocity_variance``; zero
+        when the model's ``process.acceleration`` is).
 
         ``gate``: probability in (0, 1) of rejecting a consistent measurement: one whose NIS
         exceeds the chi-square quantile ``1 - gate`` of its rows is not fused
@@ -184,8 +198,11 @@ class HybridEstimator:
             _check_measurement(y)
         if gate is not None and not 0 < gate < 1:
             raise ValueError(f"gate must be a probability in (0, 1), got {gate}")
+        held_s, span_s = _finite_scalar(held_s, "held_s"), _finite_scalar(span_s, "span_s")
+        if held_s < 0 or span_s < 0:
+            raise ValueError(f"held_s and span_s must be >= 0, got {held_s}, {span_s}")
         state, res = step(self.model, self.observer, self.cfg, self.state, t, u, y, gate, self.rng,
-                          self.record_transitions)
+                          self.record_transitions, held_s, span_s)
         out = res.output
         transition = out.transition
         if transition is not None and self.last is None:  # the first step leaves the initial state

@@ -76,7 +76,7 @@ from .state import StateLayout
 PROJECTIONS = ("tangent_plane", "great_circle")
 RESAMPLING = ("optimal", "systematic", "multinomial", "stratified", "residual")
 PROCESS_KEYS = ("horizontal", "vertical", "level", "heading_hold", "turning", "turn_rate",
-                "lateral_acceleration", "velocity_bias", "baro_bias", "timing")
+                "lateral_acceleration", "velocity_bias", "baro_bias", "timing", "acceleration")
 
 
 def data_path(name: str) -> Path:

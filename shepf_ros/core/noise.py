@@ -14,6 +14,13 @@ the model file (``ProcessNoise``). Per step of ``dt`` and per filter:
   ``V tau`` that is modelled as a random walk of the position the fixes measure, not as white
   noise (fixes with white noise of that size would be averaged, and the track would then lag
   or lead every run of them). Diagonal, so on both axes;
+* n, e, and d in climb / descent modes, between and after the velocity samples: the samples
+  miss the vehicle's acceleration, white of intensity ``q_a`` (``process.acceleration``
+  [m^2/s^3]), so a velocity is a Brownian motion between its samples. Interpolated between two
+  samples ``h`` apart (the integrated Brownian bridge, ``q_a h^3 / 12`` over the interval) a step
+  adds ``q_a h^2 dt / 12``; held ``tau`` s after the last one (a gap without input) it adds
+  ``q_a ((tau + dt)^3 - tau^3) / 3``: the held velocity's error grows with its age, and a fix
+  after the gap can pull the track back (the smoother spreads the correction over the gap);
 * d: climb / descent modes ``(var_vd T_v + q_vertical) dt``; level modes ``q_level dt``;
 * psi: ``(q_heading_hold + (a_lat / V)^2) dt`` or ``(q_turning + (a_lat / V)^2) dt``, with
   ``a_lat`` the model's unpredictable lateral acceleration [m/s^2] and V the ground speed: a
@@ -114,16 +121,28 @@ def observe_velocity(ns: NoiseState, t: float, v: np.ndarray, model: HybridModel
     return ns._replace(var_v=var_v, w_v=w_v, t_v=t_v, v_hist=hist)
 
 
+def held_velocity_variance(q_a: float, dt: float, held_s: float, span_s: float) -> float:
+    """Position variance [m^2] a step of dt [s] adds per axis from the velocity's error between
+    and after its samples (module docstring): interpolated between two samples ``span_s`` [s]
+    apart (``span_s`` > 0), else held, ``held_s`` [s] after its sample at the step's start
+    (0: the sample is at the start); ``q_a`` [m^2/s^3]."""
+    if span_s > 0.0:
+        return q_a * span_s**2 * dt / 12.0
+    return q_a * ((held_s + dt) ** 3 - held_s**3) / 3.0
+
+
 def process_noise(ns: NoiseState, model: HybridModel, turning: np.ndarray, level: np.ndarray,
-                  dt: float, speed: float) -> np.ndarray:
+                  dt: float, speed: float, held_s: float = 0.0, span_s: float = 0.0) -> np.ndarray:
     """Process noise variances (B, n) over dt [s] for filters with sub-model flags (B,);
-    ``speed`` [m/s] is the ground speed of the step's input."""
+    ``speed`` [m/s] is the ground speed of the step's input; ``held_s``, ``span_s`` [s] how the
+    step's velocity was read (:func:`held_velocity_variance`)."""
     p, layout = model.process, model.layout
     B = turning.shape[0]
     q = np.zeros((B, layout.dim))
     var_vh = 0.5 * (ns.var_v[0] + ns.var_v[1])
-    q[:, 0] = q[:, 1] = (var_vh * ns.t_v + p.horizontal + p.timing * speed**2) * dt
-    q[:, 2] = np.where(level, p.level, ns.var_v[2] * ns.t_v + p.vertical) * dt
+    held = held_velocity_variance(p.acceleration, dt, held_s, span_s)
+    q[:, 0] = q[:, 1] = (var_vh * ns.t_v + p.horizontal + p.timing * speed**2) * dt + held
+    q[:, 2] = np.where(level, p.level * dt, (ns.var_v[2] * ns.t_v + p.vertical) * dt + held)
     lateral = (p.lateral_acceleration / max(speed, V_MIN)) ** 2  # a slow vehicle turns at will
     q[:, 3] = (np.where(turning, p.turning, p.heading_hold) + lateral) * dt
     if layout.has("omega"):

@@ -60,6 +60,9 @@ noise:
     baro_bias: 1.0e-2                # m^2/s: the pressure field drifts ~6 m per hour
     timing: 0.05                     # s^2/s: a surveillance fix's age wanders by ~0.2 s/s^0.5, so its
                                      # along-track error is a random walk of V * 0.22 m/s^0.5
+    acceleration: 0.25               # m^2/s^3: the acceleration the velocity samples miss (0.5 m/s^2,
+                                     # as lateral_acceleration): a velocity held 10 s after its last
+                                     # sample puts the position 9 m (1 sigma) off
   r_max: [1.0e4, 1.0e4, 1.0e4, 1.0e4]
   reported_scale_min: 0.01           # a reported fix variance may be 100x pessimistic: ADS-B's NACp is
                                      # a 95 % bound, the OpenSky bags' 15 m a converter's guess

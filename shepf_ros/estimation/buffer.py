@@ -26,7 +26,9 @@ midpoint times its length), or held without an IMU; ``a`` is the IMU acceleratio
 and held the same way (for at most ``IMU_FRESH_S``), or, without a fresh IMU (or with
 ``use_imu`` false), the slope of the velocity between the same two samples (the last two when
 holding). Velocity older than
-``input_timeout_s`` at ``t_b`` is stale: no ``u``.
+``input_timeout_s`` at ``t_b`` is stale: no ``u``. How the velocity was read (held how long,
+or interpolated over what interval: :meth:`SampleBuffer.velocity_timing`) goes to the step with
+``u``: the model widens the position's process noise by it.
 """
 from __future__ import annotations
 
@@ -199,6 +201,21 @@ class SampleBuffer:
             mid = self.imu_at(0.5 * (latest + t_a), t_b)
             v_a = v_a + (t_a - latest) * (accel if mid is None else mid)
         return np.concatenate([v_a, v_slope if accel is None else accel])
+
+    def velocity_timing(self, t_a: float, t_b: float) -> tuple[float, float]:
+        """How :meth:`inputs` reads the velocity for the step t_a -> t_b [s]: ``(held_s,
+        span_s)``, the interval of the two samples it is interpolated between, else (span 0) the
+        time it has been held after its last sample at t_a (0 when an IMU carries it on: its
+        error is then the IMU's) (``HybridEstimator.step``); (0, 0) without a sample at or
+        before t_a."""
+        latest = self.velocity.latest_at(t_b)
+        before = self.velocity.latest_at(t_a)
+        if latest is None or before is None:
+            return 0.0, 0.0
+        if t_a >= latest:
+            return (0.0 if self.imu_at(t_a, t_b) is not None else t_a - latest), 0.0
+        after = self.velocity.stamps[bisect.bisect_right(self.velocity.stamps, t_a)]
+        return 0.0, after - before
 
     def imu_at(self, t: float, t_b: float) -> np.ndarray | None:
         """IMU acceleration (3,) [m/s^2] at t from the samples stamped <= t_b, None without one

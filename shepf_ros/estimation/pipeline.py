@@ -275,7 +275,8 @@ class EstimationPipeline:
             return None
         gate = self.params.rejection_probability or None
         try:
-            estimate = self._estimator.step(t, u, y, gate=gate)
+            held_s, span_s = self._buffer.velocity_timing(self._t, t)
+            estimate = self._estimator.step(t, u, y, gate=gate, held_s=held_s, span_s=span_s)
         except (ValueError, ArithmeticError) as exc:
             return self._fail("estimator_error", str(exc), t)
         if not (np.all(np.isfinite(estimate.x)) and np.all(np.isfinite(estimate.P))):

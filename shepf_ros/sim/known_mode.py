@@ -29,7 +29,8 @@ class KnownModeEstimator(HybridEstimator):
         super().__init__(still, base.cfg, base.rng, base.datum)
         self.mode_at = mode_at
 
-    def step(self, t: float, u, y: Measurement | None = None, gate: float | None = None) -> Estimate:
+    def step(self, t: float, u, y: Measurement | None = None, gate: float | None = None,
+             held_s: float = 0.0, span_s: float = 0.0) -> Estimate:
         if self.state is not None:
             M = len(self.model.modes)
             alpha = np.zeros(M)
@@ -37,7 +38,7 @@ class KnownModeEstimator(HybridEstimator):
             x = np.broadcast_to(self.state.x, (M, self.state.x.size)).copy()
             S = np.broadcast_to(chol_psd(self.state.P), (M,) + self.state.P.shape).copy()
             self.state = self.state._replace(bank=imm.GaussianBank(x, S, alpha, alpha > 0))
-        return super().step(t, u, y, gate)
+        return super().step(t, u, y, gate, held_s, span_s)
 
 
 def known_mode_factory(mode_at: Callable[[float], int]):

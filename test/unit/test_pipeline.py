@@ -44,7 +44,7 @@ class Recorder:
     def initialize_from_fix(self, t, y, u):
         self.calls.append(("init", t, y, np.array(u)))
 
-    def step(self, t, u, y=None, gate=None):
+    def step(self, t, u, y=None, gate=None, held_s=0.0, span_s=0.0):
         self.calls.append(("step", t, y, np.array(u), gate))
         if self.fail_at is not None and t >= self.fail_at:
             raise ValueError("boom")
