@@ -7,8 +7,11 @@ the process model needs a velocity input. :class:`FixVelocity` fits, at each fix
 least-squares slope of north and east [m] (tangent plane at that fix) over the fixes of the
 last ``window_s`` seconds, stamped at the fix: causal, with a lag of about half the window.
 Where fewer than ``min_fixes`` fixes fall in that window (1 Hz ADS-B with gaps), the window
-stretches back to the last ``min_fixes`` fixes, up to ``max_window_s``. The vertical slope
-comes from the same fixes when they all have an altitude, else from the altitude samples of
+stretches back to the last ``min_fixes`` fixes, up to ``max_window_s``; where only two fall in
+``max_window_s`` (fixes 5-10 s apart: a forward-filled ADS-B position that moves every ~10 s),
+those two are enough when they span half of it (the slope of two fixes 5 s or more apart,
+rather than no velocity at all: a take-off's velocity was otherwise held for 30 s, 500 m off).
+The vertical slope comes from the same fixes when they all have an altitude, else from the altitude samples of
 the window (:meth:`add_height`: a constant offset such as a barometric bias cancels in a
 slope), else it is zero. The fixes used must span 40 % of ``window_s``. Units: stamps [s],
 altitudes [m], velocities [m/s] in the local NED axes at the newest fix.
@@ -23,6 +26,7 @@ from ..core import geodesy
 from .samples import FixSample, VelocitySample
 
 MIN_SPAN = 0.4  # the fixes (or heights) used must span this share of the window
+TWO_FIX_SPAN = 0.5  # two fixes are enough when they span this share of max_window_s (sparse fixes)
 # The velocity input against the velocity derived from the fixes: they disagree when their
 # horizontal difference exceeds AGREE_M_S + AGREE_SHARE x the derived speed (wide: the derived
 # velocity lags by half its window, 15 deg in a rate-one turn over 10 s)
@@ -61,7 +65,8 @@ class FixVelocity:
         recent = [f for f in self._fixes if fix.stamp - self.window_s <= f.stamp]
         used = recent if len(recent) >= self.min_fixes else self._fixes[-self.min_fixes:]
         span = fix.stamp - used[0].stamp
-        if len(used) < self.min_fixes or span < MIN_SPAN * self.window_s:
+        enough = len(used) >= self.min_fixes or (len(used) == 2 and span >= TWO_FIX_SPAN * self.max_window_s)
+        if not enough or span < MIN_SPAN * self.window_s:
             return None
         geo = np.array([(f.lat_deg, f.lon_deg, f.alt_m) for f in used])  # (F, 3)
         with_height = bool(np.isfinite(geo[:, 2]).all())

@@ -57,7 +57,13 @@ def test_sparse_fixes_stretch_the_window_up_to_its_limit():
     out = [fv.update(fix_at(t, t_ref=6.0)) for t in (0.0, 3.0, 6.0)]  # never three fixes within 2 s
     np.testing.assert_allclose(out[-1].v_ned, V, atol=1e-6)
     far = FixVelocity(window_s=2.0, min_fixes=3, max_window_s=10.0)
-    assert [far.update(fix_at(t)) for t in (0.0, 6.0, 12.0)][-1] is None  # 12 s back: too old
+    assert [far.update(fix_at(t)) for t in (0.0, 11.0)][-1] is None  # 11 s back: too old
+    sparse = FixVelocity(window_s=2.0, min_fixes=3, max_window_s=10.0)
+    out = [sparse.update(fix_at(t, t_ref=12.0)) for t in (0.0, 6.0, 12.0)]  # two in 10 s, 6 s apart
+    assert out[0] is None
+    np.testing.assert_allclose(out[-1].v_ned, V, atol=1e-6)
+    close = FixVelocity(window_s=2.0, min_fixes=3, max_window_s=10.0)
+    assert [close.update(fix_at(t)) for t in (0.0, 4.0)][-1] is None  # two fixes 4 s apart: too close
 
 
 def test_pipeline_derives_the_velocity_only_while_none_is_recorded():
