@@ -11,9 +11,9 @@ stretches back to the last ``min_fixes`` fixes, up to ``max_window_s``; where on
 ``max_window_s`` (fixes 5-10 s apart: a forward-filled ADS-B position that moves every ~10 s),
 those two are enough when they span half of it (the slope of two fixes 5 s or more apart,
 rather than no velocity at all: a take-off's velocity was otherwise held for 30 s, 500 m off).
-The vertical slope comes from the same fixes when they all have an altitude, else from the altitude samples of
-the window (:meth:`add_height`: a constant offset such as a barometric bias cancels in a
-slope), else it is zero. The fixes used must span 40 % of ``window_s``. Units: stamps [s],
+The vertical slope comes from the same fixes when they all have an altitude, else from the
+altitude samples of the window (:meth:`add_height`: a constant offset such as a barometric
+bias cancels in a slope), else it is zero. The fixes used must span 40 % of ``window_s``. Units: stamps [s],
 altitudes [m], velocities [m/s] in the local NED axes at the newest fix.
 """
 from __future__ import annotations
