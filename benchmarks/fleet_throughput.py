@@ -44,6 +44,21 @@ def _flights(table: Path, count: int):
     return flights[::max(1, len(flights) // count)][:count]
 
 
+class _Halfway:
+    """A progress bar for ``run_fleet`` that reads each worker's peak memory once half the
+    flights are done (the fleet runs as one batch: two batches would idle a worker at the end
+    of the first)."""
+
+    def __init__(self, client, flights: int):
+        self.client, self.half, self.done = client, flights // 2, 0
+        self.rss: dict = {}
+
+    def update(self, n: int) -> None:
+        self.done += n
+        if not self.rss and self.done >= self.half:
+            self.rss = self.client.run(_peak_rss_mb)
+
+
 def _estimates(out: Path) -> pd.DataFrame:
     frame = pd.read_parquet(out / "estimates")
     return frame.sort_values(["flight_id", "t_s"]).reset_index(drop=True)
@@ -81,14 +96,12 @@ def main(argv=None) -> int:
                                dashboard_address=None)
         client = Client(cluster)
         try:
-            half = len(flights) // 2
             dataset = FlightDataset(fleet_out)
+            halfway = _Halfway(client, len(flights))
             t0 = time.perf_counter()
-            run_fleet(flights[:half], params, dataset, client)
-            rss_half = client.run(_peak_rss_mb)
-            run_fleet(flights[half:], params, dataset, client)
+            run_fleet(flights, params, dataset, client, bar=halfway)
             fleet_s = time.perf_counter() - t0
-            rss_all = client.run(_peak_rss_mb)
+            rss_half, rss_all = halfway.rss, client.run(_peak_rss_mb)
             dataset.close()
         finally:
             client.close()
@@ -104,7 +117,7 @@ def main(argv=None) -> int:
         ("estimator seconds per flight hour (serial)", f"{serial_s / flight_h:.0f}"),
         ("outputs identical (every column, bit for bit)", "yes" if identical else "NO"),
         ("worker peak RSS [MB] after half / all flights",
-         ", ".join(f"{rss_half[w]:.0f} / {rss_all[w]:.0f}" for w in sorted(rss_all))),
+         ", ".join(f"{rss_half.get(w, float('nan')):.0f} / {rss_all[w]:.0f}" for w in sorted(rss_all))),
         ("10,000 such flights on 64 cores (projected)",
          f"{10_000 * serial_s / len(flights) / 64 / 3600:.1f} h"),
     ]

@@ -54,3 +54,27 @@ def test_fleet_errors_are_one_line_exit_2(tmp_path, capsys):
     assert len(err.splitlines()) == 1 and "missing required column 'icao24'" in err
     assert fleet.main([str(tmp_path / "t.csv")]) == 2  # no --out
     assert "--out" in capsys.readouterr().err
+
+
+def test_the_longest_flights_run_first(tmp_path):
+    """On one worker the flights run one at a time in the order the scheduler picks: the most
+    rows first (so that on many workers no long flight is left to the end)."""
+    from dataclasses import replace
+
+    from dask.distributed import Client, LocalCluster
+
+    from shepf_ros.estimation.params import EstimatorParams
+    from shepf_ros.io.tables.columns import normalise
+    from shepf_ros.io.tables.flights import split_flights
+    from shepf_ros.io.tables.output import FlightDataset
+
+    table = interleaved(flight_rows("780a1b", T0, 12, **NEAR), flight_rows("780a2c", T0 + 3, 40, **NEAR),
+                        flight_rows("780a3d", T0 + 5, 25, **NEAR))
+    flights = split_flights(normalise(table))
+    params = replace(EstimatorParams.from_yaml(fast_params(tmp_path)), model_file="base_turn")
+    one_worker = LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None)
+    with one_worker as cluster, Client(cluster) as client:
+        dataset = FlightDataset(tmp_path / "out")
+        fleet.run_fleet(flights, params, dataset, client)
+    rows = [row["rows"] for row in dataset.summary_rows]
+    assert len(rows) == 3 and rows == sorted(rows, reverse=True)

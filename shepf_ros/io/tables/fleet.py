@@ -98,11 +98,15 @@ def _client(args):
 
 def run_fleet(flights: list[Flight], params: EstimatorParams, dataset: FlightDataset, client,
               smooth: bool = False, bar=None) -> None:
-    """Every flight as a task on ``client``; each result written to ``dataset`` as it comes."""
+    """Every flight as a task on ``client``; each result written to ``dataset`` as it comes. The
+    longest flights (most rows) run first, so that no worker is left with a long one at the end
+    while the others idle."""
     from dask.distributed import as_completed
 
-    futures = {client.submit(flight_task, f, params, smooth, key=f"flight-{f.flight_id}", pure=False): f
-               for f in flights}
+    longest_first = sorted(flights, key=lambda f: -len(f.rows))
+    futures = {client.submit(flight_task, f, params, smooth, key=f"flight-{f.flight_id}", pure=False,
+                             priority=len(f.rows)): f
+               for f in longest_first}
     for future in as_completed(futures):
         flight = futures[future]
         try:
