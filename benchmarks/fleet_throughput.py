@@ -79,9 +79,9 @@ def main(argv=None) -> int:
     from shepf_ros.estimation.start import load_configured_model
     from shepf_ros.io.tables.fleet import run_fleet
     from shepf_ros.io.tables.output import FlightDataset
-    from shepf_ros.io.tables.run import run_flights
+    from shepf_ros.io.tables.run import run_flights, table_defaults
 
-    params = EstimatorParams.from_yaml(EstimatorParams.default_yaml_path())
+    params = table_defaults(EstimatorParams.from_yaml(EstimatorParams.default_yaml_path()))  # as shepf-fleet
     model = load_configured_model(params)
     flights = _flights(args.table, args.flights)
     flight_h = sum(f.end_s - f.start_s for f in flights) / 3600.0

@@ -184,31 +184,35 @@ def main(argv=None) -> int:
     rd = args.realdata
     if not rd.is_dir():
         p.error(f"--realdata {rd}: no such directory")
+    from shepf_ros.io.tables.run import table_defaults
+
     params, model = _params_and_model()
-    cases = []  # (name, samples loader, rows loader)
+    table_params = table_defaults(params)  # what shepf-replay TABLE uses without --params
+    cases = []  # (name, samples loader, rows loader, parameters)
     for name in ADSB_BAGS:
         bag, csv = rd / "adsb_opensky" / name, rd / "adsb_opensky" / f"{name}.csv"
-        cases.append((name, lambda b=bag: bag_samples(b, params), lambda c=csv: _csv_rows(c)))
-    cases.append(("px4_ulog_15864", lambda: bag_samples(rd / "px4_ulog_15864" / "bag", params), lambda: None))
+        cases.append((name, lambda b=bag: bag_samples(b, params), lambda c=csv: _csv_rows(c), params))
+    cases.append(("px4_ulog_15864", lambda: bag_samples(rd / "px4_ulog_15864" / "bag", params), lambda: None,
+                  params))
     for name in ADSB_BAGS:  # the same flights' rows as tables: fixes stamped at OpenSky's last_position
         csv = rd / "adsb_opensky" / f"{name}.csv"
         if csv.exists():
             (fid, samples, rows), = table_flights(csv, min_rows=2)[:1]
-            cases.append((f"{name} (table)", lambda s=samples: s, lambda r=rows: r))
+            cases.append((f"{name} (table)", lambda s=samples: s, lambda r=rows: r, table_params))
     swiss = rd / "adsb_opensky" / "switzerland_2018-08-01.parquet"
     results = []
     for protocol in args.protocol.split(","):
-        for name, load, rows in cases:
+        for name, load, rows, case_params in cases:
             if (args.only and args.only not in name) or any(k and k in name for k in args.skip.split(",")):
                 continue
             print(f"realdata_holdout: {name} {protocol} ...", file=sys.stderr, flush=True)
-            results.append(measure(name, load(), params, model, protocol, rows(), args.traffic))
+            results.append(measure(name, load(), case_params, model, protocol, rows(), args.traffic))
             _write(args.out, results, argv, done=False)
         if args.swiss and swiss.exists() and (not args.only or args.only in "swiss"):
             for fid, samples, rows in table_flights(swiss, args.swiss):
                 print(f"realdata_holdout: swiss/{fid} {protocol} ...", file=sys.stderr, flush=True)
                 try:
-                    results.append(measure(f"swiss/{fid}", samples, params, model, protocol, rows,
+                    results.append(measure(f"swiss/{fid}", samples, table_params, model, protocol, rows,
                                            args.traffic))
                     _write(args.out, results, argv, done=False)
                 except ValueError as exc:
@@ -218,7 +222,8 @@ def main(argv=None) -> int:
     return 0
 
 
-NOTES = """Defaults (the packaged parameter file and model), 2 CPUs shared with other work. Distances are
+NOTES = """Defaults (the packaged parameter file and model; tables on their 1 Hz grid, as
+`shepf-replay TABLE` without `--params`), 2 CPUs shared with other work. Distances are
 horizontal [m] from each predictor to the held-out fixes, positions compared as latitude /
 longitude; ratios are of medians. "> 500 m": estimates more than 500 m from the line between the
 fixes around them (where those are <= 30 s apart). traffic's filters do not apply to PX4 (nan).

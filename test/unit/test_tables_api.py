@@ -12,6 +12,7 @@ from table_flights import T0, fast_params, flight_rows, interleaved
 from shepf_ros import refine
 from shepf_ros.estimation.params import EstimatorParams
 from shepf_ros.io.replay import cli
+from shepf_ros.io.tables.run import table_defaults
 
 NUMERIC = ["t_s", "latitude", "longitude", "altitude_m", "n_m", "e_m", "d_m", "psi_deg", "sigma_n_m"]
 
@@ -47,3 +48,17 @@ def test_refine_smooth_is_the_replays_smoother_over_the_same_steps(tmp_path):
     assert not np.allclose(filtered["n_m"], smoothed["n_m"], atol=1e-6)
     assert (smoothed["sigma_n_m"] <= filtered["sigma_n_m"] + 1e-9).all()
     assert smoothed["sigma_n_m"].iloc[0] < filtered["sigma_n_m"].iloc[0]
+
+
+def test_a_table_without_a_parameter_file_runs_on_the_1_hz_grid(tmp_path):
+    """Rows every 5 s: the tables' default grid (1 Hz) puts one estimate per second between
+    them; the parameter file's 10 Hz (given explicitly) ten."""
+    table = flight_rows("4b43ac", T0, 60, period_s=5.0)
+    fast = replace(EstimatorParams(), method="sr_ukf")
+    default_grid = refine(table, params=table_defaults(fast))
+    assert refine(table, params=None)["t_s"].diff().median() == default_grid["t_s"].diff().median()
+    steps = np.diff(default_grid["t_s"].to_numpy())
+    assert np.allclose(np.median(steps), 1.0)
+    ten_hz = refine(table, params=replace(fast, rate_hz=10.0))
+    assert np.allclose(np.median(np.diff(ten_hz["t_s"].to_numpy())), 0.1)
+    assert table_defaults(EstimatorParams()).rate_hz == 1.0 != EstimatorParams().rate_hz

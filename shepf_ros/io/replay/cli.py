@@ -18,6 +18,7 @@ from shepf_ros.io.replay.sources import ReplayError, embedded_recording, open_so
 from shepf_ros.io.tables import cli as table_cli
 from shepf_ros.io.tables.columns import TableError
 from shepf_ros.io.tables.reading import is_table_path
+from shepf_ros.io.tables.run import table_defaults
 
 OVERRIDES = ("method", "particles", "seed")
 
@@ -63,7 +64,7 @@ def add_estimator_arguments(p: argparse.ArgumentParser) -> None:
     """--params, --model and the overrides of the parameter file (shared with ``shepf-fleet``)."""
     p.add_argument("--params", type=Path, default=None,
                    help="estimator parameter file (ROS 2 format, as config/estimator.yaml; "
-                        "default: the packaged one)")
+                        "default: the packaged one, on a 1 Hz grid for a table input)")
     p.add_argument("--model", default=None,
                    help="hybrid model file or packaged model name: aircraft (the general model, the "
                         "default), base_turn (the paper's procedure; the default for the embedded "
@@ -132,7 +133,7 @@ def main(argv=None) -> int:
         path = args.input if args.input is not None else embedded_recording()
         out = args.out or Path(f"shepf_replay_{path.stem or 'input'}")
         if is_table_path(path):
-            return table_cli.run(args, params, model, path, out)
+            return table_cli.run(args, params if args.params else table_defaults(params), model, path, out)
         if table_cli.table_only_options(args):
             raise ReplayError(f"{', '.join(table_cli.table_only_options(args))}: for table inputs only")
         source = open_source(path, params, parse_topic_map(args.topic_map))

@@ -14,7 +14,7 @@ from shepf_ros.estimation.params import EstimatorParams
 from shepf_ros.io.tables.columns import normalise
 from shepf_ros.io.tables.flights import DEFAULT_GAP_S, split_flights
 from shepf_ros.io.tables.output import summary_table
-from shepf_ros.io.tables.run import estimate_flight
+from shepf_ros.io.tables.run import estimate_flight, table_defaults
 
 
 def refine(df: pd.DataFrame, model="aircraft", smooth: bool = False, *, columns: dict | None = None,
@@ -28,11 +28,12 @@ def refine(df: pd.DataFrame, model="aircraft", smooth: bool = False, *, columns:
     ``model``: a packaged model name, a model file, or a ``HybridModel``; ``smooth``: the
     smoothed estimates instead of the filtered ones (the replay's smoother, ``--smooth``);
     ``flight_gap_s`` [s]: a new flight after this long without a row; ``params``: the
-    estimator's parameters (default: the packaged ``config/estimator.yaml`` values).
+    estimator's parameters (default: the packaged ``config/estimator.yaml`` values on the
+    tables' 1 Hz grid, :func:`~shepf_ros.io.tables.run.table_defaults`).
     Raises ``ValueError`` (``TableError``, ``ModelFileError``) for a bad table or model."""
     from shepf_ros.core.model_file import load_model
 
-    params = params if params is not None else EstimatorParams()
+    params = params if params is not None else table_defaults(EstimatorParams())
     hybrid = load_model(model) if isinstance(model, str) else model
     if isinstance(model, str):
         params = replace(params, model_file=model)

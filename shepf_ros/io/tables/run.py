@@ -19,7 +19,7 @@ from __future__ import annotations
 import time
 from collections import Counter
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pandas as pd
@@ -32,6 +32,15 @@ from shepf_ros.io.tables.output import FlightDataset, estimates_frame
 from shepf_ros.io.tables.samples import flight_samples
 
 COVERED_WITHIN_S = 1.0  # a row is covered by an estimate this close in time [s]
+TABLE_RATE_HZ = 1.0  # [Hz] time-update grid of table flights replayed without a parameter file
+
+
+def table_defaults(params: EstimatorParams) -> EstimatorParams:
+    """``params`` as a table replay without a parameter file uses them: on a ``TABLE_RATE_HZ``
+    grid. A table's rows come at 1 Hz or slower (OpenSky state vectors; 10 s on the Swiss day);
+    the parameter file's 10 Hz is the live node's tick, and between such rows it only adds
+    prediction steps: 10x to 30x the cost for the same held-out accuracy (decisions.md M5)."""
+    return replace(params, rate_hz=TABLE_RATE_HZ)
 
 
 @dataclass
