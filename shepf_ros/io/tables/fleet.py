@@ -104,8 +104,7 @@ def run_fleet(flights: list[Flight], params: EstimatorParams, dataset: FlightDat
     from dask.distributed import as_completed
 
     longest_first = sorted(flights, key=lambda f: -len(f.rows))
-    futures = {client.submit(flight_task, f, params, smooth, key=f"flight-{f.flight_id}", pure=False,
-                             priority=len(f.rows)): f
+    futures = {client.submit(flight_task, f, params, smooth, key=f"flight-{f.flight_id}", pure=False): f
                for f in longest_first}
     for future in as_completed(futures):
         flight = futures[future]
