@@ -91,8 +91,11 @@ def test_bad_input_is_counted_and_never_published():
         m.append((t + 0.4, "imu", no_orientation))
         nan_velocity = VelocitySample(t + 0.38, np.array([math.nan, 0.0, 0.0]))
         m.append((t + 0.4, "velocity", messages.velocity_to_msg(nan_velocity, types)))
-        # a burst of 1,000 fixes at once
-        burst = [_fix(T0 + 4.9 + 1e-4 * k, 392.0, 98.0, -2000.0) for k in range(1000)]
+        # a burst of 1,000 fixes at once, each where the aircraft is at its stamp (not a
+        # repeated position: under load DDS drops some, and the survivors must still be fixes
+        # closer than 1 / max_measurement_rate_hz, not stale repeats)
+        burst_stamps = T0 + 4.9 + 1e-4 * np.arange(1000)
+        burst = [_fix(s, 80.0 * (s - T0), 20.0 * (s - T0), -2000.0) for s in burst_stamps]
         m += [(T0 + 5.0, "fix", messages.fix_to_msg(s, types)) for s in burst]
         m += _good(peer, T0 + 5.0, T0 + 6.0)
         m += _good(peer, T0 + 6.0, T0 + 9.0, fixes=False)  # the fix topic goes silent for 3 s
@@ -122,9 +125,14 @@ def test_bad_input_is_counted_and_never_published():
         values = diag_values(last_diag)
         expected_at_least = {"fix_not_finite": 3, "fix_out_of_range": 1, "fix_no_fix": 2, "late": 1,
                              "future_stamp": 1, "imu_no_orientation": 1, "velocity_not_finite": 1,
-                             "fix_rate_limited": 1, "input_timeout": 1, "initializations": 2}
+                             "input_timeout": 1, "initializations": 2}
         for reason, count in expected_at_least.items():
             assert int(values.get(f"count_{reason}", 0)) >= count, (reason, values)
+        # best effort: the burst fixes that arrived (the others all did: they are 0.1 s apart or
+        # more) span 0.1 s, so at 25 Hz at most 3 of them are fused and the rest rate-limited
+        burst_received = node.received["fix"] - (sum(topic == "fix" for _, topic, _ in m) - len(burst))
+        assert burst_received >= 1
+        assert int(values.get("count_fix_rate_limited", 0)) >= burst_received - 3, (burst_received, values)
         with peer.lock:
             warnings = [d.status[0].message for d in peer.diags if d.status[0].level == DiagnosticStatus.WARN]
         assert any(w.startswith("no fix for") for w in warnings), warnings
