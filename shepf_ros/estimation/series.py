@@ -6,6 +6,13 @@ import bisect
 
 import numpy as np
 
+# [s] the shortest time between the two samples a slope is taken from: a pair closer than this
+# is widened back to an earlier sample. Two velocities from different sources (the receiver's
+# and one derived from the fixes) can be stamped microseconds apart and disagree by metres per
+# second; their quotient (1e5 m/s^2 on a real ADS-B climb) taken as the step's acceleration
+# moved the track 38 km in one step. Over 0.2 s a 1 m/s disagreement is 5 m/s^2 at most.
+MIN_SLOPE_SPAN_S = 0.2
+
 
 class InputSeries:
     """Time-sorted (stamp, value (3,)) input samples."""
@@ -36,7 +43,9 @@ class InputSeries:
         """Value at ``t_a`` and slope, from the samples stamped <= ``t_b`` (interpolate, else hold).
 
         Returns (value (3,), slope (3,)) or None without samples; the slope comes from the two
-        samples around ``t_a`` (the last two when holding, zero if they are ``max_gap`` apart)."""
+        samples around ``t_a`` (the last two when holding; the first of them moved back to an
+        earlier sample while they are less than :data:`MIN_SLOPE_SPAN_S` apart; zero if they are
+        more than ``max_gap`` or, with no earlier sample, less than that apart)."""
         hi = bisect.bisect_right(self.stamps, t_b)
         if hi == 0:
             return None
@@ -51,9 +60,11 @@ class InputSeries:
         else:
             j0, j1, value = i - 1, i, self.values[i]
         slope = np.zeros(3)
+        while j0 > 0 and j1 < hi and self.stamps[j1] - self.stamps[j0] < MIN_SLOPE_SPAN_S:
+            j0 -= 1
         if 0 <= j0 and j1 < hi:
             ds = self.stamps[j1] - self.stamps[j0]
-            if 0 < ds <= max_gap:
+            if MIN_SLOPE_SPAN_S <= ds <= max_gap:
                 slope = (self.values[j1] - self.values[j0]) / ds
         return np.array(value, dtype=float), slope
 
