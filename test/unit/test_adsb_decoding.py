@@ -92,3 +92,31 @@ def test_receiver_samples_units_and_frames():
     assert rx.stats["duplicates"] > 0 and rx.stats["decode_failures"] == 0
     assert rx.receive(Frame(2.0, "8d3933229914a182408c8a8bf9bc")) is None  # bad parity
     assert rx.receive(Frame(2.0, "zz")) is None and rx.stats["decode_failures"] == 2
+
+
+def test_slow_surface_movement_gives_no_velocity_and_is_counted():
+    """On the surface the angle of a slow aircraft can be its heading (pushed back, it moves tail
+    first): below SURFACE_TRACK_MIN_KT (but not stopped) no velocity; stopped or faster, the
+    groundspeed and track rs1090 decodes, as NED."""
+    from shepf_ros.io.adsb.receiver import SURFACE_TRACK_MIN_KT
+
+    rx = AdsbReceiver(PositionRules(), reference=CDG[:2])
+    slow = given = 0
+    for row in rows():
+        got = rx.receive(Frame(row["timestamp"], row["frame"]))
+        if row.get("bds") != "06" or got is None or got.position is None:
+            continue
+        velocities = [s for s in got.samples if isinstance(s, VelocitySample)]
+        msg = decode(row["frame"])
+        gs = msg["groundspeed"]
+        if 0 < gs < SURFACE_TRACK_MIN_KT:
+            assert velocities == [], row
+            slow += 1
+        else:
+            track = math.radians(msg["track"] or 0.0)
+            speed = gs * 1852 / 3600
+            expected = [speed * math.cos(track), speed * math.sin(track), 0.0]
+            assert velocities[0].v_ned == pytest.approx(expected, abs=1e-9), row
+            given += 1
+    assert slow > 100 and given > 100  # the pushback and slow taxi; the gate and the taxi
+    assert rx.stats["surface_velocity_slow"] == slow
