@@ -16,7 +16,10 @@ on a real flight replayed as a Beast stream over TCP loopback, and its load limi
    (vertical rate > 300 ft/min in the velocity messages) whose MAP mode (the last estimate at
    or before) is a climbing one; the latency from a fix frame's arrival on the socket to its
    pose message (built as the node publishes it, DDS not included), median and p99.
-2. Load: ``--load-aircraft`` synthetic aircraft (``test/adsb_synthetic.py``: straight flights,
+2. The same frames offline (``--skip-offline``: not), straight into ``AdsbTracker(smooth=True)``
+   as ``shepf-adsb --smooth`` runs them: the held-out error of the filter's estimates and of
+   each track smoothed at its end, against the line.
+3. Load: ``--load-aircraft`` synthetic aircraft (``test/adsb_synthetic.py``: straight flights,
    2 positions/s and 2 velocities/s each) for ``--load-seconds`` of reception time through
    the tracker as fast as possible on this one process: CPU seconds per second of traffic
    (live needs <= 1), for the decoder alone and for decoder + filters, and the number of
@@ -33,6 +36,7 @@ import socket
 import sys
 import threading
 import time
+import types
 from pathlib import Path
 
 import numpy as np
@@ -51,6 +55,7 @@ from shepf_ros.io.adsb.params import AdsbParams  # noqa: E402
 from shepf_ros.io.adsb.positions import distance_m  # noqa: E402
 from shepf_ros.io.adsb.tcp import TcpSource  # noqa: E402
 from shepf_ros.io.adsb.tracker import AdsbTracker  # noqa: E402
+from shepf_ros.io.replay.smoothing import smoothed_track  # noqa: E402
 
 CDG = (49.0097, 2.5479, 119.0)  # airport reference point (lat, lon [deg], elevation [m])
 FLIGHT = "adsb_raw/afr_cdg_tls_first40min.jsonl.gz"
@@ -66,6 +71,25 @@ def _recording() -> Path:
 
 
 # ------------------------------------------------------------------------------- sender
+def hold_out(rows: list[dict]) -> tuple[list[dict], list[dict], list[dict]]:
+    """``(rows to send, their positions, held-out positions)``: every 5th decoded position (and
+    its duplicates within 0.1 s) held out."""
+    send, sent_positions, held_out = [], [], []
+    k_pos, held = 0, (None, -math.inf)
+    for row in rows:
+        if "latitude" in row:
+            if row["frame"] == held[0] and row["timestamp"] - held[1] < 0.1:
+                continue  # a duplicate of a held-out frame
+            k_pos += 1
+            if k_pos % HOLD_OUT_EVERY == 0:
+                held_out.append(row)
+                held = (row["frame"], row["timestamp"])
+                continue
+            sent_positions.append(row)
+        send.append(row)
+    return send, sent_positions, held_out
+
+
 class BeastSender:
     """Loopback Beast server sending the recording at ``rate``x, holding out every 5th position."""
 
@@ -73,27 +97,16 @@ class BeastSender:
         self.rows, self.rate = rows, rate
         self.server = socket.create_server(("127.0.0.1", 0))
         self.port = self.server.getsockname()[1]
-        self.held_out: list[dict] = []
-        self.sent_positions: list[dict] = []
+        self.send, self.sent_positions, self.held_out = hold_out(rows)
         self.done = threading.Event()
         threading.Thread(target=self._serve, daemon=True).start()
 
     def _serve(self) -> None:
         conn, _ = self.server.accept()
         t0, wall0 = self.rows[0]["timestamp"], time.monotonic()
-        k_pos, held = 0, (None, -math.inf)
         with conn:
-            for row in self.rows:
+            for row in self.send:
                 ts = row["timestamp"]
-                if "latitude" in row:
-                    if row["frame"] == held[0] and ts - held[1] < 0.1:
-                        continue  # a duplicate of a held-out frame
-                    k_pos += 1
-                    if k_pos % HOLD_OUT_EVERY == 0:
-                        self.held_out.append(row)
-                        held = (row["frame"], ts)
-                        continue
-                    self.sent_positions.append(row)
                 wait = wall0 + (ts - t0) / self.rate - time.monotonic() if self.rate > 0 else 0.0
                 if wait > 0:
                     time.sleep(wait)
@@ -139,6 +152,42 @@ def run_flight(rate: float, particles: int, start_s: float = 0.0, seconds: float
     feed.close()
     return {"rows": rows, "sender": sender, "tracker": tracker, "estimates": estimates, "offset": offset,
             "latencies": latencies, "source": source, "wall": wall, "cpu": cpu, "said": said}
+
+
+def run_offline(particles: int) -> dict:
+    """The same frames (every 5th position held out) straight into ``AdsbTracker(smooth=True)``,
+    as ``shepf-adsb --smooth`` runs them: the filter's estimates and each track smoothed at its end."""
+    with gzip.open(_recording(), "rt") as f:
+        rows = [json.loads(line) for line in f]
+    send, sent_positions, held = hold_out(rows)
+    params = AdsbParams(receiver=list(CDG), clock_resync_s=0.0, particles=particles)
+    tracker = AdsbTracker(params, smooth=True)
+    wall0 = time.perf_counter()
+    estimates = []
+    for row in send:
+        estimates += tracker.process(Frame(row["timestamp"], row["frame"]))
+    estimates += tracker.finish()
+    wall_filter = time.perf_counter() - wall0
+    smoothed = []
+    for track in [*tracker.ended, *tracker.tracks.values()]:
+        steps = smoothed_track(track.recorder)
+        smoothed += [] if steps is None else [types.SimpleNamespace(estimate=s) for s in steps.steps()]
+    wall_smoother = time.perf_counter() - wall0 - wall_filter
+    smoothed.sort(key=lambda item: item.estimate.t)
+    sender = types.SimpleNamespace(sent_positions=sent_positions, held_out=held)
+    base = {"sender": sender, "tracker": tracker, "offset": 0.0}
+    return {"filter": {**base, "estimates": estimates}, "smoother": {**base, "estimates": smoothed},
+            "wall_filter": wall_filter, "wall_smoother": wall_smoother}
+
+
+def error_row(name: str, err: np.ndarray, surface: np.ndarray) -> str:
+    air, ground = np.median(err[~surface]), np.median(err[surface])
+    return (f"| {name} | {np.median(err):.1f} | {np.sqrt(np.mean(err ** 2)):.1f} "
+            f"| {np.percentile(err, 95):.1f} | {air:.1f} | {ground:.1f} |")
+
+
+ERROR_HEADER = ("| horizontal error [m] | median | RMS | p95 | airborne median | surface median |\n"
+                "|---|---:|---:|---:|---:|---:|")
 
 
 def accounting(run: dict) -> list[tuple[str, int]]:
@@ -239,6 +288,7 @@ def main(argv=None) -> int:
     ap.add_argument("--load-filter-aircraft", type=int, default=50,
                     help="aircraft of the decoder + filters measurement (its cost is per aircraft)")
     ap.add_argument("--skip-flight", action="store_true")
+    ap.add_argument("--skip-offline", action="store_true", help="no offline filter + smoother pass")
     ap.add_argument("--live-start", type=float, default=1200.0,
                     help="start [s into the flight] of the segment replayed at 1x for the live latency")
     ap.add_argument("--live-seconds", type=float, default=120.0, help="its length [s]; 0 = none")
@@ -256,19 +306,28 @@ def main(argv=None) -> int:
             print(f"| {name} | {value} |")
         err = held_out_errors(run)
         print(f"\nheld-out positions (every {HOLD_OUT_EVERY}th, not sent): {len(err['filter'])} scored\n")
-        print("| horizontal error [m] | median | RMS | p95 | airborne median | surface median |")
-        print("|---|---:|---:|---:|---:|---:|")
+        print(ERROR_HEADER)
         for key, name in (("filter", "refined track, interpolated"),
                           ("line", "straight line between neighbours")):
-            e, s = err[key], err["surface"]
-            print(f"| {name} | {np.median(e):.1f} | {np.sqrt(np.mean(e ** 2)):.1f} "
-                  f"| {np.percentile(e, 95):.1f} | {np.median(e[~s]):.1f} | {np.median(e[s]):.1f} |")
+            print(error_row(name, err[key], err["surface"]))
         share, count = climb_share(run)
         lat = np.asarray(run["latencies"]) * 1e3
         print(f"\nMAP mode climbing while vertical rate > {CLIMB_FPM:g} ft/min: {100 * share:.1f} % "
               f"of {count} velocity messages")
         print(f"latency fix frame -> pose message [ms]: median {np.median(lat):.1f}, p99 "
               f"{np.percentile(lat, 99):.1f} ({len(lat)} fixes)\n")
+    if not args.skip_offline:
+        off = run_offline(args.particles)
+        print(f"## The same frames offline, as `shepf-adsb --smooth` runs them "
+              f"({args.particles} particles)\n")
+        print(f"filter {off['wall_filter']:.0f} s, smoother {off['wall_smoother']:.0f} s "
+              f"({2400 / (off['wall_filter'] + off['wall_smoother']):.0f}x real time)\n")
+        filt, smooth = held_out_errors(off["filter"]), held_out_errors(off["smoother"])
+        print(ERROR_HEADER)
+        print(error_row("filter (the live track)", filt["filter"], filt["surface"]))
+        print(error_row("smoother (`--smooth`)", smooth["filter"], smooth["surface"]))
+        print(error_row("straight line between neighbours", filt["line"], filt["surface"]))
+        print()
     if args.live_seconds > 0:
         live = run_flight(1.0, args.particles, args.live_start, args.live_seconds)
         lat = np.asarray(live["latencies"]) * 1e3

@@ -265,6 +265,13 @@ def make_estimator(model: HybridModel, method: str = "asr_upf", particles: int =
     return est
 
 
+def make_recording_estimator(*args: Any, **kwargs: Any) -> HybridEstimator:
+    """``make_estimator`` with ``record_transitions=True``: every estimate carries what the
+    smoothers need (the replay's ``--smooth``, the node's fixed lag, ``shepf-adsb --smooth``)."""
+    kwargs["record_transitions"] = True
+    return make_estimator(*args, **kwargs)
+
+
 _warm = False
 
 

@@ -30,7 +30,6 @@ MAVROS: ``--ros-args -r fix:=/mavros/global_position/raw/fix
 from __future__ import annotations
 
 import argparse
-import functools
 import math
 import sys
 import threading
@@ -54,7 +53,7 @@ from sensor_msgs.msg import FluidPressure, Imu, NavSatFix
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from ..core.estimators import make_estimator, warm_up
+from ..core.estimators import make_recording_estimator, warm_up
 from ..core.smoother import FixedLagSmoother
 from ..estimation.params import NODE_NAME, SETTINGS, EstimatorParams
 from ..estimation.pipeline import EstimationPipeline
@@ -75,7 +74,7 @@ class EstimatorNode(Node):
         self.params = self._declare_parameters()
         p = self.params
         lagged = p.smoothing_lag_s > 0
-        factory = functools.partial(make_estimator, record_transitions=True) if lagged else None
+        factory = make_recording_estimator if lagged else None
         self.pipeline = EstimationPipeline(self.params, estimator_factory=factory)
         # First-call costs (numba dispatch, numpy / scipy set-up) now, not in the tick that
         # starts the filter (the estimator is built there, at the first usable fix).

@@ -14,7 +14,6 @@ and smooths them (``core/smoother.py``): the "... + smoother" rows beside "limit
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import time
 from dataclasses import dataclass
@@ -22,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from shepf_ros.core import smoother
-from shepf_ros.core.estimators import make_estimator
+from shepf_ros.core.estimators import make_recording_estimator
 from shepf_ros.core.geodesy import geodetic_to_ned, great_circle_geodetic_to_ned, rotate_local_ned_to_datum
 from shepf_ros.core.model_file import HybridModel
 from shepf_ros.estimation.params import EstimatorParams
@@ -87,7 +86,7 @@ def run_estimator_smoothed(flight: SimulatedFlight, model: HybridModel, method: 
                            seed: int) -> tuple[Trace, Trace]:
     """``method`` on ``flight`` with its steps recorded, then smoothed: the filter's trace (the
     same as :func:`run_estimator`'s) and the smoother's (its wall time: the backward pass)."""
-    factory = functools.partial(make_estimator, record_transitions=True)
+    factory = make_recording_estimator
     estimates, pipe, wall = _run_pipeline(flight, model, method, particles, seed, factory)
     rec = smoother.SmoothingRecorder(model.layout, model.mode_names)
     for e in estimates:

@@ -4,6 +4,7 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -56,3 +57,29 @@ def test_bad_option_names_the_parameter(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main([str(tmp_path / "x.jsonl"), "--out", str(tmp_path), "--particles", "1"])
     assert exc.value.code == 2 and "particles" in capsys.readouterr().err
+
+
+def test_smooth_writes_the_smoothed_track_closer_to_the_truth(tmp_path):
+    """A straight flight (positions quantised by CPR, ~5 m): ``--smooth`` writes one row per
+    filter estimate, and the rows are nearer the true straight line than the filter's."""
+    start, v = np.array([0.0, 0.0, -3000.0]), np.array([150.0, 50.0, 0.0])
+    t0 = 1.7e9
+    rows = straight_flight(0x4840D6, RECEIVER, t0, 90.0, start_ned=tuple(start), v_ned=tuple(v))
+    path = tmp_path / "one.jsonl"
+    path.write_text("".join(json.dumps({"timestamp": r.stamp, "frame": r.hex}) + "\n" for r in rows))
+    tables = {}
+    for flag in ([], ["--smooth"]):
+        out = tmp_path / f"out{len(flag)}"
+        assert main([str(path), "--out", str(out), "--particles", "20", "--quiet",
+                     "--receiver", "[48.7, 2.3, 100.0]", *flag]) == 0
+        tables[bool(flag)] = pd.read_parquet(out / "estimates").sort_values("timestamp")
+    filtered, smoothed = tables[False], tables[True]
+    assert len(smoothed) == len(filtered)
+
+    def rms_error(table):
+        t = (table["timestamp"].astype("int64").to_numpy() * 1e-9) - t0
+        late = t > 20.0  # after the start-up
+        truth = start[:2] + np.outer(t[late], v[:2])
+        return float(np.sqrt(np.mean(np.sum((table[["n_m", "e_m"]].to_numpy()[late] - truth) ** 2, axis=1))))
+
+    assert rms_error(smoothed) < 0.8 * rms_error(filtered), (rms_error(smoothed), rms_error(filtered))

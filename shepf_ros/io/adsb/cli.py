@@ -38,6 +38,9 @@ def _parser() -> argparse.ArgumentParser:
                              "(config/adsb_tracker.yaml); "
                              "options override it")
     parser.add_argument("--quiet", action="store_true", help="no status line")
+    parser.add_argument("--smooth", action="store_true",
+                        help="write each track smoothed (the whole track, when it ends; memory grows "
+                             "with the track's length)")
     for name, s in SETTINGS.items():
         if name == "rate":
             parser.add_argument("--rate", type=s.cli_type(), default=None, metavar="X",
@@ -83,9 +86,10 @@ class Status:
             print(("\r" if self.show else "") + line, file=sys.stderr, flush=True)
 
 
-def run(params: AdsbParams, out_dir: Path, quiet: bool = False, stop: threading.Event | None = None) -> dict:
-    """Track every aircraft of ``params.source`` and write the tables to ``out_dir``; returns
-    the counts. ``SourceError`` for an unusable source."""
+def run(params: AdsbParams, out_dir: Path, quiet: bool = False, stop: threading.Event | None = None,
+        smooth: bool = False) -> dict:
+    """Track every aircraft of ``params.source`` and write the tables to ``out_dir`` (``smooth``:
+    the smoothed tracks); returns the counts. ``SourceError`` for an unusable source."""
     stop = stop or threading.Event()
 
     def log(message: str) -> None:
@@ -93,7 +97,7 @@ def run(params: AdsbParams, out_dir: Path, quiet: bool = False, stop: threading.
 
     source = open_source(params.source, log=log, stop=stop, clock_resync_s=params.clock_resync_s,
                          backoff_max_s=params.reconnect_max_s)
-    tracker = AdsbTracker(params)
+    tracker = AdsbTracker(params, smooth=smooth)
     table = TrackTable(out_dir, lambda: tracker.datum, tracker.model.projection, tracker.mode_names)
     status = Status(tracker, quiet)
     frames = paced(source.frames(), params.rate) if isinstance(source, FileSource) else source.frames()
@@ -136,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         params = _params(args)
-        counts = run(params, args.out, args.quiet)
+        counts = run(params, args.out, args.quiet, smooth=args.smooth)
     except (SourceError, ValueError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2

@@ -8,6 +8,7 @@ import datetime as dt
 from pathlib import Path
 
 from ...core.geodesy import Datum
+from ..replay.smoothing import smoothed_track
 from ..tables.output import FlightDataset, estimates_frame
 
 REJECTIONS = ("_gated", "_rate_limited", "_before_init", "_repeated")  # pipeline counts kept in the summary
@@ -34,8 +35,12 @@ class TrackTable:
         self.rows.setdefault(icao24, []).append(estimate)
 
     def write(self, track) -> None:
-        """Write the flight of ``track`` (``tracker.Track``) and its summary row."""
+        """Write the flight of ``track`` (``tracker.Track``) and its summary row: its estimates,
+        or, when it recorded its steps (``--smooth``), its smoothed steps."""
         estimates = self.rows.pop(track.icao24, [])
+        if track.recorder is not None:
+            smoothed = smoothed_track(track.recorder)
+            estimates = [] if smoothed is None else smoothed.steps()
         if not estimates:
             return
         fid = flight_id(track.icao24, track.first_seen)

@@ -9,7 +9,9 @@ its barometric altitude). Clock: stamp time only. A frame ticks its own aircraft
 at its reception time before its samples are pushed (as ``EstimationPipeline.iter_run``), so
 an aircraft's track does not depend on the other aircraft heard; :meth:`advance` ticks every
 pipeline (the newest reception time, carried on by the caller between frames) and drops the
-silent ones (into :attr:`ended`); :meth:`finish` flushes all.
+silent ones (into :attr:`ended`); :meth:`finish` flushes all. With ``smooth`` every track also
+records its steps for the smoother (``Track.recorder``: memory grows with the track's length;
+``shepf-adsb --smooth`` smooths a track when it ends, the live node does not).
 """
 from __future__ import annotations
 
@@ -18,6 +20,8 @@ from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass
 
+from ...core.estimators import make_recording_estimator
+from ...core.smoother import SmoothingRecorder
 from ...core.types import Estimate
 from ...estimation.pipeline import EstimationPipeline
 from ...estimation.samples import AltitudeSample, FixSample, VelocitySample
@@ -38,6 +42,7 @@ class Track:
     last_seen: float
     last_tick: float = -math.inf
     estimates: int = 0
+    recorder: SmoothingRecorder | None = None  # the steps for the smoother (``smooth``)
 
 
 @dataclass(frozen=True)
@@ -53,9 +58,10 @@ class AdsbTracker:
     """Frames in, per-aircraft estimates out (module docstring). ``stats`` counts tracks
     started / dropped; the receiver's counts are ``receiver.stats``."""
 
-    def __init__(self, params: AdsbParams, model=None) -> None:
+    def __init__(self, params: AdsbParams, model=None, smooth: bool = False) -> None:
         params.validate()
         self.params = params
+        self.smooth = smooth
         self.model = model if model is not None else load_configured_model(params.estimator_params([0, 0, 0]))
         ref = tuple(params.receiver[:2]) if params.receiver else None
         self.receiver = AdsbReceiver(params.position_rules(), ref, params.use_altitude_replies)
@@ -116,6 +122,9 @@ class AdsbTracker:
         track.last_tick = now
         estimates = track.pipeline.tick(now)
         track.estimates += len(estimates)
+        if track.recorder is not None:
+            for estimate in estimates:
+                track.recorder.add_estimate(estimate)
         return [TrackEstimate(track.icao24, track.callsign, e) for e in estimates]
 
     def _hold(self, icao: str, samples: Iterable) -> None:
@@ -134,12 +143,15 @@ class AdsbTracker:
             if alt is None:
                 alt = fix.alt_m if math.isfinite(fix.alt_m) else (held_alt.alt_m if held_alt else 0.0)
             self.datum = [fix.lat_deg, fix.lon_deg, float(alt)]
-        pipeline = EstimationPipeline(self.params.estimator_params(self.datum), model=self.model)
+        factory = make_recording_estimator if self.smooth else None
+        pipeline = EstimationPipeline(self.params.estimator_params(self.datum), self.model, factory)
         held = self._waiting.pop(icao, {})
         for kind in ("altitude", "velocity"):
             if kind in held and stamp - held[kind].stamp <= self.params.input_timeout_s:
                 pipeline.push(held[kind])
         track = self.tracks[icao] = Track(icao, pipeline, None, stamp, stamp)
+        if self.smooth:
+            track.recorder = SmoothingRecorder(self.model.layout, self.model.mode_names)
         self.stats["tracks_started"] += 1
         return track
 

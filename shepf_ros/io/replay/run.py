@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from shepf_ros.core.estimators import make_recording_estimator
 from shepf_ros.core.types import Estimate
 from shepf_ros.estimation.params import EstimatorParams
 from shepf_ros.estimation.samples import FixSample, Sample
@@ -42,7 +43,6 @@ from shepf_ros.io.replay.smoothing import (
     ReplaySmoothing,
     SmoothedTrack,
     add_smoothed_columns,
-    estimator_factory,
 )
 from shepf_ros.io.replay.sources import TRUTH_MODE, TRUTH_POSE, Event
 
@@ -65,7 +65,7 @@ class FilterPass:
         from shepf_ros.estimation.pipeline import EstimationPipeline
 
         self.model = model
-        self.pipeline = EstimationPipeline(params, model, estimator_factory() if smooth else None)
+        self.pipeline = EstimationPipeline(params, model, make_recording_estimator if smooth else None)
         self.smoothing = ReplaySmoothing(model, params.frame_id) if smooth else None
 
     def estimates(self, samples: Iterable[Sample]) -> Iterator[Estimate]:

@@ -11,7 +11,6 @@ peak memory.
 from __future__ import annotations
 
 import csv
-import functools
 import math
 import os
 import resource
@@ -21,16 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from shepf_ros.core.estimators import make_estimator
 from shepf_ros.core.smoother import SmoothingRecorder
 from shepf_ros.io import messages
 from shepf_ros.io.bag import jazzy_typestore, seconds_to_ns
 from shepf_ros.io.replay.outputs import OUT_SMOOTHED_POSE, OUT_SMOOTHED_PROBS
-
-
-def estimator_factory():
-    """``make_estimator`` with step records on (what the recorder needs)."""
-    return functools.partial(make_estimator, record_transitions=True)
 
 
 def peak_memory_mb() -> float:
@@ -84,22 +77,27 @@ class ReplaySmoothing:
 
     def smoothed(self) -> SmoothedTrack | None:
         """Run the backward pass over the recorded steps; None without steps."""
-        rec = self.recorder
-        T = rec.steps
-        if T == 0:
-            return None
-        M = len(rec.mode_names)
-        t, x, P, alpha = np.empty(T), np.empty((T, 4)), np.empty((T, 4, 4)), np.empty((T, M))
         t0 = time.perf_counter()
-        for i, (ti, xi, Pi, ai) in zip(range(T - 1, -1, -1), rec.iter_smoothed(), strict=True):
-            t[i], x[i], P[i], alpha[i] = ti, xi[:4], Pi[:4, :4], ai
+        track = smoothed_track(self.recorder)
         self.backward_s = time.perf_counter() - t0
-        return SmoothedTrack(t, x, P, alpha, rec.mode_names)
+        return track
 
     def summary(self, track: SmoothedTrack | None) -> dict:
         return {"steps": self.recorder.steps, "segments": len(self.recorder.segments),
                 "stored_mb": self.recorder.nbytes / 2**20, "backward_s": self.backward_s,
                 "peak_memory_mb": peak_memory_mb(), "estimates": 0 if track is None else int(track.t.size)}
+
+
+def smoothed_track(recorder: SmoothingRecorder) -> SmoothedTrack | None:
+    """The backward pass over the steps ``recorder`` holds, in time order; None without steps."""
+    T = recorder.steps
+    if T == 0:
+        return None
+    M = len(recorder.mode_names)
+    t, x, P, alpha = np.empty(T), np.empty((T, 4)), np.empty((T, 4, 4)), np.empty((T, M))
+    for i, (ti, xi, Pi, ai) in zip(range(T - 1, -1, -1), recorder.iter_smoothed(), strict=True):
+        t[i], x[i], P[i], alpha[i] = ti, xi[:4], Pi[:4, :4], ai
+    return SmoothedTrack(t, x, P, alpha, recorder.mode_names)
 
 
 @dataclass
