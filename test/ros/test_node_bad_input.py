@@ -129,10 +129,13 @@ def test_bad_input_is_counted_and_never_published():
         for reason, count in expected_at_least.items():
             assert int(values.get(f"count_{reason}", 0)) >= count, (reason, values)
         # best effort: the burst fixes that arrived (the others all did: they are 0.1 s apart or
-        # more) span 0.1 s, so at 25 Hz at most 3 of them are fused and the rest rate-limited
+        # more) span 0.1 s, so at 25 Hz at most 3 of them are fused; the rest are rate-limited,
+        # or late when a loaded machine takes them after the horizon passed (the stamp going
+        # backwards is the one other late sample)
         burst_received = node.received["fix"] - (sum(topic == "fix" for _, topic, _ in m) - len(burst))
+        limited, late = (int(values.get(f"count_{k}", 0)) for k in ("fix_rate_limited", "late"))
         assert burst_received >= 1
-        assert int(values.get("count_fix_rate_limited", 0)) >= burst_received - 3, (burst_received, values)
+        assert limited + late - 1 >= burst_received - 3, (burst_received, limited, late)
         with peer.lock:
             warnings = [d.status[0].message for d in peer.diags if d.status[0].level == DiagnosticStatus.WARN]
         assert any(w.startswith("no fix for") for w in warnings), warnings
