@@ -151,3 +151,17 @@ def test_replay_memory_does_not_grow_with_the_length(tmp_path, monkeypatch):
     assert long["truth"]["compared"] > 2500
     growth = peak_long - peak_short
     assert growth < 250_000, f"replay memory grew by {growth / 1e3:.0f} kB with the length"
+
+
+def test_modes_of_other_names_are_not_comparable_not_zero_percent():
+    """A truth whose mode names are none of the model's (the demo replayed with another model):
+    no agreement share (it would read 0 %) but ``modes_not_comparable``, in both the online and
+    the batch metrics."""
+    tt, truth, mode_t, mode_v, et, ex, em, fixes = _streams(5)
+    other = ["CLIMB_" + name for name in mode_v]
+    online, _ = _feed(tt, truth, mode_t, other, et, ex, em, fixes, TRUTH_DATUM, "tangent_plane")
+    ref = outputs.truth_metrics(et, ex, em, MODES, tt, truth, list(mode_t), other)
+    for m in (online, ref):
+        assert "mode_accuracy" not in m and m["modes_not_comparable"] is True
+    same, _ = _feed(tt, truth, mode_t, mode_v, et, ex, em, fixes, TRUTH_DATUM, "tangent_plane")
+    assert "modes_not_comparable" not in same and 0.0 <= same["mode_accuracy"] <= 1.0

@@ -73,6 +73,7 @@ class TruthComparison:
         self.n_poses = 0
         self.first_pose_t: float | None = None
         self.first_mode: str | None = None
+        self.truth_mode_names: set[str] = set()  # every mode name the recording's truth gave
         self.convert = None  # x_tp (4,) -> (n, e, d) in the model frame; None: the recorded frame
         self.framed = False
         self._unwrap_prev: _Pose | None = None  # the last pose whose unwrapped psi is known
@@ -122,6 +123,7 @@ class TruthComparison:
             self.matches += self.waiting_mode[name]
             self.waiting_mode.clear()
         self.modes.append((float(t), name))
+        self.truth_mode_names.add(name)
         self._settle()
 
     def add_estimate(self, t: float, x, map_mode: int) -> None:
@@ -281,5 +283,14 @@ class TruthComparison:
         out = {"compared": k, "rmse_n_m": rmse[0], "rmse_e_m": rmse[1], "rmse_d_m": rmse[2],
                "rmse_psi_deg": rmse[3]}
         if self.first_mode is not None:
-            out["mode_accuracy"] = self.matches / k
+            out.update(mode_agreement(self.matches / k, self.mode_names, self.truth_mode_names))
         return out
+
+
+def mode_agreement(share: float, mode_names, truth_mode_names) -> dict:
+    """``{"mode_accuracy": share}`` (the share of estimates whose MAP mode is the truth's), or
+    ``{"modes_not_comparable": True}`` when no truth mode name is one of the model's (the demo
+    replayed with ``--model aircraft``: its modes have other names, so every comparison fails)."""
+    if not set(truth_mode_names) & set(mode_names):
+        return {"modes_not_comparable": True}
+    return {"mode_accuracy": share}

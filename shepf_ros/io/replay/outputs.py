@@ -15,6 +15,7 @@ from shepf_ros.estimation.params import EstimatorParams
 from shepf_ros.io import messages
 from shepf_ros.io.bag import jazzy_typestore
 from shepf_ros.io.replay.decimated import Decimated
+from shepf_ros.io.replay.metrics import mode_agreement
 
 OUT_POSE, OUT_PROBS = "/shepf/pose", "/shepf/mode_probabilities"
 OUT_MODE, OUT_ODOM = "/shepf/mode", "/shepf/odometry"
@@ -100,7 +101,7 @@ def truth_metrics(est_t, est_x, est_mode, mode_names, truth_t, truth_x, mode_t, 
         idx = np.clip(np.searchsorted(np.asarray(mode_t), t, side="right") - 1, 0, len(mode_t) - 1)
         true_names = np.asarray(mode_names_true)[idx]
         est_names = np.asarray(mode_names)[np.asarray(est_mode)[keep]]
-        out["mode_accuracy"] = float(np.mean(true_names == est_names))
+        out.update(mode_agreement(float(np.mean(true_names == est_names)), mode_names, set(mode_names_true)))
     return out
 
 
@@ -242,6 +243,8 @@ def format_summary(s: dict) -> str:
     m = s["truth"]
     if "rmse_n_m" in m:
         modes = f"; MAP mode correct {100 * m['mode_accuracy']:.1f} %" if "mode_accuracy" in m else ""
+        if m.get("modes_not_comparable"):
+            modes = "; MAP mode not comparable (the recording's truth modes are not the model's)"
         lines.append(f"  RMSE vs truth: n {m['rmse_n_m']:.2f} m, e {m['rmse_e_m']:.2f} m, "
                      f"d {m['rmse_d_m']:.2f} m, psi {m['rmse_psi_deg']:.2f} deg{modes}")
     if "fix_follow_rms_m" in m:
