@@ -98,7 +98,8 @@ def run(params: AdsbParams, out_dir: Path, quiet: bool = False, stop: threading.
     source = open_source(params.source, log=log, stop=stop, clock_resync_s=params.clock_resync_s,
                          backoff_max_s=params.reconnect_max_s)
     tracker = AdsbTracker(params, smooth=smooth)
-    table = TrackTable(out_dir, lambda: tracker.datum, tracker.model.projection, tracker.mode_names)
+    table = TrackTable(out_dir, lambda: tracker.datum, tracker.model.projection, tracker.mode_names,
+                       smoothed=smooth)
     status = Status(tracker, quiet)
     frames = paced(source.frames(), params.rate) if isinstance(source, FileSource) else source.frames()
     last_advance = -math.inf

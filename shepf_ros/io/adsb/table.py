@@ -21,26 +21,32 @@ def flight_id(icao24: str, start_s: float) -> str:
 
 
 class TrackTable:
-    """Collects each track's estimates and writes a flight when its track ends."""
+    """Collects each track's estimates and writes a flight when its track ends; ``smoothed``:
+    the tracks record their steps (``AdsbTracker(smooth=True)``) and a flight is its smoothed
+    steps, so the filter's estimates are not kept."""
 
-    def __init__(self, out_dir: str | Path, datum_of, projection: str, mode_names) -> None:
+    def __init__(self, out_dir: str | Path, datum_of, projection: str, mode_names,
+                 smoothed: bool = False) -> None:
         self.dataset = FlightDataset(Path(out_dir))
         self._datum_of = datum_of  # () -> [lat, lon, alt] of the shared NED frame, or None
         self.projection = projection
         self.mode_names = tuple(mode_names)
+        self.smoothed = smoothed
         self.rows: dict[str, list] = {}
         self.written = 0
 
     def add(self, icao24: str, estimate) -> None:
-        self.rows.setdefault(icao24, []).append(estimate)
+        if not self.smoothed:
+            self.rows.setdefault(icao24, []).append(estimate)
 
     def write(self, track) -> None:
         """Write the flight of ``track`` (``tracker.Track``) and its summary row: its estimates,
-        or, when it recorded its steps (``--smooth``), its smoothed steps."""
-        estimates = self.rows.pop(track.icao24, [])
-        if track.recorder is not None:
-            smoothed = smoothed_track(track.recorder)
-            estimates = [] if smoothed is None else smoothed.steps()
+        or (``smoothed``) the smoothed steps its recorder holds."""
+        if self.smoothed:
+            steps = smoothed_track(track.recorder)
+            estimates = [] if steps is None else steps.steps()
+        else:
+            estimates = self.rows.pop(track.icao24, [])
         if not estimates:
             return
         fid = flight_id(track.icao24, track.first_seen)
