@@ -42,9 +42,9 @@ import numpy as np
 from .fix_velocity import FixVelocity, VelocityCheck
 from .params import EstimatorParams
 from .samples import (
+    SAMPLE_TYPES,
     AltitudeSample,
     FixSample,
-    ImuSample,
     Sample,
     VelocitySample,
     sample_problem,
@@ -56,22 +56,16 @@ FIX_VELOCITY_AFTER_S = 3.0  # with no velocity sample for this long [s], the vel
 IMU_FRESH_S = 1.0  # an IMU acceleration older than this [s] is not carried on: held for a whole gap
 # it would carry a held velocity on quadratically (PX4, 10 s without input: 75 m off)
 REPEAT_DISTANCE_M = 0.5  # a repeated fix is stale once the velocity says the vehicle moved this far [m]
-KINDS = ("fix", "altitude", "velocity")
-_KIND = {FixSample: "fix", AltitudeSample: "altitude", VelocitySample: "velocity", ImuSample: "imu"}
 
 
 @dataclass(frozen=True)
 class Pending:
-    """A measurement waiting for its step: stamp [s], kind (one of KINDS) and the sample."""
+    """A measurement waiting for its step: stamp [s], kind (the sample's, one of
+    ``measurements.MEASURED_KINDS``) and the sample."""
 
     stamp: float
-    kind: str  # one of KINDS
-    sample: FixSample | AltitudeSample | VelocitySample
-
-
-def kind_of(sample: Sample) -> str:
-    """"fix", "altitude", "velocity" or "imu"."""
-    return _KIND[type(sample)]
+    kind: str
+    sample: Sample
 
 
 class SampleBuffer:
@@ -144,7 +138,7 @@ class SampleBuffer:
 
     def _insert(self, sample: Sample) -> None:
         """Buffer one accepted sample."""
-        kind = kind_of(sample)
+        kind = sample.kind
         if kind == "imu":
             self.imu.insert(sample.stamp, np.asarray(sample.a_ned, dtype=float).copy())
             return
@@ -156,7 +150,7 @@ class SampleBuffer:
                       key=lambda it: it[0])
 
     def _check(self, sample, now: float | None) -> str | None:
-        if not isinstance(sample, (FixSample, AltitudeSample, VelocitySample, ImuSample)):
+        if not isinstance(sample, SAMPLE_TYPES):
             raise TypeError(f"not an input sample: {type(sample).__name__}")
         stamp = sample.stamp
         if not isinstance(stamp, (int, float)) or not math.isfinite(stamp):

@@ -1,10 +1,34 @@
-"""Input samples -> the core's Measurement rows (REP 145 covariance handling included)."""
+"""Input samples -> the core's Measurement rows (REP 145 covariance handling included).
+
+:data:`ROWS` is the only list of the sample kinds that are measurements (a step's rows; an
+IMU sample is an input of the time update and, with a velocity, the turn-rate row): each kind's
+builder ``(sample, stamp, inputs) -> (Measurement, problem or None)``, registered with
+``@measurement_row(kind)``. ``stamp`` [s] is the step's (the samples of one step may differ by
+up to the merge tolerance); ``inputs`` has ``imu_at(t_a, t_b)`` (the buffer); ``problem`` is a
+counter name (the sample is still used).
+"""
 from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 from ..core.types import Measurement
 from .samples import COVARIANCE_TYPE_KNOWN, COVARIANCE_TYPE_UNKNOWN, AltitudeSample, FixSample, VelocitySample
+
+RowBuilder = Callable[[Any, float, Any], tuple[Measurement, str | None]]
+ROWS: dict[str, RowBuilder] = {}  # kind -> builder, in the order a step's source names them
+
+
+def measurement_row(kind: str):
+    """Register the decorated builder as the measurement rows of samples of ``kind``."""
+    def register(fn: RowBuilder) -> RowBuilder:
+        if kind in ROWS:
+            raise ValueError(f"measurement row {kind!r} registered twice")
+        ROWS[kind] = fn
+        return fn
+    return register
 
 
 def fix_variances(fix: FixSample) -> tuple[np.ndarray | None, bool]:
@@ -38,3 +62,23 @@ def velocity_measurement(vel: VelocitySample, accel: np.ndarray | None) -> Measu
     """The track row of a velocity sample, with the turn-rate row when an IMU sample is at hand."""
     part = Measurement.track(vel.v_ned)
     return part if accel is None else part.merge(Measurement.imu(accel))
+
+
+@measurement_row("fix")
+def _fix_rows(fix: FixSample, stamp: float, inputs) -> tuple[Measurement, str | None]:
+    variances, invalid = fix_variances(fix)
+    row = Measurement.fix(fix.lat_deg, fix.lon_deg, fix.alt_m, variances)
+    return row, ("fix_covariance_invalid" if invalid else None)
+
+
+@measurement_row("altitude")
+def _altitude_rows(alt: AltitudeSample, stamp: float, inputs) -> tuple[Measurement, str | None]:
+    return altitude_measurement(alt), None
+
+
+@measurement_row("velocity")
+def _velocity_rows(vel: VelocitySample, stamp: float, inputs) -> tuple[Measurement, str | None]:
+    return velocity_measurement(vel, inputs.imu_at(stamp, stamp)), None
+
+
+MEASURED_KINDS = tuple(ROWS)  # ("fix", "altitude", "velocity")

@@ -60,8 +60,8 @@ import numpy as np
 
 from ..core.geodesy import Datum
 from ..core.types import Estimate, Measurement
-from .buffer import KINDS, MERGE_EPS_S, Pending, SampleBuffer, kind_of
-from .measurements import altitude_measurement, fix_variances, velocity_measurement
+from .buffer import MERGE_EPS_S, Pending, SampleBuffer
+from .measurements import MEASURED_KINDS, ROWS, fix_variances
 from .params import EstimatorParams
 from .samples import FixSample, Sample
 from .start import far_datum_problem, load_configured_model
@@ -107,7 +107,7 @@ class EstimationPipeline:
         self._done_horizon = -math.inf  # the horizon of the last tick that finished its steps
         self._estimator = None
         self._t = -math.inf  # time of the last estimator step [s]
-        self._last_measurement = dict.fromkeys(KINDS, -math.inf)
+        self._last_measurement = dict.fromkeys(MEASURED_KINDS, -math.inf)
         self._track = TrackLoss(self.params.track_loss_fixes, self.params.track_loss_s)
         self._height = TrackLoss(self.params.track_loss_fixes, self.params.track_loss_s)  # the baro's
         self._lost_at: float | None = None  # stamp [s] of the fix that last showed a lost track
@@ -170,7 +170,7 @@ class EstimationPipeline:
         reason = self._buffer.add(sample, now)
         if reason is not None:
             return self.reject(reason)
-        self.accepted[kind_of(sample)] += 1
+        self.accepted[sample.kind] += 1
         return None
 
     # --------------------------------------------------------------------------- tick
@@ -258,7 +258,8 @@ class EstimationPipeline:
         if not items:
             return None
         present = {it.kind for it in items}
-        estimate = self._step(stamp, self._measurement(stamp, items), tuple(k for k in KINDS if k in present))
+        kinds = tuple(k for k in MEASURED_KINDS if k in present)
+        estimate = self._step(stamp, self._measurement(stamp, items), kinds)
         if self._lost_at == stamp:
             self._initialize_from(items)  # the fix that showed the loss starts the new track
             return None
@@ -364,7 +365,7 @@ class EstimationPipeline:
             return
         self._estimator = estimator
         self._t = fix.stamp
-        self._last_measurement = dict.fromkeys(KINDS, -math.inf)
+        self._last_measurement = dict.fromkeys(MEASURED_KINDS, -math.inf)
         self._last_measurement["fix"] = fix.stamp
         self.stats["initializations"] += 1
 
@@ -373,18 +374,13 @@ class EstimationPipeline:
         """One Measurement with every row that arrived at ``stamp``."""
         y = Measurement()
         for it in items:
-            if it.kind == "fix":
-                part = self._fix_measurement(it.sample)
-            elif it.kind == "altitude":
+            if it.kind == "altitude":
                 self._last_altitude = (it.stamp, it.sample.alt_m)
-                part = altitude_measurement(it.sample)
-            else:
-                part = velocity_measurement(it.sample, self._buffer.imu_at(stamp, stamp))
+            part, problem = ROWS[it.kind](it.sample, stamp, self._buffer)
+            if problem is not None:
+                self.stats[problem] += 1
             y = y.merge(part)
         return y
-
-    def _fix_measurement(self, fix: FixSample) -> Measurement:
-        return Measurement.fix(fix.lat_deg, fix.lon_deg, fix.alt_m, self._reported_variances(fix))
 
     def _reported_variances(self, fix: FixSample) -> np.ndarray | None:
         variances, invalid = fix_variances(fix)

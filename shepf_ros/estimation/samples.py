@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -29,6 +30,7 @@ class FixSample:
     covariance is given, else UNKNOWN".
     """
 
+    kind: ClassVar[str] = "fix"
     stamp: float
     lat_deg: float
     lon_deg: float
@@ -42,6 +44,7 @@ class FixSample:
 class AltitudeSample:
     """Altitude [m] (MSL, same reference as the datum height), variance [m^2] or None."""
 
+    kind: ClassVar[str] = "altitude"
     stamp: float
     alt_m: float
     var_m2: float | None = None
@@ -51,6 +54,7 @@ class AltitudeSample:
 class VelocitySample:
     """Ground velocity (3,) [m/s] in local NED axes."""
 
+    kind: ClassVar[str] = "velocity"
     stamp: float
     v_ned: np.ndarray
 
@@ -59,11 +63,14 @@ class VelocitySample:
 class ImuSample:
     """Kinematic acceleration (3,) [m/s^2] in local NED axes, gravity already removed."""
 
+    kind: ClassVar[str] = "imu"
     stamp: float
     a_ned: np.ndarray
 
 
 Sample = FixSample | AltitudeSample | VelocitySample | ImuSample
+SAMPLE_TYPES = (FixSample, AltitudeSample, VelocitySample, ImuSample)
+KINDS = tuple(c.kind for c in SAMPLE_TYPES)  # every sample kind (the pipeline's counters)
 
 
 def sample_problem(sample: Sample, use_altitude: bool = True, use_imu: bool = True) -> str | None:
@@ -83,9 +90,11 @@ def sample_problem(sample: Sample, use_altitude: bool = True, use_imu: bool = Tr
         return None
     if isinstance(sample, VelocitySample):
         return None if _finite3(sample.v_ned) else "velocity_not_finite"
-    if not use_imu:
-        return "imu_disabled"
-    return None if _finite3(sample.a_ned) else "imu_not_finite"
+    if isinstance(sample, ImuSample):
+        if not use_imu:
+            return "imu_disabled"
+        return None if _finite3(sample.a_ned) else "imu_not_finite"
+    raise TypeError(f"not an input sample: {type(sample).__name__}")
 
 
 def _finite3(v) -> bool:

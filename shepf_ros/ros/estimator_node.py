@@ -30,6 +30,7 @@ MAVROS: ``--ros-args -r fix:=/mavros/global_position/raw/fix
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import sys
 import threading
@@ -39,17 +40,12 @@ from dataclasses import replace
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import (
-    PointStamped,
-    PoseWithCovarianceStamped,
-    TwistStamped,
-)
+from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from sensor_msgs.msg import FluidPressure, Imu, NavSatFix
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
@@ -57,7 +53,9 @@ from ..core.estimators import make_recording_estimator, warm_up
 from ..core.smoother import FixedLagSmoother
 from ..estimation.params import NODE_NAME, SETTINGS, EstimatorParams
 from ..estimation.pipeline import EstimationPipeline
+from ..estimation.samples import KINDS
 from ..io import convert, messages
+from ..io.roles import ROLES, InputRole, message_class
 from . import parameters
 from .lifecycle import run_node
 from .qos import sensor_qos
@@ -87,14 +85,10 @@ class EstimatorNode(Node):
         # cannot make a sample that had arrived late.
         self._inbox: deque = deque()  # (kind, what, payload, clock at arrival)
         inputs = MutuallyExclusiveCallbackGroup()
-        self.create_subscription(NavSatFix, "fix", self._on_fix, qos, callback_group=inputs)
-        self.create_subscription(TwistStamped, "velocity", self._on_velocity, qos, callback_group=inputs)
-        if p.use_imu:
-            self.create_subscription(Imu, "imu", self._on_imu, qos, callback_group=inputs)
-        if p.altitude_source == "altitude":
-            self.create_subscription(PointStamped, "altitude", self._on_altitude, qos, callback_group=inputs)
-        elif p.altitude_source == "pressure":
-            self.create_subscription(FluidPressure, "pressure", self._on_pressure, qos, callback_group=inputs)
+        for role in ROLES.values():  # every input the parameters use, on its default topic name
+            if role.used(p):
+                self.create_subscription(message_class(role.msgtype), role.name,
+                                         functools.partial(self._push, role), qos, callback_group=inputs)
         self._types = messages.MessageTypes.ros()
         self.pub_pose = self.create_publisher(PoseWithCovarianceStamped, "pose", 10)
         self.pub_probs = self.create_publisher(Float64MultiArray, "mode_probabilities", 10)
@@ -174,11 +168,12 @@ class EstimatorNode(Node):
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _push(self, convert_fn, msg, what: str) -> None:
+    def _push(self, role: InputRole, msg) -> None:
         """A subscription callback (inputs group): convert and queue; the tick pushes."""
+        what = role.name
         self.received[what] += 1
         try:
-            self._inbox.append(("sample", what, convert_fn(msg), self._now()))
+            self._inbox.append(("sample", what, role.to_sample(msg, self.params), self._now()))
         except convert.ConversionError as exc:
             self._inbox.append(("rejected", what, exc, None))
 
@@ -199,21 +194,6 @@ class EstimatorNode(Node):
             extra = f" ({detail})" if detail else ""
             self.get_logger().warning(
                 f"{what} rejected: {reason}{extra}; further ones are counted in /diagnostics")
-
-    def _on_fix(self, msg) -> None:
-        self._push(convert.navsatfix_to_sample, msg, "fix")
-
-    def _on_velocity(self, msg) -> None:
-        self._push(lambda m: convert.twist_to_sample(m, self.params.velocity_frame), msg, "velocity")
-
-    def _on_imu(self, msg) -> None:
-        self._push(lambda m: convert.imu_to_sample(m, self.params.imu_frame), msg, "imu")
-
-    def _on_altitude(self, msg) -> None:
-        self._push(convert.point_altitude_to_sample, msg, "altitude")
-
-    def _on_pressure(self, msg) -> None:
-        self._push(lambda m: convert.fluid_pressure_to_sample(m, self.params.qnh_pa), msg, "pressure")
 
     def _on_reset(self, request, response):
         self.pipeline.reset(keep_datum=self.params.reset_keeps_datum)
@@ -312,7 +292,7 @@ class EstimatorNode(Node):
         now_wall = time.monotonic()
         t0, counts0 = self._rate_window
         elapsed = max(now_wall - t0, 1e-9)
-        rates = {k: (pl.accepted[k] - counts0[k]) / elapsed for k in ("fix", "altitude", "velocity", "imu")}
+        rates = {k: (pl.accepted[k] - counts0[k]) / elapsed for k in KINDS}
         self._rate_window = (now_wall, Counter(pl.accepted))
         fix_age = self._now() - pl.last_fix_stamp()
         level, message = DiagnosticStatus.OK, "running"

@@ -28,16 +28,15 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PointStamped, TwistStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from sensor_msgs.msg import FluidPressure, Imu, NavSatFix
 
 from ..estimation.params import BRIDGE_NODE_NAME, BRIDGE_SETTINGS, BridgeParams
 from ..io import messages
 from ..io.mavlink import topics
 from ..io.mavlink.link import LinkMonitor
 from ..io.mavlink.mapper import MavlinkMapper
+from ..io.roles import ROLES, message_class
 from . import parameters
 from .lifecycle import run_node
 from .qos import sensor_qos
@@ -60,13 +59,8 @@ class MavlinkBridgeNode(Node):
         self.types = messages.MessageTypes.ros()
         self.conn = _connect(p.url, p.baud)
         qos = sensor_qos(p.qos_depth)
-        self.pub = {
-            "fix": self.create_publisher(NavSatFix, "fix", qos),
-            "velocity": self.create_publisher(TwistStamped, "velocity", qos),
-            "imu": self.create_publisher(Imu, "imu", qos),
-            "altitude": self.create_publisher(PointStamped, "altitude", qos),
-            "pressure": self.create_publisher(FluidPressure, "pressure", qos),
-        }
+        self.pub = {name: self.create_publisher(message_class(role.msgtype), name, qos)
+                    for name, role in ROLES.items()}  # the estimator node's inputs
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.published = {k: 0 for k in self.pub}
         self.messages = 0

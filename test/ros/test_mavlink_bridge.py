@@ -329,7 +329,7 @@ def test_bridge_and_tlog_replay_give_the_same_messages_and_samples(context, tmp_
     for (key, live), ev in zip(sent, events, strict=True):
         assert _flat(live) == _flat(ev.copy[2], like=live), key
         if ev.sample is not None:  # the estimator node's sample of the live message
-            want = topics.to_sample(key, live, EstimatorParams().qnh_pa)
+            want = topics.to_sample(key, live, topics.in_bridge_axes(EstimatorParams()))
             assert _flat_sample(want) == _flat_sample(ev.sample), key
 
 

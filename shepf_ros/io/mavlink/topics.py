@@ -12,14 +12,17 @@ covariances zero: unknown, values present); ``altitude`` PointStamped, z = altit
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from shepf_ros.core.frames import frd_to_flu, matrix_to_quaternion, ned_frd_to_enu_flu
+from shepf_ros.estimation.params import EstimatorParams
 from shepf_ros.estimation.samples import AltitudeSample, FixSample, VelocitySample
-from shepf_ros.io import convert, messages
+from shepf_ros.io import messages
 from shepf_ros.io.mavlink.mapper import AttitudeImuSample, PressureSample
+from shepf_ros.io.roles import ROLES
 
-ROLES = ("fix", "velocity", "imu", "altitude", "pressure")
 FRAME = "enu"  # the axes of velocity and imu
 
 
@@ -56,20 +59,18 @@ def imu_message(s: AttitudeImuSample, types: messages.MessageTypes, frame_id: st
         linear_acceleration_covariance=unknown.copy())
 
 
-def to_sample(role: str, msg, qnh_pa: float):
-    """The estimator node's sample of a bridge message of ``role`` (its converters, ENU axes);
-    the pressure by the ISA with ``qnh_pa`` [Pa]. Raises ``convert.ConversionError``."""
-    if role == "fix":
-        return convert.navsatfix_to_sample(msg)
-    if role == "velocity":
-        return convert.twist_to_sample(msg, FRAME)
-    if role == "imu":
-        return convert.imu_to_sample(msg, FRAME)
-    if role == "altitude":
-        return convert.point_altitude_to_sample(msg)
-    if role == "pressure":
-        return convert.fluid_pressure_to_sample(msg, qnh_pa)
-    raise ValueError(f"unknown role {role!r}")
+def in_bridge_axes(params: EstimatorParams) -> EstimatorParams:
+    """The estimator's parameters as the node reading the bridge needs them: velocity and imu
+    in the bridge's axes (``FRAME``)."""
+    return replace(params, velocity_frame=FRAME, imu_frame=FRAME)
+
+
+def to_sample(role: str, msg, params: EstimatorParams):
+    """The estimator node's sample of a bridge message of ``role``: the role's converter
+    (:data:`~shepf_ros.io.roles.ROLES`) with ``params`` (from :func:`in_bridge_axes`; the
+    pressure by the ISA with ``params.qnh_pa``), whether or not ``params`` use the role.
+    Raises ``convert.ConversionError``."""
+    return ROLES[role].to_sample(msg, params)
 
 
 def _header(types: messages.MessageTypes, stamp: float, frame_id: str):

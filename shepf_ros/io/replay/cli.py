@@ -76,11 +76,14 @@ def add_estimator_arguments(p: argparse.ArgumentParser) -> None:
                        help=f"override the parameter file's {name}: {s.help()}")
 
 
-def load_params(args) -> EstimatorParams:
-    """The parameter file of ``args.params`` (else the packaged one) with the overrides given;
-    raises :class:`ReplayError` (one line)."""
+def load_params(args, table: bool = False) -> EstimatorParams:
+    """The parameter file of ``args.params`` (else the packaged one, for a ``table`` input as
+    :func:`~shepf_ros.io.tables.run.table_defaults` has it) with the overrides given; raises
+    :class:`ReplayError` (one line)."""
     try:
         params = EstimatorParams.from_yaml(args.params or EstimatorParams.default_yaml_path())
+        if table and not args.params:
+            params = table_defaults(params)
         overrides = {name: getattr(args, name) for name in OVERRIDES if getattr(args, name) is not None}
         if args.model is not None:
             overrides["model_file"] = str(_model_path(args.model))
@@ -120,7 +123,8 @@ def main(argv=None) -> int:
     """Entry point of ``shepf-replay``; returns the exit status."""
     try:
         args = _parser().parse_args(argv)
-        params = load_params(args)
+        path = args.input if args.input is not None else embedded_recording()
+        params = load_params(args, table=is_table_path(path))
         from shepf_ros.core.model_file import ModelFileError
         from shepf_ros.estimation.start import DEFAULT_MODEL, load_configured_model
 
@@ -130,10 +134,9 @@ def main(argv=None) -> int:
             model = load_configured_model(params, default)
         except ModelFileError as exc:
             raise ReplayError(" ".join(str(exc).split())) from None
-        path = args.input if args.input is not None else embedded_recording()
         out = args.out or Path(f"shepf_replay_{path.stem or 'input'}")
         if is_table_path(path):
-            return table_cli.run(args, params if args.params else table_defaults(params), model, path, out)
+            return table_cli.run(args, params, model, path, out)
         if table_cli.table_only_options(args):
             raise ReplayError(f"{', '.join(table_cli.table_only_options(args))}: for table inputs only")
         source = open_source(path, params, parse_topic_map(args.topic_map))

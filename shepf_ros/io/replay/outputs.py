@@ -242,9 +242,11 @@ def format_summary(s: dict) -> str:
                  + (f"; restarts: {restarts}" if restarts else "") + f"); datum {s['datum']}")
     m = s["truth"]
     if "rmse_n_m" in m:
-        modes = f"; MAP mode correct {100 * m['mode_accuracy']:.1f} %" if "mode_accuracy" in m else ""
+        modes = ""
         if m.get("modes_not_comparable"):
             modes = "; MAP mode not comparable (the recording's truth modes are not the model's)"
+        elif "mode_accuracy" in m:
+            modes = f"; MAP mode correct {100 * m['mode_accuracy']:.1f} %"
         lines.append(f"  RMSE vs truth: n {m['rmse_n_m']:.2f} m, e {m['rmse_e_m']:.2f} m, "
                      f"d {m['rmse_d_m']:.2f} m, psi {m['rmse_psi_deg']:.2f} deg{modes}")
     if "fix_follow_rms_m" in m:

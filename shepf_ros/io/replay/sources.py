@@ -1,9 +1,9 @@
 """Replay inputs: a rosbag2, a ROS 1 bag or a MAVLink ``.tlog`` -> time-ordered events and samples.
 
-Each input role (fix, altitude, pressure, velocity, imu) is found by ``--topic-map``, else by
-the node's default topic name, else as the only topic of the role's type
-(:func:`resolve_topics`). Bag messages become samples through the node's converters
-(:mod:`shepf_ros.io.convert`) with the node's parameters; a ``.tlog`` goes through the
+Each input role (:data:`shepf_ros.io.roles.ROLES`: fix, altitude, pressure, velocity, imu) is
+found by ``--topic-map``, else by the node's default topic name, else as the only topic of the
+role's type (:func:`resolve_topics`). Bag messages become samples through the node's converters
+(the roles') with the node's parameters, where the parameters use the role; a ``.tlog`` goes through the
 bridge's :class:`~shepf_ros.io.mavlink.mapper.MavlinkMapper`, and its samples are also built
 into the node's input messages for the output bag.
 """
@@ -24,15 +24,8 @@ from shepf_ros.io.bag import BagError, BagReader, jazzy_typestore, stamp_to_ns
 from shepf_ros.io.mavlink import topics
 from shepf_ros.io.mavlink.mapper import MavlinkMapper
 from shepf_ros.io.mavlink.tlog import TlogError, read_tlog
+from shepf_ros.io.roles import ROLES
 
-ROLE_TYPES = {
-    "fix": "sensor_msgs/msg/NavSatFix",
-    "altitude": "geometry_msgs/msg/PointStamped",
-    "pressure": "sensor_msgs/msg/FluidPressure",
-    "velocity": "geometry_msgs/msg/TwistStamped",
-    "imu": "sensor_msgs/msg/Imu",
-}
-DEFAULT_TOPICS = {role: "/" + role for role in ROLE_TYPES}
 TRUTH_POSE, TRUTH_MODE = "/truth/pose", "/truth/mode"
 
 
@@ -46,6 +39,11 @@ def embedded_recording() -> Path:
 
 
 # ------------------------------------------------------------------------------ topics
+def default_topic(role: str) -> str:
+    """The estimator node's topic of ``role`` (its name, in the root namespace)."""
+    return "/" + role
+
+
 def parse_topic_map(text: str | None) -> dict[str, str]:
     """``"fix=/gps/fix,imu=/imu/data"`` -> ``{"fix": "/gps/fix", "imu": "/imu/data"}``."""
     out: dict[str, str] = {}
@@ -54,8 +52,8 @@ def parse_topic_map(text: str | None) -> dict[str, str]:
         role, topic = role.strip(), topic.strip()
         if not sep or not topic:
             raise ReplayError(f"--topic-map entry {item!r} is not role=/topic")
-        if role not in ROLE_TYPES:
-            raise ReplayError(f"--topic-map: unknown role {role!r} (roles: {', '.join(ROLE_TYPES)})")
+        if role not in ROLES:
+            raise ReplayError(f"--topic-map: unknown role {role!r} (roles: {', '.join(ROLES)})")
         out[role] = topic if topic.startswith("/") else "/" + topic
     return out
 
@@ -66,7 +64,7 @@ def resolve_topics(topics: dict, topic_map: dict[str, str], describe: str
     :class:`~shepf_ros.io.bag.TopicInfo`. Raises :class:`ReplayError` naming what the bag has."""
     roles: dict[str, str] = {}
     notes: list[str] = []
-    for role, msgtype in ROLE_TYPES.items():
+    for role, msgtype in ((name, r.msgtype) for name, r in ROLES.items()):
         if role in topic_map:
             topic = topic_map[role]
             if topic not in topics:
@@ -76,7 +74,7 @@ def resolve_topics(topics: dict, topic_map: dict[str, str], describe: str
                                   f"expected {msgtype}")
             roles[role] = topic
             continue
-        default = DEFAULT_TOPICS[role]
+        default = default_topic(role)
         if default in topics and topics[default].msgtype == msgtype:
             roles[role] = default
             continue
@@ -89,7 +87,7 @@ def resolve_topics(topics: dict, topic_map: dict[str, str], describe: str
             notes.append(f"{role}: several {msgtype} topics ({', '.join(same_type)}); none used, "
                          f"choose one with --topic-map {role}=TOPIC")
     if "fix" not in roles:
-        raise ReplayError(f"no {ROLE_TYPES['fix']} topic to use as fix (see --topic-map); "
+        raise ReplayError(f"no {ROLES['fix'].msgtype} topic to use as fix (see --topic-map); "
                           f"the bag has {describe}")
     if "velocity" not in roles:
         notes.append("velocity: no TwistStamped topic, ground velocity derived from the fixes")
@@ -148,20 +146,9 @@ class BagSource:
             yield Event(m.log_time_ns, role, sample, (m.topic, m.msgtype, m.msg))
 
     def _convert(self, role: str, msg):
-        p = self.params
-        if role == "fix":
-            return convert.navsatfix_to_sample(msg)
-        if role == "velocity":
-            return convert.twist_to_sample(msg, p.velocity_frame)
-        if role == "imu":
-            return convert.imu_to_sample(msg, p.imu_frame)
-        if role == "altitude":
-            return convert.point_altitude_to_sample(msg) if p.altitude_source == "altitude" else None
-        if role == "pressure":
-            if p.altitude_source != "pressure":
-                return None
-            return convert.fluid_pressure_to_sample(msg, p.qnh_pa)
-        raise AssertionError(role)
+        """The sample of ``msg``, or None where the parameters do not use the role."""
+        r = ROLES[role]
+        return r.to_sample(msg, self.params) if r.used(self.params) else None
 
 
 class TlogSource:
@@ -180,7 +167,7 @@ class TlogSource:
         self.params = params
         self.bridge = bridge if bridge is not None else BridgeParams()
         self.mapper = MavlinkMapper.from_params(self.bridge)
-        self.roles = dict(DEFAULT_TOPICS)
+        self.roles = {role: default_topic(role) for role in ROLES}
         b = self.bridge
         self.notes = [f"MAVLink telemetry log: {path.name} (one time base: autopilot boot time mapped to "
                       f"log time); velocity_source {b.velocity_source}, "
@@ -189,6 +176,7 @@ class TlogSource:
         self.duration_s = 0.0
         self.rejected: Counter[str] = Counter()
         self._types = messages.MessageTypes.rosbags(jazzy_typestore())
+        self._node_params = topics.in_bridge_axes(params)
 
     def close(self) -> None:
         pass
@@ -218,14 +206,14 @@ class TlogSource:
         if built is None:
             return None
         role, msg = built
-        used = {"altitude": "altitude", "pressure": "pressure"}.get(role)
         sample = None
-        if used is None or self.params.altitude_source == used:
+        if ROLES[role].used(self.params):
             try:
-                sample = topics.to_sample(role, msg, self.params.qnh_pa)
+                sample = topics.to_sample(role, msg, self._node_params)
             except convert.ConversionError as exc:
                 self.rejected[exc.reason] += 1
-        return Event(stamp_to_ns(msg.header.stamp), role, sample, (self.roles[role], ROLE_TYPES[role], msg))
+        copy = (self.roles[role], ROLES[role].msgtype, msg)
+        return Event(stamp_to_ns(msg.header.stamp), role, sample, copy)
 
     def _report_refusals(self) -> None:
         for reason, n in self.mapper.refused.items():

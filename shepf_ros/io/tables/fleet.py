@@ -34,7 +34,7 @@ from shepf_ros.io.tables.columns import TableError, parse_column_map
 from shepf_ros.io.tables.flights import DEFAULT_GAP_S, Flight, split_flights
 from shepf_ros.io.tables.output import FlightDataset
 from shepf_ros.io.tables.reading import read_table
-from shepf_ros.io.tables.run import FlightResult, estimate_flight, table_defaults
+from shepf_ros.io.tables.run import FlightResult, estimate_flight
 
 
 class _Parser(argparse.ArgumentParser):
@@ -125,7 +125,7 @@ def main(argv=None) -> int:
     """Entry point of ``shepf-fleet``; returns the exit status."""
     try:
         args = _parser().parse_args(argv)
-        params = load_params(args) if args.params else table_defaults(load_params(args))
+        params = load_params(args, table=True)
         _model(params.model_file)  # a bad model file: one line here, not one per task
         gap = DEFAULT_GAP_S if args.flight_gap is None else args.flight_gap
         if not gap > 0:
