@@ -178,6 +178,18 @@ def great_circle_geodetic_to_ned(lat_deg, lon_deg, h_m, datum: Datum, radius_m: 
     return dist * np.cos(bearing), dist * np.sin(bearing), datum.h_m - h
 
 
+def great_circle_distance_m(lat1_deg: float, lon1_deg: float, lat2_deg: float, lon2_deg: float,
+                            radius_m: float = MEAN_EARTH_RADIUS) -> float:
+    """Great-circle distance [m] between two points (lat, lon [deg]) on the sphere of radius
+    ``radius_m`` [m] (haversine). Plain floats in and out (the per-message checks call it), unlike
+    the array functions of this module; on that sphere it is ``hypot(n, e)`` of
+    :func:`great_circle_geodetic_to_ned`."""
+    p1, p2 = math.radians(lat1_deg), math.radians(lat2_deg)
+    dlon = math.radians(lon2_deg - lon1_deg)
+    a = math.sin(0.5 * (p2 - p1)) ** 2 + math.cos(p1) * math.cos(p2) * math.sin(0.5 * dlon) ** 2
+    return 2.0 * radius_m * math.asin(min(1.0, math.sqrt(a)))
+
+
 def model_ned_to_geodetic(n, e, d, datum: Datum, projection: str):
     """(n, e, d) [m] in a model's projection at ``datum`` -> geodetic (lat, lon [deg], h [m]):
     :func:`great_circle_ned_to_geodetic` for ``"great_circle"``, else the tangent plane's

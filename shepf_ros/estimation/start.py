@@ -5,12 +5,17 @@ Units: latitudes and longitudes [deg], distances [km].
 """
 from __future__ import annotations
 
-import math
+from typing import TYPE_CHECKING
 
-from ..core.geodesy import Datum
-from .params import EstimatorParams
+from ..core.geodesy import Datum, great_circle_distance_m
+
+if TYPE_CHECKING:
+    from .params import EstimatorParams
 
 DEFAULT_MODEL = "aircraft"  # the general flight model, for any recording or live feed without a procedure
+# A datum further than this from the first fix is for another place (decisions.md E11): the
+# default of the setting max_datum_distance_km (fatal in the pipeline) and the replay's warning.
+FAR_DATUM_KM = 500.0
 
 
 def load_configured_model(params: EstimatorParams, default: str = DEFAULT_MODEL):
@@ -21,20 +26,17 @@ def load_configured_model(params: EstimatorParams, default: str = DEFAULT_MODEL)
     return load_model(params.model_file or default)
 
 
+def datum_distance_km(datum: Datum, lat_deg: float, lon_deg: float) -> float:
+    """Great-circle distance [km] from the datum to (lat, lon) (``geodesy.great_circle_distance_m``)."""
+    return great_circle_distance_m(datum.lat_deg, datum.lon_deg, lat_deg, lon_deg) / 1e3
+
+
 def far_datum_problem(datum: Datum, lat_deg: float, lon_deg: float, max_km: float) -> str | None:
     """Why a model file's ``datum`` cannot anchor a first fix at (``lat_deg``, ``lon_deg``): it is
     more than ``max_km`` [km] away, so the model is for another place. None when it is not."""
-    far = _distance_km(datum, lat_deg, lon_deg)
+    far = datum_distance_km(datum, lat_deg, lon_deg)
     if far > max_km:
         return (f"the model file's datum ({datum.lat_deg:.4f}, {datum.lon_deg:.4f}) is {far:.0f} km "
                 "from the first fix: that model is for another place; give a datum, or a "
                 "model without one")
     return None
-
-
-def _distance_km(datum: Datum, lat_deg: float, lon_deg: float) -> float:
-    """Great-circle distance [km] from the datum to (lat, lon) (haversine, mean earth radius)."""
-    p1, p2 = math.radians(datum.lat_deg), math.radians(lat_deg)
-    dlon = math.radians(lon_deg - datum.lon_deg)
-    a = math.sin(0.5 * (p2 - p1)) ** 2 + math.cos(p1) * math.cos(p2) * math.sin(0.5 * dlon) ** 2
-    return 2.0 * 6371.0088 * math.asin(min(1.0, math.sqrt(a)))

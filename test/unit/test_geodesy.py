@@ -128,6 +128,23 @@ def test_great_circle_round_trip(datum):
     assert np.all(np.abs(g.great_circle_geodetic_to_ned(lat0, lon0, h0, datum)) < 1e-9)
 
 
+@pytest.mark.parametrize("datum", DATUMS, ids=IDS)
+def test_great_circle_distance_is_the_great_circle_maps_range(datum):
+    n, e, d = random_ned(seed=5, count=50)
+    lat, lon, _ = g.great_circle_ned_to_geodetic(n, e, d, datum)
+    dist = [g.great_circle_distance_m(datum.lat_deg, datum.lon_deg, la, lo)
+            for la, lo in zip(lat, lon, strict=True)]
+    np.testing.assert_allclose(dist, np.hypot(n, e), rtol=0, atol=1e-6)
+    assert g.great_circle_distance_m(datum.lat_deg, datum.lon_deg, datum.lat_deg, datum.lon_deg) == 0.0
+
+
+def test_great_circle_distance_across_the_date_line_and_to_the_antipode():
+    quarter = 0.5 * math.pi * g.MEAN_EARTH_RADIUS  # 90 deg of arc
+    assert g.great_circle_distance_m(0.0, 179.5, 0.0, -179.5) == pytest.approx(quarter / 90.0, rel=1e-12)
+    # the haversine's asin is ill-conditioned at the antipode: rounding of 1e-16 costs ~0.2 m there
+    assert g.great_circle_distance_m(10.0, 20.0, -10.0, -160.0) == pytest.approx(2.0 * quarter, abs=1.0)
+
+
 def test_radii_of_curvature():
     a, e2 = g.WGS84_A, g.WGS84_E2
     m, n = g.radii_of_curvature(0.0)

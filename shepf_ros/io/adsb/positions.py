@@ -17,21 +17,17 @@ position is dropped (it was the wrong one) and the next pair starts afresh.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
+from ...core.geodesy import great_circle_distance_m
 from .decode import decode, decode_pair
 
 REANCHOR_AFTER = 3
-EARTH_RADIUS_M = 6371008.8
 
 
 def distance_m(a: tuple[float, float], b: tuple[float, float]) -> float:
-    """Great-circle distance [m] between (lat, lon) [deg] points (haversine, spherical Earth)."""
-    p1, p2 = math.radians(a[0]), math.radians(b[0])
-    dp, dl = p2 - p1, math.radians(b[1] - a[1])
-    h = math.sin(dp / 2) ** 2 + math.cos(p1) * math.cos(p2) * math.sin(dl / 2) ** 2
-    return 2.0 * EARTH_RADIUS_M * math.asin(min(1.0, math.sqrt(h)))
+    """Great-circle distance [m] between (lat, lon) [deg] points (``geodesy.great_circle_distance_m``)."""
+    return great_circle_distance_m(a[0], a[1], b[0], b[1])
 
 
 @dataclass(frozen=True)

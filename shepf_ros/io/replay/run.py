@@ -24,6 +24,7 @@ from shepf_ros.core.estimators import make_recording_estimator
 from shepf_ros.core.types import Estimate
 from shepf_ros.estimation.params import EstimatorParams
 from shepf_ros.estimation.samples import FixSample, Sample
+from shepf_ros.estimation.start import datum_distance_km, load_configured_model
 from shepf_ros.io.bag import BagError, BagWriter, seconds_to_ns
 from shepf_ros.io.replay.decimated import Decimated
 from shepf_ros.io.replay.fix_follow import FixFollow
@@ -45,9 +46,6 @@ from shepf_ros.io.replay.smoothing import (
     add_smoothed_columns,
 )
 from shepf_ros.io.replay.sources import TRUTH_MODE, TRUTH_POSE, Event
-
-FAR_DATUM_M = 200e3  # a first fix farther than this from the datum gets a warning
-
 
 NOT_REJECTIONS = ("initializations", "resets", "started_on_baro_height", "track_lost", "height_lost",
                   "velocity_from_fixes")  # pipeline.stats keys that count events, not refused samples
@@ -190,7 +188,6 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
     """Run the pipeline over ``source`` events and write every output into ``out_dir``;
     ``smooth``: also the smoothed track (``smoothing.py``)."""
     from shepf_ros.core.estimators import warm_up
-    from shepf_ros.estimation.start import load_configured_model
 
     warm_up()  # first-call costs before the timed pass (not in its speed-up over real time)
     model = model if model is not None else load_configured_model(params)
@@ -231,10 +228,9 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
         f = rec.fix_plot.array(4)
         n, e, d = fix_to_model_ned(f[:, 1], f[:, 2], f[:, 3], datum, model.projection)
         fixes_ned = np.column_stack([f[:, 0], n, e, d])
-        n0, e0, _ = fix_to_model_ned(*rec.first_fix[1:], datum, model.projection)
-        dist0 = math.hypot(float(n0), float(e0))
-        if dist0 > FAR_DATUM_M:
-            rec.warnings.append(f"the first fix is {dist0 / 1e3:.0f} km from the datum: pass a datum "
+        dist0_km = datum_distance_km(datum, *rec.first_fix[1:3])
+        if dist0_km > params.max_datum_distance_km:  # the pipeline's own limit (estimation/start.py)
+            rec.warnings.append(f"the first fix is {dist0_km:.0f} km from the datum: pass a datum "
                                 f"(--params) or a model file without one (--model)")
     truth = rec.truth_plot.array(5)
     tx = truth[:, 1:]
