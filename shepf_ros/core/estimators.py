@@ -22,7 +22,7 @@ import numpy as np
 
 from . import bank, imm, kernels, noise, rbpf
 from .dynamics import input_map
-from .geodesy import Datum, geodetic_to_ned, great_circle_geodetic_to_ned, ned_to_geodetic
+from .geodesy import Datum, ned_to_geodetic, projection_to_ned
 from .linalg import chol_psd
 from .methods import METHODS
 from .model_file import RESAMPLING, HybridModel
@@ -164,7 +164,7 @@ class HybridEstimator:
         if not (y.has_fix and np.isfinite(y.h_m)):
             raise ValueError("initialize_from_fix needs a fix with latitude, longitude and height")
         u = _finite_array(u, (INPUT_DIM,), "u")
-        to_ned = geodetic_to_ned if self.model.projection == "tangent_plane" else great_circle_geodetic_to_ned
+        to_ned = projection_to_ned(self.model.projection)
         n, e, d = to_ned(y.lat_deg, y.lon_deg, y.h_m, self.datum)
         w = input_map(self.model.projection, y.lat_deg, y.lon_deg, y.h_m, self.datum) @ u[:3]
         x0 = np.zeros(self.model.layout.dim)

@@ -190,13 +190,40 @@ def great_circle_distance_m(lat1_deg: float, lon1_deg: float, lat2_deg: float, l
     return 2.0 * radius_m * math.asin(min(1.0, math.sqrt(a)))
 
 
+# A model's ``projection`` (model file): its NED frame at the datum is the exact WGS-84 tangent
+# plane, or the paper's great-circle map; each name -> (geodetic -> NED, NED -> geodetic).
+_PROJECTION_MAPS = {
+    "tangent_plane": (geodetic_to_ned, ned_to_geodetic),
+    "great_circle": (great_circle_geodetic_to_ned, great_circle_ned_to_geodetic),
+}
+PROJECTIONS = tuple(_PROJECTION_MAPS)  # ("tangent_plane", "great_circle")
+
+
+def _projection_maps(projection: str):
+    try:
+        return _PROJECTION_MAPS[projection]
+    except KeyError:
+        raise ValueError(f"unknown projection {projection!r}, not one of {PROJECTIONS}") from None
+
+
+def projection_to_ned(projection: str):
+    """The geodetic -> NED map ``f(lat_deg, lon_deg, h_m, datum) -> (n, e, d)`` [deg, m] of the
+    projection named ``projection`` (one of :data:`PROJECTIONS`; ``ValueError`` for another name):
+    :func:`geodetic_to_ned` or :func:`great_circle_geodetic_to_ned`."""
+    return _projection_maps(projection)[0]
+
+
+def projection_from_ned(projection: str):
+    """The NED -> geodetic map ``f(n, e, d, datum) -> (lat_deg, lon_deg, h_m)`` of the projection
+    named ``projection`` (``ValueError`` for an unknown name): the inverse of
+    :func:`projection_to_ned`'s, :func:`ned_to_geodetic` or :func:`great_circle_ned_to_geodetic`."""
+    return _projection_maps(projection)[1]
+
+
 def model_ned_to_geodetic(n, e, d, datum: Datum, projection: str):
-    """(n, e, d) [m] in a model's projection at ``datum`` -> geodetic (lat, lon [deg], h [m]):
-    :func:`great_circle_ned_to_geodetic` for ``"great_circle"``, else the tangent plane's
-    :func:`ned_to_geodetic`."""
-    if projection == "great_circle":
-        return great_circle_ned_to_geodetic(n, e, d, datum)
-    return ned_to_geodetic(n, e, d, datum)
+    """(n, e, d) [m] in a model's projection at ``datum`` -> geodetic (lat, lon [deg], h [m])
+    (:func:`projection_from_ned`)."""
+    return projection_from_ned(projection)(n, e, d, datum)
 
 
 def radii_of_curvature(lat_deg):

@@ -59,7 +59,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .geodesy import Datum
+from .geodesy import PROJECTIONS, Datum
 from .hybrid_model import (
     FEATURES,
     LATERAL,
@@ -73,7 +73,6 @@ from .hybrid_model import (
 from .model_fields import ModelFileError, array, boolean, mapping, no_unknown, number, positive, variances
 from .state import StateLayout
 
-PROJECTIONS = ("tangent_plane", "great_circle")
 RESAMPLING = ("optimal", "systematic", "multinomial", "stratified", "residual")
 PROCESS_KEYS = ("horizontal", "vertical", "level", "heading_hold", "turning", "turn_rate",
                 "lateral_acceleration", "velocity_bias", "baro_bias", "timing", "acceleration")

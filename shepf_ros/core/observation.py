@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from .frames import wrap_pi
-from .geodesy import Datum, geodetic_residual_to_metres, great_circle_ned_to_geodetic, ned_to_geodetic
+from .geodesy import Datum, geodetic_residual_to_metres, projection_from_ned
 from .state import StateLayout
 from .types import BARO, EAST, GNSS_UP, NORTH, TRACK, TURN_RATE, Measurement
 
@@ -40,7 +40,7 @@ class Observer:
         self.datum = datum
         self.projection = projection
         self.layout = layout
-        self._to_geodetic = ned_to_geodetic if projection == "tangent_plane" else great_circle_ned_to_geodetic
+        self._to_geodetic = projection_from_ned(projection)
         self._vb = layout.slice_of(("bv_n", "bv_e", "bv_d")) if layout.has("bv_n") else None
         self._bb = layout.index("b_baro") if layout.has("b_baro") else None
 

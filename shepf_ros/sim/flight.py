@@ -216,12 +216,11 @@ class SimulatedFlight:
 
     def x_in(self, projection: str) -> np.ndarray:
         """The true state (K, 4) in the NED convention of ``projection`` (see :meth:`truth_at`)."""
-        if projection == "tangent_plane":
+        to_ned = geodesy.projection_to_ned(projection)  # ValueError for an unknown name
+        if projection == "tangent_plane":  # the frame the truth is flown in
             return self.x_true
-        if projection != "great_circle":
-            raise ValueError(f"unknown projection {projection!r}")
         lat, lon, h = self.geodetic_true.T
-        n, e, d = geodesy.great_circle_geodetic_to_ned(lat, lon, h, self.datum)
+        n, e, d = to_ned(lat, lon, h, self.datum)
         psi = wrap_2pi(np.arctan2(np.gradient(e, self.t), np.gradient(n, self.t)))
         return np.column_stack([n, e, d, psi])
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from shepf_ros.core import smoother
 from shepf_ros.core.estimators import make_recording_estimator
-from shepf_ros.core.geodesy import geodetic_to_ned, great_circle_geodetic_to_ned, rotate_local_ned_to_datum
+from shepf_ros.core.geodesy import projection_to_ned, rotate_local_ned_to_datum
 from shepf_ros.core.model_file import HybridModel
 from shepf_ros.estimation.params import EstimatorParams
 from shepf_ros.estimation.pipeline import EstimationPipeline
@@ -133,7 +133,7 @@ def _trace(estimates, pipe, wall) -> Trace:
 
 def run_raw(flight: SimulatedFlight, projection: str) -> Trace:
     """The raw fix conversion (module docstring)."""
-    to_ned = geodetic_to_ned if projection == "tangent_plane" else great_circle_geodetic_to_ned
+    to_ned = projection_to_ned(projection)
     velocity = {s.stamp: s.v_ned for s in flight.samples() if isinstance(s, VelocitySample)}
     ts, xs = [], []
     t0 = time.perf_counter()

@@ -145,6 +145,22 @@ def test_great_circle_distance_across_the_date_line_and_to_the_antipode():
     assert g.great_circle_distance_m(10.0, 20.0, -10.0, -160.0) == pytest.approx(2.0 * quarter, abs=1.0)
 
 
+def test_projections_by_name():
+    assert g.PROJECTIONS == ("tangent_plane", "great_circle")
+    assert g.projection_to_ned("tangent_plane") is g.geodetic_to_ned
+    assert g.projection_from_ned("tangent_plane") is g.ned_to_geodetic
+    assert g.projection_to_ned("great_circle") is g.great_circle_geodetic_to_ned
+    assert g.projection_from_ned("great_circle") is g.great_circle_ned_to_geodetic
+    for name in ("", "mercator", "Tangent_Plane"):
+        with pytest.raises(ValueError, match="unknown projection"):
+            g.projection_to_ned(name)
+        with pytest.raises(ValueError, match="unknown projection"):
+            g.projection_from_ned(name)
+    from shepf_ros.core.model_file import PROJECTIONS  # the model file's choices, the same tuple
+
+    assert PROJECTIONS is g.PROJECTIONS
+
+
 def test_radii_of_curvature():
     a, e2 = g.WGS84_A, g.WGS84_E2
     m, n = g.radii_of_curvature(0.0)

@@ -162,9 +162,7 @@ def plot_track(path: Path, log: EstimateLog, fixes_ned: np.ndarray, truth_t, tru
 # ------------------------------------------------------------------------------ truth
 def to_model_ned(lat_deg, lon_deg, h_m, datum: geodesy.Datum, projection: str):
     """Geodetic -> (n, e, d) [m] in the model's projection at ``datum`` (the estimator's frame)."""
-    if projection == "great_circle":
-        return geodesy.great_circle_geodetic_to_ned(lat_deg, lon_deg, h_m, datum)
-    return geodesy.geodetic_to_ned(lat_deg, lon_deg, h_m, datum)
+    return geodesy.projection_to_ned(projection)(lat_deg, lon_deg, h_m, datum)
 
 
 def horizontal_ne(lat_deg, lon_deg, datum: geodesy.Datum, projection: str):
