@@ -1,5 +1,10 @@
 """Plain constants of the compiled kernels: the tile width, the series bounds, and values of
-the numpy modules repeated here so that the kernels see plain constants."""
+the numpy modules repeated here so that the kernels see plain constants.
+
+Copies, not imports: numba freezes a global into the compiled code and the kernels' cache is
+stamped with this package's digest only (``compilation.py``), so a changed original elsewhere
+would not recompile them; ``test/unit/core/test_kernel_constants.py`` checks every copy against
+its original."""
 from __future__ import annotations
 
 import math
