@@ -22,18 +22,14 @@ state (zero if the layout has none):
   rate and speed);
 * vertical: ``d += w_d dt + a_d dt^2 / 2``; bias states are constant;
 * slow vehicles (ground speed below ``CRUISE_SPEED``): the horizontal step blends towards the
-  velocity vector itself, ``w_h dt + a_h dt^2 / 2``, reached below ``SLOW_SPEED``. A track has no
-  meaning at rest: with the step along ``psi`` at the speed ``|w|``, the velocity noise of a
-  hovering multicopter (always a positive speed) drifted the position along a stale ``psi``
-  (1 m in 20 s on the PX4 log), and a vehicle leaving on a new track moved backwards until
-  ``psi`` caught up. Above ``CRUISE_SPEED`` (every aircraft in flight) the step is the paper's.
+  velocity vector itself, ``w_h dt + a_h dt^2 / 2``, reached below ``SLOW_SPEED`` (a track has
+  no meaning at rest; decisions.md C12). Above ``CRUISE_SPEED`` (every aircraft in flight) the
+  step is the paper's.
 
 With a turn-rate state ``omega`` in the layout, the turning model turns at that state's rate
 instead of the inputs': a turn is then carried through a gap in the data at the rate estimated
 before it. ``omega`` is a random walk in every mode (noise.py), and heading hold simply does not
-use it: the modes then differ only in what they predict for ``psi``, so a sharper or wider
-``omega`` never favours one of them (a mode whose ``omega`` were pinned at zero, or relaxed to a
-wide prior, would win or lose on the turn-rate row by its spread alone).
+use it: the modes then differ only in what they predict for ``psi`` (decisions.md C3).
 """
 from __future__ import annotations
 

@@ -2,14 +2,12 @@
 SR-UKF over the continuous state (a Rao-Blackwellised particle filter; Andrieu & Doucet 2002,
 Fearnhead & Clifford 2003). A pure function over a small state record.
 
-Why this form (and not the paper's sampling of the continuous state, eq. 12): given the inputs
-and the mode history, the continuous posterior is Gaussian to the UKF's accuracy, so sampling
-it only adds Monte-Carlo noise (measured on the first core: weights collapsed onto one particle
-at the first fixes, 6.4 / 5.2 m against the SR-UKF's 0.99 / 0.73 m). What is genuinely
-non-Gaussian is the discrete part: *which* mode, and *when* the switch at a guard happened.
-That is what the particles carry: each is one mode history, with its own UKF (so its own psi
-through a turn, its own position after a late or early switch), and its own switching time at
-each guard (the guard probability is evaluated on the particle's own state).
+Given the inputs and the mode history the continuous posterior is Gaussian to the UKF's
+accuracy, so the particles carry only the discrete part (not the paper's sampling of the
+continuous state, eq. 12; why: decisions.md C6): *which* mode, and *when* the switch at a guard
+happened. Each particle is one mode history, with its own UKF (so its own psi through a turn,
+its own position after a late or early switch), and its own switching time at each guard (the
+guard probability is evaluated on the particle's own state).
 
 Per step, with particles ``p`` (mode ``m_p``, weight ``w_p``):
 

@@ -1,11 +1,10 @@
 """Mode evidence from the measured vertical speed: what tells a level mode from a climb or descent.
 
 The vertical sub-models use the velocity sample differently (dynamics.py): climb and descent
-integrate its vertical component, constant height sets it to zero. A filter in a level mode
-therefore never looks at the measured vertical speed, and a level-off the guards let happen 2 s
-early (the aircraft still descending) is noticed only through the barometer, metres later.
-Here the sample's vertical component is what it is, a measurement, with a density under each
-vertical sub-model:
+integrate its vertical component, constant height sets it to zero, so a filter in a level mode
+never looks at the measured vertical speed (why that needed evidence: decisions.md C13). Here
+the sample's vertical component is what it is, a measurement, with a density under each
+vertical sub-model (speeds [m/s]):
 
 * constant height: the true vertical speed is zero up to the altitude hold's wander, so the
   bias-corrected local down speed ``r = v_d - b_d`` is ``N(0, var_level + var_vd + P_bb)``
@@ -17,13 +16,7 @@ vertical sub-model:
   uniform over ``[-v_max, v_max]``, density ``1 / (2 v_max)``.
 
 The level density is capped at the climb / descent one: the evidence can only count *against*
-a level mode (a vertical speed too large for level flight), never for it. A climb or descent
-holds its rate from sample to sample, so a sample that fits level flight fits a rate near zero
-as well, which the per-sample uniform density does not see; uncapped, an inflated velocity
-noise (the paper's 10 m/s) made a 4 m/s descent more likely under level flight at every sample
-(constant-rate IMM, misspecified, seeds 0-1: height 12.6 / 15.4x the limit, capped 6.3 / 9.3x;
-the paper's SR-UKF 5.9 / 9.3x -> 5.9 / 9.0x; the matched and surveillance regimes unchanged
-on those seeds).
+a level mode (a vertical speed too large for level flight), never for it (decisions.md C13).
 
 The step adds this log density to each filter's (mode history's) weight whenever a velocity
 sample comes with the measurement. It updates no state: the level sub-model keeps ignoring the
