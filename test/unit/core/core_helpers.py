@@ -200,3 +200,11 @@ def switching_truth(seed, steps=200, descent=(60, 130), v_d=6.0):
 def metric_fix(z):
     """A Measurement carrying the linear observer's (n, e, h) in its (lat, lon, h) fields."""
     return Measurement.fix(z[0], z[1], z[2])
+
+
+def smoothed_arrays(rec):
+    """A smoother recorder's smoothed track as arrays: t (T,), x (T, n), P (T, n, n), mode
+    probabilities (T, M)."""
+    out = rec.smooth()
+    return (np.array([s.t for s in out]), np.array([s.x for s in out]), np.array([s.P for s in out]),
+            np.array([s.mode_probabilities for s in out]))
