@@ -20,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from shepf_ros.core.smoother import SmoothingRecorder
+from shepf_ros.core.smoother import SmoothedEstimate, SmoothingRecorder
+from shepf_ros.core.state import BASE_STATES
 from shepf_ros.io import messages
 from shepf_ros.io.bag import jazzy_typestore, seconds_to_ns
 from shepf_ros.io.replay.outputs import OUT_SMOOTHED_POSE, OUT_SMOOTHED_PROBS
@@ -33,8 +34,10 @@ def peak_memory_mb() -> float:
 
 @dataclass
 class SmoothedTrack:
-    """The smoothed estimates, in time order: ``t`` (T,) [s], ``x`` (T, 4) n, e, d [m], psi [rad],
-    ``P`` (T, 4, 4), ``alpha`` (T, M) mode probabilities."""
+    """The smoothed estimates of a whole recording as arrays over its steps, in time order (the
+    columns of ``estimates.csv`` and the metrics; :meth:`steps` gives them one step at a time):
+    ``t`` (T,) [s], ``x`` (T, 4) n, e, d [m], psi [rad], ``P`` (T, 4, 4), ``alpha`` (T, M) mode
+    probabilities."""
 
     t: np.ndarray
     x: np.ndarray
@@ -46,10 +49,10 @@ class SmoothedTrack:
     def map_mode(self) -> np.ndarray:
         return np.argmax(self.alpha, axis=1)
 
-    def steps(self) -> list[SmoothedStep]:
-        """Each smoothed step as an estimate-like record (what the message builders and
-        ``io.tables.output.estimates_frame`` read)."""
-        return [SmoothedStep(self.t[i], self.x[i], self.P[i], self.alpha[i], self.mode_names)
+    def steps(self) -> list[SmoothedEstimate]:
+        """Each smoothed step as the core's record of one (x (4,), P (4, 4): the base states),
+        what the message builders and ``io.tables.output.estimates_frame`` read."""
+        return [SmoothedEstimate(self.t[i], self.x[i], self.P[i], self.alpha[i], self.mode_names, BASE_STATES)
                 for i in range(self.t.size)]
 
 
@@ -98,21 +101,6 @@ def smoothed_track(recorder: SmoothingRecorder) -> SmoothedTrack | None:
     for i, (ti, xi, Pi, ai) in zip(range(T - 1, -1, -1), recorder.iter_smoothed(), strict=True):
         t[i], x[i], P[i], alpha[i] = ti, xi[:4], Pi[:4, :4], ai
     return SmoothedTrack(t, x, P, alpha, recorder.mode_names)
-
-
-@dataclass
-class SmoothedStep:
-    """One smoothed step: ``t`` [s], ``x`` (4,), ``P`` (4, 4), ``mode_probabilities`` (M,)."""
-
-    t: float
-    x: np.ndarray
-    P: np.ndarray
-    mode_probabilities: np.ndarray
-    mode_names: tuple[str, ...]
-
-    @property
-    def map_mode(self) -> int:
-        return int(np.argmax(self.mode_probabilities))
 
 
 def add_smoothed_columns(path: Path, track: SmoothedTrack) -> None:
