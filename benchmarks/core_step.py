@@ -128,7 +128,7 @@ def grow(est, data, budget):
     while k < len(data) - 1:
         est.step(k * DT, data[k - 1][0], data[k][1])
         k += 1
-        if not est.cfg.particles or est.state.bank.x.shape[0] >= budget:
+        if est.cfg.particles is None or est.state.bank.x.shape[0] >= budget:
             break
     return k
 
@@ -148,7 +148,7 @@ def time_steps(model, method, N, data, steps, backend):
             t0 = time.perf_counter()
             est.step(k * DT, data[k - 1][0], data[k][1])
             times.append(time.perf_counter() - t0)
-            cands.append(n_prev * M if est.cfg.particles else M)  # filters updated in the step
+            cands.append(M if est.cfg.particles is None else n_prev * M)  # filters updated in the step
     t = np.array(times) * 1e3
     return float(np.median(t)), float(t.min()), float(np.mean(cands))
 
@@ -172,7 +172,8 @@ def naive_bank(model, count, seed=3):
         def fx(s, dt, u=None, A=None, turning=turning, level=level):
             return propagate(s[None], u, dt, A, layout, turning, level)[0]
 
-        pts = MerweScaledSigmaPoints(n, model.alpha, model.beta, model.kappa)
+        fs = model.filter_defaults
+        pts = MerweScaledSigmaPoints(n, fs.alpha, fs.beta, fs.kappa)
         f = UnscentedKalmanFilter(n, 6, DT, lambda s: s[:6], fx, pts, residual_x=layout.residual,
                                   x_mean_fn=lambda S, W: layout.mean(S, W, 0))
         f.x = x0 + rng.normal(0, 1, n) * np.sqrt(model.P0)

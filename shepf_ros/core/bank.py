@@ -15,9 +15,10 @@ from scipy.stats import chi2
 
 from . import kernels, noise
 from .dynamics import propagate
+from .filter_config import FilterConfig, FilterSettings
 from .geodesy import MEAN_EARTH_RADIUS, _ned_rotation, geodetic_to_ecef, radii_of_curvature
+from .hybrid_model import HybridModel
 from .linalg import chol_psd
-from .model_file import HybridModel
 from .noise import NoiseState
 from .observation import Observer, speed
 from .sigma_points import SigmaWeights
@@ -68,8 +69,9 @@ class MeasurementResult(NamedTuple):
     refused: tuple[str, ...] = ()  # the GATE_GROUPS names the gate refused
 
 
-def sigma_weights(model: HybridModel) -> SigmaWeights:
-    return SigmaWeights(model.layout.dim, model.alpha, model.beta, model.kappa)
+def sigma_weights(model: HybridModel, settings: FilterSettings) -> SigmaWeights:
+    """The sigma-point weights of the model's state with the settings' alpha, beta, kappa."""
+    return SigmaWeights(model.layout.dim, settings.alpha, settings.beta, settings.kappa)
 
 
 def predict(model: HybridModel, ns: NoiseState, x: np.ndarray, S: np.ndarray, mode: np.ndarray,
@@ -211,10 +213,11 @@ def mixture_moments(x: np.ndarray, S: np.ndarray, w: np.ndarray, model: HybridMo
     return m, 0.5 * (P + P.T)
 
 
-def update(model: HybridModel, observer: Observer, ns: NoiseState, x: np.ndarray, S: np.ndarray,
-           w_prior: np.ndarray, y: Measurement, ctx: StepContext, sw: SigmaWeights, adaptive: bool,
+def update(model: HybridModel, observer: Observer, cfg: FilterConfig, ns: NoiseState, x: np.ndarray,
+           S: np.ndarray, w_prior: np.ndarray, y: Measurement, ctx: StepContext, sw: SigmaWeights,
            gate: float | None) -> MeasurementResult:
-    """Measurement update of every filter with y; VB noise update on the prior mixture.
+    """Measurement update of every filter with y; VB noise update on the prior mixture (with
+    ``cfg.adaptive``).
 
     w_prior (B,): the filters' prior weights (mixture for the NIS and the VB statistics);
     gate: probability of rejecting a consistent position measurement, or None to fuse
@@ -242,7 +245,7 @@ def update(model: HybridModel, observer: Observer, ns: NoiseState, x: np.ndarray
                                  layout.residual)
     reported = y.reported_variances()
     ref = noise.reference_variances(model, reported, rows)
-    R = noise.measurement_variances(ns, model, rows, ref, reported, speeds, adaptive)
+    R = noise.measurement_variances(ns, model, rows, ref, reported, speeds, cfg.adaptive)
     if TRACK in rows:
         x2, S2 = _set_psi_from_track(x, S, y, ctx, observer, float(R[list(rows).index(TRACK)]))
         if x2 is not x:
@@ -273,8 +276,8 @@ def update(model: HybridModel, observer: Observer, ns: NoiseState, x: np.ndarray
         rows, yv, ref, R, r, rbar = rows[keep], yv[keep], ref[keep], R[keep], r[:, keep], rbar[keep]
         spread = spread[np.ix_(keep, keep)]
         pm = _keep_rows(pm, keep)
-    if adaptive:
-        ns, R_vb = noise.vb_update(ns, model, rows, ref, reported, rbar, np.diag(spread))
+    if cfg.adaptive:
+        ns, R_vb = noise.vb_update(ns, model, cfg.settings, rows, ref, reported, rbar, np.diag(spread))
         R = np.where(np.isnan(R_vb), R, R_vb)
     if isinstance(pm, _KernelPrediction):
         keep_rows = None if not refused.any() else keep

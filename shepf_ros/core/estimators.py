@@ -22,23 +22,13 @@ import numpy as np
 
 from . import bank, imm, kernels, noise, rbpf
 from .dynamics import input_map
+from .filter_config import RESAMPLING, FilterConfig
 from .geodesy import Datum, geodetic_to_ned, great_circle_geodetic_to_ned, ned_to_geodetic
+from .hybrid_model import HybridModel
 from .linalg import chol_psd
 from .methods import METHODS
-from .model_file import RESAMPLING, HybridModel
 from .observation import Observer
 from .types import INPUT_DIM, Estimate, Measurement
-
-
-@dataclasses.dataclass(frozen=True)
-class FilterConfig:
-    """What the method switches on: particles (the budget of mode histories; 0 = Gaussian
-    bank), noise adaptation, constant-rate (IMM) transitions."""
-
-    method: str
-    particles: int
-    adaptive: bool
-    constant_rates: bool
 
 
 class EstimatorState(NamedTuple):
@@ -60,8 +50,8 @@ class StepResult(NamedTuple):
 def initial_state(model: HybridModel, cfg: FilterConfig, t: float, x0: np.ndarray,
                   P0: np.ndarray) -> EstimatorState:
     S0 = chol_psd(P0)
-    b = rbpf.initial(model, x0, S0) if cfg.particles else imm.initial(model, x0, S0)
-    return EstimatorState(t, b, noise.initial_noise(model), x0.copy(), P0.copy(), 0)
+    b = imm.initial(model, x0, S0) if cfg.particles is None else rbpf.initial(model, x0, S0)
+    return EstimatorState(t, b, noise.initial_noise(model, cfg.settings), x0.copy(), P0.copy(), 0)
 
 
 def step_context(model: HybridModel, observer: Observer, state: EstimatorState, u: np.ndarray,
@@ -103,16 +93,14 @@ def step(model: HybridModel, observer: Observer, cfg: FilterConfig, state: Estim
     ctx = step_context(model, observer, state, u, dt, held_s, span_s)
     ns = state.noise
     if y is not None and y.velocity is not None:
-        ns = noise.observe_velocity(ns, t, y.velocity, model, cfg.adaptive)
+        ns = noise.observe_velocity(ns, t, y.velocity, cfg.settings, cfg.adaptive)
     if y is not None and not model.track_measurement and y.velocity is not None:
         y = dataclasses.replace(y, velocity=None)
         y = None if y.rows.size == 0 else y
     if isinstance(state.bank, rbpf.ParticleBank):
-        b, ns, out = rbpf.step(model, observer, state.bank, ns, ctx, y, gate, cfg.adaptive,
-                               cfg.constant_rates, cfg.particles, rng, record)
+        b, ns, out = rbpf.step(model, observer, cfg, state.bank, ns, ctx, y, gate, rng, record)
     else:
-        b, ns, out = imm.step(model, observer, state.bank, ns, ctx, y, gate, cfg.adaptive, cfg.constant_rates,
-                              record)
+        b, ns, out = imm.step(model, observer, cfg, state.bank, ns, ctx, y, gate, record)
     layout = model.layout
     v = u[:3] - (out.x[layout.slice_of(("bv_n", "bv_e", "bv_d"))] if layout.has("bv_n") else 0.0)
     new = EstimatorState(t, b, ns, out.x, out.P, state.n_fallback + out.n_fallback)
@@ -216,7 +204,7 @@ class HybridEstimator:
             innovation_nis=out.nis,
             diagnostics={"n_eff": out.n_eff, "downdate_fallbacks": state.n_fallback,
                          "rejected": out.rejected, "refused": out.refused, "rows": out.n_rows,
-                         "particles": int(state.bank.x.shape[0]) if self.cfg.particles else 0},
+                         "particles": 0 if self.cfg.particles is None else int(state.bank.x.shape[0])},
             transition=transition,
         )
         return self.last
@@ -232,14 +220,16 @@ def make_estimator(model: HybridModel, method: str = "asr_upf", particles: int =
     (ignored by the others); seed: int or ``numpy.random.Generator``; datum: overrides the model
     file's datum; forgetting_factor, resampling override the model file's filter section;
     record_transitions: every estimate carries what the smoother needs (``smoother.py``).
-    Other model settings (noise, states) are changed with ``dataclasses.replace(model, ...)``.
+    The filter's settings (``filter_config.FilterConfig``) start from the model file's
+    (``model.filter_defaults``); the model's own (noise, states) are changed with
+    ``dataclasses.replace(model, ...)``.
     """
     if method not in METHODS:
         raise ValueError(f"method: {method!r} is not one of {METHODS}")
     datum = datum if datum is not None else model.datum
     if datum is None:
         raise ValueError("no datum: the model file has none, pass datum=Datum(lat, lon, h)")
-    changes: dict[str, Any] = {}
+    changes: dict[str, Any] = {}  # to the model file's filter settings
     if forgetting_factor is not None:
         if not 0 < forgetting_factor <= 1:
             raise ValueError(f"forgetting_factor must be in (0, 1], got {forgetting_factor}")
@@ -248,16 +238,16 @@ def make_estimator(model: HybridModel, method: str = "asr_upf", particles: int =
         if resampling not in RESAMPLING:
             raise ValueError(f"resampling: {resampling!r} is not one of {RESAMPLING}")
         changes["resampling"] = resampling
-    model = dataclasses.replace(model, **changes) if changes else model
-    n = 0
+    n: int | None = None  # a Gaussian bank
     if method == "asr_upf":
         if int(particles) != particles or particles < 2:
             raise ValueError(f"particles must be an integer >= 2, got {particles}")
         n = int(particles)
     if method == "imm_ukf" and model.imm_rates is None:
         raise ValueError(f"model {model.name!r} has no imm_rates: the IMM needs constant switching rates")
+    settings = dataclasses.replace(model.filter_defaults, **changes)
     cfg = FilterConfig(method, n, adaptive=method in ("asr_upf", "asr_ukf"),
-                       constant_rates=method == "imm_ukf")
+                       constant_rates=method == "imm_ukf", settings=settings)
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     warm_up()
     est = HybridEstimator(model, cfg, rng, datum)
@@ -302,7 +292,8 @@ def warm_up() -> float:
     u = np.array([-40.0, 70.0, 3.0, 0.5, 0.3, 0.0])
     y = (Measurement.fix(lat, lon, h).merge(Measurement.height(h + 3.0)).merge(Measurement.track(u[:3]))
          .merge(Measurement.imu(u[3:])))
-    for cfg in (FilterConfig("asr_upf", 8, True, False), FilterConfig("asr_ukf", 0, True, False)):
+    for cfg in (FilterConfig("asr_upf", 8, True, False, model.filter_defaults),
+                FilterConfig("asr_ukf", None, True, False, model.filter_defaults)):
         est = HybridEstimator(model, cfg, np.random.default_rng(0), model.datum)
         est.initialize_from_fix(0.0, y, u)
         for k in (1, 2):

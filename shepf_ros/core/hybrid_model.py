@@ -1,5 +1,7 @@
-"""The hybrid model: a procedure's modes, guards, noise and filter settings, as the estimators
-use it (a frozen record, built and validated from a model file by :mod:`.model_file`).
+"""The hybrid model: a procedure's modes, guards and noise, as the estimators use it (a frozen
+record, built and validated from a model file by :mod:`.model_file`). The filter's settings are
+apart (:mod:`.filter_config`); the model keeps only the ones its file asks for
+(``filter_defaults``), which ``estimators.make_estimator`` starts from.
 
 Modes are products of a lateral sub-mode (``LATERAL``) and a vertical one (``VERTICAL``);
 guards act on the features ``FEATURES`` (:mod:`.model_file` gives their meaning, the
@@ -11,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .filter_config import FilterSettings
 from .geodesy import Datum
 from .state import StateLayout
 
@@ -90,17 +93,12 @@ class HybridModel:
     process: ProcessNoise
     terminal_modes: tuple[int, ...] = ()
     unused_modes: tuple[int, ...] = ()
-    alpha: float = 1.0
-    beta: float = 2.0
-    kappa: float = 0.0
-    forgetting_factor: float = 0.99
-    prior_strength: float = 2.0
-    velocity_noise_window: float = 100.0
-    mode_epsilon: float = 1e-6
-    resampling: str = "optimal"
     level_vertical_speed_var: float | None = None  # [m^2/s^2] (vertical_speed.py); None: no such evidence
     vertical_speed_max: float = 20.0  # [m/s] climb / descent speeds are uniform within +-this
-    reported_scale_min: float = 1.0  # floor of the adaptive R scale of a row that reports its variance
+    # floor of the adaptive R scale of a row that reports its variance: what the sensors' reports
+    # mean (an estimate: 1; a bound, as an ADS-B NACp: below 1), so the model's, as r_max is
+    reported_scale_min: float = 1.0
+    filter_defaults: FilterSettings = FilterSettings()  # the model file's filter section
 
     @property
     def mode_names(self) -> tuple[str, ...]:

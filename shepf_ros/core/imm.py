@@ -4,7 +4,7 @@
 Per step: transition rows from each mode's estimate at k-1 (guards, or constant rates for the
 IMM), predicted mode probabilities (eq. 22), mixing (eq. 19: each mode starts from the
 moment-matched mixture of the modes that lead into it), time update of each *active* mode
-(predicted probability above ``mode_epsilon``; the others are skipped and keep their prior
+(predicted probability above ``FilterSettings.mode_epsilon``; the others are skipped and keep their prior
 probability), then with a measurement: the mixture's NIS for gating, the VB noise update on the
 mixture (adaptive methods), each mode's SR-UKF update, its likelihood ``N(r; 0, S_y S_y^T)``
 (eq. 23), times the velocity's vertical-speed evidence where the model has it
@@ -18,8 +18,9 @@ from typing import NamedTuple
 import numpy as np
 
 from . import bank, vertical_speed
+from .filter_config import FilterConfig
+from .hybrid_model import HybridModel
 from .linalg import tria
-from .model_file import HybridModel
 from .noise import NoiseState
 from .observation import Observer
 from .smoother_forward import Transition, covariance, gaussian_transition
@@ -60,27 +61,26 @@ def initial(model: HybridModel, x0: np.ndarray, S0: np.ndarray) -> GaussianBank:
                         alpha, alpha > 0)
 
 
-def step(model: HybridModel, observer: Observer, gb: GaussianBank, ns: NoiseState, ctx: bank.StepContext,
-         y: Measurement | None, gate: float | None, adaptive: bool, constant_rates: bool,
-         record: bool = False):
+def step(model: HybridModel, observer: Observer, cfg: FilterConfig, gb: GaussianBank, ns: NoiseState,
+         ctx: bank.StepContext, y: Measurement | None, gate: float | None, record: bool = False):
     """One Gaussian hybrid step; returns ``(bank, noise, StepOutput)``. ``record``: also the
     step's :class:`smoother_forward.Transition` in ``StepOutput.transition``."""
     M = len(model.modes)
     modes = np.arange(M)
     P_prev = gb.S @ np.swapaxes(gb.S, -1, -2)
-    if constant_rates:
+    if cfg.constant_rates:
         gamma = constant_rate_matrix(model, modes, ctx.dt)
     else:
         f, Cf = guard_features(gb.x, P_prev, ctx.u, ctx.A_mid, observer)
         gamma = guard_matrix(model, modes, f, Cf, ctx.dt)
     gamma = np.where(gb.active[:, None], gamma, 0.0)  # stale modes lead nowhere
     prior = gamma.T @ gb.alpha  # (M,) eq. 22
-    active = prior > model.mode_epsilon
+    active = prior > cfg.settings.mode_epsilon
     if not active.any():
         active = prior == prior.max()
     ia = np.flatnonzero(active)
     x, S = _mix(model, gb, gamma, ia)
-    sw = bank.sigma_weights(model)
+    sw = bank.sigma_weights(model, cfg.settings)
     n_fb = 0
     x0, S0, C = x[ia], S[ia], None
     if ctx.dt > 0:
@@ -92,7 +92,7 @@ def step(model: HybridModel, observer: Observer, gb: GaussianBank, ns: NoiseStat
     refused: tuple[str, ...] = ()
     if y is not None:
         w_prior = prior[ia] / prior[ia].sum()
-        res = bank.update(model, observer, ns, x[ia], S[ia], w_prior, y, ctx, sw, adaptive, gate)
+        res = bank.update(model, observer, cfg, ns, x[ia], S[ia], w_prior, y, ctx, sw, gate)
         nis, n_rows, rejected, refused, ns = res.nis, res.n_rows, res.rejected, res.refused, res.noise
         n_fb += res.n_fallback
         x[ia], S[ia] = res.x, res.S  # the rows the gate kept (all of them, or none)

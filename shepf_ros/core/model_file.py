@@ -1,4 +1,6 @@
-"""Hybrid model files (YAML): states, modes, transitions, projection, noise and filter settings.
+"""Hybrid model files (YAML): states, modes, transitions, projection, noise, and the filter
+settings the model was made with (``filter``: read into a ``filter_config.FilterSettings``, the
+model's ``filter_defaults``, never into the model's own fields).
 
 A new procedure is a new file, not new code. Format (``data/base_turn.yaml`` is an example)::
 
@@ -59,6 +61,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from .filter_config import RESAMPLING, FilterSettings
 from .geodesy import Datum
 from .hybrid_model import (
     FEATURES,
@@ -74,7 +77,6 @@ from .model_fields import ModelFileError, array, boolean, mapping, no_unknown, n
 from .state import StateLayout
 
 PROJECTIONS = ("tangent_plane", "great_circle")
-RESAMPLING = ("optimal", "systematic", "multinomial", "stratified", "residual")
 PROCESS_KEYS = ("horizontal", "vertical", "level", "heading_hold", "turning", "turn_rate",
                 "lateral_acceleration", "velocity_bias", "baro_bias", "timing", "acceleration")
 
@@ -134,15 +136,6 @@ def parse_model(doc: dict) -> HybridModel:
     noise = mapping(doc.get("noise"), "noise")
     no_unknown(noise, {"P0", "velocity_var", "acceleration_var", "R0", "R0_baro", "process", "r_max",
                        "level_vertical_speed_var", "vertical_speed_max", "reported_scale_min"}, "noise")
-    filt = mapping(doc.get("filter"), "filter")
-    no_unknown(filt, {"alpha", "beta", "kappa", "forgetting_factor", "prior_strength",
-                      "velocity_noise_window", "mode_epsilon", "resampling"}, "filter")
-    resampling = filt.get("resampling", "optimal")
-    if resampling not in RESAMPLING:
-        raise ModelFileError(f"filter.resampling: {resampling!r} is not one of {RESAMPLING}")
-    b = number(filt.get("forgetting_factor", 0.99), "filter.forgetting_factor")
-    if not 0 < b <= 1:
-        raise ModelFileError(f"filter.forgetting_factor: must be in (0, 1], got {b}")
     R0 = variances(noise.get("R0"), 3, "noise.R0")
     model = HybridModel(
         name=str(doc.get("name", "unnamed")),
@@ -168,6 +161,29 @@ def parse_model(doc: dict) -> HybridModel:
         terminal_modes=tuple(_mode_index(n, index, "terminal_modes")
                              for n in doc.get("terminal_modes") or []),
         unused_modes=tuple(_mode_index(n, index, "unused_modes") for n in doc.get("unused_modes") or []),
+        level_vertical_speed_var=None if noise.get("level_vertical_speed_var") is None
+        else positive(noise["level_vertical_speed_var"], "noise.level_vertical_speed_var"),
+        vertical_speed_max=positive(noise.get("vertical_speed_max", 20.0), "noise.vertical_speed_max"),
+        reported_scale_min=_fraction(noise.get("reported_scale_min", 1.0), "noise.reported_scale_min"),
+        filter_defaults=_filter_settings(doc.get("filter"), layout.dim),
+    )
+    _check_rows(model)
+    _check_graph(model)
+    return model
+
+
+def _filter_settings(value, n: int) -> FilterSettings:
+    """The ``filter`` section: the filter's settings the model was made with, for n states."""
+    filt = mapping(value, "filter")
+    no_unknown(filt, {"alpha", "beta", "kappa", "forgetting_factor", "prior_strength",
+                      "velocity_noise_window", "mode_epsilon", "resampling"}, "filter")
+    resampling = filt.get("resampling", "optimal")
+    if resampling not in RESAMPLING:
+        raise ModelFileError(f"filter.resampling: {resampling!r} is not one of {RESAMPLING}")
+    b = number(filt.get("forgetting_factor", 0.99), "filter.forgetting_factor")
+    if not 0 < b <= 1:
+        raise ModelFileError(f"filter.forgetting_factor: must be in (0, 1], got {b}")
+    settings = FilterSettings(
         alpha=positive(filt.get("alpha", 1.0), "filter.alpha"),
         beta=number(filt.get("beta", 2.0), "filter.beta"),
         kappa=number(filt.get("kappa", 0.0), "filter.kappa"),
@@ -177,18 +193,11 @@ def parse_model(doc: dict) -> HybridModel:
                                        "filter.velocity_noise_window"),
         mode_epsilon=positive(filt.get("mode_epsilon", 1e-6), "filter.mode_epsilon"),
         resampling=resampling,
-        level_vertical_speed_var=None if noise.get("level_vertical_speed_var") is None
-        else positive(noise["level_vertical_speed_var"], "noise.level_vertical_speed_var"),
-        vertical_speed_max=positive(noise.get("vertical_speed_max", 20.0), "noise.vertical_speed_max"),
-        reported_scale_min=_fraction(noise.get("reported_scale_min", 1.0), "noise.reported_scale_min"),
     )
-    _check_rows(model)
-    _check_graph(model)
-    lam = model.alpha**2 * (layout.dim + model.kappa) - layout.dim
-    if not layout.dim + lam > 0:
+    if not settings.alpha**2 * (n + settings.kappa) > 0:
         raise ModelFileError(f"filter.alpha, filter.kappa: n + lambda = alpha^2 (n + kappa) must be > 0 "
-                             f"for the {layout.dim} states (alpha={model.alpha}, kappa={model.kappa})")
-    return model
+                             f"for the {n} states (alpha={settings.alpha}, kappa={settings.kappa})")
+    return settings
 
 
 def _initial_variances(value, layout: StateLayout) -> np.ndarray:

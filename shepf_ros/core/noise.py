@@ -39,7 +39,8 @@ divided by the squared ground speed (observation.py).
 **Adapting R.** Variational-Bayes adaptive measurement noise (Särkkä & Nummenmaa 2009): per row
 (north, east, GNSS up, baro) an inverse-gamma posterior ``IG(alpha, beta)`` on a *scale* ``s``
 of a reference variance ``r_ref`` (the variance the measurement reports, else the model's R0),
-``R = s r_ref``. Forgetting (the paper's "fading memory"): ``alpha <- rho alpha``,
+``R = s r_ref``, with prior weight ``FilterSettings.prior_strength``. Forgetting (the paper's
+"fading memory", ``rho = FilterSettings.forgetting_factor``): ``alpha <- rho alpha``,
 ``beta <- rho beta`` before each update of the row. Update, iterated to its fixed point with
 the step's predicted moments (exact for a linear row): ``R = (beta / alpha) r_ref``,
 ``S = P_zz + R``, posterior residual ``e = R r / S``, posterior spread
@@ -57,7 +58,8 @@ from typing import NamedTuple
 import numpy as np
 
 from .dynamics import V_MIN
-from .model_file import HybridModel
+from .filter_config import FilterSettings
+from .hybrid_model import HybridModel
 from .types import TRACK, TURN_RATE
 
 VB_ITERATIONS = 50  # at most; stops when R changes by less than VB_TOLERANCE
@@ -83,20 +85,20 @@ class NoiseState(NamedTuple):
     v_hist: np.ndarray
 
 
-def initial_noise(model: HybridModel) -> NoiseState:
+def initial_noise(model: HybridModel, settings: FilterSettings) -> NoiseState:
     """Prior of the noise estimates. The R scales start at ``max(1, P0 / R0)``: VB must
     converge from above (an R that starts too small pins the state to the first fixes with a
     covariance no later update repairs; one that starts too large only slows the first
     seconds), and no fix is taken as better than the initial position uncertainty P0 until
     the data say so."""
-    a0 = model.prior_strength
+    a0 = settings.prior_strength
     p0 = model.P0[[0, 1, 2, 2]]
     s0 = np.maximum(1.0, p0 / model.R0)
     return NoiseState(np.full(4, a0), a0 * s0, model.velocity_var.astype(float).copy(),
                       VELOCITY_PRIOR_WEIGHT, model.dt_nominal, np.full((3, 4), np.nan))
 
 
-def observe_velocity(ns: NoiseState, t: float, v: np.ndarray, model: HybridModel,
+def observe_velocity(ns: NoiseState, t: float, v: np.ndarray, settings: FilterSettings,
                      adaptive: bool) -> NoiseState:
     """A new velocity sample (t [s], v (3,) local NED): period estimate, and var_v if adaptive.
 
@@ -114,7 +116,7 @@ def observe_velocity(ns: NoiseState, t: float, v: np.ndarray, model: HybridModel
         h1, h2 = hist[1, 0] - hist[0, 0], hist[2, 0] - hist[1, 0]
         dd = (hist[2, 1:] - hist[1, 1:]) / h2 - (hist[1, 1:] - hist[0, 1:]) / h1  # (3,)
         gain = 1.0 / h1**2 + (1.0 / h1 + 1.0 / h2) ** 2 + 1.0 / h2**2
-        rho = 1.0 - 1.0 / model.velocity_noise_window
+        rho = 1.0 - 1.0 / settings.velocity_noise_window
         w_new = rho * w_v + 1.0
         var_v = (rho * w_v * var_v + dd * dd / gain) / w_new
         w_v = w_new
@@ -184,14 +186,14 @@ def measurement_variances(ns: NoiseState, model: HybridModel, rows: np.ndarray, 
     return R
 
 
-def vb_update(ns: NoiseState, model: HybridModel, rows: np.ndarray, ref: np.ndarray, reported: np.ndarray,
-              r: np.ndarray, Pzz: np.ndarray) -> tuple[NoiseState, np.ndarray]:
+def vb_update(ns: NoiseState, model: HybridModel, settings: FilterSettings, rows: np.ndarray, ref: np.ndarray,
+              reported: np.ndarray, r: np.ndarray, Pzz: np.ndarray) -> tuple[NoiseState, np.ndarray]:
     """VB update of the R scales of ``rows`` (module docstring); the track and turn-rate rows are not adapted.
 
     ref (m,) reference variances, r (m,) innovations, Pzz (m,) predicted spread of the rows.
     Returns the new state and the variances (m,) to fuse the measurement with.
     """
-    rho = model.forgetting_factor
+    rho = settings.forgetting_factor
     alpha, beta = ns.alpha.copy(), ns.beta.copy()
     R_out = np.empty(rows.size)
     for k, row in enumerate(rows):

@@ -41,8 +41,9 @@ from typing import NamedTuple
 import numpy as np
 
 from . import bank, vertical_speed
+from .filter_config import FilterConfig
+from .hybrid_model import HybridModel
 from .imm import StepOutput
-from .model_file import HybridModel
 from .noise import NoiseState
 from .observation import Observer
 from .resampling import SCHEMES, optimal_selection
@@ -68,12 +69,15 @@ def initial(model: HybridModel, x0: np.ndarray, S0: np.ndarray) -> ParticleBank:
     return ParticleBank(x0[None].copy(), S0[None].copy(), np.array([model.initial_mode]), np.zeros(1))
 
 
-def step(model: HybridModel, observer: Observer, pb: ParticleBank, ns: NoiseState, ctx: bank.StepContext,
-         y: Measurement | None, gate: float | None, adaptive: bool, constant_rates: bool, budget: int,
-         rng: np.random.Generator, record: bool = False):
-    """One hybrid particle step; returns ``(bank, noise, StepOutput)`` (``record``: with the
-    step's ``smoother_forward.Transition``)."""
-    if constant_rates:
+def step(model: HybridModel, observer: Observer, cfg: FilterConfig, pb: ParticleBank, ns: NoiseState,
+         ctx: bank.StepContext, y: Measurement | None, gate: float | None, rng: np.random.Generator,
+         record: bool = False):
+    """One hybrid particle step with at most ``cfg.particles`` mode histories; returns
+    ``(bank, noise, StepOutput)`` (``record``: with the step's ``smoother_forward.Transition``)."""
+    budget = cfg.particles
+    if budget is None:
+        raise ValueError(f"{cfg.method}: a particle step needs a particle budget (FilterConfig.particles)")
+    if cfg.constant_rates:
         gamma = constant_rate_matrix(model, pb.mode, ctx.dt)  # (N, M)
     else:
         f, Cf = guard_features(pb.x, pb.S @ np.swapaxes(pb.S, -1, -2), ctx.u, ctx.A_mid, observer)
@@ -88,7 +92,7 @@ def step(model: HybridModel, observer: Observer, pb: ParticleBank, ns: NoiseStat
         idx, w_pre = optimal_selection(np.exp(logw), PRESELECT * budget, rng)
         parent, mode, logw = parent[idx], mode[idx], np.log(w_pre / w_pre.sum())
     x, S = pb.x[parent], pb.S[parent]
-    sw = bank.sigma_weights(model)
+    sw = bank.sigma_weights(model, cfg.settings)
     n_fb = 0
     x0, S0, C, w_prior, cand = x, S, None, np.exp(logw) if record else None, mode
     if ctx.dt > 0:
@@ -98,7 +102,7 @@ def step(model: HybridModel, observer: Observer, pb: ParticleBank, ns: NoiseStat
     nis, n_rows, rejected = None, 0, False
     refused: tuple[str, ...] = ()
     if y is not None:
-        res = bank.update(model, observer, ns, x, S, np.exp(logw), y, ctx, sw, adaptive, gate)
+        res = bank.update(model, observer, cfg, ns, x, S, np.exp(logw), y, ctx, sw, gate)
         nis, n_rows, rejected, refused, ns = res.nis, res.n_rows, res.rejected, res.refused, res.noise
         n_fb += res.n_fallback
         x, S = res.x, res.S  # the rows the gate kept (all of them, or none)
@@ -109,7 +113,7 @@ def step(model: HybridModel, observer: Observer, pb: ParticleBank, ns: NoiseStat
         logw = logw + evidence
         logw -= _logsumexp(logw)
     if logw.size > budget:
-        idx, logw = _select(model, np.exp(logw), budget, rng)
+        idx, logw = _select(cfg.settings.resampling, np.exp(logw), budget, rng)
         x, S, mode = x[idx], S[idx], mode[idx]
     w = np.exp(logw)
     alpha = np.bincount(mode, weights=w, minlength=len(model.modes)).astype(float)
@@ -128,12 +132,13 @@ def step(model: HybridModel, observer: Observer, pb: ParticleBank, ns: NoiseStat
     return ParticleBank(x, S, mode, logw), ns, out
 
 
-def _select(model: HybridModel, w: np.ndarray, budget: int, rng: np.random.Generator):
-    """Indices and log weights of at most ``budget`` survivors of candidates with weights w."""
-    if model.resampling == "optimal":
+def _select(resampling: str, w: np.ndarray, budget: int, rng: np.random.Generator):
+    """Indices and log weights of at most ``budget`` survivors of candidates with weights w,
+    selected by ``resampling`` (``filter_config.RESAMPLING``)."""
+    if resampling == "optimal":
         idx, w_new = optimal_selection(w, budget, rng)
     else:  # a classical scheme: budget draws, equal weights (duplicates possible)
-        idx = SCHEMES[model.resampling](w / w.sum(), rng, budget)
+        idx = SCHEMES[resampling](w / w.sum(), rng, budget)
         w_new = np.full(budget, 1.0 / budget)
     return idx, np.log(w_new / w_new.sum())
 

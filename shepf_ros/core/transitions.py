@@ -17,7 +17,7 @@ from scipy.stats import multivariate_normal
 
 from .dynamics import kinematics
 from .frames import wrap_deg
-from .model_file import FEATURES, LATERAL, VERTICAL, HybridModel
+from .hybrid_model import FEATURES, LATERAL, VERTICAL, HybridModel
 from .observation import Observer
 
 RAD2DEG = 180.0 / np.pi

@@ -34,7 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from .bank import LOG_2PI
-from .model_file import HybridModel
+from .hybrid_model import HybridModel
 from .types import Measurement
 
 OUTLIER_FRACTION = 0.01  # of the level density that is the climb / descent one (a corrupt sample)

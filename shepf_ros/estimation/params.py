@@ -21,8 +21,8 @@ from pathlib import Path
 
 import yaml
 
+from ..core.filter_config import RESAMPLING as MODEL_RESAMPLING
 from ..core.methods import METHODS
-from ..core.model_file import RESAMPLING as MODEL_RESAMPLING
 from .settings import Settings, setting, settings_of
 
 RESAMPLING = ("", *MODEL_RESAMPLING)  # "" = the model file's

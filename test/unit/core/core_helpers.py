@@ -150,6 +150,13 @@ def linear_model(rates=None, modes=("LEVEL", "DESC"), transitions=None, terminal
     return parse_model(doc)
 
 
+def step_config(model, particles=None, adaptive=False, constant_rates=True):
+    """The FilterConfig of a bare bank step (imm.step, rbpf.step) with the model file's settings."""
+    from shepf_ros.core.filter_config import FilterConfig
+
+    return FilterConfig("test", particles, adaptive, constant_rates, model.filter_defaults)
+
+
 def linear_context(u, dt=DT_LIN):
     """StepContext with the great-circle input map at the datum (exactly (0, 0, 1) vertically)."""
     from shepf_ros.core.bank import StepContext

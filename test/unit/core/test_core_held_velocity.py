@@ -62,7 +62,7 @@ def test_held_increments_sum_to_the_gap_end_variance_whatever_the_steps():
 def test_process_noise_adds_it_on_n_e_and_the_vertical_of_climb_and_descent_only():
     base = load_model("aircraft")
     still = dataclasses.replace(base, process=dataclasses.replace(base.process, acceleration=0.0))
-    ns = noise.initial_noise(base)
+    ns = noise.initial_noise(base, base.filter_defaults)
     level = np.array([True, False])
     turning = np.array([False, False])
     q0 = noise.process_noise(ns, still, turning, level, 1.0, 50.0, held_s=4.0)

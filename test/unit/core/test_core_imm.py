@@ -17,6 +17,7 @@ from core_helpers import (
     linear_context,
     linear_model,
     metric_fix,
+    step_config,
     switching_truth,
 )
 from filterpy.kalman import IMMEstimator
@@ -35,13 +36,13 @@ def test_constant_rate_imm_equals_filterpy_imm():
     M = expm(G * DT_LIN)  # FilterPy: M[i, j] = P(mode i -> mode j)
     observer = LinearObserver(model.layout)
     gb = imm.initial(model, X0_LIN, chol_psd(np.diag(P0_LIN)))
-    ns = noise.initial_noise(model)
+    ns = noise.initial_noise(model, model.filter_defaults)
     oracle = IMMEstimator([kalman_filter("LEVEL"), kalman_filter("DESC")], np.array([1.0, 0.0]), M)
     worst = {"x": 0.0, "P": 0.0, "mu": 0.0, "mode_x": 0.0, "mode_P": 0.0}
     mu_desc = []
     for u, z in switching_truth(3):
-        gb, ns, out = imm.step(model, observer, gb, ns, linear_context(u), metric_fix(z), None,
-                               adaptive=False, constant_rates=True)
+        gb, ns, out = imm.step(model, observer, step_config(model), gb, ns, linear_context(u), metric_fix(z),
+                               None)
         oracle.predict(u)
         oracle.update(z)
         worst["x"] = max(worst["x"], np.abs(out.x - oracle.x).max() / np.abs(oracle.x).max())
@@ -58,4 +59,4 @@ def test_constant_rate_imm_equals_filterpy_imm():
     # modes stayed active throughout (none was skipped by mode_epsilon)
     mu_desc = np.array(mu_desc)
     assert mu_desc[90:130].mean() > 0.8 and mu_desc[170:].mean() < 0.4
-    assert min(mu_desc.min(), (1 - mu_desc).min()) > 10 * model.mode_epsilon
+    assert min(mu_desc.min(), (1 - mu_desc).min()) > 10 * model.filter_defaults.mode_epsilon

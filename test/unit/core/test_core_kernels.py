@@ -18,6 +18,7 @@ from shepf_ros.core import bank, kernels, linalg
 from shepf_ros.core.bank import StepContext
 from shepf_ros.core.dynamics import input_map
 from shepf_ros.core.estimators import make_estimator
+from shepf_ros.core.filter_config import FilterConfig
 from shepf_ros.core.geodesy import Datum, geodetic_residual_to_metres, ned_to_geodetic
 from shepf_ros.core.model_file import load_model
 from shepf_ros.core.noise import initial_noise
@@ -40,10 +41,12 @@ def close(a, b, tol=TOL):
 
 
 def models():
+    """name -> (model, the filter's settings)."""
     base = load_model()
     paper = load_model("base_turn_paper")
-    low_alpha = dataclasses.replace(base, alpha=0.5)  # W0c < 0: the downdate branch
-    return {"base_turn": base, "paper": paper, "w0c_negative": low_alpha}
+    low_alpha = dataclasses.replace(base.filter_defaults, alpha=0.5)  # W0c < 0: the downdate branch
+    return {"base_turn": (base, base.filter_defaults), "paper": (paper, paper.filter_defaults),
+            "w0c_negative": (base, low_alpha)}
 
 
 def random_bank(model, B, rng, spread=20.0):
@@ -92,7 +95,7 @@ def test_time_update_kernel_equals_numpy(name, dt, velocity):
     """Sigma-point headings up to ~0.45 rad from the centre's: both the rotation series and
     the direct cosine / sine (beyond ROT_SERIES_MAX) are exercised. At ~1.9 m/s the sigma
     points' speeds (velocity bias states) span the slow step, the blend and the step along psi."""
-    model = models()[name]
+    model, settings = models()[name]
     rng = np.random.default_rng(1)
     B = 37  # not a multiple of the tile
     x, S = random_bank(model, B, rng)
@@ -100,8 +103,8 @@ def test_time_update_kernel_equals_numpy(name, dt, velocity):
         x[:, model.layout.index("omega")] = rng.normal(0, 0.03, B)
     mode = rng.integers(0, len(model.modes), B)
     ctx = context(model, rng, dt, velocity)
-    ns = initial_noise(model)
-    sw = bank.sigma_weights(model)
+    ns = initial_noise(model, settings)
+    sw = bank.sigma_weights(model, settings)
     (xk, Sk, fk), (xn, Sn, fn) = both(lambda: bank.predict(model, ns, x, S, mode, ctx, sw))
     assert fk == fn == 0
     d = xk - xn
@@ -121,7 +124,7 @@ def test_time_update_cross_covariance_kernel_equals_numpy(name, dt, velocity):
     numpy reference's (sr_ukf.time_update's, then scaled with the psi cap) to 1e-10 of each
     filter's largest |C|, in every kind of mode (turning or not, level or not); x and S are
     the ones the kernel gives without C."""
-    model = models()[name]
+    model, settings = models()[name]
     rng = np.random.default_rng(2)
     B = 37
     x, S = random_bank(model, B, rng)
@@ -131,8 +134,8 @@ def test_time_update_cross_covariance_kernel_equals_numpy(name, dt, velocity):
     kinds = set(zip(model.turning[mode], model.level[mode], strict=True))
     assert kinds == {(turn, level) for turn in (False, True) for level in (False, True)}
     ctx = context(model, rng, dt, velocity)
-    ns = initial_noise(model)
-    sw = bank.sigma_weights(model)
+    ns = initial_noise(model, settings)
+    sw = bank.sigma_weights(model, settings)
     (xk, Sk, fk, Ck), (xn, Sn, fn, Cn) = both(lambda: bank.predict(model, ns, x, S, mode, ctx, sw,
                                                                     cross=True))
     assert fk == fn == 0
@@ -166,7 +169,7 @@ def measurement(model, rng, rows="all"):
 @pytest.mark.parametrize("rows", ["all", "fix", "fix2d", "baro", "track", "fix_track", "slow_track"])
 @pytest.mark.parametrize("spread", [3.0, 2000.0])  # the second-order geodesy, and the exact one
 def test_measurement_update_kernel_equals_numpy(name, rows, spread):
-    model = models()[name]
+    model, settings = models()[name]
     rng = np.random.default_rng(2)
     B = 21
     x, S = random_bank(model, B, rng, spread)
@@ -175,13 +178,13 @@ def test_measurement_update_kernel_equals_numpy(name, rows, spread):
     ctx = context(model, rng)
     obs = Observer(model.datum, model.projection, model.layout)
     y = measurement(model, rng, rows)
-    ns = initial_noise(model)
-    sw = bank.sigma_weights(model)
+    ns = initial_noise(model, settings)
+    sw = bank.sigma_weights(model, settings)
     w = rng.dirichlet(np.ones(B))
     tol = TOL_FIX if rows in ("all", "fix", "fix2d", "fix_track", "baro") else TOL
     for adaptive, gate in ((True, None), (False, None), (True, 1e-300), (True, 0.5)):
-        rk, rn = both(lambda adaptive=adaptive, gate=gate: bank.update(model, obs, ns, x, S, w, y, ctx, sw,
-                                                                       adaptive, gate))
+        cfg = FilterConfig("test", None, adaptive, False, settings)
+        rk, rn = both(lambda cfg=cfg, gate=gate: bank.update(model, obs, cfg, ns, x, S, w, y, ctx, sw, gate))
         assert rk.rejected == rn.rejected and rk.n_rows == rn.n_rows
         assert rk.n_fallback == rn.n_fallback
         d = rk.x - rn.x
@@ -195,13 +198,13 @@ def test_measurement_update_kernel_equals_numpy(name, rows, spread):
 
 def test_predicted_measurement_every_row_kind():
     """The kernel's predicted rows, spreads and cross-covariances themselves (not only the update)."""
-    model = models()["base_turn"]
+    model, settings = models()["base_turn"]
     rng = np.random.default_rng(3)
     x, S = random_bank(model, 19, rng, 5.0)
     ctx = context(model, rng)
     obs = Observer(model.datum, model.projection, model.layout)
     y = measurement(model, rng, "all")
-    sw = bank.sigma_weights(model)
+    sw = bank.sigma_weights(model, settings)
     rows = obs.rows(y, ctx.A_end, ctx.u[:3])
     assert rows.tolist() == [0, 1, 2, 3, 4, 5]
     with kernels.using("numba"):
@@ -215,7 +218,7 @@ def test_predicted_measurement_every_row_kind():
 
 
 def test_mixture_moments_and_cholupdate_kernels():
-    model = models()["base_turn"]
+    model, settings = models()["base_turn"]
     rng = np.random.default_rng(4)
     x, S = random_bank(model, 50, rng)
     w = rng.dirichlet(np.ones(50))
@@ -231,14 +234,14 @@ def test_mixture_moments_and_cholupdate_kernels():
 
 def test_failed_factor_goes_to_the_numpy_fallback():
     """A filter whose downdate (W0c < 0) fails is redone by the reference: same state, same count."""
-    model = models()["w0c_negative"]
+    model, settings = models()["w0c_negative"]
     rng = np.random.default_rng(5)
     x, S = random_bank(model, 9, rng)
     S[4] *= 1e-9  # a factor far below the spread its sigma points acquire
     mode = np.zeros(9, int)
     ctx = context(model, rng, dt=5.0)
-    ns = initial_noise(model)
-    sw = bank.sigma_weights(model)
+    ns = initial_noise(model, settings)
+    sw = bank.sigma_weights(model, settings)
     (xk, Sk, fk), (xn, Sn, fn) = both(lambda: bank.predict(model, ns, x, S, mode, ctx, sw))
     assert fk == fn
     close(Sk, Sn)
@@ -249,13 +252,13 @@ def test_failed_factor_goes_to_the_numpy_fallback():
 def test_filters_the_time_update_kernel_refuses_are_redone_by_numpy(monkeypatch, cross):
     """Filters the kernel flags (``ok`` False; here forced, their outputs spoilt) get the numpy
     reference's x, S and, with ``cross``, C; the others keep the kernel's."""
-    model = models()["base_turn"]
+    model, settings = models()["base_turn"]
     rng = np.random.default_rng(7)
     x, S = random_bank(model, 11, rng)
     mode = np.arange(11) % len(model.modes)
     ctx = context(model, rng)
-    ns = initial_noise(model)
-    sw = bank.sigma_weights(model)
+    ns = initial_noise(model, settings)
+    sw = bank.sigma_weights(model, settings)
     compiled = kernels.time_update
     refused = [2, 9]
 
@@ -368,7 +371,7 @@ def test_step_context_input_maps_kernel_equals_numpy():
     rng = np.random.default_rng(8)
     for dt in (0.0, 0.1, 30.0):
         x, S = random_bank(model, 1, rng, 3000.0)
-        state = EstimatorState(0.0, None, initial_noise(model), x[0], S[0] @ S[0].T, 0)
+        state = EstimatorState(0.0, None, initial_noise(model, model.filter_defaults), x[0], S[0] @ S[0].T, 0)
         u = np.array([-40.0, 70.0, 3.0, 0.5, 0.3, 0.0]) * rng.uniform(0.5, 2.0)
         ck, cn = both(lambda state=state, u=u, dt=dt: step_context(model, obs, state, u, dt))
         for a, b in ((ck.A_mid, cn.A_mid), (ck.A_end, cn.A_end)):

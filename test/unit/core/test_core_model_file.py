@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
+from shepf_ros.core.filter_config import FilterSettings
 from shepf_ros.core.model_file import ModelFileError, data_path, load_model, parse_model
 
 FULL_LAYOUT = ("n", "e", "d", "psi", "omega", "bv_n", "bv_e", "bv_d", "b_baro")
@@ -33,7 +34,7 @@ def test_packaged_base_turn_model():
     g = m.guards[0]
     assert g.L.shape == (2, 6) and g.angle_rows.tolist() == [False, True]  # rows padded to 6 features
     np.testing.assert_allclose(m.imm_rates.sum(axis=1), 0.0)
-    assert m.resampling == "optimal" and m.forgetting_factor == 0.99
+    assert m.filter_defaults == FilterSettings()  # the packaged file asks for the defaults
 
 
 def test_packaged_paper_preset():
@@ -45,7 +46,7 @@ def test_packaged_paper_preset():
     np.testing.assert_array_equal(m.R0, [0.005, 0.005, 1.0, 1.0])
     np.testing.assert_array_equal(m.velocity_var, 0.0)
     assert m.process.horizontal == 10.0 and m.process.heading_hold == 0.05  # Q0 / 0.1 s
-    assert m.forgetting_factor == 0.9
+    assert m.filter_defaults == FilterSettings(forgetting_factor=0.9)  # the paper's b
     assert m.level_vertical_speed_var is None  # as printed: no vertical-speed evidence
 
 
@@ -168,3 +169,26 @@ def test_sigma_point_spread_that_cannot_work_is_named(doc):
     load time, naming the filter field, rather than the first filter step failing."""
     doc["filter"]["kappa"] = -10.0  # the base-turn layout has n = 9 states
     _fails(doc, "filter", "kappa")
+
+
+def test_filter_section_lands_in_the_filter_settings_and_reaches_the_estimator(doc):
+    """Every ``filter`` field of the file is read into the model's ``filter_defaults`` (a
+    FilterSettings), none onto the model itself; ``make_estimator`` puts them, with its
+    overrides, into the FilterConfig the steps get. ``noise.reported_scale_min`` is the model's."""
+    from dataclasses import fields
+
+    from shepf_ros.core.estimators import make_estimator
+    from shepf_ros.core.hybrid_model import HybridModel
+
+    asked = {"alpha": 0.9, "beta": 1.5, "kappa": 0.5, "forgetting_factor": 0.95, "prior_strength": 3.0,
+             "velocity_noise_window": 50.0, "mode_epsilon": 1e-5, "resampling": "stratified"}
+    assert set(asked) == {f.name for f in fields(FilterSettings)}  # the test covers every setting
+    doc["filter"] = dict(asked)
+    doc["noise"]["reported_scale_min"] = 0.25
+    m = parse_model(doc)
+    assert m.filter_defaults == FilterSettings(**asked)
+    assert not set(asked) & {f.name for f in fields(HybridModel)}
+    assert m.reported_scale_min == 0.25
+    est = make_estimator(m, "asr_upf", particles=10, forgetting_factor=0.8)
+    assert est.cfg.settings == FilterSettings(**{**asked, "forgetting_factor": 0.8})
+    assert est.cfg.particles == 10 and make_estimator(m, "asr_ukf").cfg.particles is None

@@ -17,6 +17,7 @@ import pytest
 
 from shepf_ros.core import noise
 from shepf_ros.core.estimators import make_estimator
+from shepf_ros.core.filter_config import FilterSettings
 from shepf_ros.core.model_file import load_model, parse_model
 from shepf_ros.core.noise import VB_ITERATIONS, VB_TOLERANCE, NoiseState
 from shepf_ros.core.types import BARO, Measurement
@@ -33,7 +34,7 @@ def test_velocity_noise_estimator_is_unbiased(intervals):
     standard error std / sqrt(K); |z| < 4 fails a correct estimator with probability 6e-5.
     Per channel the relative spread is ~11 % (about 300 correlated terms), so with K = 20000 the
     standard error is ~0.08 %: a 1 % error in the variance factor is a ~12-sigma shift."""
-    model = dataclasses.replace(load_model(), velocity_noise_window=1e12)
+    settings = FilterSettings(velocity_noise_window=1e12)
     rng = np.random.default_rng(4)
     K, N, var, prior = 20000, 300, 0.04, 0.01
     h = np.full(N - 1, 0.1) if intervals == "equal" else rng.uniform(0.05, 0.25, N - 1)
@@ -43,9 +44,9 @@ def test_velocity_noise_estimator_is_unbiased(intervals):
                     np.full((3, K + 1), np.nan))
     for tk in t:
         v = 30.0 + 5.0 * np.sin(0.05 * tk + phase) + rng.normal(0.0, np.sqrt(var), K)
-        ns = noise.observe_velocity(ns, float(tk), v, model, adaptive=True)
+        ns = noise.observe_velocity(ns, float(tk), v, settings, adaptive=True)
     # expected value of the EWMA with rho = 1 - 1/window, from the prior weight w0
-    rho = 1.0 - 1.0 / model.velocity_noise_window
+    rho = 1.0 - 1.0 / settings.velocity_noise_window
     n_dd = N - 2
     w0 = noise.VELOCITY_PRIOR_WEIGHT
     w_end = w0 * rho**n_dd + np.sum(rho ** np.arange(n_dd))
@@ -59,10 +60,11 @@ def test_velocity_noise_estimator_is_unbiased(intervals):
 
 def test_velocity_noise_skips_repeated_and_old_samples():
     model = load_model()
-    ns = noise.initial_noise(model)
-    ns = noise.observe_velocity(ns, 1.0, np.array([1.0, 2.0, 3.0]), model, True)
-    assert noise.observe_velocity(ns, 1.1, np.array([1.0, 2.0, 3.0]), model, True) is ns  # stale copy
-    assert noise.observe_velocity(ns, 0.9, np.array([1.5, 2.0, 3.0]), model, True) is ns  # older
+    settings = model.filter_defaults
+    ns = noise.initial_noise(model, settings)
+    ns = noise.observe_velocity(ns, 1.0, np.array([1.0, 2.0, 3.0]), settings, True)
+    assert noise.observe_velocity(ns, 1.1, np.array([1.0, 2.0, 3.0]), settings, True) is ns  # stale copy
+    assert noise.observe_velocity(ns, 0.9, np.array([1.5, 2.0, 3.0]), settings, True) is ns  # older
 
 
 # ------------------------------------------------------------------ (b) VB R recovers the true R
@@ -172,7 +174,8 @@ def test_vb_step_by_step_equals_reference_vb_kalman_filter():
     d0 = -1500.0
     x0 = np.array([0.0, 0.0, d0, 1.0])
     est.initialize(0.0, x0)
-    ref = ReferenceVBKF(d0, model.P0[2], model.R0[BARO], model.prior_strength, model.forgetting_factor, h0)
+    ref = ReferenceVBKF(d0, model.P0[2], model.R0[BARO], model.filter_defaults.prior_strength,
+                        model.filter_defaults.forgetting_factor, h0)
     rng = np.random.default_rng(3)
     d_true = d0 + rng.normal(0, 6.0)
     t = 0.0
@@ -248,7 +251,7 @@ def test_a_lower_reported_scale_min_lets_vb_go_below_the_report_down_to_that_fra
 def test_timing_noise_adds_its_density_times_the_squared_speed_on_n_and_e():
     base = load_model()
     timed = dataclasses.replace(base, process=dataclasses.replace(base.process, timing=0.05))
-    ns = noise.initial_noise(base)
+    ns = noise.initial_noise(base, base.filter_defaults)
     flags = np.array([False, True])
     dt, speed = 0.1, 120.0
     q0 = noise.process_noise(ns, base, flags, flags, dt, speed)

@@ -25,6 +25,7 @@ from core_helpers import (
     linear_model,
     metric_fix,
     run_estimator,
+    step_config,
     switching_truth,
 )
 from scipy.linalg import expm
@@ -93,11 +94,11 @@ def test_particles_with_room_for_every_history_are_the_exact_enumeration():
     observer = LinearObserver(model.layout)
     steps = switching_truth(7, steps=6, descent=(2, 5))
     pb = rbpf.initial(model, X0_LIN, chol_psd(np.diag(P0_LIN)))
-    ns = noise.initial_noise(model)
+    ns = noise.initial_noise(model, model.filter_defaults)
     rng = np.random.default_rng(0)
     for u, z in steps:
-        pb, ns, out = rbpf.step(model, observer, pb, ns, linear_context(u), metric_fix(z), None,
-                                adaptive=False, constant_rates=True, budget=64, rng=rng)
+        pb, ns, out = rbpf.step(model, observer, step_config(model, particles=64), pb, ns, linear_context(u),
+                                metric_fix(z), None, rng)
     assert pb.x.shape[0] == 2 ** 6  # every history is alive: none was pruned or resampled
     alpha, mean, P, w = enumerate_histories(model, steps)
     assert w.min() > 1e-9 and 0.05 < alpha[1] < 0.95  # an informative, unpruned case
@@ -148,13 +149,13 @@ def test_selection_survives_candidates_whose_weight_underflows():
     model = linear_model({"LEVEL": {"DESC": 0.8}, "DESC": {"LEVEL": 0.5}})
     observer = LinearObserver(model.layout)
     pb = rbpf.initial(model, X0_LIN, chol_psd(np.diag(P0_LIN)))
-    ns = noise.initial_noise(model)
+    ns = noise.initial_noise(model, model.filter_defaults)
     rng = np.random.default_rng(0)
     z = H_LIN @ X0_LIN
     for v_d in (1.0, 3000.0):
         u = np.array([0.0, 0.0, v_d, 0.0, 0.0, 0.0])
-        pb, ns, out = rbpf.step(model, observer, pb, ns, linear_context(u), metric_fix(z), None,
-                                adaptive=False, constant_rates=True, budget=2, rng=rng)
+        pb, ns, out = rbpf.step(model, observer, step_config(model, particles=2), pb, ns, linear_context(u),
+                                metric_fix(z), None, rng)
     assert pb.x.shape[0] == 2 and np.all(pb.mode == 0)
     np.testing.assert_allclose(out.alpha, [1.0, 0.0], atol=1e-300)
     assert np.isfinite(out.x).all()

@@ -28,6 +28,7 @@ from core_helpers import (
     metric_fix,
     mode_noise,
     run_estimator,
+    step_config,
 )
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 from scipy.linalg import expm
@@ -241,13 +242,13 @@ def imm_record(zs, process=None, last_alpha=None):
     model = linear_model(RATES, process=process)
     observer = LinearObserver(model.layout)
     gb = imm.initial(model, X0_LIN, chol_psd(np.diag(P0_LIN)))
-    ns = noise.initial_noise(model)
+    ns = noise.initial_noise(model, model.filter_defaults)
     rec = smoother.SmoothingRecorder(model.layout, model.mode_names, dtype=np.float64)
     u = np.array([0.0, 0.0, V_D, 0.0, 0.0, 0.0])
     filtered = []
     for k, z in enumerate(zs):
-        gb, ns, out = imm.step(model, observer, gb, ns, linear_context(u, DT_BF), metric_fix(z), None,
-                               adaptive=False, constant_rates=True, record=True)
+        gb, ns, out = imm.step(model, observer, step_config(model), gb, ns, linear_context(u, DT_BF),
+                               metric_fix(z), None, record=True)
         tr = out.transition._replace(start=k == 0)
         if last_alpha is not None and k == len(zs) - 1:
             tr = tr._replace(alpha=np.asarray(last_alpha, float))
@@ -289,14 +290,14 @@ def rbpf_record(zs, budget=64):
     model = linear_model(RATES)
     observer = LinearObserver(model.layout)
     pb = rbpf.initial(model, X0_LIN, chol_psd(np.diag(P0_LIN)))
-    ns = noise.initial_noise(model)
+    ns = noise.initial_noise(model, model.filter_defaults)
     rng = np.random.default_rng(0)
     rec = smoother.SmoothingRecorder(model.layout, model.mode_names, dtype=np.float64)
     u = np.array([0.0, 0.0, V_D, 0.0, 0.0, 0.0])
     filtered = []
     for k, z in enumerate(zs):
-        pb, ns, out = rbpf.step(model, observer, pb, ns, linear_context(u, DT_BF), metric_fix(z), None,
-                                adaptive=False, constant_rates=True, budget=budget, rng=rng, record=True)
+        pb, ns, out = rbpf.step(model, observer, step_config(model, particles=budget), pb, ns,
+                                linear_context(u, DT_BF), metric_fix(z), None, rng, record=True)
         rec.add(float(k), out.transition._replace(start=k == 0))
         filtered.append(out.alpha.copy())
     return rec, np.array(filtered), pb.x.shape[0]

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pymap3d
-from core_helpers import P0_LIN, X0_LIN, LinearObserver, linear_context, linear_model
+from core_helpers import P0_LIN, X0_LIN, LinearObserver, linear_context, linear_model, step_config
 from scipy.special import ndtr
 from scipy.stats import multivariate_normal
 
@@ -160,10 +160,10 @@ def test_switching_over_an_interval_does_not_depend_on_the_step_size():
     for steps in (10, 50):
         gb = imm.initial(model, X0_LIN, chol_psd(np.diag(P0_LIN)))
         gb = gb._replace(S=gb.S * 1e-6)  # a sharp state: the guard sits exactly at its mean
-        ns = noise.initial_noise(model)
+        ns = noise.initial_noise(model, model.filter_defaults)
         for _ in range(steps):
-            gb, ns, out = imm.step(model, observer, gb, ns, linear_context(np.zeros(6), 1.0 / steps), None,
-                                   None, adaptive=False, constant_rates=False)
+            gb, ns, out = imm.step(model, observer, step_config(model, constant_rates=False), gb, ns,
+                                   linear_context(np.zeros(6), 1.0 / steps), None, None)
         switched.append(out.alpha[1])
     np.testing.assert_allclose(switched[0], 1 - 0.98**10, rtol=1e-3)  # the 0.1 s grid is right
     np.testing.assert_allclose(switched[1], switched[0], rtol=0.05)
