@@ -167,10 +167,10 @@ def naive_bank(model, count, seed=3):
     filters = []
     for i in range(count):
         q = i % len(model.modes)
-        turning, level = model.turning[q:q + 1], model.level[q:q + 1]
+        kind = model.kinds[q:q + 1]
 
-        def fx(s, dt, u=None, A=None, turning=turning, level=level):
-            return propagate(s[None], u, dt, A, layout, turning, level)[0]
+        def fx(s, dt, u=None, A=None, kind=kind):
+            return propagate(s[None], u, dt, A, layout, kind)[0]
 
         fs = model.filter_defaults
         pts = MerweScaledSigmaPoints(n, fs.alpha, fs.beta, fs.kappa)

@@ -79,12 +79,12 @@ def predict(model: HybridModel, ns: NoiseState, x: np.ndarray, S: np.ndarray, mo
     """Time update of every filter in its own mode: returns (x (B, n), S (B, n, n), fallbacks);
     with ``cross`` also the prior-predicted cross-covariance (B, n, n) (sr_ukf.time_update),
     consistent with the capped psi spread."""
-    turning, level = model.turning[mode], model.level[mode]
-    q = noise.process_noise(ns, model, turning, level, ctx.dt, speed(ctx.u[:3], ctx.A_mid),
-                            ctx.held_s, ctx.span_s)  # (B, n)
+    kind = model.kinds[mode]  # (B,) ModeKind codes
+    q = noise.process_noise(ns, model, kind, ctx.dt, speed(ctx.u[:3], ctx.A_mid), ctx.held_s,
+                            ctx.span_s)  # (B, n)
     k_psi = model.layout.angles[0]
     time_update_ = _predict_kernel if kernels.enabled() else _predict_numpy
-    x, S_pred, n_fb, C = time_update_(model, q, x, S, turning, level, ctx, w, cross)
+    x, S_pred, n_fb, C = time_update_(model, q, x, S, kind, ctx, w, cross)
     S_cap = _cap_angle_spread(S_pred, k_psi)
     if C is None:
         return x, S_cap, n_fb
@@ -94,8 +94,7 @@ def predict(model: HybridModel, ns: NoiseState, x: np.ndarray, S: np.ndarray, mo
     return x, S_cap, n_fb, C
 
 
-def _predict_kernel(model: HybridModel, q, x, S, turning, level, ctx: StepContext, w: SigmaWeights,
-                    cross: bool):
+def _predict_kernel(model: HybridModel, q, x, S, kind, ctx: StepContext, w: SigmaWeights, cross: bool):
     """_predict_numpy by the compiled kernel; the numpy reference redoes the filters the kernel
     could not factor."""
     k_omega, k_bv, _, k_psi = layout_indices(model.layout)
@@ -103,28 +102,27 @@ def _predict_kernel(model: HybridModel, q, x, S, turning, level, ctx: StepContex
     B, n = x.shape
     x_out, S_out, ok = np.empty_like(x), np.empty_like(S), np.empty(B, bool)
     C_out = np.empty((B if cross else 0, n, n))
-    kernels.time_update(x, S, _f64(q), _f64(ctx.u), float(ctx.dt), _f64(ctx.A_mid), _bool(turning),
-                        _bool(level), k_omega, k_bv, k_psi, w.gamma, w.Wm, w.Wc, x_out, S_out, C_out, ok)
+    kernels.time_update(x, S, _f64(q), _f64(ctx.u), float(ctx.dt), _f64(ctx.A_mid),
+                        np.ascontiguousarray(kind, dtype=np.int64), k_omega, k_bv, k_psi, w.gamma, w.Wm, w.Wc,
+                        x_out, S_out, C_out, ok)
     n_fb = 0
     if not ok.all():  # the numpy reference redoes what the kernel could not factor
         f = ~ok
-        x_out[f], S_out[f], n_fb, C = _predict_numpy(model, q[f], x[f], S[f], turning[f], level[f], ctx, w,
-                                                     cross)
+        x_out[f], S_out[f], n_fb, C = _predict_numpy(model, q[f], x[f], S[f], kind[f], ctx, w, cross)
         if cross:
             C_out[f] = C
     return x_out, S_out, n_fb, C_out if cross else None
 
 
-def _predict_numpy(model: HybridModel, q, x, S, turning, level, ctx: StepContext, w: SigmaWeights,
-                   cross: bool):
+def _predict_numpy(model: HybridModel, q, x, S, kind, ctx: StepContext, w: SigmaWeights, cross: bool):
     """sr_ukf.time_update with dynamics.propagate of x (B, n), S (B, n, n) with process noise
-    variances q (B, n) in the modes' turning, level (B,): (x, S, fallbacks, C (B, n, n) with
-    ``cross``, else None)."""
+    variances q (B, n) in the modes' kinds (B,) (mode_kind.py): (x, S, fallbacks, C (B, n, n)
+    with ``cross``, else None)."""
     layout = model.layout
     sqrtQ = np.sqrt(q)[..., None] * np.eye(layout.dim)
 
     def fx(X):  # (B, 2n+1, n)
-        return propagate(X, ctx.u, ctx.dt, ctx.A_mid, layout, turning, level)
+        return propagate(X, ctx.u, ctx.dt, ctx.A_mid, layout, kind)
 
     out = time_update(x, S, sqrtQ, fx, w, layout.residual, layout.mean, cross=cross)
     return out if cross else (*out, None)
@@ -194,10 +192,6 @@ def _scratch(*shapes: tuple[int, ...]) -> list[np.ndarray]:
 
 def _f64(a) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float64)
-
-
-def _bool(a) -> np.ndarray:
-    return np.ascontiguousarray(a, dtype=np.bool_)
 
 
 def mixture_moments(x: np.ndarray, S: np.ndarray, w: np.ndarray, model: HybridModel):

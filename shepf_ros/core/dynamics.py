@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import mode_kind
 from .geodesy import Datum, great_circle_geodetic_to_ned, rotate_local_ned_to_datum
 from .state import StateLayout
 
@@ -87,20 +88,21 @@ def kinematics(X: np.ndarray, u: np.ndarray, A: np.ndarray, layout: StateLayout,
 
 
 def propagate(X: np.ndarray, u: np.ndarray, dt: float, A: np.ndarray, layout: StateLayout,
-              turning: np.ndarray, level: np.ndarray) -> np.ndarray:
+              kind: np.ndarray) -> np.ndarray:
     """One step of every filter's process model (module docstring).
 
     X: (B, ..., n) states (e.g. filters x sigma points); u (6,) local-NED inputs; A (3, 3) input
-    map; turning, level: sub-model flags shaped like a prefix of X's batch dims. Returns the
-    propagated states, shape of X, angles wrapped.
+    map; kind: the modes' ModeKind codes (mode_kind.py), shaped like a prefix of X's batch dims.
+    Returns the propagated states, shape of X, angles wrapped.
     """
-    w, a = kinematics(X, u, A, layout, level)
+    kind = np.asarray(kind)
+    w, a = kinematics(X, u, A, layout, mode_kind.level(kind))
     V = np.hypot(w[..., 0], w[..., 1])
     moving = V >= V_MIN
     Vs = np.where(moving, V, 1.0)
     a_t = np.where(moving, (w[..., 0] * a[..., 0] + w[..., 1] * a[..., 1]) / Vs, 0.0)
     omega = np.where(moving, (w[..., 0] * a[..., 1] - w[..., 1] * a[..., 0]) / (Vs * Vs), 0.0)
-    turn = _per_filter(np.asarray(turning, bool), X)
+    turn = _per_filter(mode_kind.turning(kind), X)
     k_omega = layout.index("omega") if layout.has("omega") else None
     if k_omega is not None:
         omega = X[..., k_omega]

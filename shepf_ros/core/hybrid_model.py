@@ -3,8 +3,8 @@ record, built and validated from a model file by :mod:`.model_file`). The filter
 apart (:mod:`.filter_config`); the model keeps only the ones its file asks for
 (``filter_defaults``), which ``estimators.make_estimator`` starts from.
 
-Modes are products of a lateral sub-mode (``LATERAL``) and a vertical one (``VERTICAL``);
-guards act on the features ``FEATURES`` (:mod:`.model_file` gives their meaning, the
+Modes are products of a lateral sub-mode (``LATERAL``) and a vertical one (``VERTICAL``), their
+kind (:mod:`.mode_kind`); guards act on the features ``FEATURES`` (:mod:`.model_file` gives their meaning, the
 transition probabilities are in :mod:`.transitions`).
 """
 from __future__ import annotations
@@ -15,18 +15,24 @@ import numpy as np
 
 from .filter_config import FilterSettings
 from .geodesy import Datum
+from .mode_kind import LATERAL, VERTICAL, ModeKind, lateral_index, vertical_index
 from .state import StateLayout
 
-LATERAL = ("heading_hold", "turning")
-VERTICAL = ("constant_height", "descent", "climb")  # descent and climb follow the vertical input
 FEATURES = ("n", "e", "down", "psi_deg", "turn_rate_deg_s", "climb_rate_mps")
 
 
 @dataclass(frozen=True)
 class ModeSpec:
     name: str
-    lateral: str  # "heading_hold" | "turning"
-    vertical: str  # "constant_height" | "descent" | "climb"
+    kind: ModeKind  # lateral x vertical sub-model
+
+    @property
+    def lateral(self) -> str:  # "heading_hold" | "turning"
+        return self.kind.lateral
+
+    @property
+    def vertical(self) -> str:  # "constant_height" | "descent" | "climb"
+        return self.kind.vertical
 
 
 @dataclass(frozen=True)
@@ -105,20 +111,16 @@ class HybridModel:
         return tuple(m.name for m in self.modes)
 
     @property
-    def turning(self) -> np.ndarray:  # (M,) bool
-        return np.array([m.lateral == "turning" for m in self.modes])
-
-    @property
-    def level(self) -> np.ndarray:  # (M,) bool
-        return np.array([m.vertical == "constant_height" for m in self.modes])
+    def kinds(self) -> np.ndarray:  # (M,) int64 ModeKind codes (mode_kind.py)
+        return np.array([m.kind for m in self.modes], np.int64)
 
     @property
     def lateral_index(self) -> np.ndarray:  # (M,) index into LATERAL
-        return np.array([LATERAL.index(m.lateral) for m in self.modes])
+        return lateral_index(self.kinds)
 
     @property
     def vertical_index(self) -> np.ndarray:  # (M,) index into VERTICAL
-        return np.array([VERTICAL.index(m.vertical) for m in self.modes])
+        return vertical_index(self.kinds)
 
 
 def transition_graph(model: HybridModel) -> np.ndarray:

@@ -63,16 +63,8 @@ import yaml
 
 from .filter_config import RESAMPLING, FilterSettings
 from .geodesy import Datum
-from .hybrid_model import (
-    FEATURES,
-    LATERAL,
-    VERTICAL,
-    Guard,
-    HybridModel,
-    ModeSpec,
-    ProcessNoise,
-    transition_graph,
-)
+from .hybrid_model import FEATURES, Guard, HybridModel, ModeSpec, ProcessNoise, transition_graph
+from .mode_kind import LATERAL, VERTICAL, ModeKind
 from .model_fields import ModelFileError, array, boolean, mapping, no_unknown, number, positive, variances
 from .state import StateLayout
 
@@ -250,7 +242,7 @@ def _modes(value) -> tuple[ModeSpec, ...]:
             raise ModelFileError(f"modes[{k}].lateral: {lat!r} is not one of {LATERAL}")
         if ver not in VERTICAL:
             raise ModelFileError(f"modes[{k}].vertical: {ver!r} is not one of {VERTICAL}")
-        modes.append(ModeSpec(str(m["name"]), lat, ver))
+        modes.append(ModeSpec(str(m["name"]), ModeKind.of(lat, ver)))
     names = [m.name for m in modes]
     if len(set(names)) != len(names):
         raise ModelFileError(f"modes: duplicate names in {names}")

@@ -57,6 +57,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import mode_kind
 from .dynamics import V_MIN
 from .filter_config import FilterSettings
 from .hybrid_model import HybridModel
@@ -133,20 +134,20 @@ def held_velocity_variance(q_a: float, dt: float, held_s: float, span_s: float) 
     return q_a * ((held_s + dt) ** 3 - held_s**3) / 3.0
 
 
-def process_noise(ns: NoiseState, model: HybridModel, turning: np.ndarray, level: np.ndarray,
-                  dt: float, speed: float, held_s: float = 0.0, span_s: float = 0.0) -> np.ndarray:
-    """Process noise variances (B, n) over dt [s] for filters with sub-model flags (B,);
+def process_noise(ns: NoiseState, model: HybridModel, kind: np.ndarray, dt: float, speed: float,
+                  held_s: float = 0.0, span_s: float = 0.0) -> np.ndarray:
+    """Process noise variances (B, n) over dt [s] for filters in modes of kinds (B,) (mode_kind.py);
     ``speed`` [m/s] is the ground speed of the step's input; ``held_s``, ``span_s`` [s] how the
     step's velocity was read (:func:`held_velocity_variance`)."""
     p, layout = model.process, model.layout
-    B = turning.shape[0]
+    B = kind.shape[0]
     q = np.zeros((B, layout.dim))
     var_vh = 0.5 * (ns.var_v[0] + ns.var_v[1])
     held = held_velocity_variance(p.acceleration, dt, held_s, span_s)
     q[:, 0] = q[:, 1] = (var_vh * ns.t_v + p.horizontal + p.timing * speed**2) * dt + held
-    q[:, 2] = np.where(level, p.level * dt, (ns.var_v[2] * ns.t_v + p.vertical) * dt + held)
+    q[:, 2] = np.where(mode_kind.level(kind), p.level * dt, (ns.var_v[2] * ns.t_v + p.vertical) * dt + held)
     lateral = (p.lateral_acceleration / max(speed, V_MIN)) ** 2  # a slow vehicle turns at will
-    q[:, 3] = (np.where(turning, p.turning, p.heading_hold) + lateral) * dt
+    q[:, 3] = (np.where(mode_kind.turning(kind), p.turning, p.heading_hold) + lateral) * dt
     if layout.has("omega"):
         q[:, layout.index("omega")] = p.turn_rate * dt
     if layout.has("bv_n"):

@@ -17,7 +17,8 @@ from scipy.stats import multivariate_normal
 
 from .dynamics import kinematics
 from .frames import wrap_deg
-from .hybrid_model import FEATURES, LATERAL, VERTICAL, HybridModel
+from .hybrid_model import FEATURES, HybridModel
+from .mode_kind import LATERAL, VERTICAL
 from .observation import Observer
 
 RAD2DEG = 180.0 / np.pi

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import mode_kind
 from .bank import LOG_2PI
 from .hybrid_model import HybridModel
 from .types import Measurement
@@ -49,7 +50,7 @@ def log_likelihood(model: HybridModel, var_vd: float, x: np.ndarray, S: np.ndarr
     the filters' means and lower factors, mode (B,) their modes."""
     if y is None or y.velocity is None or model.level_vertical_speed_var is None:
         return None
-    level = model.level[mode]
+    level = mode_kind.level(model.kinds[mode])
     log_free = -np.log(2.0 * model.vertical_speed_max)
     out = np.full(mode.shape, log_free)
     if not level.any():

@@ -9,8 +9,9 @@ C-contiguous float64 arrays (``bank`` does).
 A kernel's cache entry holds the helpers it calls compiled into it, but numba checks only the
 kernel's own file for changes (a documented limitation: "cache invalidation fails to recognize
 changes in functions defined in a different file"). The entries of this package are stamped
-with the digest of all its modules as well, so that a change in any of them recompiles every
-kernel, as when they were one file.
+with the digest of all its modules as well, and of the core modules whose functions the kernels
+compile (``COMPILED_FROM_CORE``), so that a change in any of them recompiles every kernel, as
+when they were one file.
 """
 from __future__ import annotations
 
@@ -20,12 +21,15 @@ from pathlib import Path
 import numba
 
 _FM = {"contract", "reassoc", "nsz"}  # FMA and reassociation only: NaN / inf semantics kept
+COMPILED_FROM_CORE = ("mode_kind.py",)  # core modules whose functions the kernels jit
 
 
 def _package_digest() -> bytes:
-    """sha256 over the name and the contents of every module of this package."""
+    """sha256 over the name and the contents of every module of this package and of
+    ``COMPILED_FROM_CORE``."""
     digest = hashlib.sha256()
-    for path in sorted(Path(__file__).parent.glob("*.py")):
+    here = Path(__file__).parent
+    for path in sorted(here.glob("*.py")) + [here.parent / name for name in COMPILED_FROM_CORE]:
         digest.update(path.name.encode() + hashlib.sha256(path.read_bytes()).digest())
     return digest.digest()
 

@@ -5,11 +5,15 @@ import math
 
 import numpy as np
 
+from .. import mode_kind
 from .angles import _cos_sin_series, _sinc_series, _vwrap_2pi, _vwrap_pi
 from .compilation import jit, signature
 from .constants import _CRUISE_SPEED, _PI, _SLOW_SPEED, _TWO_PI, _V_MIN, ROT_SERIES_MAX, SINC_SERIES_MAX, TILE
 from .factor import _qr_tile, _store_factor
 from .tiles import _lanes, _load_sigma
+
+_turning = jit(mode_kind.turning)  # the kind's decoding, the numpy path's own functions compiled
+_level = jit(mode_kind.level)
 
 
 @jit
@@ -70,12 +74,12 @@ def _cross_tile(X, xm, G, Wc, k_psi, C):
                         C[j, k, t] += G[j, i, t] * e[k, t]
 
 
-@signature("void(f8[:, ::1], f8[:, :, ::1], f8[:, ::1], f8[::1], f8, f8[:, ::1], b1[::1], b1[::1], "
+@signature("void(f8[:, ::1], f8[:, :, ::1], f8[:, ::1], f8[::1], f8, f8[:, ::1], i8[::1], "
            "i8, i8, i8, f8, f8[::1], f8[::1], f8[:, ::1], f8[:, :, ::1], f8[:, :, ::1], b1[::1])")
-def time_update(x, S, q, u, dt, A, turning, level, k_omega, k_bv, k_psi, gamma, Wm, Wc, x_out, S_out, C_out,
-                ok):
+def time_update(x, S, q, u, dt, A, kind, k_omega, k_bv, k_psi, gamma, Wm, Wc, x_out, S_out, C_out, ok):
     """Fused SR-UKF time update of B filters in their modes (sr_ukf.time_update with
-    dynamics.propagate): x (B, n), S (B, n, n), q (B, n) process noise variances ->
+    dynamics.propagate): x (B, n), S (B, n, n), q (B, n) process noise variances, kind (B,)
+    the modes' ModeKind codes (decoded by mode_kind's functions, compiled) ->
     x_out, S_out; ok (B,) False where the numpy reference must redo the filter.
 
     C_out (B, n, n): the cross-covariances of the prior and the predicted state (sr_ukf's
@@ -122,8 +126,8 @@ def time_update(x, S, q, u, dt, A, turning, level, k_omega, k_bv, k_psi, gamma, 
     for b0 in range(0, B, TILE):
         nt = _lanes(b0, B, lane)
         for t in range(TILE):
-            turn[t] = turning[lane[t]]
-            lev[t] = level[lane[t]]
+            turn[t] = _turning(kind[lane[t]])
+            lev[t] = _level(kind[lane[t]])
         _load_sigma(x, S, lane, gamma, k_psi, xs, X)
         if cross:
             _load_offsets(S, lane, gamma, G)

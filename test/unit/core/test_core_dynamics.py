@@ -17,6 +17,7 @@ import pytest
 from shepf_ros.core.dynamics import input_map, propagate
 from shepf_ros.core.estimators import step_context
 from shepf_ros.core.geodesy import Datum, great_circle_geodetic_to_ned, rotate_local_ned_to_datum
+from shepf_ros.core.mode_kind import ModeKind
 from shepf_ros.core.model_file import parse_model
 from shepf_ros.core.observation import Observer
 from shepf_ros.core.state import StateLayout
@@ -59,7 +60,7 @@ def test_constant_rate_half_turn_ends_on_the_exact_arc(rate_from, direction):
         a = V_TURN * om * np.array([-np.sin(psi), np.cos(psi), 0.0])
         if rate_from == "omega_state":
             a = np.zeros(3)  # the turn rate must come from the state alone
-        X = propagate(X, np.r_[v, a], DT, A, layout, np.array([True]), np.array([True]))
+        X = propagate(X, np.r_[v, a], DT, A, layout, np.array([ModeKind.TURNING_CONSTANT_HEIGHT]))
     t = STEPS * DT
     n_end, e_end = arc(100.0, -200.0, psi0, V_TURN, om, t)
     err = np.hypot(X[0, 0] - n_end, X[0, 1] - e_end)
@@ -79,7 +80,7 @@ def test_heading_hold_and_vertical_motion_with_constant_acceleration_are_exact()
         t = k * DT
         V, vd = V0 + a_t * t, vd0 + a_d * t
         u = np.r_[V * np.cos(psi), V * np.sin(psi), vd, a_t * np.cos(psi), a_t * np.sin(psi), a_d]
-        X = propagate(X, u, DT, np.eye(3), layout, np.array([False]), np.array([False]))
+        X = propagate(X, u, DT, np.eye(3), layout, np.array([ModeKind.HEADING_HOLD_DESCENT]))
     T = 100 * DT
     s = V0 * T + 0.5 * a_t * T * T
     np.testing.assert_allclose(X[0, :2], [s * np.cos(psi), s * np.sin(psi)], atol=1e-9)
@@ -95,7 +96,7 @@ def test_velocity_bias_state_is_subtracted_from_the_input():
     b = np.array([20.0, 10.0, -2.0])
     X[1, layout.slice_of(("bv_n", "bv_e", "bv_d"))] = b
     u = np.r_[b, 0.0, 0.0, 0.0]
-    out = propagate(X, u, 1.0, np.eye(3), layout, np.array([False, False]), np.array([False, False]))
+    out = propagate(X, u, 1.0, np.eye(3), layout, np.full(2, ModeKind.HEADING_HOLD_DESCENT))
     np.testing.assert_allclose(out[1, :3], 0.0, atol=1e-12)
     V = np.hypot(20.0, 10.0)
     np.testing.assert_allclose(out[0, :3], [V * np.cos(0.3), V * np.sin(0.3), -2.0])
@@ -156,7 +157,7 @@ def test_level_dead_reckoning_50km_out_holds_geodetic_height_for_600s():
     for k in range(t.size - 1):
         u = np.r_[v_loc[k], a_loc[k]]
         ctx = step_context(model, observer, SimpleNamespace(x=x), u, DT)
-        x = propagate(x[None], u, DT, ctx.A_mid, layout, np.array([False]), np.array([True]))[0]
+        x = propagate(x[None], u, DT, ctx.A_mid, layout, np.array([ModeKind.HEADING_HOLD_CONSTANT_HEIGHT]))[0]
         worst = max(worst, float(np.linalg.norm(x[:3] - [n[k + 1], e[k + 1], d[k + 1]])))
     _, _, h = pymap3d.ned2geodetic(*x[:3], DATUM.lat_deg, DATUM.lon_deg, DATUM.h_m)
     assert worst < 1.0, f"dead reckoning {worst:.3f} m from the truth (3-D)"

@@ -18,6 +18,7 @@ import pytest
 from shepf_ros.core import noise
 from shepf_ros.core.estimators import make_estimator
 from shepf_ros.core.geodesy import Datum, geodetic_to_ned
+from shepf_ros.core.mode_kind import ModeKind
 from shepf_ros.core.model_file import load_model
 from shepf_ros.estimation.buffer import SampleBuffer
 from shepf_ros.estimation.params import EstimatorParams
@@ -63,16 +64,15 @@ def test_process_noise_adds_it_on_n_e_and_the_vertical_of_climb_and_descent_only
     base = load_model("aircraft")
     still = dataclasses.replace(base, process=dataclasses.replace(base.process, acceleration=0.0))
     ns = noise.initial_noise(base, base.filter_defaults)
-    level = np.array([True, False])
-    turning = np.array([False, False])
-    q0 = noise.process_noise(ns, still, turning, level, 1.0, 50.0, held_s=4.0)
-    q1 = noise.process_noise(ns, base, turning, level, 1.0, 50.0, held_s=4.0)
+    kinds = np.array([ModeKind.HEADING_HOLD_CONSTANT_HEIGHT, ModeKind.HEADING_HOLD_DESCENT])
+    q0 = noise.process_noise(ns, still, kinds, 1.0, 50.0, held_s=4.0)
+    q1 = noise.process_noise(ns, base, kinds, 1.0, 50.0, held_s=4.0)
     added = base.process.acceleration * (5.0**3 - 4.0**3) / 3.0
     np.testing.assert_allclose(q1[:, :2] - q0[:, :2], added, rtol=1e-12)
     np.testing.assert_allclose(q1[:, 2] - q0[:, 2], [0.0, added], rtol=1e-12, atol=1e-15)
     np.testing.assert_array_equal(q1[:, 3:], q0[:, 3:])
-    bridged = noise.process_noise(ns, base, turning, level, 0.5, 50.0, span_s=3.0)
-    bridged0 = noise.process_noise(ns, still, turning, level, 0.5, 50.0, span_s=3.0)
+    bridged = noise.process_noise(ns, base, kinds, 0.5, 50.0, span_s=3.0)
+    bridged0 = noise.process_noise(ns, still, kinds, 0.5, 50.0, span_s=3.0)
     np.testing.assert_allclose(bridged[:, :2] - bridged0[:, :2], base.process.acceleration * 9.0 * 0.5 / 12.0,
                                rtol=1e-12)
 

@@ -14,7 +14,7 @@ import math
 import numpy as np
 import pytest
 
-from shepf_ros.core import bank, kernels, linalg
+from shepf_ros.core import bank, kernels, linalg, mode_kind
 from shepf_ros.core.bank import StepContext
 from shepf_ros.core.dynamics import input_map
 from shepf_ros.core.estimators import make_estimator
@@ -131,7 +131,8 @@ def test_time_update_cross_covariance_kernel_equals_numpy(name, dt, velocity):
     if model.layout.has("omega"):
         x[:, model.layout.index("omega")] = rng.normal(0, 0.03, B)
     mode = rng.permutation(np.arange(B) % len(model.modes))
-    kinds = set(zip(model.turning[mode], model.level[mode], strict=True))
+    kind = model.kinds[mode]
+    kinds = set(zip(mode_kind.turning(kind), mode_kind.level(kind), strict=True))
     assert kinds == {(turn, level) for turn in (False, True) for level in (False, True)}
     ctx = context(model, rng, dt, velocity)
     ns = initial_noise(model, settings)

@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 from shepf_ros.core.filter_config import FilterSettings
+from shepf_ros.core.mode_kind import ModeKind
 from shepf_ros.core.model_file import ModelFileError, data_path, load_model, parse_model
 
 FULL_LAYOUT = ("n", "e", "d", "psi", "omega", "bv_n", "bv_e", "bv_d", "b_baro")
@@ -24,8 +25,9 @@ def test_packaged_base_turn_model():
     assert m.projection == "tangent_plane" and m.track_measurement
     assert m.mode_names == MODES and m.mode_names[m.initial_mode] == "HH_DT"
     assert m.terminal_modes == (0,)
-    np.testing.assert_array_equal(m.turning, [False, True, False, True])
-    np.testing.assert_array_equal(m.level, [True, True, False, False])
+    K = ModeKind
+    np.testing.assert_array_equal(m.kinds, [K.HEADING_HOLD_CONSTANT_HEIGHT, K.TURNING_CONSTANT_HEIGHT,
+                                            K.HEADING_HOLD_DESCENT, K.TURNING_DESCENT])
     # P0 in layout order: position, psi, turn rate, velocity bias, baro bias
     np.testing.assert_array_equal(m.P0, [25, 25, 25, 0.01, 3e-3, 0.01, 0.01, 0.01, 1e4])
     np.testing.assert_array_equal(m.R0, [9.0, 9.0, 25.0, 4.0])

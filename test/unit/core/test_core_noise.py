@@ -18,6 +18,7 @@ import pytest
 from shepf_ros.core import noise
 from shepf_ros.core.estimators import make_estimator
 from shepf_ros.core.filter_config import FilterSettings
+from shepf_ros.core.mode_kind import ModeKind
 from shepf_ros.core.model_file import load_model, parse_model
 from shepf_ros.core.noise import VB_ITERATIONS, VB_TOLERANCE, NoiseState
 from shepf_ros.core.types import BARO, Measurement
@@ -252,9 +253,9 @@ def test_timing_noise_adds_its_density_times_the_squared_speed_on_n_and_e():
     base = load_model()
     timed = dataclasses.replace(base, process=dataclasses.replace(base.process, timing=0.05))
     ns = noise.initial_noise(base, base.filter_defaults)
-    flags = np.array([False, True])
+    kinds = np.array([ModeKind.HEADING_HOLD_DESCENT, ModeKind.TURNING_CONSTANT_HEIGHT])
     dt, speed = 0.1, 120.0
-    q0 = noise.process_noise(ns, base, flags, flags, dt, speed)
-    q1 = noise.process_noise(ns, timed, flags, flags, dt, speed)
+    q0 = noise.process_noise(ns, base, kinds, dt, speed)
+    q1 = noise.process_noise(ns, timed, kinds, dt, speed)
     np.testing.assert_allclose(q1[:, :2] - q0[:, :2], 0.05 * speed**2 * dt, rtol=1e-12)
     np.testing.assert_array_equal(q1[:, 2:], q0[:, 2:])

@@ -38,7 +38,7 @@ def test_densities_against_scipy():
     free = stats.uniform(-model.vertical_speed_max, 2 * model.vertical_speed_max).pdf(V_D[2])
     eps = vertical_speed.OUTLIER_FRACTION
     for b in range(len(mode)):
-        if model.level[mode[b]]:
+        if model.modes[mode[b]].vertical == "constant_height":
             sd = np.sqrt(model.level_vertical_speed_var + var_vd + S[b, k] @ S[b, k])
             expected = min((1 - eps) * stats.norm(x[b, k], sd).pdf(V_D[2]) + eps * free, free)
         else:
