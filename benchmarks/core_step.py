@@ -111,7 +111,7 @@ def flight(model, steps, seed=0):
         x = x + DT * np.array([v[0], v[1], v[2], w])
         p = x[:3] + rng.normal(0.0, 1.0, 3)
         lat, lon, h = (float(c) for c in ned_to_geodetic(p[0], p[1], p[2], model.datum))
-        y = (Measurement.fix(lat, lon, h).merge(Measurement.height(h + 30.0 + rng.normal()))
+        y = (Measurement.fix(lat, lon, h).merge(Measurement.baro(h + 30.0 + rng.normal()))
              .merge(Measurement.track(v + rng.normal(0, 0.1, 3))).merge(Measurement.imu(a)))
         out.append((np.concatenate([v, a]), y))
     return out

@@ -79,7 +79,7 @@ def kinematics(X: np.ndarray, u: np.ndarray, A: np.ndarray, layout: StateLayout,
     """
     v = np.broadcast_to(u[:3], X.shape[:-1] + (3,)).copy()
     if layout.has("bv_n"):
-        v -= X[..., layout.slice_of(("bv_n", "bv_e", "bv_d"))]
+        v -= X[..., layout.indices_of(("bv_n", "bv_e", "bv_d"))]
     a = np.broadcast_to(u[3:], X.shape[:-1] + (3,)).copy()
     lv = _per_filter(np.asarray(level, bool), X)
     v[..., 2] = np.where(lv, 0.0, v[..., 2])

@@ -64,7 +64,7 @@ def step_context(model: HybridModel, observer: Observer, state: EstimatorState, 
 def _maps(model: HybridModel, observer: Observer, state: EstimatorState, u: np.ndarray,
           dt: float) -> bank.StepContext:
     x = state.x
-    v = u[:3] - (x[model.layout.slice_of(("bv_n", "bv_e", "bv_d"))] if model.layout.has("bv_n") else 0.0)
+    v = u[:3] - (x[model.layout.indices_of(("bv_n", "bv_e", "bv_d"))] if model.layout.has("bv_n") else 0.0)
     if kernels.enabled() and model.projection == "tangent_plane":  # the same maps, compiled
         maps = np.empty((3, 3, 3))
         kernels.input_maps(np.ascontiguousarray(x[:3], float), np.ascontiguousarray(v, float), float(dt),
@@ -102,7 +102,7 @@ def step(model: HybridModel, observer: Observer, cfg: FilterConfig, state: Estim
     else:
         b, ns, out = imm.step(model, observer, cfg, state.bank, ns, ctx, y, gate, record)
     layout = model.layout
-    v = u[:3] - (out.x[layout.slice_of(("bv_n", "bv_e", "bv_d"))] if layout.has("bv_n") else 0.0)
+    v = u[:3] - (out.x[layout.indices_of(("bv_n", "bv_e", "bv_d"))] if layout.has("bv_n") else 0.0)
     new = EstimatorState(t, b, ns, out.x, out.P, state.n_fallback + out.n_fallback)
     return new, StepResult(out, ctx.A_end @ v)
 
@@ -290,7 +290,7 @@ def warm_up() -> float:
         return 0.0
     lat, lon, h = (float(v) for v in ned_to_geodetic(25.0, -31.0, -18.0, model.datum))
     u = np.array([-40.0, 70.0, 3.0, 0.5, 0.3, 0.0])
-    y = (Measurement.fix(lat, lon, h).merge(Measurement.height(h + 3.0)).merge(Measurement.track(u[:3]))
+    y = (Measurement.fix(lat, lon, h).merge(Measurement.baro(h + 3.0)).merge(Measurement.track(u[:3]))
          .merge(Measurement.imu(u[3:])))
     for cfg in (FilterConfig("asr_upf", 8, True, False, model.filter_defaults),
                 FilterConfig("asr_ukf", None, True, False, model.filter_defaults)):

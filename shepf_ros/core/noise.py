@@ -151,7 +151,7 @@ def process_noise(ns: NoiseState, model: HybridModel, kind: np.ndarray, dt: floa
     if layout.has("omega"):
         q[:, layout.index("omega")] = p.turn_rate * dt
     if layout.has("bv_n"):
-        q[:, layout.slice_of(("bv_n", "bv_e", "bv_d"))] = p.velocity_bias * dt
+        q[:, layout.indices_of(("bv_n", "bv_e", "bv_d"))] = p.velocity_bias * dt
     if layout.has("b_baro"):
         q[:, layout.index("b_baro")] = p.baro_bias * dt
     return np.maximum(q, 1e-18)

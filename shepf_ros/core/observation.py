@@ -41,7 +41,7 @@ class Observer:
         self.projection = projection
         self.layout = layout
         self._to_geodetic = ned_to_geodetic if projection == "tangent_plane" else great_circle_ned_to_geodetic
-        self._vb = layout.slice_of(("bv_n", "bv_e", "bv_d")) if layout.has("bv_n") else None
+        self._vb = layout.indices_of(("bv_n", "bv_e", "bv_d")) if layout.has("bv_n") else None
         self._bb = layout.index("b_baro") if layout.has("b_baro") else None
 
     def geodetic(self, X: np.ndarray):

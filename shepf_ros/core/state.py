@@ -57,7 +57,7 @@ class StateLayout:
     def has(self, name: str) -> bool:
         return name in self.names
 
-    def slice_of(self, names: tuple[str, ...]) -> np.ndarray:
+    def indices_of(self, names: tuple[str, ...]) -> np.ndarray:
         """Indices (k,) of ``names`` in the state."""
         return np.array([self.names.index(n) for n in names], int)
 

@@ -56,8 +56,8 @@ class Measurement:
                            None if R is None else np.asarray(R, float))
 
     @staticmethod
-    def height(h_m: float, var_m2: float | None = None) -> Measurement:
-        """A barometric altitude [m], reported variance [m^2] optional."""
+    def baro(h_m: float, var_m2: float | None = None) -> Measurement:
+        """The baro row: a barometric altitude [m], reported variance [m^2] optional."""
         return Measurement(baro_m=float(h_m), baro_var=None if var_m2 is None else float(var_m2))
 
     @staticmethod

@@ -31,7 +31,7 @@ def fix_variances(fix: FixSample) -> tuple[np.ndarray | None, bool]:
 def altitude_measurement(alt: AltitudeSample) -> Measurement:
     """A baro altitude row; a variance of 0 or None means none reported."""
     var = alt.var_m2
-    return Measurement.height(alt.alt_m, var if var is not None and var > 0 else None)
+    return Measurement.baro(alt.alt_m, var if var is not None and var > 0 else None)
 
 
 def velocity_measurement(vel: VelocitySample, accel: np.ndarray | None) -> Measurement:

@@ -57,7 +57,7 @@ def regime_model(regime: str, model: HybridModel, cfg: SimConfig, q_scale: float
     layout = model.layout
     P0 = model.P0.copy()
     if layout.has("bv_n"):
-        P0[layout.slice_of(("bv_n", "bv_e", "bv_d"))] = max(cfg.velocity_bias_sigma_mps**2, KNOWN)
+        P0[layout.indices_of(("bv_n", "bv_e", "bv_d"))] = max(cfg.velocity_bias_sigma_mps**2, KNOWN)
     if layout.has("b_baro"):  # the filters' prior mean is zero: a known nonzero bias is not "known"
         unknown = regime == "surveillance" or cfg.baro_bias_m != 0
         known = max(cfg.baro_bias_sigma_m**2, KNOWN)

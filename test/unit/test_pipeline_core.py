@@ -41,7 +41,7 @@ def _direct_drive(flight, model):
             else:
                 est.initialize_from_fix(s.stamp, y, np.r_[v, a])
         elif v is not None and est.initialized:
-            out.append(est.step(s.stamp, np.r_[v, a], Measurement.height(s.alt_m, 4.0)))
+            out.append(est.step(s.stamp, np.r_[v, a], Measurement.baro(s.alt_m, 4.0)))
     return out
 
 

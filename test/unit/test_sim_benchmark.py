@@ -27,7 +27,7 @@ def test_regime_models_hand_computed():
     assert m.velocity_var == pytest.approx([0.01] * 3)
     assert m.acceleration_var == pytest.approx(0.05**2 + 0.01**2)
     lay = base.layout
-    assert m.P0[lay.slice_of(("bv_n", "bv_e", "bv_d"))] == pytest.approx([0.05**2] * 3)
+    assert m.P0[lay.indices_of(("bv_n", "bv_e", "bv_d"))] == pytest.approx([0.05**2] * 3)
     assert m.P0[lay.index("b_baro")] <= 1e-9  # the simulated baro is unbiased and the filters know it
     assert m.process.velocity_bias == 0.0 and m.process.baro_bias == 0.0
     mis = regime_model("misspecified", base, cfg, q_scale=10.0, r_scale=0.1)

@@ -35,7 +35,7 @@ def ticks(flight):
                 m = Measurement.fix(s.lat_deg, s.lon_deg, s.alt_m)
                 y = m if y is None else m.merge(y)
             elif isinstance(s, AltitudeSample):
-                m = Measurement.height(s.alt_m)
+                m = Measurement.baro(s.alt_m)
                 y = m if y is None else y.merge(m)
         extra = ([Measurement.track(vel)] if vel is not None else []) + \
                 ([Measurement.imu(acc)] if acc is not None else [])

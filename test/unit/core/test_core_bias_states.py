@@ -40,7 +40,7 @@ def biased_run():
 def test_velocity_bias_is_estimated_within_3_sigma_after_300s(biased_run):
     model, e, true_b, _ = biased_run
     assert e.t >= 299.0
-    idx = model.layout.slice_of(("bv_n", "bv_e", "bv_d"))
+    idx = model.layout.indices_of(("bv_n", "bv_e", "bv_d"))
     b, sd = e.x[idx], np.sqrt(np.diag(e.P)[idx])
     k = 1  # the axis with the added bias
     assert abs(b[k] - true_b[k]) < 3 * sd[k], f"bv_e = {b[k]:.3f} +- {sd[k]:.3f}, true {true_b[k]:.3f}"

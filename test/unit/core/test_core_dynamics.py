@@ -94,7 +94,7 @@ def test_velocity_bias_state_is_subtracted_from_the_input():
     X = np.zeros((2, layout.dim))
     X[:, 3] = 0.3
     b = np.array([20.0, 10.0, -2.0])
-    X[1, layout.slice_of(("bv_n", "bv_e", "bv_d"))] = b
+    X[1, layout.indices_of(("bv_n", "bv_e", "bv_d"))] = b
     u = np.r_[b, 0.0, 0.0, 0.0]
     out = propagate(X, u, 1.0, np.eye(3), layout, np.full(2, ModeKind.HEADING_HOLD_DESCENT))
     np.testing.assert_allclose(out[1, :3], 0.0, atol=1e-12)

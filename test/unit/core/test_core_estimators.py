@@ -88,13 +88,13 @@ def _bad_calls(t, u, y):
         "lon 999": (t + 0.1, u, Measurement.fix(y.lat_deg, 999.0, y.h_m)),
         "lat NaN, lon set": (t + 0.1, u, Measurement(math.nan, y.lon_deg, y.h_m)),
         "h inf": (t + 0.1, u, Measurement.fix(y.lat_deg, y.lon_deg, math.inf)),
-        "baro inf": (t + 0.1, u, Measurement.height(math.inf)),
+        "baro inf": (t + 0.1, u, Measurement.baro(math.inf)),
         "fix variance 0": (t + 0.1, u, Measurement.fix(y.lat_deg, y.lon_deg, y.h_m, [0.0, 4.0, 9.0])),
         "fix variance < 0": (t + 0.1, u, Measurement.fix(y.lat_deg, y.lon_deg, y.h_m, [4.0, -1.0, 9.0])),
         "fix variance inf": (t + 0.1, u, Measurement.fix(y.lat_deg, y.lon_deg, y.h_m, [4.0, 4.0, np.inf])),
         "fix variance shape": (t + 0.1, u, Measurement.fix(y.lat_deg, y.lon_deg, y.h_m, [4.0, 4.0])),
-        "baro variance 0": (t + 0.1, u, Measurement.height(5000.0, 0.0)),
-        "baro variance < 0": (t + 0.1, u, Measurement.height(5000.0, -2.0)),
+        "baro variance 0": (t + 0.1, u, Measurement.baro(5000.0, 0.0)),
+        "baro variance < 0": (t + 0.1, u, Measurement.baro(5000.0, -2.0)),
         "velocity NaN": (t + 0.1, u, fix.merge(Measurement.track([np.nan, 1.0, 0.0]))),
         "velocity shape": (t + 0.1, u, fix.merge(Measurement.track([1.0, 0.0]))),
         "empty measurement": (t + 0.1, u, Measurement()),
@@ -174,7 +174,7 @@ def test_a_corrupt_baro_sample_beside_a_good_fix_leaves_the_fix_used(method):
     def fix(y):
         return Measurement.fix(y.lat_deg, y.lon_deg, y.h_m)
 
-    _, a = _run_replacing_fix(method, lambda y: fix(y).merge(Measurement.height(y.h_m + 1000.0)))
+    _, a = _run_replacing_fix(method, lambda y: fix(y).merge(Measurement.baro(y.h_m + 1000.0)))
     _, b = _run_replacing_fix(method, fix)
     assert (a.diagnostics["refused"], b.diagnostics["refused"]) == (("altitude",), ())
     assert not a.diagnostics["rejected"] and a.diagnostics["rows"] == b.diagnostics["rows"] == 3

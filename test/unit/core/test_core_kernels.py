@@ -62,7 +62,7 @@ def random_bank(model, B, rng, spread=20.0):
     if layout.has("omega"):
         x[:, layout.index("omega")] = rng.normal(0, 0.02, B)
     if layout.has("bv_n"):
-        x[:, layout.slice_of(("bv_n", "bv_e", "bv_d"))] = rng.normal(0, 0.3, (B, 3))
+        x[:, layout.indices_of(("bv_n", "bv_e", "bv_d"))] = rng.normal(0, 0.3, (B, 3))
     if layout.has("b_baro"):
         x[:, layout.index("b_baro")] = rng.normal(60, 5, B)
     scale = np.sqrt(model.P0)
@@ -154,7 +154,7 @@ def measurement(model, rng, rows="all"):
     lat, lon, h = ned_to_geodetic(25e3 + rng.normal(0, 5), -31e3 + rng.normal(0, 5), -1800.0, datum)
     parts = {"fix": Measurement.fix(float(lat), float(lon), float(h)),
              "fix2d": Measurement.fix(float(lat), float(lon)),
-             "baro": Measurement.height(float(h) + 60.0),
+             "baro": Measurement.baro(float(h) + 60.0),
              "track": Measurement.track([-40.5, 69.0, 3.0]),
              "slow": Measurement.track([2.0, 1.0, 0.0]),  # sigma-point tracks beyond the atan series
              "imu": Measurement.imu([1.4, 0.9, 0.0])}

@@ -91,7 +91,7 @@ def noisy_fix(rng, lat, lon, h, R, reported=None):
     """A fix and a baro altitude of a vehicle at (lat, lon, h), noise R (4,) in local N, E, U."""
     dn, de, du, db = rng.normal(0.0, np.sqrt(R))
     la, lo, hh = pymap3d.ned2geodetic(dn, de, -du, lat, lon, h)
-    return Measurement.fix(la, lo, hh, reported).merge(Measurement.height(h + db))
+    return Measurement.fix(la, lo, hh, reported).merge(Measurement.baro(h + db))
 
 
 @pytest.mark.parametrize("scale", [0.01, 100.0])
@@ -187,7 +187,7 @@ def test_vb_step_by_step_equals_reference_vb_kalman_filter():
         d_true += rng.normal(0.0, np.sqrt(model.process.level * dt))
         sigma = 4.0 if k < 150 else 0.7  # the noise changes: R must follow it
         y = h0 - d_true + rng.normal(0.0, sigma)
-        e = est.step(t, np.zeros(6), Measurement.height(y))
+        e = est.step(t, np.zeros(6), Measurement.baro(y))
         ref.predict(model.process.level * dt)
         ref.update(y)
         ns = est.state.noise

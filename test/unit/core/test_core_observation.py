@@ -28,7 +28,7 @@ def setup():
     X[:, 2] = -1800.0 + rng.normal(0, 10, 5)
     X[:, 3] = rng.uniform(0, 2 * np.pi, 5)
     X[:, layout.index("omega")] = rng.normal(0, 0.02, 5)
-    X[:, layout.slice_of(("bv_n", "bv_e", "bv_d"))] = rng.normal(0, 0.3, (5, 3))
+    X[:, layout.indices_of(("bv_n", "bv_e", "bv_d"))] = rng.normal(0, 0.3, (5, 3))
     X[:, layout.index("b_baro")] = rng.normal(60, 5, 5)
     return model, datum, layout, obs, X
 
@@ -36,7 +36,7 @@ def setup():
 def test_position_rows_against_pymap3d():
     model, datum, layout, obs, X = setup()
     lat0, lon0, h0 = pymap3d.ned2geodetic(25e3, -31e3, -1800.0, datum.lat_deg, datum.lon_deg, datum.h_m)
-    y = Measurement.fix(lat0, lon0, h0).merge(Measurement.height(h0 + 50.0))
+    y = Measurement.fix(lat0, lon0, h0).merge(Measurement.baro(h0 + 50.0))
     rows = y.rows
     assert rows.tolist() == [NORTH, EAST, GNSS_UP, BARO]
     A = input_map(model.projection, lat0, lon0, h0, datum)
@@ -61,7 +61,7 @@ def test_track_and_turn_rate_rows():
     rows = obs.rows(y, A, v)
     assert rows.tolist() == [TRACK, TURN_RATE]
     Z = obs.predict(X, y, rows, A, v)
-    b = X[:, layout.slice_of(("bv_n", "bv_e", "bv_d"))]
+    b = X[:, layout.indices_of(("bv_n", "bv_e", "bv_d"))]
     w = (v - b) @ A.T  # bias-corrected, in the datum's axes
     a = A @ acc
     track = np.arctan2(w[:, 1], w[:, 0])

@@ -59,7 +59,7 @@ def test_no_evidence_without_velocity_or_without_the_setting():
     model = load_model("base_turn")
     x, S, mode = _bank(model, [0, 2], np.random.default_rng(0))
     assert vertical_speed.log_likelihood(model, 0.01, x, S, mode, None) is None
-    assert vertical_speed.log_likelihood(model, 0.01, x, S, mode, Measurement.height(100.0)) is None
+    assert vertical_speed.log_likelihood(model, 0.01, x, S, mode, Measurement.baro(100.0)) is None
     paper = load_model("base_turn_paper")
     xp, Sp, mp = _bank(paper, [0, 2], np.random.default_rng(0))
     assert vertical_speed.log_likelihood(paper, 0.01, xp, Sp, mp, Measurement.track(V_D)) is None
