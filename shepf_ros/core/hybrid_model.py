@@ -4,8 +4,8 @@ apart (:mod:`.filter_config`); the model keeps only the ones its file asks for
 (``filter_defaults``), which ``estimators.make_estimator`` starts from.
 
 Modes are products of a lateral sub-mode (``LATERAL``) and a vertical one (``VERTICAL``), their
-kind (:mod:`.mode_kind`); guards act on the features ``FEATURES`` (:mod:`.model_file` gives their meaning, the
-transition probabilities are in :mod:`.transitions`).
+kind (:mod:`.mode_kind`); guards act on the features ``FEATURES`` (:mod:`.model_file` gives
+their meaning, the transition probabilities are in :mod:`.transitions`).
 """
 from __future__ import annotations
 
