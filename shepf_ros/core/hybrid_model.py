@@ -1,9 +1,11 @@
-"""The hybrid model: a procedure's modes, guards, noise and filter settings, as the estimators
-use it (a frozen record, built and validated from a model file by :mod:`.model_file`).
+"""The hybrid model: a procedure's modes, guards and noise, as the estimators use it (a frozen
+record, built and validated from a model file by :mod:`.model_file`). The filter's settings are
+apart (:mod:`.filter_config`); the model keeps only the ones its file asks for
+(``filter_defaults``), which ``estimators.make_estimator`` starts from.
 
-Modes are products of a lateral sub-mode (``LATERAL``) and a vertical one (``VERTICAL``);
-guards act on the features ``FEATURES`` (:mod:`.model_file` gives their meaning, the
-transition probabilities are in :mod:`.transitions`).
+Modes are products of a lateral sub-mode (``LATERAL``) and a vertical one (``VERTICAL``), their
+kind (:mod:`.mode_kind`); guards act on the features ``FEATURES`` (:mod:`.model_file` gives
+their meaning, the transition probabilities are in :mod:`.transitions`).
 """
 from __future__ import annotations
 
@@ -11,19 +13,26 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .filter_config import FilterSettings
 from .geodesy import Datum
+from .mode_kind import LATERAL, VERTICAL, ModeKind, lateral_index, vertical_index
 from .state import StateLayout
 
-LATERAL = ("heading_hold", "turning")
-VERTICAL = ("constant_height", "descent", "climb")  # descent and climb follow the vertical input
 FEATURES = ("n", "e", "down", "psi_deg", "turn_rate_deg_s", "climb_rate_mps")
 
 
 @dataclass(frozen=True)
 class ModeSpec:
     name: str
-    lateral: str  # "heading_hold" | "turning"
-    vertical: str  # "constant_height" | "descent" | "climb"
+    kind: ModeKind  # lateral x vertical sub-model
+
+    @property
+    def lateral(self) -> str:  # "heading_hold" | "turning"
+        return self.kind.lateral
+
+    @property
+    def vertical(self) -> str:  # "constant_height" | "descent" | "climb"
+        return self.kind.vertical
 
 
 @dataclass(frozen=True)
@@ -90,37 +99,28 @@ class HybridModel:
     process: ProcessNoise
     terminal_modes: tuple[int, ...] = ()
     unused_modes: tuple[int, ...] = ()
-    alpha: float = 1.0
-    beta: float = 2.0
-    kappa: float = 0.0
-    forgetting_factor: float = 0.99
-    prior_strength: float = 2.0
-    velocity_noise_window: float = 100.0
-    mode_epsilon: float = 1e-6
-    resampling: str = "optimal"
     level_vertical_speed_var: float | None = None  # [m^2/s^2] (vertical_speed.py); None: no such evidence
     vertical_speed_max: float = 20.0  # [m/s] climb / descent speeds are uniform within +-this
-    reported_scale_min: float = 1.0  # floor of the adaptive R scale of a row that reports its variance
+    # floor of the adaptive R scale of a row that reports its variance: what the sensors' reports
+    # mean (an estimate: 1; a bound, as an ADS-B NACp: below 1), so the model's, as r_max is
+    reported_scale_min: float = 1.0
+    filter_defaults: FilterSettings = FilterSettings()  # the model file's filter section
 
     @property
     def mode_names(self) -> tuple[str, ...]:
         return tuple(m.name for m in self.modes)
 
     @property
-    def turning(self) -> np.ndarray:  # (M,) bool
-        return np.array([m.lateral == "turning" for m in self.modes])
-
-    @property
-    def level(self) -> np.ndarray:  # (M,) bool
-        return np.array([m.vertical == "constant_height" for m in self.modes])
+    def kinds(self) -> np.ndarray:  # (M,) int64 ModeKind codes (mode_kind.py)
+        return np.array([m.kind for m in self.modes], np.int64)
 
     @property
     def lateral_index(self) -> np.ndarray:  # (M,) index into LATERAL
-        return np.array([LATERAL.index(m.lateral) for m in self.modes])
+        return lateral_index(self.kinds)
 
     @property
     def vertical_index(self) -> np.ndarray:  # (M,) index into VERTICAL
-        return np.array([VERTICAL.index(m.vertical) for m in self.modes])
+        return vertical_index(self.kinds)
 
 
 def transition_graph(model: HybridModel) -> np.ndarray:

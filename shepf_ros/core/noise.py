@@ -39,7 +39,8 @@ divided by the squared ground speed (observation.py).
 **Adapting R.** Variational-Bayes adaptive measurement noise (Särkkä & Nummenmaa 2009): per row
 (north, east, GNSS up, baro) an inverse-gamma posterior ``IG(alpha, beta)`` on a *scale* ``s``
 of a reference variance ``r_ref`` (the variance the measurement reports, else the model's R0),
-``R = s r_ref``. Forgetting (the paper's "fading memory"): ``alpha <- rho alpha``,
+``R = s r_ref``, with prior weight ``FilterSettings.prior_strength``. Forgetting (the paper's
+"fading memory", ``rho = FilterSettings.forgetting_factor``): ``alpha <- rho alpha``,
 ``beta <- rho beta`` before each update of the row. Update, iterated to its fixed point with
 the step's predicted moments (exact for a linear row): ``R = (beta / alpha) r_ref``,
 ``S = P_zz + R``, posterior residual ``e = R r / S``, posterior spread
@@ -56,8 +57,10 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import mode_kind
 from .dynamics import V_MIN
-from .model_file import HybridModel
+from .filter_config import FilterSettings
+from .hybrid_model import HybridModel
 from .types import TRACK, TURN_RATE
 
 VB_ITERATIONS = 50  # at most; stops when R changes by less than VB_TOLERANCE
@@ -83,20 +86,20 @@ class NoiseState(NamedTuple):
     v_hist: np.ndarray
 
 
-def initial_noise(model: HybridModel) -> NoiseState:
+def initial_noise(model: HybridModel, settings: FilterSettings) -> NoiseState:
     """Prior of the noise estimates. The R scales start at ``max(1, P0 / R0)``: VB must
     converge from above (an R that starts too small pins the state to the first fixes with a
     covariance no later update repairs; one that starts too large only slows the first
     seconds), and no fix is taken as better than the initial position uncertainty P0 until
     the data say so."""
-    a0 = model.prior_strength
+    a0 = settings.prior_strength
     p0 = model.P0[[0, 1, 2, 2]]
     s0 = np.maximum(1.0, p0 / model.R0)
     return NoiseState(np.full(4, a0), a0 * s0, model.velocity_var.astype(float).copy(),
                       VELOCITY_PRIOR_WEIGHT, model.dt_nominal, np.full((3, 4), np.nan))
 
 
-def observe_velocity(ns: NoiseState, t: float, v: np.ndarray, model: HybridModel,
+def observe_velocity(ns: NoiseState, t: float, v: np.ndarray, settings: FilterSettings,
                      adaptive: bool) -> NoiseState:
     """A new velocity sample (t [s], v (3,) local NED): period estimate, and var_v if adaptive.
 
@@ -114,7 +117,7 @@ def observe_velocity(ns: NoiseState, t: float, v: np.ndarray, model: HybridModel
         h1, h2 = hist[1, 0] - hist[0, 0], hist[2, 0] - hist[1, 0]
         dd = (hist[2, 1:] - hist[1, 1:]) / h2 - (hist[1, 1:] - hist[0, 1:]) / h1  # (3,)
         gain = 1.0 / h1**2 + (1.0 / h1 + 1.0 / h2) ** 2 + 1.0 / h2**2
-        rho = 1.0 - 1.0 / model.velocity_noise_window
+        rho = 1.0 - 1.0 / settings.velocity_noise_window
         w_new = rho * w_v + 1.0
         var_v = (rho * w_v * var_v + dd * dd / gain) / w_new
         w_v = w_new
@@ -131,24 +134,24 @@ def held_velocity_variance(q_a: float, dt: float, held_s: float, span_s: float) 
     return q_a * ((held_s + dt) ** 3 - held_s**3) / 3.0
 
 
-def process_noise(ns: NoiseState, model: HybridModel, turning: np.ndarray, level: np.ndarray,
-                  dt: float, speed: float, held_s: float = 0.0, span_s: float = 0.0) -> np.ndarray:
-    """Process noise variances (B, n) over dt [s] for filters with sub-model flags (B,);
+def process_noise(ns: NoiseState, model: HybridModel, kind: np.ndarray, dt: float, speed: float,
+                  held_s: float = 0.0, span_s: float = 0.0) -> np.ndarray:
+    """Process noise variances (B, n) over dt [s] for filters in modes of kinds (B,) (mode_kind.py);
     ``speed`` [m/s] is the ground speed of the step's input; ``held_s``, ``span_s`` [s] how the
     step's velocity was read (:func:`held_velocity_variance`)."""
     p, layout = model.process, model.layout
-    B = turning.shape[0]
+    B = kind.shape[0]
     q = np.zeros((B, layout.dim))
     var_vh = 0.5 * (ns.var_v[0] + ns.var_v[1])
     held = held_velocity_variance(p.acceleration, dt, held_s, span_s)
     q[:, 0] = q[:, 1] = (var_vh * ns.t_v + p.horizontal + p.timing * speed**2) * dt + held
-    q[:, 2] = np.where(level, p.level * dt, (ns.var_v[2] * ns.t_v + p.vertical) * dt + held)
+    q[:, 2] = np.where(mode_kind.level(kind), p.level * dt, (ns.var_v[2] * ns.t_v + p.vertical) * dt + held)
     lateral = (p.lateral_acceleration / max(speed, V_MIN)) ** 2  # a slow vehicle turns at will
-    q[:, 3] = (np.where(turning, p.turning, p.heading_hold) + lateral) * dt
+    q[:, 3] = (np.where(mode_kind.turning(kind), p.turning, p.heading_hold) + lateral) * dt
     if layout.has("omega"):
         q[:, layout.index("omega")] = p.turn_rate * dt
     if layout.has("bv_n"):
-        q[:, layout.slice_of(("bv_n", "bv_e", "bv_d"))] = p.velocity_bias * dt
+        q[:, layout.indices_of(("bv_n", "bv_e", "bv_d"))] = p.velocity_bias * dt
     if layout.has("b_baro"):
         q[:, layout.index("b_baro")] = p.baro_bias * dt
     return np.maximum(q, 1e-18)
@@ -184,14 +187,14 @@ def measurement_variances(ns: NoiseState, model: HybridModel, rows: np.ndarray, 
     return R
 
 
-def vb_update(ns: NoiseState, model: HybridModel, rows: np.ndarray, ref: np.ndarray, reported: np.ndarray,
-              r: np.ndarray, Pzz: np.ndarray) -> tuple[NoiseState, np.ndarray]:
+def vb_update(ns: NoiseState, model: HybridModel, settings: FilterSettings, rows: np.ndarray, ref: np.ndarray,
+              reported: np.ndarray, r: np.ndarray, Pzz: np.ndarray) -> tuple[NoiseState, np.ndarray]:
     """VB update of the R scales of ``rows`` (module docstring); the track and turn-rate rows are not adapted.
 
     ref (m,) reference variances, r (m,) innovations, Pzz (m,) predicted spread of the rows.
     Returns the new state and the variances (m,) to fuse the measurement with.
     """
-    rho = model.forgetting_factor
+    rho = settings.forgetting_factor
     alpha, beta = ns.alpha.copy(), ns.beta.copy()
     R_out = np.empty(rows.size)
     for k, row in enumerate(rows):

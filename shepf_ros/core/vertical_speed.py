@@ -26,8 +26,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import mode_kind
 from .bank import LOG_2PI
-from .model_file import HybridModel
+from .hybrid_model import HybridModel
 from .types import Measurement
 
 OUTLIER_FRACTION = 0.01  # of the level density that is the climb / descent one (a corrupt sample)
@@ -42,7 +43,7 @@ def log_likelihood(model: HybridModel, var_vd: float, x: np.ndarray, S: np.ndarr
     the filters' means and lower factors, mode (B,) their modes."""
     if y is None or y.velocity is None or model.level_vertical_speed_var is None:
         return None
-    level = model.level[mode]
+    level = mode_kind.level(model.kinds[mode])
     log_free = -np.log(2.0 * model.vertical_speed_max)
     out = np.full(mode.shape, log_free)
     if not level.any():

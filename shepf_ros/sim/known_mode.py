@@ -15,8 +15,8 @@ import numpy as np
 
 from shepf_ros.core import imm
 from shepf_ros.core.estimators import HybridEstimator, make_estimator
+from shepf_ros.core.hybrid_model import HybridModel
 from shepf_ros.core.linalg import chol_psd
-from shepf_ros.core.model_file import HybridModel
 from shepf_ros.core.types import Estimate, Measurement
 
 

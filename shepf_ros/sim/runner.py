@@ -23,7 +23,7 @@ import numpy as np
 from shepf_ros.core import smoother
 from shepf_ros.core.estimators import make_recording_estimator
 from shepf_ros.core.geodesy import projection_to_ned, rotate_local_ned_to_datum
-from shepf_ros.core.model_file import HybridModel
+from shepf_ros.core.hybrid_model import HybridModel
 from shepf_ros.estimation.params import EstimatorParams
 from shepf_ros.estimation.pipeline import EstimationPipeline
 from shepf_ros.estimation.samples import (

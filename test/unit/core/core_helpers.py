@@ -35,7 +35,7 @@ def ticks(flight):
                 m = Measurement.fix(s.lat_deg, s.lon_deg, s.alt_m)
                 y = m if y is None else m.merge(y)
             elif isinstance(s, AltitudeSample):
-                m = Measurement.height(s.alt_m)
+                m = Measurement.baro(s.alt_m)
                 y = m if y is None else y.merge(m)
         extra = ([Measurement.track(vel)] if vel is not None else []) + \
                 ([Measurement.imu(acc)] if acc is not None else [])
@@ -148,6 +148,13 @@ def linear_model(rates=None, modes=("LEVEL", "DESC"), transitions=None, terminal
     if terminal is not None:
         doc["terminal_modes"] = list(terminal)
     return parse_model(doc)
+
+
+def step_config(model, particles=None, adaptive=False, constant_rates=True):
+    """The FilterConfig of a bare bank step (imm.step, rbpf.step) with the model file's settings."""
+    from shepf_ros.core.filter_config import FilterConfig
+
+    return FilterConfig("test", particles, adaptive, constant_rates, model.filter_defaults)
 
 
 def linear_context(u, dt=DT_LIN):

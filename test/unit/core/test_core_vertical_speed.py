@@ -38,7 +38,7 @@ def test_densities_against_scipy():
     free = stats.uniform(-model.vertical_speed_max, 2 * model.vertical_speed_max).pdf(V_D[2])
     eps = vertical_speed.OUTLIER_FRACTION
     for b in range(len(mode)):
-        if model.level[mode[b]]:
+        if model.modes[mode[b]].vertical == "constant_height":
             sd = np.sqrt(model.level_vertical_speed_var + var_vd + S[b, k] @ S[b, k])
             expected = min((1 - eps) * stats.norm(x[b, k], sd).pdf(V_D[2]) + eps * free, free)
         else:
@@ -59,7 +59,7 @@ def test_no_evidence_without_velocity_or_without_the_setting():
     model = load_model("base_turn")
     x, S, mode = _bank(model, [0, 2], np.random.default_rng(0))
     assert vertical_speed.log_likelihood(model, 0.01, x, S, mode, None) is None
-    assert vertical_speed.log_likelihood(model, 0.01, x, S, mode, Measurement.height(100.0)) is None
+    assert vertical_speed.log_likelihood(model, 0.01, x, S, mode, Measurement.baro(100.0)) is None
     paper = load_model("base_turn_paper")
     xp, Sp, mp = _bank(paper, [0, 2], np.random.default_rng(0))
     assert vertical_speed.log_likelihood(paper, 0.01, xp, Sp, mp, Measurement.track(V_D)) is None
