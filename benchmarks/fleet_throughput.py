@@ -75,8 +75,8 @@ def main(argv=None) -> int:
         p.error(f"--table {args.table}: no such file")
     from dask.distributed import Client, LocalCluster
 
+    from shepf_ros.estimation.model_and_datum import load_configured_model
     from shepf_ros.estimation.params import EstimatorParams
-    from shepf_ros.estimation.start import load_configured_model
     from shepf_ros.io.tables.fleet import run_fleet
     from shepf_ros.io.tables.output import FlightDataset
     from shepf_ros.io.tables.run import run_flights, table_defaults

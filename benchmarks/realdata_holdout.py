@@ -38,8 +38,8 @@ PREDICTORS = ("filter", "smoother", "line", "traffic_kf", "traffic_ks")
 
 
 def _params_and_model():
+    from shepf_ros.estimation.model_and_datum import load_configured_model
     from shepf_ros.estimation.params import EstimatorParams
-    from shepf_ros.estimation.start import load_configured_model
 
     params = EstimatorParams.from_yaml(EstimatorParams.default_yaml_path())
     return params, load_configured_model(params)

@@ -23,8 +23,8 @@ import yaml
 
 from ..core.filter_config import RESAMPLING as MODEL_RESAMPLING
 from ..core.methods import METHODS
+from .model_and_datum import FAR_DATUM_KM
 from .settings import Settings, setting, settings_of
-from .start import FAR_DATUM_KM
 
 RESAMPLING = ("", *MODEL_RESAMPLING)  # "" = the model file's
 FRAMES = ("enu", "ned")

@@ -62,9 +62,9 @@ from ..core.geodesy import Datum
 from ..core.types import Estimate, Measurement
 from .buffer import MERGE_EPS_S, Pending, SampleBuffer
 from .measurements import MEASURED_KINDS, ROWS, fix_variances
+from .model_and_datum import far_datum_problem, load_configured_model
 from .params import EstimatorParams
 from .samples import FixSample, Sample
-from .start import far_datum_problem, load_configured_model
 from .track import TrackLoss
 
 CLOCK_JUMP_BACK_S = 1.0  # a clock going back by more than this [s] (bag loop) restarts everything

@@ -22,9 +22,9 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
 from shepf_ros.core import geodesy  # noqa: E402
+from shepf_ros.estimation.model_and_datum import load_configured_model  # noqa: E402
 from shepf_ros.estimation.params import EstimatorParams  # noqa: E402
 from shepf_ros.estimation.pipeline import EstimationPipeline  # noqa: E402
-from shepf_ros.estimation.start import load_configured_model  # noqa: E402
 from shepf_ros.io.replay import cli  # noqa: E402
 from shepf_ros.io.replay.outputs import to_model_ned  # noqa: E402
 from shepf_ros.ros.estimator_node import EstimatorNode  # noqa: E402

@@ -122,7 +122,7 @@ def test_methods_match_the_core():
 
 def test_the_far_datum_limit_is_one_constant_and_its_distance_the_great_circle():
     from shepf_ros.core.geodesy import Datum
-    from shepf_ros.estimation.start import FAR_DATUM_KM, far_datum_problem
+    from shepf_ros.estimation.model_and_datum import FAR_DATUM_KM, far_datum_problem
 
     assert EstimatorParams().max_datum_distance_km == FAR_DATUM_KM == 500.0
     datum = Datum(47.0, 8.0, 400.0)  # 1 deg of latitude is 111.2 km on the mean sphere

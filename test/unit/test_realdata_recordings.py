@@ -97,8 +97,8 @@ def test_rega_helicopter_predicts_held_out_fixes_about_as_well_as_the_straight_l
     line): 4.3 / 3.9 / 3.8 m; before the timing noise and the VB floor the filter was 8.0 m
     against the line's 4.3 (1.9x). Issue 16's targets (smoother <= 0.9x, filter <= 1.0x) are
     not met yet on this flight; this guards what is: within 10 % (smoother) and 25 % (filter)."""
+    from shepf_ros.estimation.model_and_datum import load_configured_model
     from shepf_ros.estimation.params import EstimatorParams
-    from shepf_ros.estimation.start import load_configured_model
     from shepf_ros.evaluation.protocol import run_holdout
     from shepf_ros.io.replay.sources import open_source
 

@@ -18,8 +18,8 @@ import pymap3d
 import pytest
 from table_flights import fast_params
 
+from shepf_ros.estimation.model_and_datum import load_configured_model
 from shepf_ros.estimation.params import EstimatorParams
-from shepf_ros.estimation.start import load_configured_model
 from shepf_ros.io.replay import cli
 from shepf_ros.io.replay.run import FilterPass
 from shepf_ros.io.replay.sources import open_source

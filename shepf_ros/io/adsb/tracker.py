@@ -23,9 +23,9 @@ from dataclasses import dataclass
 from ...core.estimators import make_recording_estimator
 from ...core.smoother import SmoothingRecorder
 from ...core.types import Estimate
+from ...estimation.model_and_datum import load_configured_model
 from ...estimation.pipeline import EstimationPipeline
 from ...estimation.samples import AltitudeSample, FixSample, VelocitySample
-from ...estimation.start import load_configured_model
 from .frames import Frame
 from .params import AdsbParams
 from .receiver import AdsbReceiver

@@ -126,7 +126,7 @@ def main(argv=None) -> int:
         path = args.input if args.input is not None else embedded_recording()
         params = load_params(args, table=is_table_path(path))
         from shepf_ros.core.model_file import ModelFileError
-        from shepf_ros.estimation.start import DEFAULT_MODEL, load_configured_model
+        from shepf_ros.estimation.model_and_datum import DEFAULT_MODEL, load_configured_model
 
         # the embedded recording is the simulated base turn: its procedure model by default
         default = DEFAULT_MODEL if args.input is not None else "base_turn"

@@ -6,7 +6,7 @@ from collections import deque
 
 import numpy as np
 
-from shepf_ros.io.replay.online import HORIZON_S, RunningSum, interp
+from shepf_ros.io.replay.incremental_math import HORIZON_S, RunningSum, interp
 
 RECENT_ESTIMATES = 8192  # estimates kept for late fixes (FixFollow), ~14 min at 10 Hz
 

@@ -17,12 +17,12 @@ for estimates, truth and fixes in time order, as a replay gives them:
 - :class:`~.decimated.Decimated` (:mod:`.decimated`): a bounded buffer of rows for ``track.png``.
 
 What they share (the horizon, the running sum, numpy's formulas one sample at a time) is in
-:mod:`.online`.
+:mod:`.incremental_math`.
 
 Memory: estimates wait (:attr:`TruthComparison.pending`) only until the truth has passed their
 time, and the truth, mode and fix windows hold only what later estimates can still need, so
 each holds a few samples while the streams interleave. When one stream stalls (no estimate or
-no truth for a long time), :data:`~.online.HORIZON_S` bounds the windows: what is older than the
+no truth for a long time), :data:`~.incremental_math.HORIZON_S` bounds the windows: what is older than the
 newest record time minus the horizon is settled with the data at hand (a pending estimate whose
 truth has not come within the horizon is not compared; the batch comparison would have
 interpolated the truth across that gap).
@@ -36,7 +36,7 @@ import numpy as np
 
 from shepf_ros.core import geodesy
 from shepf_ros.core.frames import wrap_2pi
-from shepf_ros.io.replay.online import HORIZON_S, RunningSum, gradient, interp, slope
+from shepf_ros.io.replay.incremental_math import HORIZON_S, RunningSum, gradient, interp, slope
 
 TWO_PI = 2.0 * np.pi  # np.unwrap's period
 

@@ -22,9 +22,9 @@ import numpy as np
 
 from shepf_ros.core.estimators import make_recording_estimator
 from shepf_ros.core.types import Estimate
+from shepf_ros.estimation.model_and_datum import datum_distance_km, load_configured_model
 from shepf_ros.estimation.params import EstimatorParams
 from shepf_ros.estimation.samples import FixSample, Sample
-from shepf_ros.estimation.start import datum_distance_km, load_configured_model
 from shepf_ros.io.bag import BagError, BagWriter, seconds_to_ns
 from shepf_ros.io.replay.decimated import Decimated
 from shepf_ros.io.replay.fix_follow import FixFollow
@@ -229,7 +229,7 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
         n, e, d = fix_to_model_ned(f[:, 1], f[:, 2], f[:, 3], datum, model.projection)
         fixes_ned = np.column_stack([f[:, 0], n, e, d])
         dist0_km = datum_distance_km(datum, *rec.first_fix[1:3])
-        if dist0_km > params.max_datum_distance_km:  # the pipeline's own limit (estimation/start.py)
+        if dist0_km > params.max_datum_distance_km:  # the pipeline's own limit (model_and_datum.py)
             rec.warnings.append(f"the first fix is {dist0_km:.0f} km from the datum: pass a datum "
                                 f"(--params) or a model file without one (--model)")
     truth = rec.truth_plot.array(5)

@@ -65,7 +65,7 @@ def _parser() -> argparse.ArgumentParser:
 def _model(model_file: str):
     """The model of a parameter file's ``model_file`` (empty: ``aircraft``), loaded once per
     worker process."""
-    from shepf_ros.estimation.start import load_configured_model
+    from shepf_ros.estimation.model_and_datum import load_configured_model
 
     return load_configured_model(EstimatorParams(model_file=model_file))
 

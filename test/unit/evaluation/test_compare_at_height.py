@@ -57,7 +57,7 @@ def test_the_held_out_score_of_a_high_flight_is_its_noise_not_its_height():
     fix, at the first baro height), 30 m at the end."""
     params = EstimatorParams(method="asr_ukf")
     params.validate()
-    from shepf_ros.estimation.start import load_configured_model
+    from shepf_ros.estimation.model_and_datum import load_configured_model
 
     r = run_holdout(_climb(), params, load_configured_model(params), "every5", smooth=False)
     s = r.stats()
