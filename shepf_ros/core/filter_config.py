@@ -11,7 +11,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-RESAMPLING = ("optimal", "systematic", "multinomial", "stratified", "residual")
+from .resampling import SCHEMES
+
+RESAMPLING = ("optimal", *SCHEMES)  # the particle bank's own selection, then the registry's schemes
 
 
 @dataclass(frozen=True)

@@ -41,8 +41,8 @@ def residual(w: np.ndarray, rng: np.random.Generator, n: int | None = None) -> n
     return np.concatenate([deterministic, _from_positions(r, np.sort(rng.random(rest)))])
 
 
-SCHEMES = {"systematic": systematic, "stratified": stratified,
-           "multinomial": multinomial, "residual": residual}
+SCHEMES = {"systematic": systematic, "multinomial": multinomial,
+           "stratified": stratified, "residual": residual}  # the only list of the schemes' names
 
 
 def optimal_selection(w: np.ndarray, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

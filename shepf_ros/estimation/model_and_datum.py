@@ -5,17 +5,10 @@ Units: latitudes and longitudes [deg], distances [km].
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from ..core.geodesy import Datum, great_circle_distance_m
-
-if TYPE_CHECKING:
-    from .params import EstimatorParams
+from .params import EstimatorParams
 
 DEFAULT_MODEL = "aircraft"  # the general flight model, for any recording or live feed without a procedure
-# A datum further than this from the first fix is for another place (decisions.md E11): the
-# default of the setting max_datum_distance_km (fatal in the pipeline) and the replay's warning.
-FAR_DATUM_KM = 500.0
 
 
 def load_configured_model(params: EstimatorParams, default: str = DEFAULT_MODEL):

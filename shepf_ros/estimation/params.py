@@ -23,7 +23,6 @@ import yaml
 
 from ..core.filter_config import RESAMPLING as MODEL_RESAMPLING
 from ..core.methods import METHODS
-from .model_and_datum import FAR_DATUM_KM
 from .settings import Settings, setting, settings_of
 
 RESAMPLING = ("", *MODEL_RESAMPLING)  # "" = the model file's
@@ -92,9 +91,9 @@ class EstimatorParams(Settings):
     track_loss_s: float = setting(4.0, "Refused fixes (or baro altitudes) in a row over this long also mean "
                                        "a lost track (sparse fixes: two ADS-B fixes 5 s apart); 0 never",
                                   unit="s", low=0.0, high=3600.0)
-    max_datum_distance_km: float = setting(FAR_DATUM_KM, "A model file's datum further than this from the "
-                                                         "first fix is an error (the model is for another "
-                                                         "place)",
+    max_datum_distance_km: float = setting(500.0, "A model file's datum further than this from the first "
+                                                  "fix is an error (the model is for another place); the "
+                                                  "replay warns there too (decisions.md E11)",
                                            unit="km", low=0.0, high=20040.0, open_low=True)
     future_tolerance_s: float = setting(1.0, "Samples stamped more than this after the clock are rejected",
                                         unit="s", low=0.0, high=3600.0, open_low=True)

@@ -55,16 +55,17 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Iterable, Iterator
+from dataclasses import replace
 
 import numpy as np
 
 from ..core.geodesy import Datum
 from ..core.types import Estimate, Measurement
 from .buffer import MERGE_EPS_S, Pending, SampleBuffer
-from .measurements import MEASURED_KINDS, ROWS, fix_variances
+from .measurements import MEASURED_KINDS, ROWS
 from .model_and_datum import far_datum_problem, load_configured_model
 from .params import EstimatorParams
-from .samples import FixSample, Sample
+from .samples import Sample
 from .track import TrackLoss
 
 CLOCK_JUMP_BACK_S = 1.0  # a clock going back by more than this [s] (bag loop) restarts everything
@@ -358,7 +359,7 @@ class EstimationPipeline:
             estimator = self._factory(self.model, method=p.method, particles=p.particles, seed=p.seed,
                                       datum=self._datum, forgetting_factor=p.forgetting_factor or None,
                                       resampling=p.resampling or None)
-            start = Measurement.fix(fix.lat_deg, fix.lon_deg, height, self._reported_variances(fix))
+            start = self._rows(replace(fix, alt_m=height), fix.stamp)  # the fix's row, its height filled
             estimator.initialize_from_fix(fix.stamp, start, u)
         except (ValueError, ArithmeticError) as exc:
             self._fail("init_failed", str(exc), fix.stamp)
@@ -376,17 +377,16 @@ class EstimationPipeline:
         for it in items:
             if it.kind == "altitude":
                 self._last_altitude = (it.stamp, it.sample.alt_m)
-            part, problem = ROWS[it.kind](it.sample, stamp, self._buffer)
-            if problem is not None:
-                self.stats[problem] += 1
-            y = y.merge(part)
+            y = y.merge(self._rows(it.sample, stamp))
         return y
 
-    def _reported_variances(self, fix: FixSample) -> np.ndarray | None:
-        variances, invalid = fix_variances(fix)
-        if invalid:
-            self.stats["fix_covariance_invalid"] += 1
-        return variances
+    def _rows(self, sample: Sample, stamp: float) -> Measurement:
+        """The measurement rows of one sample at the step's ``stamp`` (``measurements.ROWS``),
+        counting what its builder found wrong."""
+        part, problem = ROWS[sample.kind](sample, stamp, self._buffer)
+        if problem is not None:
+            self.stats[problem] += 1
+        return part
 
     def _prune(self) -> None:
         self._buffer.prune(self._t if self._estimator is not None else self._buffer.horizon)

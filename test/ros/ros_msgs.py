@@ -17,8 +17,10 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure, Imu, NavSatFix
 from std_msgs.msg import Float64MultiArray, String
 
+from shepf_ros.estimation.params import EstimatorParams
 from shepf_ros.estimation.samples import AltitudeSample, FixSample, ImuSample, VelocitySample
 from shepf_ros.io import convert, messages
+from shepf_ros.io.roles import ROLES
 
 TYPES = messages.MessageTypes.ros()
 INPUT_TOPICS = {"fix": NavSatFix, "velocity": TwistStamped, "imu": Imu, "altitude": PointStamped,
@@ -159,11 +161,9 @@ def flight_messages(flight, t0: float, peer: Peer, seed: int = 0, delay_s: float
 
 
 def samples_from_messages(messages, imu_frame: str = "enu", velocity_frame: str = "enu"):
-    """What the node makes of the messages: the same converters, for the offline run."""
-    conv = {"fix": convert.navsatfix_to_sample, "altitude": convert.point_altitude_to_sample,
-            "velocity": lambda m: convert.twist_to_sample(m, velocity_frame),
-            "imu": lambda m: convert.imu_to_sample(m, imu_frame)}
-    return [conv[topic](msg) for _, topic, msg in messages]
+    """What the node makes of the messages: its input roles' converters, for the offline run."""
+    params = replace(EstimatorParams(), imu_frame=imu_frame, velocity_frame=velocity_frame)
+    return [ROLES[topic].to_sample(msg, params) for _, topic, msg in messages]
 
 
 def play(peer: Peer, messages, speed: float, clock_step_s: float = 0.05, t_end: float | None = None,

@@ -27,6 +27,7 @@ from shepf_ros.estimation.params import EstimatorParams  # noqa: E402
 from shepf_ros.estimation.pipeline import EstimationPipeline  # noqa: E402
 from shepf_ros.io.replay import cli  # noqa: E402
 from shepf_ros.io.replay.outputs import to_model_ned  # noqa: E402
+from shepf_ros.io.roles import ROLES  # noqa: E402
 from shepf_ros.ros.estimator_node import EstimatorNode  # noqa: E402
 from shepf_ros.ros.mavlink_bridge_node import MavlinkBridgeNode  # noqa: E402
 from shepf_ros.sim import record  # noqa: E402
@@ -329,7 +330,7 @@ def test_bridge_and_tlog_replay_give_the_same_messages_and_samples(context, tmp_
     for (key, live), ev in zip(sent, events, strict=True):
         assert _flat(live) == _flat(ev.copy[2], like=live), key
         if ev.sample is not None:  # the estimator node's sample of the live message
-            want = topics.to_sample(key, live, topics.in_bridge_axes(EstimatorParams()))
+            want = ROLES[key].to_sample(live, topics.in_bridge_axes(EstimatorParams()))
             assert _flat_sample(want) == _flat_sample(ev.sample), key
 
 

@@ -120,12 +120,13 @@ def test_methods_match_the_core():
     assert PARAM_METHODS == METHODS
 
 
-def test_the_far_datum_limit_is_one_constant_and_its_distance_the_great_circle():
+def test_the_far_datum_limit_is_one_setting_and_its_distance_the_great_circle():
     from shepf_ros.core.geodesy import Datum
-    from shepf_ros.estimation.model_and_datum import FAR_DATUM_KM, far_datum_problem
+    from shepf_ros.estimation.model_and_datum import far_datum_problem
 
-    assert EstimatorParams().max_datum_distance_km == FAR_DATUM_KM == 500.0
+    far_km = EstimatorParams().max_datum_distance_km
+    assert far_km == 500.0
     datum = Datum(47.0, 8.0, 400.0)  # 1 deg of latitude is 111.2 km on the mean sphere
-    assert far_datum_problem(datum, 47.0 + 4.49, 8.0, FAR_DATUM_KM) is None  # 499 km
-    problem = far_datum_problem(datum, 47.0 + 4.51, 8.0, FAR_DATUM_KM)  # 501 km
+    assert far_datum_problem(datum, 47.0 + 4.49, 8.0, far_km) is None  # 499 km
+    problem = far_datum_problem(datum, 47.0 + 4.51, 8.0, far_km)  # 501 km
     assert problem is not None and "501 km" in problem and "another place" in problem

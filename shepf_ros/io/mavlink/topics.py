@@ -2,7 +2,8 @@
 
 The ``mavlink_bridge`` node publishes :func:`to_message`'s messages; the ``.tlog`` replay writes
 the same messages to its output bag and turns them back into samples with the estimator node's
-converters (:func:`to_sample`), so a replayed ``.tlog`` gives the estimator the samples that the
+converters (the input roles', :data:`~shepf_ros.io.roles.ROLES`, with
+:func:`in_bridge_axes`), so a replayed ``.tlog`` gives the estimator the samples that the
 bridge and the estimator node give it live from the same MAVLink messages.
 
 Conventions (REP 103 / 145): ``fix`` NavSatFix; ``velocity`` TwistStamped in ENU axes;
@@ -21,7 +22,6 @@ from shepf_ros.estimation.params import EstimatorParams
 from shepf_ros.estimation.samples import AltitudeSample, FixSample, VelocitySample
 from shepf_ros.io import messages
 from shepf_ros.io.mavlink.mapper import AttitudeImuSample, PressureSample
-from shepf_ros.io.roles import ROLES
 
 FRAME = "enu"  # the axes of velocity and imu
 
@@ -63,15 +63,6 @@ def in_bridge_axes(params: EstimatorParams) -> EstimatorParams:
     """The estimator's parameters as the node reading the bridge needs them: velocity and imu
     in the bridge's axes (``FRAME``)."""
     return replace(params, velocity_frame=FRAME, imu_frame=FRAME)
-
-
-def to_sample(role: str, msg, params: EstimatorParams):
-    """The estimator node's sample of a bridge message of ``role``: the role's converter
-    (:data:`~shepf_ros.io.roles.ROLES`) with ``params`` (from :func:`in_bridge_axes`; the
-    pressure by the ISA with ``params.qnh_pa``), whether or not ``params`` use the role.
-    Raises ``convert.ConversionError``."""
-    return ROLES[role].to_sample(msg, params)
-
 
 def _header(types: messages.MessageTypes, stamp: float, frame_id: str):
     sec, nanosec = messages.sec_to_sec_nanosec(stamp)

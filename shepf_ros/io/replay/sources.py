@@ -209,7 +209,7 @@ class TlogSource:
         sample = None
         if ROLES[role].used(self.params):
             try:
-                sample = topics.to_sample(role, msg, self._node_params)
+                sample = ROLES[role].to_sample(msg, self._node_params)
             except convert.ConversionError as exc:
                 self.rejected[exc.reason] += 1
         copy = (self.roles[role], ROLES[role].msgtype, msg)
