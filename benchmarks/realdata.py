@@ -38,6 +38,7 @@ HERE = Path(__file__).resolve().parent
 FT = 0.3048
 TURN_DEG_S = 1.0
 VERTICAL_MPS = 300 * FT / 60.0  # 300 ft/min
+PX4_GPS_DELAY_S = 0.11  # PX4's EKF2_GPS_DELAY default [s]: the fix is that much older than its stamp
 
 
 def replay(bag: Path, out: Path, extra: list[str]) -> dict:
@@ -163,6 +164,12 @@ def main(argv=None) -> int:
     for name in ("toulouse_vor_calibration", "noisy_takeoff", "rega_helicopter_zurich"):
         cases.append((name, rd / "adsb_opensky" / name, [], "adsb", rd / "adsb_opensky" / f"{name}.csv"))
     cases.append(("px4_ulog_15864", rd / "px4_ulog_15864" / "bag", [], "px4", rd / "px4_ulog_15864"))
+    # PX4 stamps a fix and the receiver's velocity when they are received (EKF2 fuses them
+    # EKF2_GPS_DELAY, 0.11 s by default, earlier): what a PX4 user sets from the autopilot's
+    # parameter, not a value fitted here
+    delays = ["--fix_delay_s", str(PX4_GPS_DELAY_S), "--velocity_delay_s", str(PX4_GPS_DELAY_S)]
+    cases.append((f"px4_ulog_15864, fix and velocity delay {PX4_GPS_DELAY_S} s",
+                  rd / "px4_ulog_15864" / "bag", delays, "px4", rd / "px4_ulog_15864"))
     # the robot needs a model for a ground vehicle (the default is an aircraft's); its odometry is an
     # Odometry, not a TwistStamped: the velocity comes from the fixes, as a user would get it
     cases.append(("robot_localization test1", rd / "robot_localization_test1" / "test1.bag",

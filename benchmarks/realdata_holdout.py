@@ -28,6 +28,7 @@ import math
 import subprocess
 import sys
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +36,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 ADSB_BAGS = ("rega_helicopter_zurich", "noisy_takeoff", "toulouse_vor_calibration")
 PREDICTORS = ("filter", "smoother", "line", "traffic_kf", "traffic_ks")
+PX4_GPS_DELAY_S = 0.11  # PX4's EKF2_GPS_DELAY default [s]: the fix is that much older than its stamp
 
 
 def _params_and_model():
@@ -164,7 +166,7 @@ def table(results: list[dict]) -> str:
         swiss = [r for r in group if r["name"].startswith("swiss/")]
         if swiss:
             row(f"swiss day, {len(swiss)} flights (pooled)", protocol, swiss)
-        adsb = [r for r in group if r["name"] != "px4_ulog_15864"]
+        adsb = [r for r in group if not r["name"].startswith("px4_ulog_15864")]
         if len(adsb) > 1:
             row("ADS-B pooled", protocol, adsb)
     return "\n".join(lines)
@@ -194,6 +196,9 @@ def main(argv=None) -> int:
         cases.append((name, lambda b=bag: bag_samples(b, params), lambda c=csv: _csv_rows(c), params))
     cases.append(("px4_ulog_15864", lambda: bag_samples(rd / "px4_ulog_15864" / "bag", params), lambda: None,
                   params))
+    cases.append((f"px4_ulog_15864, fix and velocity delay {PX4_GPS_DELAY_S} s",  # as a PX4 user sets it
+                  lambda: bag_samples(rd / "px4_ulog_15864" / "bag", params), lambda: None,
+                  replace(params, fix_delay_s=PX4_GPS_DELAY_S, velocity_delay_s=PX4_GPS_DELAY_S)))
     for name in ADSB_BAGS:  # the same flights' rows as tables: fixes stamped at OpenSky's last_position
         csv = rd / "adsb_opensky" / f"{name}.csv"
         if csv.exists():

@@ -79,6 +79,16 @@ class EstimatorParams(Settings):
                                     "0.1-0.3 s late) and still be used; later ones are dropped. With "
                                     "use_sim_time the wait is this long in both the stamp clock and the "
                                     "wall clock, so it holds at fast playback", unit="s", low=0.0, high=60.0)
+    fix_delay_s: float = setting(0.0, "A fix measures the position this long before its stamp (a driver "
+                                      "that stamps at reception: the receiver's latency; PX4's "
+                                      "EKF2_GPS_DELAY, 0.11 s by default); the fix is used at stamp - "
+                                      "delay. 0 = the stamp is the time of the position (REP: "
+                                      "NavSatFix header.stamp)", unit="s", low=0.0, high=5.0)
+    velocity_delay_s: float = setting(0.0, "The same for the velocity: a receiver's velocity (MAVROS "
+                                           "gps_vel, PX4's GNSS velocity) is as late as its fix; an EKF's "
+                                           "is not. "
+                                           "Used at stamp - delay; 0 = the stamp is its time",
+                                      unit="s", low=0.0, high=5.0)
     input_timeout_s: float = setting(30.0, "Velocity older than this is stale: the filter restarts at the "
                                            "next valid fix (until then it predicts with the last velocity "
                                            "and the mode model, through a reception gap); a fix silent "
@@ -133,6 +143,23 @@ class EstimatorParams(Settings):
                                           "0 = off", unit="s", low=0.0, high=600.0)
 
     # ----------------------------------------------------------------------------------------
+    def validate(self) -> None:
+        """Each setting's own check, then those between two: a fix (a velocity sample) is held
+        at its stamp minus ``fix_delay_s`` (``velocity_delay_s``) and the processing horizon is
+        ``latency_s`` behind the newest stamp, so a delay of ``latency_s`` or more would make
+        every such sample late."""
+        super().validate()
+        for name in ("fix_delay_s", "velocity_delay_s"):
+            delay = getattr(self, name)
+            if delay > 0.0 and delay >= self.latency_s:
+                raise ValueError(f"{name} {delay:g} s must be less than latency_s {self.latency_s:g} s "
+                                 f"(a sample is used at stamp - {name}, which must not be behind the "
+                                 f"processing horizon)")
+
+    def delay_of(self, kind: str) -> float:
+        """[s] how long before its stamp a sample of ``kind`` was measured (0: at its stamp)."""
+        return {"fix": self.fix_delay_s, "velocity": self.velocity_delay_s}.get(kind, 0.0)
+
     @classmethod
     def from_dict(cls, values: dict, ignore: tuple[str, ...] = ROS_OWNED) -> EstimatorParams:
         return super().from_dict(values, ignore)

@@ -26,6 +26,10 @@ bag loop) clears the buffer and restarts the filter (datum kept). The steps:
   are more than a period apart. With measurements at least as frequent as the grid (10 Hz
   velocity), there are no such steps.
 
+A fix measures the position ``fix_delay_s`` before its stamp, a velocity sample the velocity
+``velocity_delay_s`` before (a driver that stamps at reception); each is buffered, stepped and
+reported at that time.
+
 Measurements of one kind closer than ``1 / max_measurement_rate_hz`` to the previous one are
 dropped when their step comes. Fix and altitude rows whose innovation is less likely than
 ``rejection_probability`` (chi-square of those rows) are counted, not fused (the track and
@@ -167,7 +171,12 @@ class EstimationPipeline:
     def push(self, sample: Sample, now: float | None = None) -> str | None:
         """Buffer one sample. Returns None if buffered, else the rejection reason (counted in
         :attr:`stats`). ``now`` [s] is the current clock for the future-stamp check (default:
-        the ``now`` of the last tick; no check before the first tick)."""
+        the ``now`` of the last tick; no check before the first tick). A fix (a velocity
+        sample) is held at its stamp minus ``fix_delay_s`` (``velocity_delay_s``): the time of
+        what it measures."""
+        delay = self.params.delay_of(sample.kind)
+        if delay > 0.0:
+            sample = replace(sample, stamp=sample.stamp - delay)
         reason = self._buffer.add(sample, now)
         if reason is not None:
             return self.reject(reason)

@@ -82,7 +82,9 @@ def held_out_mask(samples: list, protocol: str, fix_idx: np.ndarray) -> tuple[np
 def run_holdout(samples: list, params, model, protocol: str = "every5", smooth: bool = True
                 ) -> HoldoutResult:
     """Replay ``samples`` (one flight, any order) without what ``protocol`` holds out and predict
-    the held-out fixes; ``params``: :class:`EstimatorParams`, ``model``: a ``HybridModel``."""
+    the held-out fixes; ``params``: :class:`EstimatorParams`, ``model``: a ``HybridModel``. A
+    fix measured the position ``params.fix_delay_s`` before its stamp, so the track predicts it
+    from there (the straight line between fixes is the same either way)."""
     from shepf_ros.io.replay.outputs import estimate_horizontal_ne, horizontal_ne
     from shepf_ros.io.replay.run import FilterPass
 
@@ -107,12 +109,13 @@ def run_holdout(samples: list, params, model, protocol: str = "every5", smooth: 
                                        datum, model.projection))
     is_held = held[fix_idx]
     q = t_fix[is_held]
-    predictions = {"filter": horizontal(interpolate_track(track_t, track_ned, q))}
+    q_track = q - params.fix_delay_s  # the time of the position a fix measured: the track's time
+    predictions = {"filter": horizontal(interpolate_track(track_t, track_ned, q_track))}
     smoothed = replay.smoothed()
     if smoothed is not None:
-        predictions["smoother"] = horizontal(interpolate_track(smoothed.t, smoothed.x[:, :3], q))
+        predictions["smoother"] = horizontal(interpolate_track(smoothed.t, smoothed.x[:, :3], q_track))
     predictions["line"] = straight_line(t_fix[~is_held], ne[~is_held], q)
     wall = time.perf_counter() - wall0
-    far = excursions(track_t, horizontal(track_ned), t_fix, ne)
+    far = excursions(track_t, horizontal(track_ned), t_fix - params.fix_delay_s, ne)
     return HoldoutResult(protocol, q, ne[is_held], predictions, far, int(track_t.size),
                          dict(replay.pipeline.restarts), wall, datum)

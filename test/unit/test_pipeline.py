@@ -162,3 +162,44 @@ def test_clock_jump_back_clears(model):
     pl.tick(10.0)
     assert pl.stats["clock_jumped_back"] == 1 and pl.horizon == 10.0
     assert pl.push(VelocitySample(10.5, np.zeros(3))) is None
+
+
+def test_a_fix_is_stepped_at_its_stamp_minus_fix_delay(model):
+    """fix_delay_s: a fix stamped at reception measured the position that long before; its step
+    (and the filter's start) is at stamp - delay, its position unchanged, the velocity samples
+    at their own stamps. A delay of latency_s or more would make every fix late: refused."""
+    plain, f0 = make(model, rate_hz=10.0, latency_s=0.5)
+    delayed, f1 = make(model, rate_hz=10.0, latency_s=0.5, fix_delay_s=0.11)
+    for pl in (plain, delayed):
+        for s in velocities(0.0, 3.0, 0.25):
+            pl.push(s)
+        for s in (fix(1.0), fix(2.0)):
+            assert pl.push(s) is None
+        pl.tick(3.0)
+    assert f0.calls[0][1] == 1.0 and f1.calls[0][1] == pytest.approx(0.89)
+    fix_steps = [(c[1], c[2]) for c in steps(f1) if kinds_of(c[2]) and "fix" in kinds_of(c[2])]
+    assert [t for t, _ in fix_steps] == [pytest.approx(1.89)]
+    assert fix_steps[0][1].lat_deg == pytest.approx(fix(2.0).lat_deg, abs=0.0)
+    velocity_steps = [c[1] for c in steps(f1) if kinds_of(c[2]) and "vel" in kinds_of(c[2])]
+    np.testing.assert_allclose(velocity_steps, np.arange(1.0, 2.5 + 1e-9, 0.25))  # to the horizon
+    with pytest.raises(ValueError, match="fix_delay_s 0.5 s must be less than latency_s 0.5 s"):
+        make(model, latency_s=0.5, fix_delay_s=0.5)
+
+
+def test_a_velocity_sample_is_used_at_its_stamp_minus_velocity_delay(model):
+    """velocity_delay_s: a receiver's velocity, stamped at reception, is stepped (as a track row
+    and as the input) at stamp - delay; the fixes stay at their stamps."""
+    pl, f = make(model, rate_hz=10.0, latency_s=0.5, velocity_delay_s=0.2)
+    for s in velocities(0.0, 3.0, 0.5):
+        pl.push(s)
+    pl.push(fix(1.0))
+    pl.tick(3.0)
+    assert f.calls[0][0] == "init" and f.calls[0][1] == 1.0
+    velocity_steps = [c[1] for c in steps(f) if kinds_of(c[2]) == "vel"]
+    np.testing.assert_allclose(velocity_steps, [1.3, 1.8, 2.3])  # 1.5, 2.0, 2.5 less 0.2 (horizon 2.5)
+    # the step 1.2 -> 1.3 reads v at 1.2 between the samples now at 0.8 and 1.3 (measured at 1.0
+    # and 1.5): v(1.4); without the delay it would hold the sample of 1.0 (1.5 not yet in)
+    (u,) = [c[3] for c in steps(f) if c[1] == pytest.approx(1.3)]
+    np.testing.assert_allclose(u[:3], linear_velocity(1.4))
+    with pytest.raises(ValueError, match="velocity_delay_s 0.6 s must be less than latency_s 0.5 s"):
+        make(model, latency_s=0.5, velocity_delay_s=0.6)

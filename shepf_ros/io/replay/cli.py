@@ -20,7 +20,7 @@ from shepf_ros.io.tables.columns import TableError
 from shepf_ros.io.tables.reading import is_table_path
 from shepf_ros.io.tables.run import table_defaults
 
-OVERRIDES = ("method", "particles", "seed")
+OVERRIDES = ("method", "particles", "seed", "fix_delay_s", "velocity_delay_s")
 
 
 class _Parser(argparse.ArgumentParser):
