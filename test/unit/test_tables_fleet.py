@@ -78,3 +78,24 @@ def test_the_longest_flights_run_first(tmp_path):
         fleet.run_fleet(flights, params, dataset, client)
     rows = [row["rows"] for row in dataset.summary_rows]
     assert len(rows) == 3 and rows == sorted(rows, reverse=True)
+
+
+def test_the_local_cluster_workers_keep_glibcs_dynamic_mmap_threshold_and_do_not_profile(monkeypatch):
+    """dask sets MALLOC_TRIM_THRESHOLD_=65536 for its workers, which turns off glibc's dynamic
+    mmap threshold and costs the filter 9-17 % per flight, and samples their stacks every 10 ms
+    for a dashboard; shepf-fleet's cluster does neither (and keeps dask's one-BLAS-thread
+    setting)."""
+    import os
+
+    import dask
+    from dask.distributed import Client
+
+    def worker_state():
+        return dict(os.environ), dask.config.get("distributed.worker.profile.enabled")
+
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)  # not inherited from this process
+    with fleet.local_cluster(1) as cluster, Client(cluster) as client:
+        environ, profiling = next(iter(client.run(worker_state).values()))
+    assert "MALLOC_TRIM_THRESHOLD_" not in environ
+    assert environ.get("OPENBLAS_NUM_THREADS") == "1"
+    assert profiling is False

@@ -12,7 +12,9 @@ skips the flights already written (``--force``: all again); failed ones are trie
 
 Cluster: a local one with one single-threaded worker process per core (``--workers N``), or an
 existing scheduler (``--scheduler ADDRESS``, e.g. ``tcp://10.0.0.5:8786``), whose workers need
-this package installed. Exit status as ``shepf-replay``'s.
+this package installed (they run faster with ``MALLOC_TRIM_THRESHOLD_: null`` under
+``distributed.nanny.pre-spawn-environ`` in their dask config: :func:`local_cluster`). Exit
+status as ``shepf-replay``'s.
 """
 from __future__ import annotations
 
@@ -70,6 +72,17 @@ def _model(model_file: str):
     return load_configured_model(EstimatorParams(model_file=model_file))
 
 
+def warm_worker(model_file: str) -> None:
+    """Load the model and step the filters once (:func:`~shepf_ros.core.estimators.warm_up`) in
+    this worker process: the cost its first flight would otherwise carry, paid by every worker
+    at once when the cluster is up (and a worker that cannot import this package fails there,
+    once, not in every flight)."""
+    from shepf_ros.core.estimators import warm_up
+
+    _model(model_file)
+    warm_up()
+
+
 def flight_task(flight: Flight, params: EstimatorParams, smooth: bool) -> FlightResult:
     """One flight on a worker: :func:`estimate_flight` with the parameters' model."""
     return estimate_flight(flight, params, _model(params.model_file), smooth)
@@ -83,16 +96,35 @@ def _failed_row(flight: Flight, exc: BaseException) -> dict:
             "reason": f"{type(exc).__name__}: {' '.join(str(exc).split())}"}
 
 
+def local_cluster(workers: int):
+    """A ``LocalCluster`` of ``workers`` single-threaded worker processes, no dashboard, and two
+    of dask's worker defaults off:
+
+    * ``MALLOC_TRIM_THRESHOLD_=65536``: it turns off glibc's dynamic mmap threshold, so the
+      filter's large temporaries are mapped and unmapped at every step; a flight took 9-17 %
+      longer (measured, interleaved, in plain processes and on 2 dask workers);
+    * the statistical profiler, which samples the task's thread every 10 ms for the dashboard
+      (there is none): 8 % on the mean of three interleaved pairs, within this machine's noise.
+
+    dask's one-BLAS-thread setting stays (benchmarks/results/fleet_throughput.md)."""
+    import dask
+    from dask.distributed import LocalCluster
+
+    with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+                          "distributed.worker.profile.enabled": False}):
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                            dashboard_address=None, silence_logs=logging.ERROR)
+
+
 def _client(args):
-    from dask.distributed import Client, LocalCluster
+    from dask.distributed import Client
 
     if args.scheduler is not None:
         return Client(args.scheduler, timeout="20s"), None
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     if workers < 1:
         raise TableError(f"--workers must be at least 1, got {workers}")
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+    cluster = local_cluster(workers)
     return Client(cluster), cluster
 
 
@@ -146,6 +178,7 @@ def main(argv=None) -> int:
     interrupted = False
     try:
         if todo:
+            client.run(warm_worker, params.model_file)
             run_fleet(todo, params, dataset, client, args.smooth, bar)
     except KeyboardInterrupt:
         interrupted = True
