@@ -83,7 +83,9 @@ def test_simulated_flight_live_equals_offline_and_tracks_truth(ros):
     assert np.any(np.diff(stamps) < 0)  # some stamps do arrive out of order
     offline = EstimationPipeline(node.params).run(samples_from_messages(messages))
     play(peer, messages, speed=12.0, t_end=arrival[-1] + 4.0, received=lambda: sum(node.received.values()))
-    wait_for(lambda: len(peer.poses) >= len(offline), 60.0, f"{len(offline)} poses")
+    # the pose, probabilities and mode of an estimate are three messages: wait for all three
+    wait_for(lambda: min(len(peer.poses), len(peer.probs), len(peer.modes)) >= len(offline), 60.0,
+             f"{len(offline)} poses, mode probabilities and modes")
 
     # every message reached the node (best effort could drop some) and none was late
     sent = Counter(topic for _, topic, _ in messages)
