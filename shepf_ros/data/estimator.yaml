@@ -17,8 +17,6 @@ estimator:
     latency_s: 0.5                 # [s] samples wait this long for late, out-of-order arrivals
     fix_delay_s: 0.0               # [s] a fix measures the position this long before its stamp (PX4: EKF2_GPS_DELAY, 0.11)
     velocity_delay_s: 0.0          # [s] the same for the velocity (a receiver's velocity: as its fix; an EKF's: 0)
-    fix_delay_s: 0.0               # [s] a fix measures the position this long before its stamp (PX4: EKF2_GPS_DELAY, 0.11)
-    velocity_delay_s: 0.0          # [s] the same for the velocity (a receiver's velocity: as its fix; an EKF's: 0)
     input_timeout_s: 30.0          # [s] velocity older than this restarts the filter (shorter gaps are predicted through)
     track_loss_fixes: 5            # consecutive gated fixes that mean a lost track (restart); 0 = never
     track_loss_s: 4.0              # gated fixes in a row spanning this long [s] also mean a lost track; 0 = never
