@@ -124,3 +124,22 @@ def test_the_dataset_has_what_traffic_needs_and_traffic_reads_it_where_it_import
     assert str(back["timestamp"].dt.tz) == "UTC"
     traffic_core = pytest.importorskip("traffic.core")  # traffic 2.13 does not import with pandas 3
     assert sum(1 for _ in traffic_core.Traffic(back)) == 1  # one flight
+
+
+def test_a_run_killed_before_its_close_loses_no_summary_row_of_a_flight_it_finished(tmp_path):
+    """shepf-fleet killed (SIGKILL, out of memory) never reaches close(): the rows of the flights
+    it wrote are on disk all the same, and the next run's summary has them beside its own."""
+    killed = FlightDataset(tmp_path)
+    killed.write("a", frame())
+    killed.add_summary({"flight_id": "a", "status": "ok", "estimates": 5})
+    killed.add_summary({"flight_id": "b", "status": "failed", "reason": "ValueError: x"})
+    del killed  # no close
+    rerun = FlightDataset(tmp_path)
+    assert rerun.done_flights() == {"a"}
+    rerun.add_summary({"flight_id": "b", "status": "ok", "estimates": 7})
+    table = rerun.close()
+    assert dict(zip(table["flight_id"], table["status"], strict=True)) == {"a": "ok", "b": "ok"}
+    assert dict(zip(table["flight_id"], table["estimates"], strict=True)) == {"a": 5, "b": 7}
+    assert not list((tmp_path / "summary_rows").glob("*.parquet"))  # folded into summary.parquet
+    again = FlightDataset(tmp_path).close()  # nothing new: the closed summary as it was
+    assert dict(zip(again["flight_id"], again["estimates"], strict=True)) == {"a": 5, "b": 7}

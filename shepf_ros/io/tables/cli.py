@@ -19,11 +19,11 @@ import pandas as pd
 from shepf_ros.estimation.params import EstimatorParams
 from shepf_ros.io.tables.columns import TableError, parse_column_map
 from shepf_ros.io.tables.flights import DEFAULT_GAP_S, Flight, split_flights
-from shepf_ros.io.tables.output import FlightDataset
+from shepf_ros.io.tables.output import ROWS_DIR, FlightDataset
 from shepf_ros.io.tables.reading import read_table
 from shepf_ros.io.tables.run import run_flights
 
-OUTPUT_NAMES = ("estimates", "summary.parquet", "summary.csv")
+OUTPUT_NAMES = ("estimates", "summary.parquet", "summary.csv", ROWS_DIR)
 EXIT_NOTHING_ESTIMATED = 3
 
 

@@ -24,7 +24,10 @@ own columns:
 ``DIR/estimates/flight_id=ID/part-0.parquet`` (a hive-partitioned dataset: ``flight_id`` is
 the partition, not a column of the files) and ``DIR/summary.parquet`` / ``DIR/summary.csv``, one
 row per flight. A flight's file is written whole or not at all (renamed into place), so a rerun
-can skip the flights of :meth:`FlightDataset.done_flights`.
+can skip the flights of :meth:`FlightDataset.done_flights`. Each flight's summary row is written
+as it comes too, to ``DIR/summary_rows/ID.parquet``, and folded into ``summary.parquet`` at
+:meth:`FlightDataset.close`: a run that is killed (no ``close``) loses no summary row of a flight
+it finished; the next run's summary has them.
 """
 from __future__ import annotations
 
@@ -40,6 +43,7 @@ from shepf_ros.core.geodesy import Datum, model_ned_to_geodetic
 from shepf_ros.io.tables.columns import FT_M
 
 PART_FILE = "part-0.parquet"
+ROWS_DIR = "summary_rows"  # one summary row per flight, until close
 
 
 def estimates_frame(estimates: Sequence, *, flight_id: str, icao24: str, callsign: str,
@@ -102,8 +106,10 @@ class FlightDataset:
     def __init__(self, out_dir: Path):
         self.out_dir = Path(out_dir)
         self.estimates_dir = self.out_dir / "estimates"
+        self.rows_dir = self.out_dir / ROWS_DIR
         self.estimates_dir.mkdir(parents=True, exist_ok=True)
-        self.summary_rows: list[dict] = []
+        self.rows_dir.mkdir(exist_ok=True)
+        self.summary_rows: list[dict] = []  # this run's rows, in the order they came
 
     def flight_dir(self, flight_id: str) -> Path:
         return self.estimates_dir / f"flight_id={flight_id}"
@@ -117,29 +123,45 @@ class FlightDataset:
         target_dir = self.flight_dir(flight_id)
         target_dir.mkdir(parents=True, exist_ok=True)
         target = target_dir / PART_FILE
-        tmp = target_dir / f".{PART_FILE}.tmp"
-        frame.drop(columns=["flight_id"], errors="ignore").reset_index(drop=True).to_parquet(tmp, index=False)
-        os.replace(tmp, target)
+        _write_whole(frame.drop(columns=["flight_id"], errors="ignore").reset_index(drop=True), target)
         return target
 
     def add_summary(self, row: dict) -> None:
-        """One flight's summary row (a ``flight_id`` key required); replaces an earlier one."""
+        """One flight's summary row (a ``flight_id`` key required), written at once to
+        ``summary_rows/ID.parquet``; replaces an earlier row of that flight."""
         if "flight_id" not in row:
             raise ValueError("a summary row needs a 'flight_id'")
         self.summary_rows.append(dict(row))
+        _write_whole(pd.DataFrame([row]), self.rows_dir / f"{row['flight_id']}.parquet")
+
+    def _row_files(self) -> list[Path]:
+        return sorted(self.rows_dir.glob("*.parquet"))
 
     def summary(self) -> pd.DataFrame:
-        """This run's summary rows over a previous run's (those of other flights kept):
+        """The summary rows written since the last :meth:`close` (this run's, and those of a run
+        killed before its close) over the last closed summary (its rows of other flights kept):
         :func:`summary_table`."""
+        rows = [pd.read_parquet(f).iloc[0].to_dict() for f in self._row_files()]
         previous = self.out_dir / "summary.parquet"
-        return summary_table(self.summary_rows, pd.read_parquet(previous) if previous.is_file() else None)
+        return summary_table(rows, pd.read_parquet(previous) if previous.is_file() else None)
 
     def close(self) -> pd.DataFrame:
-        """Write ``summary.parquet`` and ``summary.csv``; returns the summary."""
+        """Write ``summary.parquet`` and ``summary.csv``, then drop the row files they now hold;
+        returns the summary."""
+        files = self._row_files()
         table = self.summary()
-        table.to_parquet(self.out_dir / "summary.parquet", index=False)
+        _write_whole(table, self.out_dir / "summary.parquet")
         table.to_csv(self.out_dir / "summary.csv", index=False)
+        for f in files:
+            f.unlink()
         return table
+
+
+def _write_whole(frame: pd.DataFrame, target: Path) -> None:
+    """``frame`` to the Parquet file ``target``, whole or not at all (written aside, renamed)."""
+    tmp = target.with_name(f".{target.name}.tmp")
+    frame.to_parquet(tmp, index=False)
+    os.replace(tmp, target)
 
 
 def summary_table(rows: list[dict], previous: pd.DataFrame | None = None) -> pd.DataFrame:
