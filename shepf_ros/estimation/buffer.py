@@ -21,9 +21,11 @@ Holding. Fixes, altitudes and velocity samples wait as pending measurements, sor
 Inputs (:meth:`SampleBuffer.inputs`). The step from ``t_a`` to ``t_b`` uses
 ``u = (v(t_a), a(t_a))`` (6,) built from the samples stamped at or before ``t_b`` only: ``v`` is
 linearly interpolated between the two velocity samples around ``t_a``; after the last one it
-is carried on with the IMU (the last sample plus the IMU acceleration at the interval's
-midpoint times its length), or held without an IMU; ``a`` is the IMU acceleration, interpolated
-and held the same way (for at most ``IMU_FRESH_S``), or, without a fresh IMU (or with
+is carried on with the IMU (the last sample plus the IMU acceleration integrated since it,
+trapezoids between the IMU samples: :meth:`SampleBuffer.imu_carry`), or held where the IMU does
+not cover that time (none, or a hole of more than ``IMU_FRESH_S``); ``a`` is the IMU
+acceleration, interpolated and held the same way (for at most ``IMU_FRESH_S``), or, without a
+fresh IMU (or with
 ``use_imu`` false), the slope of the velocity between the same two samples (the last two when
 holding). Velocity older than
 ``input_timeout_s`` at ``t_b`` is stale: no ``u``. How the velocity was read (held how long,
@@ -191,10 +193,20 @@ class SampleBuffer:
             return None
         v_a, v_slope = self.velocity.evaluate(t_a, t_b, timeout)
         accel = self.imu_at(t_a, t_b)
-        if accel is not None and t_a > latest:  # holding: carry the last sample on with the IMU
-            mid = self.imu_at(0.5 * (latest + t_a), t_b)
-            v_a = v_a + (t_a - latest) * (accel if mid is None else mid)
+        if t_a > latest:  # holding: carry the last sample on with the IMU where it covers the hold
+            carry = self.imu_carry(latest, t_a, t_b)
+            if carry is not None:
+                v_a = v_a + carry
         return np.concatenate([v_a, v_slope if accel is None else accel])
+
+    def imu_carry(self, t_v: float, t_a: float, t_b: float) -> np.ndarray | None:
+        """Velocity change (3,) [m/s] from the velocity sample at ``t_v`` to ``t_a`` [s]: the IMU
+        acceleration integrated over it (samples stamped <= ``t_b``), or None where the IMU does
+        not cover it (off, none at or before t_v, or a hole longer than ``IMU_FRESH_S``: a
+        velocity is then held, not carried on by one acceleration across the hole)."""
+        if self.imu_at(t_a, t_b) is None:
+            return None
+        return self.imu.integral(t_v, t_a, t_b, IMU_FRESH_S)
 
     def velocity_timing(self, t_a: float, t_b: float) -> tuple[float, float]:
         """How :meth:`inputs` reads the velocity for the step t_a -> t_b [s]: ``(held_s,
@@ -207,7 +219,7 @@ class SampleBuffer:
         if latest is None or before is None:
             return 0.0, 0.0
         if t_a >= latest:
-            return (0.0 if self.imu_at(t_a, t_b) is not None else t_a - latest), 0.0
+            return (0.0 if self.imu_carry(latest, t_a, t_b) is not None else t_a - latest), 0.0
         after = self.velocity.stamps[bisect.bisect_right(self.velocity.stamps, t_a)]
         return 0.0, after - before
 

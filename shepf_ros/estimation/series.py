@@ -68,6 +68,35 @@ class InputSeries:
                 slope = (self.values[j1] - self.values[j0]) / ds
         return np.array(value, dtype=float), slope
 
+    def integral(self, t0: float, t1: float, t_b: float, max_gap: float) -> np.ndarray | None:
+        """Integral (3,) of the series from ``t0`` to ``t1`` (t0 <= t1) [value * s], from the
+        samples stamped <= ``t_b``: trapezoids between samples, the last sample held after it.
+        None unless the samples cover [t0, t1] without a hole: one at or before t0, none more
+        than ``max_gap`` apart inside, and the last no more than ``max_gap`` before t1."""
+        hi = bisect.bisect_right(self.stamps, t_b)
+        i0 = bisect.bisect_right(self.stamps, t0, 0, hi) - 1  # the sample at or before t0
+        i1 = bisect.bisect_right(self.stamps, t1, 0, hi)  # after the last sample at or before t1
+        if i0 < 0 or t1 - self.stamps[i1 - 1] > max_gap:
+            return None
+        knots = [t0] + self.stamps[i0 + 1:i1] + [t1]  # (K,)
+        if max(b - a for a, b in zip(knots[:-1], knots[1:], strict=True)) > max_gap:
+            return None
+        values = [self._at(t, i0, hi) for t in (t0, t1)]
+        inner = self.values[i0 + 1:i1]
+        ys = np.array([values[0], *inner, values[1]])  # (K, 3)
+        dt = np.diff(knots)  # (K-1,)
+        return 0.5 * (dt[:, None] * (ys[1:] + ys[:-1])).sum(axis=0)
+
+    def _at(self, t: float, lo: int, hi: int) -> np.ndarray:
+        """Value (3,) at ``t`` (a sample at or before it exists at index >= ``lo``), interpolated
+        between the samples below ``hi``, held after the last of them."""
+        i = bisect.bisect_right(self.stamps, t, lo, hi) - 1
+        if i + 1 >= hi:
+            return self.values[i]
+        ds = self.stamps[i + 1] - self.stamps[i]
+        frac = (t - self.stamps[i]) / ds if ds > 0 else 1.0
+        return self.values[i] + frac * (self.values[i + 1] - self.values[i])
+
     def prune_before(self, t: float) -> None:
         """Drop samples no longer needed by steps starting at or after ``t`` (keeps two before)."""
         i = bisect.bisect_right(self.stamps, t) - 2

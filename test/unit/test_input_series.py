@@ -50,3 +50,38 @@ def test_samples_further_apart_than_the_gap_give_no_slope():
     s = series([(0.0, [0.0, 0, 0]), (MAX_GAP + 1.0, [10.0, 0, 0])])
     _, slope = s.evaluate(1.0, 2.0, MAX_GAP)
     np.testing.assert_array_equal(slope, np.zeros(3))
+
+
+def test_the_integral_of_a_piecewise_linear_series_is_exact_and_holds_after_the_last_sample():
+    """Trapezoids are exact for the linear interpolation between samples: the integral of
+    a(t) = c t + b from 0.13 to 0.87, ends between samples, is c (t1^2 - t0^2) / 2 + b (t1 - t0);
+    past the last sample (1.0) the series is held at its value."""
+    c, b = np.array([2.0, -1.0, 0.5]), np.array([0.3, 0.0, -9.0])
+    s = series([(t, c * t + b) for t in np.arange(0.0, 1.001, 0.05)])
+    t0, t1 = 0.13, 0.87
+    np.testing.assert_allclose(s.integral(t0, t1, 5.0, 0.1), c * (t1**2 - t0**2) / 2 + b * (t1 - t0),
+                               rtol=1e-12)
+    held = c * 1.0 + b
+    np.testing.assert_allclose(s.integral(0.9, 1.08, 5.0, 0.1),
+                               c * (1.0 - 0.81) / 2 + b * 0.1 + 0.08 * held, rtol=1e-12)
+    # only the samples stamped <= t_b: at t_b = 0.5 the 0.5 sample is held after it
+    np.testing.assert_allclose(s.integral(0.4, 0.6, 0.5, 0.2),
+                               c * (0.25 - 0.16) / 2 + b * 0.1 + 0.1 * (c * 0.5 + b), rtol=1e-12)
+
+
+def test_vibration_averages_out_of_the_integral():
+    """+1 / -1 alternating every 0.05 s (a multicopter's vibration): the integral over whole
+    samples is 0, where one sample times the span would be +-span."""
+    s = series([(0.05 * k, [(-1.0) ** k, 0, 0]) for k in range(41)])
+    np.testing.assert_allclose(s.integral(0.0, 1.0, 5.0, 0.1), np.zeros(3), atol=1e-12)
+
+
+@pytest.mark.parametrize("t0, t1, t_b, why", [
+    (0.5, 1.5, 5.0, "no sample at or before t0"),
+    (2.0, 9.0, 20.0, "a hole of 7 s inside, more than max_gap"),
+    (10.0, 12.5, 20.0, "the last sample 2.5 s before t1"),
+    (1.0, 3.0, 1.5, "beyond t_b the last sample is 1.5 s before t1"),
+])
+def test_no_integral_where_the_samples_do_not_cover_the_span(t0, t1, t_b, why):
+    s = series([(t, [1.0, 0, 0]) for t in (1.0, 1.5, 2.0, 2.5, 9.0, 9.5, 10.0)])
+    assert s.integral(t0, t1, t_b, 1.0) is None, why

@@ -83,7 +83,7 @@ def test_velocity_held_after_the_last_sample_and_imu_used_when_present(model):
     # step 0.5 -> 0.6: samples <= 0.6 only: velocity 0.5 and IMU 0.4 held
     np.testing.assert_allclose(by_t[0.6], np.r_[linear_velocity(0.5), 0.4, 0.0, -0.4])
     # step 0.7 -> 0.8: the 0.8 IMU sample counts: IMU interpolated at 0.7; the velocity held since
-    # 0.5 is carried on by the IMU at the midpoint 0.6 (interpolated: 0.6) for 0.2 s
+    # 0.5 is carried on by the IMU integrated from 0.5 to 0.7 (linear: 0.2 s at its mean 0.6)
     np.testing.assert_allclose(by_t[0.8], np.r_[linear_velocity(0.5) + 0.2 * np.array([0.6, 0.0, -0.6]),
                                                0.7, 0.0, -0.7])
     # step 1.4 -> 1.5: velocity held at the 1.0 sample, carried on 0.4 s by the IMU held at its last
@@ -96,6 +96,29 @@ def test_velocity_held_after_the_last_sample_and_imu_used_when_present(model):
     # the velocity held at its last sample, the acceleration the slope of the last two
     slope = (linear_velocity(1.0) - linear_velocity(0.5)) / 0.5
     np.testing.assert_allclose(by_t[2.0], np.r_[linear_velocity(1.0), slope])
+
+
+def test_a_velocity_held_across_a_hole_in_the_imu_is_held_not_carried_on_by_one_sample(model):
+    """IMU at 20 Hz with a 2 s hole (1.0 -> 3.0) while the velocity is held since 1.0: when the
+    IMU comes back the velocity is still held, not moved by the returning acceleration times the
+    whole hold (PX4 after a 10 s gap: 8 m/s, the track 20 m off before the next fix); where the
+    IMU covers the hold, the carry is its integral (trapezoids over every sample)."""
+    pl, f = make(model, latency_s=0.0)
+    for s in velocities(0.0, 1.0, 0.5):
+        pl.push(s)
+    imu_t = np.r_[np.arange(0.0, 1.001, 0.05), np.arange(3.0, 3.501, 0.05)]
+    for t in imu_t:
+        pl.push(ImuSample(t, np.array([0.8 if t >= 3.0 else 0.2 * t, 0.0, 0.0])))
+    pl.push(fix(0.2))
+    pl.tick(3.401)
+    by_t = {round(c[1], 6): c[3] for c in steps(f)}
+    # step 0.9 -> 1.0: the 1.0 velocity sample interpolates; step 1.0 -> 1.1: held, IMU 1.0 held
+    # after its sample: the carry is 0 at the sample's own time
+    np.testing.assert_allclose(by_t[1.1][:3], linear_velocity(1.0), rtol=1e-12)
+    # step 1.2 -> 1.3: carried 0.2 s by the IMU held at 0.2 m/s^2 (its last sample, 1.0)
+    np.testing.assert_allclose(by_t[1.3][:3], linear_velocity(1.0) + [0.2 * 0.2, 0.0, 0.0], rtol=1e-12)
+    # step 3.1 -> 3.2, the IMU back: the hold since 1.0 spans the hole, so no carry
+    np.testing.assert_allclose(by_t[3.2], np.r_[linear_velocity(1.0), 0.8, 0.0, 0.0], rtol=1e-12)
 
 
 def flight_samples(t_end=6.0, seed=0):
