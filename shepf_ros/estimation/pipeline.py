@@ -298,6 +298,7 @@ class EstimationPipeline:
         for sensor in estimate.diagnostics.get("refused", ()):
             self.stats[f"{sensor}_gated"] += 1
         estimate.diagnostics["source"] = "+".join(kinds) if kinds else "predict"
+        estimate.diagnostics["held_s"] = held_s  # the velocity read after its sample (core.hold_bridge)
         if "fix" in kinds and self._track.lost(t, bool(estimate.diagnostics.get("rejected"))):
             self.stats["track_lost"] += 1
             self._stop("track_lost", t)

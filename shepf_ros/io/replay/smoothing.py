@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from shepf_ros.core.hold_bridge import bridge_holds
 from shepf_ros.core.smoother import SmoothedEstimate, SmoothingRecorder
 from shepf_ros.core.state import BASE_STATES
 from shepf_ros.io import messages
@@ -64,9 +65,11 @@ class ReplaySmoothing:
         self.frame_id = frame_id
         self.types = messages.MessageTypes.rosbags(jazzy_typestore())
         self.backward_s = math.nan
+        self.holds = HoldRecord()
 
     def add(self, est) -> None:
         self.recorder.add_estimate(est)
+        self.holds.add(est, len(self.recorder.segments))
 
     def finish(self, bag) -> SmoothedTrack | None:
         """Run the backward pass and write the smoothed messages to ``bag``; None without steps."""
@@ -82,6 +85,8 @@ class ReplaySmoothing:
         """Run the backward pass over the recorded steps; None without steps."""
         t0 = time.perf_counter()
         track = smoothed_track(self.recorder)
+        if track is not None:
+            track.x = self.holds.bridge(track.t, track.x)
         self.backward_s = time.perf_counter() - t0
         return track
 
@@ -89,6 +94,31 @@ class ReplaySmoothing:
         return {"steps": self.recorder.steps, "segments": len(self.recorder.segments),
                 "stored_mb": self.recorder.nbytes / 2**20, "backward_s": self.backward_s,
                 "peak_memory_mb": peak_memory_mb(), "estimates": 0 if track is None else int(track.t.size)}
+
+
+class HoldRecord:
+    """What :func:`core.hold_bridge.bridge_holds` needs of each step, in step order: how long its
+    velocity was held, whether it used a fix, its filter run, the velocity it read."""
+
+    def __init__(self):
+        self.held_s: list[float] = []
+        self.fix_used: list[bool] = []
+        self.segment: list[int] = []
+        self.v_read: list[np.ndarray] = []
+
+    def add(self, est, segment: int) -> None:
+        diag = est.diagnostics
+        self.held_s.append(float(diag.get("held_s", 0.0)))
+        self.fix_used.append("fix" in diag.get("source", "").split("+") and "fix" not in diag.get("refused", ()))
+        self.segment.append(segment)
+        self.v_read.append(np.asarray(est.v_ned, dtype=float)[:3])
+
+    def bridge(self, t: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """``x`` (T, 4) smoothed n, e, d, psi at the steps ``t`` (T,), bridged over the holds."""
+        if len(self.held_s) != t.size:
+            raise ValueError(f"{len(self.held_s)} steps recorded for {t.size} smoothed")
+        return bridge_holds(t, x, np.array(self.v_read).reshape(-1, 3), np.array(self.held_s),
+                            np.array(self.fix_used, dtype=bool), np.array(self.segment))
 
 
 def smoothed_track(recorder: SmoothingRecorder) -> SmoothedTrack | None:
