@@ -32,7 +32,8 @@ def hermite(t0: float, p0: np.ndarray, v0: np.ndarray, t1: float, p1: np.ndarray
     span = t1 - t0
     s = ((np.asarray(t, dtype=float) - t0) / span)[:, None]  # (K, 1)
     s2, s3 = s * s, s * s * s
-    p = (2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * span * v0 + (3 * s2 - 2 * s3) * p1 + (s3 - s2) * span * v1
+    p = ((2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * span * v0
+         + (3 * s2 - 2 * s3) * p1 + (s3 - s2) * span * v1)
     v = (6 * s2 - 6 * s) / span * (p0 - p1) + (3 * s2 - 4 * s + 1) * v0 + (3 * s2 - 2 * s) * v1
     return p, v
 

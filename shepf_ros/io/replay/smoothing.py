@@ -109,7 +109,8 @@ class HoldRecord:
     def add(self, est, segment: int) -> None:
         diag = est.diagnostics
         self.held_s.append(float(diag.get("held_s", 0.0)))
-        self.fix_used.append("fix" in diag.get("source", "").split("+") and "fix" not in diag.get("refused", ()))
+        used = "fix" in diag.get("source", "").split("+") and "fix" not in diag.get("refused", ())
+        self.fix_used.append(used)
         self.segment.append(segment)
         self.v_read.append(np.asarray(est.v_ned, dtype=float)[:3])
 
