@@ -124,7 +124,11 @@ def test_velocity_timing_says_held_or_interpolated():
     assert buf.velocity_timing(2.0, 3.0) == (0.0, 0.0)  # held from the last one, at the start
     assert buf.velocity_timing(5.0, 6.0) == (3.0, 0.0)  # 3 s after it
     buf.add(ImuSample(5.5, np.array([0.0, 0.0, 0.0])), now=None)
-    assert buf.velocity_timing(5.6, 6.0) == (0.0, 0.0)  # a fresh IMU carries it on
+    # a fresh IMU, but none from 2.0 to 5.5: it does not cover the hold, which stays held
+    assert buf.velocity_timing(5.6, 6.0) == (5.6 - 2.0, 0.0)
+    for t in np.arange(1.9, 5.5, 0.5):
+        buf.add(ImuSample(float(t), np.array([0.0, 0.0, 0.0])), now=None)
+    assert buf.velocity_timing(5.6, 6.0) == (0.0, 0.0)  # an IMU over the whole hold carries it on
 
 
 def test_a_fix_after_a_gap_pulls_the_track_back():
