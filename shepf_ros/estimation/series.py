@@ -52,13 +52,9 @@ class InputSeries:
         i = bisect.bisect_right(self.stamps, t_a, 0, hi) - 1
         if i < 0:  # t_a before the first sample: hold it backwards
             j0, j1, value = 0, 1, self.values[0]
-        elif i + 1 < hi:
-            j0, j1 = i, i + 1
-            ds = self.stamps[j1] - self.stamps[j0]
-            frac = (t_a - self.stamps[j0]) / ds if ds > 0 else 1.0
-            value = self.values[j0] + frac * (self.values[j1] - self.values[j0])
         else:
-            j0, j1, value = i - 1, i, self.values[i]
+            value = self._value_after(i, t_a, hi)
+            j0, j1 = (i, i + 1) if i + 1 < hi else (i - 1, i)
         slope = np.zeros(3)
         while j0 > 0 and j1 < hi and self.stamps[j1] - self.stamps[j0] < MIN_SLOPE_SPAN_S:
             j0 -= 1
@@ -78,19 +74,16 @@ class InputSeries:
         i1 = bisect.bisect_right(self.stamps, t1, 0, hi)  # after the last sample at or before t1
         if i0 < 0 or t1 - self.stamps[i1 - 1] > max_gap:
             return None
-        knots = [t0] + self.stamps[i0 + 1:i1] + [t1]  # (K,)
-        if max(b - a for a, b in zip(knots[:-1], knots[1:], strict=True)) > max_gap:
+        dt = np.diff([t0, *self.stamps[i0 + 1:i1], t1])  # (K-1,) between the knots
+        if dt.max() > max_gap:
             return None
-        values = [self._at(t, i0, hi) for t in (t0, t1)]
-        inner = self.values[i0 + 1:i1]
-        ys = np.array([values[0], *inner, values[1]])  # (K, 3)
-        dt = np.diff(knots)  # (K-1,)
+        ys = np.array([self._value_after(i0, t0, hi), *self.values[i0 + 1:i1],
+                       self._value_after(i1 - 1, t1, hi)])  # (K, 3)
         return 0.5 * (dt[:, None] * (ys[1:] + ys[:-1])).sum(axis=0)
 
-    def _at(self, t: float, lo: int, hi: int) -> np.ndarray:
-        """Value (3,) at ``t`` (a sample at or before it exists at index >= ``lo``), interpolated
-        between the samples below ``hi``, held after the last of them."""
-        i = bisect.bisect_right(self.stamps, t, lo, hi) - 1
+    def _value_after(self, i: int, t: float, hi: int) -> np.ndarray:
+        """Value (3,) at ``t`` from sample ``i``, the last at or before it: interpolated to sample
+        i + 1 when that is below ``hi``, else held."""
         if i + 1 >= hi:
             return self.values[i]
         ds = self.stamps[i + 1] - self.stamps[i]
