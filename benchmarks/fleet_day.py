@@ -38,13 +38,6 @@ def table_flights(table: Path) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def run_summary(out: Path) -> pd.DataFrame:
-    """The run's summary rows so far (closed summary and the row files of an open run)."""
-    from shepf_ros.io.tables.output import FlightDataset
-
-    return FlightDataset(out).summary()
-
-
 def check(flights: pd.DataFrame, summary: pd.DataFrame,
           estimated: set[str]) -> tuple[list[tuple], pd.DataFrame]:
     """The printed rows (label, value) and the flights with >= 3 fixes done without estimates."""
@@ -74,10 +67,12 @@ def main(argv=None) -> int:
     p.add_argument("out_dir", type=Path, help="the shepf-fleet --out directory")
     p.add_argument("--out", type=Path, default=None, help="also write the table to this file")
     args = p.parse_args(argv)
+    if not (args.out_dir / "estimates").is_dir():
+        p.error(f"{args.out_dir} holds no shepf-fleet output (no estimates/ directory)")
     from shepf_ros.io.tables.output import FlightDataset
 
-    rows, missing = check(table_flights(args.table), run_summary(args.out_dir),
-                          FlightDataset(args.out_dir).done_flights())
+    dataset = FlightDataset(args.out_dir)  # the summary so far: closed, and an open run's row files
+    rows, missing = check(table_flights(args.table), dataset.summary(), dataset.done_flights())
     lines = ["| measure | value |", "|---|---|", *(f"| {k} | {v} |" for k, v in rows)]
     for _, r in missing.iterrows():
         lines.append(f"| no estimates: {r['flight_id']} ({r['fixes']} fixes) "
