@@ -10,7 +10,7 @@ with the defaults a user gets, three ways, interleaved ``--rounds`` times (this 
 drifts by 10-30 % over minutes, so one serial run then one dask run measures the drift too):
 serially in this process (``run_flights``, what ``shepf-replay TABLE`` does); as tasks on a
 local ``dask.distributed`` cluster of ``--workers`` single-threaded processes (``local_cluster``,
-``warm_worker`` and ``run_fleet``, what ``shepf-fleet`` does); and on as many plain processes
+``WorkerSetup`` and ``run_fleet``, what ``shepf-fleet`` does); and on as many plain processes
 (``concurrent.futures``), which says what this machine gives that many processes of this work:
 the bound for dask's speed-up. Each clock starts with its processes warm (models loaded,
 filters stepped once: ``warm_up``); the cluster's start and warm-up is timed apart and in a
@@ -111,7 +111,7 @@ def main(argv=None) -> int:
     from shepf_ros.core.estimators import warm_up
     from shepf_ros.estimation.model_and_datum import load_configured_model
     from shepf_ros.estimation.params import EstimatorParams
-    from shepf_ros.io.tables.fleet import local_cluster, run_fleet, warm_worker
+    from shepf_ros.io.tables.fleet import WorkerSetup, local_cluster, run_fleet
     from shepf_ros.io.tables.output import FlightDataset
     from shepf_ros.io.tables.run import run_flights, table_defaults
 
@@ -132,7 +132,7 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             cluster = local_cluster(args.workers)  # what shepf-fleet starts
             client = Client(cluster)
-            client.run(warm_worker, params.model_file)  # as shepf-fleet does
+            client.register_plugin(WorkerSetup(params.model_file, ignore_sigint=True))  # as shepf-fleet
             start_s.append(time.perf_counter() - t0)
             try:
                 dataset = FlightDataset(fleet_out)

@@ -17,6 +17,8 @@ import threading
 import time
 from pathlib import Path
 
+from shepf_ros.io.interrupt import sigterm_as_interrupt
+
 from .files import FileSource, SourceError, paced
 from .params import NODE_ONLY, SETTINGS, AdsbParams
 from .sources import open_source
@@ -136,6 +138,7 @@ def _collect(table: TrackTable, estimates) -> None:
         table.add(item.icao24, item.estimate)
 
 
+@sigterm_as_interrupt
 def main(argv: list[str] | None = None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)

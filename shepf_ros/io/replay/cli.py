@@ -12,6 +12,7 @@ from pathlib import Path
 
 from shepf_ros.estimation.params import SETTINGS, EstimatorParams
 from shepf_ros.io.bag import BagError
+from shepf_ros.io.interrupt import sigterm_as_interrupt
 from shepf_ros.io.replay.outputs import format_summary
 from shepf_ros.io.replay.run import replay
 from shepf_ros.io.replay.sources import ReplayError, embedded_recording, open_source, parse_topic_map
@@ -119,6 +120,7 @@ def _prepare_out(out: Path, force: bool) -> None:
             shutil.rmtree(target) if target.is_dir() else target.unlink()
 
 
+@sigterm_as_interrupt
 def main(argv=None) -> int:
     """Entry point of ``shepf-replay``; returns the exit status."""
     try:

@@ -22,13 +22,17 @@ import argparse
 import functools
 import logging
 import os
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
 import pandas as pd
+from distributed import WorkerPlugin
 
 from shepf_ros.estimation.params import EstimatorParams
+from shepf_ros.io.interrupt import sigterm_as_interrupt
 from shepf_ros.io.replay.cli import add_estimator_arguments, load_params
 from shepf_ros.io.replay.sources import ReplayError
 from shepf_ros.io.tables import cli as table_cli
@@ -83,6 +87,26 @@ def warm_worker(model_file: str) -> None:
     warm_up()
 
 
+class WorkerSetup(WorkerPlugin):
+    """A dask worker plugin (``client.register_plugin``): each worker, and each worker that
+    replaces one later, runs :func:`warm_worker` once; on a local cluster it also ignores
+    SIGINT, so that Ctrl-C, which the terminal sends to the worker processes too, stops the run
+    through this process (its summary written, exit 130) and not as a traceback from each
+    worker (the cluster's close ends them)."""
+
+    name = "shepf-fleet-setup"
+
+    def __init__(self, model_file: str, ignore_sigint: bool):
+        super().__init__()
+        self.model_file = model_file
+        self.ignore_sigint = ignore_sigint
+
+    def setup(self, worker) -> None:
+        if self.ignore_sigint and threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        warm_worker(self.model_file)
+
+
 def flight_task(flight: Flight, params: EstimatorParams, smooth: bool) -> FlightResult:
     """One flight on a worker: :func:`estimate_flight` with the parameters' model."""
     return estimate_flight(flight, params, _model(params.model_file), smooth)
@@ -106,14 +130,17 @@ def local_cluster(workers: int):
     * the statistical profiler, which samples the task's thread every 10 ms for the dashboard
       (there is none): 8 % on the mean of three interleaved pairs, within this machine's noise.
 
-    dask's one-BLAS-thread setting stays (benchmarks/results/fleet_throughput.md)."""
+    dask's one-BLAS-thread setting stays (benchmarks/results/fleet_throughput.md). The
+    scheduler's HTTP server (health checks; no dashboard) takes a free port, so that a second
+    fleet run beside the first does not warn about port 8787."""
     import dask
     from dask.distributed import LocalCluster
 
     with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
                           "distributed.worker.profile.enabled": False}):
         return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                            dashboard_address=None, silence_logs=logging.ERROR)
+                            dashboard_address=None, scheduler_kwargs={"dashboard_address": ":0"},
+                            silence_logs=logging.ERROR)
 
 
 def _client(args):
@@ -153,6 +180,7 @@ def run_fleet(flights: list[Flight], params: EstimatorParams, dataset: FlightDat
             bar.update(1)
 
 
+@sigterm_as_interrupt
 def main(argv=None) -> int:
     """Entry point of ``shepf-fleet``; returns the exit status."""
     try:
@@ -178,7 +206,7 @@ def main(argv=None) -> int:
     interrupted = False
     try:
         if todo:
-            client.run(warm_worker, params.model_file)
+            client.register_plugin(WorkerSetup(params.model_file, ignore_sigint=cluster is not None))
             run_fleet(todo, params, dataset, client, args.smooth, bar)
     except KeyboardInterrupt:
         interrupted = True

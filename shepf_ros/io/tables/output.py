@@ -108,7 +108,6 @@ class FlightDataset:
         self.estimates_dir = self.out_dir / "estimates"
         self.rows_dir = self.out_dir / ROWS_DIR
         self.estimates_dir.mkdir(parents=True, exist_ok=True)
-        self.rows_dir.mkdir(exist_ok=True)
         self.summary_rows: list[dict] = []  # this run's rows, in the order they came
 
     def flight_dir(self, flight_id: str) -> Path:
@@ -132,6 +131,7 @@ class FlightDataset:
         if "flight_id" not in row:
             raise ValueError("a summary row needs a 'flight_id'")
         self.summary_rows.append(dict(row))
+        self.rows_dir.mkdir(exist_ok=True)
         _write_whole(pd.DataFrame([row]), self.rows_dir / f"{row['flight_id']}.parquet")
 
     def _row_files(self) -> list[Path]:
@@ -146,14 +146,16 @@ class FlightDataset:
         return summary_table(rows, pd.read_parquet(previous) if previous.is_file() else None)
 
     def close(self) -> pd.DataFrame:
-        """Write ``summary.parquet`` and ``summary.csv``, then drop the row files they now hold;
-        returns the summary."""
+        """Write ``summary.parquet`` and ``summary.csv``, then drop the row files they now hold
+        (and their directory, once empty); returns the summary."""
         files = self._row_files()
         table = self.summary()
         _write_whole(table, self.out_dir / "summary.parquet")
         table.to_csv(self.out_dir / "summary.csv", index=False)
         for f in files:
             f.unlink()
+        if self.rows_dir.is_dir() and not any(self.rows_dir.iterdir()):
+            self.rows_dir.rmdir()
         return table
 
 
