@@ -132,7 +132,9 @@ def local_cluster(workers: int):
 
     dask's one-BLAS-thread setting stays (benchmarks/results/fleet_throughput.md). The
     scheduler's HTTP server (health checks; no dashboard) takes a free port, so that a second
-    fleet run beside the first does not warn about port 8787."""
+    fleet run beside the first does not warn about port 8787. The workers log only critical
+    messages: a worker's heartbeat that races the scheduler's close logged an ERROR with a
+    traceback at the end of a whole-day run; a flight's own failure reaches its summary row."""
     import dask
     from dask.distributed import LocalCluster
 
@@ -140,7 +142,7 @@ def local_cluster(workers: int):
                           "distributed.worker.profile.enabled": False}):
         return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                             dashboard_address=None, scheduler_kwargs={"dashboard_address": ":0"},
-                            silence_logs=logging.ERROR)
+                            silence_logs=logging.CRITICAL)
 
 
 def _client(args):
