@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 
 import pandas as pd
-from distributed import WorkerPlugin
+from dask.distributed import WorkerPlugin
 
 from shepf_ros.estimation.params import EstimatorParams
 from shepf_ros.io.interrupt import sigterm_as_interrupt
