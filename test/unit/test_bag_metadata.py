@@ -9,7 +9,6 @@ from rosbags.highlevel import AnyReader
 
 from shepf_ros.io import messages
 from shepf_ros.io.bag import SENSOR_DATA_QOS, BagWriter, jazzy_typestore, ns_to_stamp
-from shepf_ros.io.replay import cli
 from shepf_ros.io.replay.outputs import ESTIMATE_TOPICS
 
 INFINITE = {"sec": 9223372036, "nsec": 854775807}  # RMW_DURATION_INFINITE as rosbag2 writes it
@@ -59,11 +58,12 @@ def test_metadata_as_jazzy_rosbag2_writes_it(tmp_path, storage):
         assert b"ros_distro: jazzy" in (tmp_path / "bag" / "bag.mcap").read_bytes()
 
 
-def test_replay_output_bag_metadata(tmp_path):
+@pytest.mark.xdist_group("demo_run")
+def test_replay_output_bag_metadata(demo_run):
     """The replay's bag (embedded recording): the estimate topics offered reliable, as the
     estimator node publishes them; the distro is jazzy."""
-    out = tmp_path / "out"
-    assert cli.main(["--out", str(out), "--method", "sr_ukf", "--no-progress", "--no-plot"]) == 0
+    status, out, _ = demo_run
+    assert status == 0
     info = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert info["ros_distro"] == "jazzy" and info["version"] == 9
     topics = {t["topic_metadata"]["name"]: t["topic_metadata"] for t in info["topics_with_message_count"]}

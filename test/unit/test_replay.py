@@ -37,13 +37,7 @@ def _bag_samples(path):
         return [conv[m.topic](m.msg) for m in r.messages(list(conv))]
 
 
-@pytest.fixture(scope="module")
-def demo_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("demo") / "out"
-    status = cli.main(["--out", str(out), "--method", "sr_ukf", "--no-progress"])
-    return status, out, json.loads((out / "summary.json").read_text())
-
-
+@pytest.mark.xdist_group("demo_run")
 def test_embedded_recording_accuracy(demo_run):
     """SR-UKF on the embedded flight (fixes 3 m / 5 m 1-sigma, baro 2 m): the fused estimate must
     be no worse than twice the raw fix noise in every axis, psi within 6 deg, modes mostly right."""
@@ -59,6 +53,7 @@ def test_embedded_recording_accuracy(demo_run):
     assert (out / "track.png").stat().st_size > 10_000
 
 
+@pytest.mark.xdist_group("demo_run")
 def test_embedded_recording_within_the_benchmark_numbers(demo_run):
     """The benchmark's runner (sim.runner: the samples straight from the simulator, no bag, no
     ROS messages) on the same flight (the recording is shepf-sim --seed 0) with the same method
@@ -78,6 +73,7 @@ def test_embedded_recording_within_the_benchmark_numbers(demo_run):
         assert value <= 1.25 * ref + 1.0, (got, bench)
 
 
+@pytest.mark.xdist_group("demo_run")
 def test_replay_equals_offline_pipeline(demo_run):
     """Same parameters, same samples: replay's estimates equal EstimationPipeline.run's."""
     _, out, _ = demo_run
@@ -94,6 +90,7 @@ def test_replay_equals_offline_pipeline(demo_run):
     assert [r["map_mode"] for r in rows] == [e.map_mode_name for e in estimates]
 
 
+@pytest.mark.xdist_group("demo_run")
 def test_output_bag_topics_types_counts_stamps(demo_run):
     _, out, s = demo_run
     with AnyReader([out / "bag"], default_typestore=jazzy_typestore()) as r:

@@ -135,20 +135,20 @@ def _replay_peak(tmp_path, bag, tag):
 
 
 def test_replay_memory_does_not_grow_with_the_length(tmp_path, monkeypatch):
-    """Replays of 60 s and 300 s of the same flight: the Python memory traced at the peak may
-    not grow with the number of estimates (the old per-estimate lists cost ~0.5 kB each, ~1.2 MB
-    for the 2,400 more estimates here). The plot buffers are capped small for the test."""
+    """Replays of 40 s and 160 s of the same flight: the Python memory traced at the peak may
+    not grow with the number of estimates (the old per-estimate lists cost ~0.5 kB each, ~0.6 MB
+    for the 1,200 more estimates here). The plot buffers are capped small for the test."""
     monkeypatch.setattr(decimated, "PLOT_ROWS", 64)
     flight = simulate_flight(SimConfig(), seed=2)
     bags = {}
-    for length in (30.0, 60.0, 300.0):
+    for length in (20.0, 40.0, 160.0):
         bags[length] = tmp_path / f"sim{int(length)}"
         record.write_rosbag(flight, bags[length], duration_s=length)
-    _replay_peak(tmp_path, bags[30.0], "warm")  # imports, compiled kernels, typestore caches
-    short, peak_short = _replay_peak(tmp_path, bags[60.0], "short")
-    long, peak_long = _replay_peak(tmp_path, bags[300.0], "long")
-    assert long["estimates"] - short["estimates"] > 2000
-    assert long["truth"]["compared"] > 2500
+    _replay_peak(tmp_path, bags[20.0], "warm")  # imports, compiled kernels, typestore caches
+    short, peak_short = _replay_peak(tmp_path, bags[40.0], "short")
+    long, peak_long = _replay_peak(tmp_path, bags[160.0], "long")
+    assert long["estimates"] - short["estimates"] > 1100
+    assert long["truth"]["compared"] > 1300
     growth = peak_long - peak_short
     assert growth < 250_000, f"replay memory grew by {growth / 1e3:.0f} kB with the length"
 

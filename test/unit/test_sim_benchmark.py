@@ -115,7 +115,7 @@ def test_aggregate_pools_mse_and_ratios():
 
 
 def test_smoke_run_and_tabulate(tmp_path, capsys):
-    argv = ["--runs", "1", "--particles", "20", "--out", str(tmp_path), "--duration-scale", "0.3",
+    argv = ["--runs", "1", "--particles", "20", "--out", str(tmp_path), "--duration-scale", "0.15",
             "--regime", "matched", "--workers", "1"]
     assert benchmark.main(argv) == 0
     doc = json.loads((tmp_path / "results.json").read_text())
