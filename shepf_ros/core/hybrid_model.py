@@ -10,6 +10,7 @@ their meaning, the transition probabilities are in :mod:`.transitions`).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -52,9 +53,17 @@ class Guard:
     a: float
     b: float
 
-    @property
-    def angle_rows(self) -> np.ndarray:
+    @cached_property
+    def angle_rows(self) -> np.ndarray:  # (r,) bool: rows that read psi (wrapped to +-180 deg)
         return self.L[:, 3] != 0
+
+    @cached_property
+    def columns(self) -> np.ndarray:  # (c,) int64: the features L reads (nonzero columns)
+        return np.flatnonzero(np.any(self.L != 0, axis=0))
+
+    @cached_property
+    def L_read(self) -> np.ndarray:  # (r, c): L on those features only
+        return self.L[:, self.columns]
 
 
 @dataclass(frozen=True)
@@ -109,6 +118,16 @@ class HybridModel:
     @property
     def mode_names(self) -> tuple[str, ...]:
         return tuple(m.name for m in self.modes)
+
+    @cached_property
+    def guard_features_read(self) -> np.ndarray:
+        """(u,) int64: the indices into ``FEATURES`` that some guard's ``L`` reads (a nonzero
+        column), ascending; the transitions compute only these (``transitions.guard_features``)."""
+        guards = (*self.guards, *self.lateral_guards, *self.vertical_guards)
+        read = np.zeros(len(FEATURES), bool)
+        for g in guards:
+            read |= np.any(g.L != 0, axis=0)
+        return np.flatnonzero(read)
 
     @property
     def kinds(self) -> np.ndarray:  # (M,) int64 ModeKind codes (mode_kind.py)

@@ -71,7 +71,7 @@ def step(model: HybridModel, observer: Observer, cfg: FilterConfig, gb: Gaussian
     if cfg.constant_rates:
         gamma = constant_rate_matrix(model, modes, ctx.dt)
     else:
-        f, Cf = guard_features(gb.x, P_prev, ctx.u, ctx.A_mid, observer)
+        f, Cf = guard_features(gb.x, P_prev, ctx.u, ctx.A_mid, observer, model.guard_features_read)
         gamma = guard_matrix(model, modes, f, Cf, ctx.dt)
     gamma = np.where(gb.active[:, None], gamma, 0.0)  # stale modes lead nowhere
     prior = gamma.T @ gb.alpha  # (M,) eq. 22

@@ -78,7 +78,8 @@ def step(model: HybridModel, observer: Observer, cfg: FilterConfig, pb: Particle
     if cfg.constant_rates:
         gamma = constant_rate_matrix(model, pb.mode, ctx.dt)  # (N, M)
     else:
-        f, Cf = guard_features(pb.x, pb.S @ np.swapaxes(pb.S, -1, -2), ctx.u, ctx.A_mid, observer)
+        f, Cf = guard_features(pb.x, pb.S @ np.swapaxes(pb.S, -1, -2), ctx.u, ctx.A_mid, observer,
+                               model.guard_features_read)
         gamma = guard_matrix(model, pb.mode, f, Cf, ctx.dt)
     with np.errstate(divide="ignore"):
         logc = pb.logw[:, None] + np.log(gamma)  # (N, M)

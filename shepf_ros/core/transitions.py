@@ -63,20 +63,27 @@ def normal_cdf(z: np.ndarray, C: np.ndarray) -> np.ndarray:
     return out
 
 
-def guard_features(x: np.ndarray, P: np.ndarray, u: np.ndarray, A: np.ndarray, observer: Observer):
-    """Guard features of filters x (B, n), P (B, n, n): ``f`` (B, 6) and covariance (B, 6, 6)."""
+def guard_features(x: np.ndarray, P: np.ndarray, u: np.ndarray, A: np.ndarray, observer: Observer,
+                   read: np.ndarray | None = None):
+    """Guard features of filters x (B, n), P (B, n, n): ``f`` (B, 6) and covariance (B, 6, 6).
+
+    ``read`` (u,): the feature indices the guards read (``HybridModel.guard_features_read``;
+    None: all); the others are 0 in ``f`` and in their rows and columns of the covariance (no
+    guard's L sees them: the geodetic height of a model whose guards act on rates is not
+    computed)."""
     layout = observer.layout
     B, n = x.shape
-    w, a = kinematics(x, u, A, layout, np.zeros(B, bool))
-    V2 = np.maximum(w[:, 0] ** 2 + w[:, 1] ** 2, 1e-12)
-    f = np.empty((B, len(FEATURES)))
+    read = np.arange(len(FEATURES)) if read is None else read
+    wanted = np.zeros(len(FEATURES), bool)
+    wanted[read] = True
+    f = np.zeros((B, len(FEATURES)))
     J = np.zeros((B, len(FEATURES), n))
     f[:, 0], f[:, 1] = x[:, 0], x[:, 1]
     J[:, 0, 0] = J[:, 1, 1] = 1.0
-    if observer.projection == "tangent_plane":
+    if wanted[2] and observer.projection == "tangent_plane":
         f[:, 2] = observer.datum.h_m - observer.geodetic(x)[2]
         J[:, 2, :3] = A[:, 2]  # d(h0 - h)/dp = the local down axis in the datum's axes
-    else:
+    elif wanted[2]:
         f[:, 2] = x[:, 2]
         J[:, 2, 2] = 1.0
     f[:, 3] = x[:, 3] * RAD2DEG
@@ -84,14 +91,20 @@ def guard_features(x: np.ndarray, P: np.ndarray, u: np.ndarray, A: np.ndarray, o
     if layout.has("omega"):
         f[:, 4] = RAD2DEG * x[:, layout.index("omega")]
         J[:, 4, layout.index("omega")] = RAD2DEG
-    else:
+    elif wanted[4]:
+        w, a = kinematics(x, u, A, layout, np.zeros(B, bool))
+        V2 = np.maximum(w[:, 0] ** 2 + w[:, 1] ** 2, 1e-12)
         f[:, 4] = RAD2DEG * (w[:, 0] * a[:, 1] - w[:, 1] * a[:, 0]) / V2
     climb = -u[2] * np.ones(B)
     if layout.has("bv_d"):
         climb = climb + x[:, layout.index("bv_d")]
         J[:, 5, layout.index("bv_d")] = 1.0
     f[:, 5] = climb
-    return f, J @ P @ np.swapaxes(J, -1, -2)
+    f[:, ~wanted] = 0.0
+    Jr = J[:, read]  # (B, u, n)
+    Cf = np.zeros((B, len(FEATURES), len(FEATURES)))
+    Cf[:, read[:, None], read[None, :]] = Jr @ P @ np.swapaxes(Jr, -1, -2)
+    return f, Cf
 
 
 def guard_matrix(model: HybridModel, src: np.ndarray, f: np.ndarray, Cf: np.ndarray,
@@ -121,9 +134,11 @@ def _guard_rows(guards, src: np.ndarray, M: int, f: np.ndarray, Cf: np.ndarray, 
         sel = np.flatnonzero(src == g.src)
         if sel.size == 0:
             continue
-        z = f[sel] @ g.L.T - g.mu  # (K, r)
-        z = np.where(g.angle_rows, wrap_deg(z), z)
-        C = g.Sigma + g.L @ Cf[sel] @ g.L.T
+        cols = g.columns  # (c,): L's other columns are 0, so only these features enter
+        z = f[sel[:, None], cols] @ g.L_read.T - g.mu  # (K, r)
+        if g.angle_rows.any():
+            z = np.where(g.angle_rows, wrap_deg(z), z)
+        C = g.Sigma + g.L_read @ Cf[sel[:, None, None], cols[:, None], cols] @ g.L_read.T  # (K, r, r)
         p = np.clip(g.a + g.b * normal_cdf(z, C), 0.0, 1.0)
         gamma[sel, g.dst] += 1.0 - (1.0 - p) ** k
     return _with_stay(gamma, src)

@@ -167,3 +167,46 @@ def test_switching_over_an_interval_does_not_depend_on_the_step_size():
         switched.append(out.alpha[1])
     np.testing.assert_allclose(switched[0], 1 - 0.98**10, rtol=1e-3)  # the 0.1 s grid is right
     np.testing.assert_allclose(switched[1], switched[0], rtol=0.05)
+
+
+def test_guards_computed_on_the_features_they_read_equal_a_per_filter_oracle():
+    """The transitions compute only the features some guard reads (the aircraft model's guards
+    read the turn rate and the climb rate: no geodetic height); every row equals the textbook
+    sum over the guards of each filter, on all six features, with scipy's normal CDF."""
+    from shepf_ros.core.geodesy import Datum
+    from shepf_ros.core.hybrid_model import FEATURES
+
+    model = load_model("aircraft")
+    assert [FEATURES[i] for i in model.guard_features_read] == [FEATURES[4], FEATURES[5]]
+    datum = Datum(47.0, 8.0, 500.0)
+    observer = Observer(datum, model.projection, model.layout)
+    rng = np.random.default_rng(4)
+    B, n = 40, model.layout.dim
+    x = rng.normal(0.0, 1.0, (B, n)) * np.r_[300.0, 300.0, 50.0, 1.0, np.full(n - 4, 0.05)]
+    x[:, model.layout.index("omega")] = rng.normal(0.0, np.radians(2.0), B)  # around the 1 deg/s guard
+    Q = rng.normal(0.0, 0.1, (B, n, n))
+    P = Q @ np.swapaxes(Q, -1, -2) + 1e-4 * np.eye(n)
+    u = np.array([60.0, 20.0, 1.2, 0.0, 0.0, 0.0])  # climbing at 1.2 m/s: around the 1.524 guard
+    A = np.broadcast_to(input_map(model.projection, 47.0, 8.0, 500.0, datum), (B, 3, 3))
+    src = rng.integers(0, len(model.modes), B)
+    got = guard_matrix(model, src, *guard_features(x, P, u, A, observer, model.guard_features_read), 0.5)
+    f, Cf = guard_features(x, P, u, A, observer)  # all six features
+    k = 0.5 / model.dt_nominal
+    lat, ver = model.lateral_index, model.vertical_index
+    for b in range(B):
+        rows = []
+        for guards, M, s in ((model.lateral_guards, 2, lat[src[b]]), (model.vertical_guards, 3, ver[src[b]])):
+            g_row = np.zeros(M)
+            for g in guards:
+                if g.src == s:
+                    z = g.L @ f[b] - g.mu
+                    C = g.Sigma + g.L @ Cf[b] @ g.L.T
+                    cdf = multivariate_normal(mean=np.zeros(len(z)), cov=C).cdf(z) if len(z) > 1 \
+                        else ndtr(z[0] / np.sqrt(C[0, 0]))
+                    g_row[g.dst] += 1.0 - (1.0 - np.clip(g.a + g.b * cdf, 0.0, 1.0)) ** k
+            g_row[s] = np.clip(1.0 - g_row.sum(), 0.0, 1.0)
+            rows.append(g_row / g_row.sum())
+        want = rows[0][lat] * rows[1][ver]
+        np.testing.assert_allclose(got[b], want / want.sum(), rtol=1e-6, atol=1e-9)
+    off_diagonal = 1.0 - got[np.arange(B), src]
+    assert np.median(off_diagonal) > 1e-3  # the filters sit near the guards: the rows are not trivial
