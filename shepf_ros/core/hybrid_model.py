@@ -123,10 +123,9 @@ class HybridModel:
     def guard_features_read(self) -> np.ndarray:
         """(u,) int64: the indices into ``FEATURES`` that some guard's ``L`` reads (a nonzero
         column), ascending; the transitions compute only these (``transitions.guard_features``)."""
-        guards = (*self.guards, *self.lateral_guards, *self.vertical_guards)
         read = np.zeros(len(FEATURES), bool)
-        for g in guards:
-            read |= np.any(g.L != 0, axis=0)
+        for g in (*self.guards, *self.lateral_guards, *self.vertical_guards):
+            read[g.columns] = True
         return np.flatnonzero(read)
 
     @property
