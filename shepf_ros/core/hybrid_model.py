@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
 
@@ -64,6 +65,38 @@ class Guard:
     @cached_property
     def L_read(self) -> np.ndarray:  # (r, c): L on those features only
         return self.L[:, self.columns]
+
+
+class GuardTable(NamedTuple):
+    """One group of G guards (a model's mode, lateral or vertical guards) as arrays, the form the
+    compiled transitions read (``kernels.guards``); rows beyond a guard's r are zero.
+
+    src, dst, rows (G,) int64; L (G, 2, 6); mu (G, 2); Sigma (G, 2, 2); angle (G, 2) bool;
+    a, b (G,). A guard with more than two rows keeps its r in ``rows`` and zeros elsewhere."""
+
+    src: np.ndarray
+    dst: np.ndarray
+    rows: np.ndarray
+    L: np.ndarray
+    mu: np.ndarray
+    Sigma: np.ndarray
+    angle: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+
+
+def guard_table(guards: tuple[Guard, ...]) -> GuardTable:
+    """``guards`` as a :class:`GuardTable`."""
+    G = len(guards)
+    L, mu, Sigma, angle = np.zeros((G, 2, 6)), np.zeros((G, 2)), np.zeros((G, 2, 2)), np.zeros((G, 2), bool)
+    for i, g in enumerate(guards):
+        r = g.L.shape[0]
+        if r <= 2:
+            L[i, :r], mu[i, :r], Sigma[i, :r, :r], angle[i, :r] = g.L, g.mu, g.Sigma, g.angle_rows
+    src, dst, rows = (np.array(v, np.int64) for v in ([g.src for g in guards], [g.dst for g in guards],
+                                                      [g.L.shape[0] for g in guards]))
+    return GuardTable(src, dst, rows, L, mu, Sigma, angle,
+                      np.array([g.a for g in guards], float), np.array([g.b for g in guards], float))
 
 
 @dataclass(frozen=True)
@@ -127,6 +160,11 @@ class HybridModel:
         for g in (*self.guards, *self.lateral_guards, *self.vertical_guards):
             read[g.columns] = True
         return np.flatnonzero(read)
+
+    @cached_property
+    def guard_tables(self) -> tuple[GuardTable, GuardTable, GuardTable]:
+        """The mode, lateral and vertical guards as :class:`GuardTable` s."""
+        return guard_table(self.guards), guard_table(self.lateral_guards), guard_table(self.vertical_guards)
 
     @property
     def kinds(self) -> np.ndarray:  # (M,) int64 ModeKind codes (mode_kind.py)

@@ -15,9 +15,10 @@ from scipy.linalg import expm
 from scipy.special import ndtr, owens_t
 from scipy.stats import multivariate_normal
 
+from . import kernels
 from .dynamics import kinematics
 from .frames import wrap_deg
-from .hybrid_model import FEATURES, HybridModel
+from .hybrid_model import FEATURES, Guard, GuardTable, HybridModel
 from .mode_kind import LATERAL, VERTICAL
 from .observation import Observer
 
@@ -116,32 +117,46 @@ def guard_matrix(model: HybridModel, src: np.ndarray, f: np.ndarray, Cf: np.ndar
     probability is then the product of the two axes' (each axis's stay probability included).
     """
     k = dt / model.dt_nominal
-    gamma = _guard_rows(model.guards, src, len(model.modes), f, Cf, k)
+    modes, lateral, vertical = model.guard_tables
+    gamma = _guard_rows(model.guards, modes, src, len(model.modes), f, Cf, k)
     if model.lateral_guards or model.vertical_guards:
         lat, ver = model.lateral_index, model.vertical_index
-        G_lat = _guard_rows(model.lateral_guards, lat[src], len(LATERAL), f, Cf, k)  # (B, 2)
-        G_ver = _guard_rows(model.vertical_guards, ver[src], len(VERTICAL), f, Cf, k)  # (B, 3)
+        G_lat = _guard_rows(model.lateral_guards, lateral, lat[src], len(LATERAL), f, Cf, k)  # (B, 2)
+        G_ver = _guard_rows(model.vertical_guards, vertical, ver[src], len(VERTICAL), f, Cf, k)  # (B, 3)
         gamma = G_lat[:, lat] * G_ver[:, ver]
         return gamma / gamma.sum(axis=1, keepdims=True)
     return gamma
 
 
-def _guard_rows(guards, src: np.ndarray, M: int, f: np.ndarray, Cf: np.ndarray, k: float) -> np.ndarray:
+def _guard_rows(guards: tuple[Guard, ...], table: GuardTable, src: np.ndarray, M: int, f: np.ndarray,
+                Cf: np.ndarray, k: float) -> np.ndarray:
     """Rows (B, M) over M states (modes or sub-modes) of filters in src (B,), stay included,
-    over k nominal steps."""
+    over k nominal steps; ``table`` is ``guards`` as arrays (the compiled kernel's input)."""
     gamma = np.zeros((src.shape[0], M))
+    if kernels.enabled() and guards:
+        p = np.empty((src.shape[0], len(guards)))  # (B, G) per nominal step; 0 where g leaves no src
+        t = table
+        kernels.guard_probabilities(np.ascontiguousarray(src, np.int64), f, Cf, t.src, t.rows, t.L, t.mu,
+                                    t.Sigma, t.angle, t.a, t.b, p)
+        for i in np.flatnonzero(np.isnan(p).any(axis=0)):  # left to the reference (kernels.guards)
+            sel = np.flatnonzero(np.isnan(p[:, i]))
+            p[sel, i] = _fire_probability(guards[i], f[sel], Cf[sel])
+        return _with_stay((1.0 - (1.0 - p) ** k) @ np.eye(M)[table.dst], src)
     for g in guards:
         sel = np.flatnonzero(src == g.src)
-        if sel.size == 0:
-            continue
-        cols = g.columns  # (c,): L's other columns are 0, so only these features enter
-        z = f[sel[:, None], cols] @ g.L_read.T - g.mu  # (K, r)
-        if g.angle_rows.any():
-            z = np.where(g.angle_rows, wrap_deg(z), z)
-        C = g.Sigma + g.L_read @ Cf[sel[:, None, None], cols[:, None], cols] @ g.L_read.T  # (K, r, r)
-        p = np.clip(g.a + g.b * normal_cdf(z, C), 0.0, 1.0)
-        gamma[sel, g.dst] += 1.0 - (1.0 - p) ** k
+        if sel.size:
+            gamma[sel, g.dst] += 1.0 - (1.0 - _fire_probability(g, f[sel], Cf[sel])) ** k
     return _with_stay(gamma, src)
+
+
+def _fire_probability(g: Guard, f: np.ndarray, Cf: np.ndarray) -> np.ndarray:
+    """Guard g's firing probability per nominal step (K,) at features f (K, 6), Cf (K, 6, 6)."""
+    cols = g.columns  # (c,): L's other columns are 0, so only these features enter
+    z = f[:, cols] @ g.L_read.T - g.mu  # (K, r)
+    if g.angle_rows.any():
+        z = np.where(g.angle_rows, wrap_deg(z), z)
+    C = g.Sigma + g.L_read @ Cf[:, cols[:, None], cols] @ g.L_read.T  # (K, r, r)
+    return np.clip(g.a + g.b * normal_cdf(z, C), 0.0, 1.0)
 
 
 def constant_rate_matrix(model: HybridModel, src: np.ndarray, dt: float) -> np.ndarray:

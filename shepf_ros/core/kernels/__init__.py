@@ -3,27 +3,29 @@
 Each kernel is a fused version of numpy code that stays in the package as the reference
 implementation (the oracle of the tests, and the fallback):
 
-=====================  ====================================================================
-kernel (module)        numpy reference
-=====================  ====================================================================
-``time_update``        ``sr_ukf.time_update`` with ``dynamics.propagate`` as the process
-(:mod:`.process`)      model (sigma points, propagation, angle-aware mean, factor by QR, the
-                       rank-1 downdate of the centre point when W0c < 0, and on request the
-                       smoother's cross-covariance, ``cross``)
-``predict_meas``       ``sr_ukf.predict_measurement`` with ``Observer.predict`` (every row
-(:mod:`.measurement`)  kind: fix north / east, GNSS height, baro, track, turn rate)
-``correct``            ``sr_ukf.measurement_update`` + ``bank.log_normal`` (S_y by Cholesky
-(:mod:`.measurement`)  of ``P_zz + R``, the gain by two triangular solves, the unscented
-                       Joseph-form posterior factor by QR)
-``cholupdate``         ``linalg.cholupdate`` (rank-1 update / downdate, batched)
+=======================  ====================================================================
+kernel (module)          numpy reference
+=======================  ====================================================================
+``time_update``          ``sr_ukf.time_update`` with ``dynamics.propagate`` as the process
+(:mod:`.process`)        model (sigma points, propagation, angle-aware mean, factor by QR, the
+                         rank-1 downdate of the centre point when W0c < 0, and on request the
+                         smoother's cross-covariance, ``cross``)
+``predict_meas``         ``sr_ukf.predict_measurement`` with ``Observer.predict`` (every row
+(:mod:`.measurement`)    kind: fix north / east, GNSS height, baro, track, turn rate)
+``correct``              ``sr_ukf.measurement_update`` + ``bank.log_normal`` (S_y by Cholesky
+(:mod:`.measurement`)    of ``P_zz + R``, the gain by two triangular solves, the unscented
+                         Joseph-form posterior factor by QR)
+``cholupdate``           ``linalg.cholupdate`` (rank-1 update / downdate, batched)
 (:mod:`.factor`)
-``mixture_moments``    ``bank.mixture_moments``
+``mixture_moments``      ``bank.mixture_moments``
 (:mod:`.mixture`)
-``fix_expansion``      the fix rows' geodesy to second order (``GEO_POLY``, :mod:`.geo_modes`)
+``fix_expansion``        the fix rows' geodesy to second order (``GEO_POLY``, :mod:`.geo_modes`)
 (:mod:`.expansion`)
-``input_maps``         ``estimators.step_context``'s input maps (tangent plane)
+``input_maps``           ``estimators.step_context``'s input maps (tangent plane)
 (:mod:`.geodetic`)
-=====================  ====================================================================
+``guard_probabilities``  ``transitions._fire_probability`` over a model's guards (one and two
+(:mod:`.guards`)         rows; the bivariate normal CDF by quadrature)
+=======================  ====================================================================
 
 The switch (``SHEPF_KERNELS=numpy``): :mod:`.switch`; how the kernels are compiled (at import,
 for one signature each) and cached: :mod:`.compilation`. The kernels' helpers: :mod:`.tiles`
@@ -47,10 +49,11 @@ if HAVE_NUMBA:  # importing the kernels compiles them, or loads them from the ca
     from .expansion import _fix_rows_poly, cloud_radius, fix_expansion
     from .factor import cholupdate
     from .geodetic import input_maps
+    from .guards import guard_probabilities
     from .measurement import correct, predict_meas
     from .mixture import mixture_moments
     from .process import time_update
 
     COMPILE_SECONDS = time.perf_counter() - _t0
-    __all__ += ["_fix_rows_poly", "cholupdate", "cloud_radius", "correct", "fix_expansion", "input_maps",
-                "mixture_moments", "predict_meas", "time_update"]
+    __all__ += ["_fix_rows_poly", "cholupdate", "cloud_radius", "correct", "fix_expansion",
+                "guard_probabilities", "input_maps", "mixture_moments", "predict_meas", "time_update"]

@@ -392,3 +392,70 @@ def test_a_numba_without_the_cache_internals_falls_back_to_plain_caching(monkeyp
     monkeypatch.setattr(compilation, "_FUNCTION_CACHE", None)
     twice = compilation.jit(lambda v: 2.0 * v)  # plain numba caching (where numba finds a cache directory)
     assert twice(3.0) == 6.0
+
+
+def guard_cases(model, B, rng):
+    """Modes src (B,), features f (B, 6) and covariances Cf (B, 6, 6) around the guards of every
+    group: each filter in the source mode of one guard and within ~2 sigma of its threshold (angle
+    rows shifted by +-360 deg), covariances from none to large beside the guard's Sigma (so
+    correlations up to |rho| ~ 1, the rows the kernel leaves to the reference)."""
+    groups = ((model.guards, np.arange(len(model.modes))), (model.lateral_guards, model.lateral_index),
+              (model.vertical_guards, model.vertical_index))
+    guards = [(g, index) for group, index in groups for g in group]
+    src, f, Cf = np.zeros(B, np.int64), np.zeros((B, 6)), np.zeros((B, 6, 6))
+    for b in range(B):
+        g, index = guards[rng.integers(len(guards))]
+        src[b] = rng.choice(np.flatnonzero(index == g.src))
+        target = g.mu + rng.normal(0.0, 2.0, g.mu.size) * np.sqrt(np.diag(g.Sigma))
+        fc = np.linalg.lstsq(g.L_read, target, rcond=None)[0]
+        if g.L[:, 3].any():
+            fc[list(g.columns).index(3)] += 360.0 * rng.integers(-1, 2)
+        f[b, g.columns] = fc
+        rank = 1 if b % 3 == 0 else 6  # rank one: the features' errors (nearly) tied, |rho| ~ 1
+        Q = rng.normal(0.0, 1.0, (6, rank)) * np.sqrt(np.max(np.diag(g.Sigma))) * 10.0 ** rng.uniform(-3, 1.5)
+        Cf[b] = Q @ Q.T
+    return src, f, Cf
+
+
+@pytest.mark.parametrize("name", ["aircraft", "base_turn", "three_rows"])
+def test_guard_rows_kernel_equals_numpy(name):
+    """transitions.guard_matrix with the compiled guard probabilities (kernels.guards) against its
+    numpy reference (Owen's T for two rows, scipy's QMC for three), with rows of either kind:
+    one and two rows, angle rows, and correlations the kernel leaves to the reference."""
+    from shepf_ros.core.hybrid_model import Guard
+    from shepf_ros.core.transitions import guard_matrix
+
+    model = load_model("aircraft" if name == "aircraft" else "base_turn")
+    if name == "three_rows":  # a mode guard on three features (no shipped model has one)
+        L = np.zeros((3, 6))
+        L[0, 2], L[1, 3], L[2, 5] = 1.0, -1.0, 1.0
+        extra = Guard(0, 1, L, np.array([-1800.0, -90.0, 0.5]), np.diag([9.0, 4.0, 0.25]), 0.0, 1.0)
+        model = dataclasses.replace(model, guards=(*model.guards, extra))
+    rng = np.random.default_rng(11)
+    B = 600
+    src, f, Cf = guard_cases(model, B, rng)
+    got, want = both(lambda: guard_matrix(model, src, f, Cf, 0.7))
+    close(got, want, 1e-12)
+    assert np.mean(1.0 - want[np.arange(B), src] > 1e-3) > 0.25  # rows that switch, not only the stay
+    tables = [t for t in model.guard_tables if t.src.size]  # the kernel leaves some to the reference
+    left = []
+    sources = [src] if model.guards else [model.lateral_index[src], model.vertical_index[src]]
+    for t, sub in zip(tables, sources, strict=True):
+        p = np.empty((B, t.src.size))
+        kernels.guard_probabilities(sub, f, Cf, t.src, t.rows, t.L, t.mu, t.Sigma, t.angle, t.a, t.b, p)
+        left.append(np.isnan(p).sum())
+    assert sum(left) > 0
+
+
+def test_bivariate_normal_cdf_quadrature_against_owens_t():
+    """The kernel's bivariate normal CDF (Plackett's identity by Gauss-Legendre quadrature) against
+    the reference's Owen's T form, on the correlations it takes (|rho| < RHO_MAX)."""
+    from shepf_ros.core.kernels.guards import RHO_MAX, _bvn_cdf
+    from shepf_ros.core.transitions import bivariate_normal_cdf
+
+    rng = np.random.default_rng(12)
+    h, k = rng.normal(0.0, 2.0, (2, 3000))
+    rho = rng.uniform(-RHO_MAX, RHO_MAX, 3000)
+    h[:50], k[50:100], rho[100:150] = 0.0, 0.0, 0.0
+    got = np.array([_bvn_cdf(a, b, r) for a, b, r in zip(h, k, rho, strict=True)])
+    np.testing.assert_allclose(got, bivariate_normal_cdf(h, k, rho), rtol=0, atol=1e-14)
