@@ -99,3 +99,36 @@ def test_the_local_cluster_workers_keep_glibcs_dynamic_mmap_threshold_and_do_not
     assert "MALLOC_TRIM_THRESHOLD_" not in environ
     assert environ.get("OPENBLAS_NUM_THREADS") == "1"
     assert profiling is False
+
+
+def test_an_unreachable_scheduler_and_workers_without_the_package_are_one_line_exit_2(
+        tmp_path, capsys, monkeypatch):
+    """--scheduler where nothing listens, and a scheduler whose worker cannot set up (here: as if
+    shepf_ros were not installed there), each give one error line and exit 2, no traceback."""
+    import socket
+
+    from dask.distributed import LocalCluster
+
+    flight_rows("780a1b", T0, 30, **NEAR).to_csv(tmp_path / "t.csv", index=False)
+    common = ["--params", str(fast_params(tmp_path)), "--model", "base_turn", "--no-progress"]
+    with socket.socket() as s:  # a port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    monkeypatch.setattr(fleet, "SCHEDULER_TIMEOUT_S", 2.0)
+    assert fleet.main([str(tmp_path / "t.csv"), "--out", str(tmp_path / "a"), "--scheduler",
+                       f"tcp://127.0.0.1:{port}", *common]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"cannot reach the dask scheduler at tcp://127.0.0.1:{port}" in err
+
+    def not_installed(model_file):
+        raise ModuleNotFoundError("No module named 'shepf_ros'")
+
+    monkeypatch.setattr(fleet, "warm_worker", not_installed)  # the in-process worker runs this module's
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None,
+                      silence_logs=50) as cluster:
+        assert fleet.main([str(tmp_path / "t.csv"), "--out", str(tmp_path / "b"), "--scheduler",
+                           cluster.scheduler_address, *common]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert "a dask worker could not set up shepf_ros (ModuleNotFoundError: No module named 'shepf_ros')" \
+        in err

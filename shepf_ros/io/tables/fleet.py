@@ -12,7 +12,8 @@ skips the flights already written (``--force``: all again); failed ones are trie
 
 Cluster: a local one with one single-threaded worker process per core (``--workers N``), or an
 existing scheduler (``--scheduler ADDRESS``, e.g. ``tcp://10.0.0.5:8786``), whose workers need
-this package installed (they run faster with ``MALLOC_TRIM_THRESHOLD_: null`` under
+this package installed (a worker without it, or an unreachable scheduler, is one error line,
+exit 2; they run faster with ``MALLOC_TRIM_THRESHOLD_: null`` under
 ``distributed.nanny.pre-spawn-environ`` in their dask config: :func:`local_cluster`). Exit
 status as ``shepf-replay``'s.
 """
@@ -41,6 +42,8 @@ from shepf_ros.io.tables.flights import DEFAULT_GAP_S, Flight, split_flights
 from shepf_ros.io.tables.output import FlightDataset
 from shepf_ros.io.tables.reading import read_table
 from shepf_ros.io.tables.run import FlightResult, estimate_flight
+
+SCHEDULER_TIMEOUT_S = 20.0  # [s] to connect to --scheduler before giving up
 
 
 class _Parser(argparse.ArgumentParser):
@@ -149,12 +152,25 @@ def _client(args):
     from dask.distributed import Client
 
     if args.scheduler is not None:
-        return Client(args.scheduler, timeout="20s"), None
+        try:
+            return Client(args.scheduler, timeout=SCHEDULER_TIMEOUT_S), None
+        except (OSError, TimeoutError) as exc:  # nothing listening there, or not a dask scheduler
+            raise TableError(f"cannot reach the dask scheduler at {args.scheduler}: {exc}") from exc
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     if workers < 1:
         raise TableError(f"--workers must be at least 1, got {workers}")
     cluster = local_cluster(workers)
     return Client(cluster), cluster
+
+
+def setup_workers(client, model_file: str, local: bool) -> None:
+    """Register :class:`WorkerSetup` on every worker of ``client``; a worker that cannot run it
+    (this package not installed there, a model file it cannot read) is one ``TableError``."""
+    try:
+        client.register_plugin(WorkerSetup(model_file, ignore_sigint=local))
+    except Exception as exc:  # raised on a worker and sent back: whatever it was, the run cannot start
+        raise TableError(f"a dask worker could not set up shepf_ros ({type(exc).__name__}: {exc}); "
+                         "every worker needs this package installed and the model file readable") from exc
 
 
 def run_fleet(flights: list[Flight], params: EstimatorParams, dataset: FlightDataset, client,
@@ -205,13 +221,15 @@ def main(argv=None) -> int:
         return 2
     bar = table_cli.progress_bar(len(todo), not args.no_progress, "shepf-fleet")
     wall0 = time.perf_counter()
-    interrupted = False
+    interrupted, setup_error = False, None
     try:
         if todo:
-            client.register_plugin(WorkerSetup(params.model_file, ignore_sigint=cluster is not None))
+            setup_workers(client, params.model_file, local=cluster is not None)
             run_fleet(todo, params, dataset, client, args.smooth, bar)
     except KeyboardInterrupt:
         interrupted = True
+    except TableError as exc:
+        setup_error = exc
     finally:
         bar.close()
         summary = dataset.close()
@@ -219,6 +237,9 @@ def main(argv=None) -> int:
             client.close()
         if cluster is not None:
             cluster.close()
+    if setup_error is not None:
+        print(f"shepf-fleet: error: {' '.join(str(setup_error).split())}", file=sys.stderr)
+        return 2
     print(table_cli.format_summary(Path(", ".join(map(str, args.inputs))), args.out, summary, len(table),
                                    len(flights), len(flights) - len(todo), time.perf_counter() - wall0,
                                    prog="shepf-fleet"))
