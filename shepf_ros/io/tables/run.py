@@ -40,7 +40,7 @@ def table_defaults(params: EstimatorParams) -> EstimatorParams:
     grid. A table's rows come at 1 Hz or slower (OpenSky state vectors; 10 s on the Swiss day);
     the parameter file's 10 Hz is the live node's tick, and between such rows it only adds
     prediction steps: 4x to 12x the cost, for the same held-out accuracy on 1 Hz flights and
-    2-15 % better on two flights of 10 s rows (decisions.md M5)."""
+    2-15 % worse on two flights of 10 s rows (decisions.md M5)."""
     return replace(params, rate_hz=TABLE_RATE_HZ)
 
 
