@@ -33,6 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
+from shepf_ros.core.methods import METHODS
+
 HERE = Path(__file__).resolve().parent
 ADSB_BAGS = ("rega_helicopter_zurich", "noisy_takeoff", "toulouse_vor_calibration")
 PREDICTORS = ("filter", "smoother", "line", "traffic_kf", "traffic_ks")
@@ -181,6 +183,9 @@ def main(argv=None) -> int:
     p.add_argument("--traffic", action="store_true", help="also traffic's KalmanFilter6D / KalmanSmoother6D")
     p.add_argument("--only", help="only the recordings whose name contains this")
     p.add_argument("--skip", default="", help="comma-separated: leave out recordings whose name contains one")
+    p.add_argument("--method", choices=METHODS,
+                   help="estimator for every recording (default: the parameter file's)")
+    p.add_argument("--particles", type=int, help="particles of asr_upf (default: the parameter file's)")
     p.add_argument("--out", type=Path, help="also write the table to this file")
     args = p.parse_args(argv)
     rd = args.realdata
@@ -189,6 +194,8 @@ def main(argv=None) -> int:
     from shepf_ros.io.tables.run import table_defaults
 
     params, model = _params_and_model()
+    chosen = {k: v for k, v in (("method", args.method), ("particles", args.particles)) if v is not None}
+    params = replace(params, **chosen)
     table_params = table_defaults(params)  # what shepf-replay TABLE uses without --params
     cases = []  # (name, samples loader, rows loader, parameters)
     for name in ADSB_BAGS:
