@@ -113,7 +113,7 @@ class EstimationPipeline:
         self._estimator = None
         self._t = -math.inf  # time of the last estimator step [s]
         self._last_measurement = dict.fromkeys(MEASURED_KINDS, -math.inf)
-        self._track = TrackLoss(self.params.track_loss_fixes, self.params.track_loss_s)
+        self._track = TrackLoss(self.params.track_loss_fixes, self.params.track_loss_s, confirm_start=True)
         self._height = TrackLoss(self.params.track_loss_fixes, self.params.track_loss_s)  # the baro's
         self._lost_at: float | None = None  # stamp [s] of the fix that last showed a lost track
         self._last_altitude: tuple[float, float] | None = None  # (stamp, alt) for a start without height
@@ -300,8 +300,9 @@ class EstimationPipeline:
         estimate.diagnostics["source"] = "+".join(kinds) if kinds else "predict"
         estimate.diagnostics["held_s"] = held_s  # the velocity read after its sample (core.hold_bridge)
         if "fix" in kinds and self._track.lost(t, bool(estimate.diagnostics.get("rejected"))):
-            self.stats["track_lost"] += 1
-            self._stop("track_lost", t)
+            reason = "start_refuted" if self._track.refuted else "track_lost"
+            self.stats[reason] += 1
+            self._stop(reason, t)
             self._lost_at = t
             self._buffer.fix_velocity.restart()  # no derived velocity across the jump
         elif "altitude" in kinds and self._height.lost(

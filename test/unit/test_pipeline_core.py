@@ -160,3 +160,49 @@ def test_nan_altitude_fixes_are_horizontal_updates(model):
     assert len(common) > 100 and all(rows_with[t] - rows_without[t] == 1 for t in common)
     horizontal = [float(np.sqrt(np.mean(_rmse(out, flight)[:2] ** 2))) for out in (with_alt, no_alt)]
     assert horizontal[1] <= 1.2 * horizontal[0] + 0.2, horizontal
+
+
+def _straight_flight(first_fix_east_m: float, second_fix_east_m: float = 0.0):
+    """60 m/s north for 60 s, fixes every 10 s (the Swiss day's rows), 3 m noise; the first fix
+    (or the second) displaced east by the given metres: a stale or wrong position."""
+    from shepf_ros.core.geodesy import Datum, ned_to_geodetic
+
+    datum = Datum(47.0, 8.0, 1000.0)
+    v = np.array([60.0, 0.0, 0.0])
+    rng = np.random.default_rng(3)
+    samples = [VelocitySample(t, v.copy()) for t in np.arange(0.0, 60.0, 1.0)]
+    for k, t in enumerate(np.arange(0.0, 60.0, 10.0)):
+        east = first_fix_east_m if k == 0 else second_fix_east_m if k == 1 else 0.0
+        lat, lon, h = ned_to_geodetic(v[0] * t + rng.normal(0, 3), east + rng.normal(0, 3), -1000.0, datum)
+        samples.append(FixSample(stamp=float(t), lat_deg=float(lat), lon_deg=float(lon), alt_m=float(h)))
+    return samples
+
+
+def test_a_start_refused_by_its_first_fix_restarts_on_that_fix():
+    """A first fix 1.4 km off (a stale position): the next fix, refused by the gate against it,
+    refutes the start (the filter has seen one fix: the newer one wins), and the filter restarts
+    on it at once (counted ``start_refuted``), instead of holding the wrong start until its
+    uncertainty reaches the fixes."""
+    pipeline = EstimationPipeline(EstimatorParams(method="sr_ukf", rate_hz=1.0), model=load_model("aircraft"))
+    from shepf_ros.core.geodesy import geodetic_to_ned
+
+    samples = _straight_flight(1400.0)
+    out = pipeline.run(samples)
+    assert dict(pipeline.restarts) == {"start_refuted": 1}
+    assert pipeline.last_restart == "start_refuted at t=10.000 s"
+    last_fix = [s for s in samples if isinstance(s, FixSample)][-1]  # on the true line, in the track's frame
+    east = float(geodetic_to_ned(last_fix.lat_deg, last_fix.lon_deg, last_fix.alt_m, pipeline.datum)[1])
+    after = [e for e in out if e.t >= 11.0]
+    assert after and all(abs(e.x[1] - east) < 30.0 for e in after)
+
+
+def test_a_confirmed_start_keeps_refusing_an_outlier():
+    """A good start confirmed by its first fix: a later outlier (the second fix after the start,
+    1.4 km off) is refused as before, no restart."""
+    pipeline = EstimationPipeline(EstimatorParams(method="sr_ukf", rate_hz=1.0), model=load_model("aircraft"))
+    samples = [s for s in _straight_flight(0.0) if not (isinstance(s, FixSample) and s.stamp == 20.0)]
+    outlier = next(s for s in _straight_flight(0.0, 1400.0) if isinstance(s, FixSample) and s.stamp == 10.0)
+    samples.append(FixSample(stamp=20.0, lat_deg=outlier.lat_deg, lon_deg=outlier.lon_deg,
+                             alt_m=outlier.alt_m))
+    pipeline.run(sorted(samples, key=lambda s: s.stamp))
+    assert not pipeline.restarts and pipeline.stats["fix_gated"] == 1

@@ -47,8 +47,9 @@ from shepf_ros.io.replay.smoothing import (
 )
 from shepf_ros.io.replay.sources import TRUTH_MODE, TRUTH_POSE, Event
 
-NOT_REJECTIONS = ("initializations", "resets", "started_on_baro_height", "track_lost", "height_lost",
-                  "velocity_from_fixes")  # pipeline.stats keys that count events, not refused samples
+# pipeline.stats keys that count events, not refused samples
+NOT_REJECTIONS = ("initializations", "resets", "started_on_baro_height", "track_lost", "start_refuted",
+                  "height_lost", "velocity_from_fixes")
 
 
 class FilterPass:
