@@ -38,7 +38,8 @@ def test_two_aircraft_two_flights(tmp_path, capsys):
     assert table["latitude"].between(48.6, 48.9).all() and (table["altitude_m"] > 2000).all()
     summary = pd.read_csv(out / "summary.csv")
     assert len(summary) == 2 and (summary["rows_estimates"] > 10).all()
-    assert "2 flights written" in capsys.readouterr().err
+    last = capsys.readouterr().err.splitlines()[-1]
+    assert "2 flights written to" in last and "(1 unreadable lines or messages skipped)" in last  # "zz"
 
 
 @pytest.mark.parametrize("source, words", [("missing.jsonl", "no such file"),
@@ -51,6 +52,19 @@ def test_bad_sources_one_line_exit_2(tmp_path, capsys, source, words):
     lines = [line for line in err.splitlines() if line.strip()]
     assert code == 2 and len(lines) == 1 and words in lines[0], err
     assert lines[0].startswith("shepf-adsb: error:")
+
+
+def test_a_recording_that_gives_no_track_is_exit_3_with_what_was_read(tmp_path, capsys):
+    """Lines that are not frames (not JSON, a bad hex frame, a time that is not a number) are
+    skipped and counted; a recording that gives no aircraft's track is an error line, exit 3
+    (as shepf-replay / shepf-fleet with a table that gives no estimate), not a quiet exit 0."""
+    path = tmp_path / "bad.jsonl"
+    path.write_text('not json\n{"timestamp": 1.0, "frame": "zz"}\n'
+                    '{"timestamp": "x", "frame": "8d4840d6202cc371c32ce0576098"}\n')
+    assert main([str(path), "--out", str(tmp_path / "out")]) == 3
+    last = capsys.readouterr().err.splitlines()[-1]
+    assert last == ("shepf-adsb: error: no aircraft gave a track: 0 frames read, 0 positions decoded "
+                    "(3 unreadable lines or messages skipped)")
 
 
 def test_bad_option_names_the_parameter(tmp_path, capsys):

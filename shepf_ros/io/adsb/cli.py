@@ -6,7 +6,9 @@ possible), refines every aircraft's track (``tracker.py``) and writes the tracks
 dataset (``table.py``): a flight is written when its aircraft falls silent, and every
 remaining one at the end (end of the recording, Ctrl-C). A status line on the terminal counts
 the aircraft, frames and positions. Exit codes: 0 done or interrupted, 2 bad arguments or an
-unusable source (one line, no traceback).
+unusable source (one line, no traceback), 3 a recording that gave no track (as ``shepf-replay``
+and ``shepf-fleet`` with a table that gave no estimate); unreadable lines or messages are
+counted on the last line.
 """
 from __future__ import annotations
 
@@ -18,6 +20,7 @@ import time
 from pathlib import Path
 
 from shepf_ros.io.interrupt import sigterm_as_interrupt
+from shepf_ros.io.tables.cli import EXIT_NOTHING_ESTIMATED
 
 from .files import FileSource, SourceError, paced
 from .params import NODE_ONLY, SETTINGS, AdsbParams
@@ -124,13 +127,14 @@ def run(params: AdsbParams, out_dir: Path, quiet: bool = False, stop: threading.
             if stop.is_set():
                 break
     except KeyboardInterrupt:
-        pass
+        stop.set()
     _collect(table, tracker.finish())
     for track in [*tracker.ended, *tracker.tracks.values()]:
         table.write(track)
     table.close()
     status.update(final=True)
-    return {"flights": table.written, **tracker.receiver.stats, "corrupt": source.corrupt}
+    return {"flights": table.written, **tracker.receiver.stats, "corrupt": source.corrupt,
+            "stopped": stop.is_set()}
 
 
 def _collect(table: TrackTable, estimates) -> None:
@@ -151,8 +155,13 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         print(f"{PROG}: error: {exc.strerror or exc}: {getattr(exc, 'filename', '') or ''}", file=sys.stderr)
         return 2
+    unreadable = f" ({counts['corrupt']} unreadable lines or messages skipped)" if counts["corrupt"] else ""
+    if not counts["flights"] and not counts["stopped"]:
+        print(f"{PROG}: error: no aircraft gave a track: {counts.get('frames', 0)} frames read, "
+              f"{counts.get('positions', 0)} positions decoded{unreadable}", file=sys.stderr)
+        return EXIT_NOTHING_ESTIMATED
     if not args.quiet:
-        print(f"{PROG}: {counts['flights']} flights written to {args.out}", file=sys.stderr)
+        print(f"{PROG}: {counts['flights']} flights written to {args.out}{unreadable}", file=sys.stderr)
     return 0
 
 
