@@ -80,3 +80,30 @@ def test_column_map_and_its_errors():
         normalise(pd.DataFrame([row(), row(icao24="../etc")]))  # it names an output folder
     with pytest.raises(TableError, match="neither datetimes nor epoch seconds"):
         normalise(pd.DataFrame([row(timestamp="yesterday")]))
+
+
+def test_an_opensky_state_vector_table_is_read_in_its_own_si_units():
+    """OpenSky's state-vector datasets (time, lat, lon, metres, m/s, lastposupdate): recognised
+    by their columns, and the same samples as the traffic-convention row of the same state; the
+    figures by hand (3048 m, 51.44 m/s east, 5.08 m/s up)."""
+    states = {"time": 1558732719, "icao24": "4b43ac", "lat": 47.3665, "lon": 8.5007,
+              "baroaltitude": 3048.0, "geoaltitude": 3200.4, "velocity": 51.444444444444,
+              "heading": 90.0, "vertrate": 5.08, "lastposupdate": 1558732718.5, "callsign": "REGA1 ",
+              "onground": False, "alert": False, "spi": False, "squawk": "7100", "lastcontact": 1558732719.0,
+              "hour": 1558731600}
+    s, _ = samples_of(states)
+    fix, alt, vel = s[FixSample][0], s[AltitudeSample][0], s[VelocitySample][0]
+    assert fix.stamp == 1558732718.5 and alt.stamp == 1558732719.0  # the fix when the position came
+    assert (fix.lat_deg, fix.lon_deg) == (47.3665, 8.5007)
+    assert fix.alt_m == pytest.approx(3200.4, abs=1e-6) and alt.alt_m == pytest.approx(3048.0, abs=1e-6)
+    np.testing.assert_allclose(vel.v_ned, [0.0, 51.444444444444, -5.08], atol=1e-6)
+    theirs, _ = samples_of(row(last_position=1558732718.5, callsign="REGA1"))
+    for kind in (FixSample, AltitudeSample, VelocitySample):
+        a, b = s[kind][0], theirs[kind][0]
+        assert a.stamp == b.stamp
+        for name in ("lat_deg", "lon_deg", "alt_m", "v_ned"):
+            if hasattr(a, name):
+                np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-9, atol=1e-9)
+    # a traffic-convention table with a 'time' column as well is not taken for one
+    mixed = normalise(pd.DataFrame([{**row(), "time": 1.0}]))
+    assert mixed["altitude"].iloc[0] == 10_000.0 and mixed["t_s"].iloc[0] == 1558732719.0

@@ -22,6 +22,14 @@ stamped there, and a row repeating the previous row's ``last_position`` brings n
 and the velocity columns (``groundspeed``, ``track``, ``vertical_rate``: all three, else the
 velocity is derived from the fixes). ``--columns new=old,...`` renames a table's own columns
 to these names (``timestamp=time,icao24=hex``).
+
+OpenSky's state-vector datasets (opensky-network.org/datasets/states, the historical database's
+``state_vectors_data4``) name and scale their columns otherwise: ``time`` [epoch s], ``lat``,
+``lon``, ``baroaltitude`` / ``geoaltitude`` [m], ``velocity`` [m/s], ``heading`` (the track
+[deg]), ``vertrate`` [m/s], ``lastposupdate`` [epoch s]. A table with ``time``, ``lat`` and
+``lon`` and none of ``timestamp`` / ``latitude`` / ``longitude`` is read as one
+(:data:`OPENSKY_STATES`): renamed and converted to the units above, so that a rename alone
+cannot read its metres as feet.
 """
 from __future__ import annotations
 
@@ -41,6 +49,12 @@ ALTITUDES = ("altitude", "geoaltitude")  # at least one of them is required
 VELOCITY = ("groundspeed", "track", "vertical_rate")  # all three or no velocity samples
 OPTIONAL = ("callsign", "nacp", "onground", "last_position")
 KNOWN = REQUIRED + ALTITUDES + VELOCITY + OPTIONAL
+# OpenSky's state-vector datasets: their column -> (ours, factor from their unit to ours)
+OPENSKY_STATES = {"time": ("timestamp", None), "lat": ("latitude", None), "lon": ("longitude", None),
+                  "baroaltitude": ("altitude", 1.0 / FT_M), "geoaltitude": ("geoaltitude", 1.0 / FT_M),
+                  "velocity": ("groundspeed", 1.0 / KT_MPS), "heading": ("track", None),
+                  "vertrate": ("vertical_rate", 1.0 / FT_PER_MIN_MPS),
+                  "lastposupdate": ("last_position", None)}
 
 # NACp -> EPU: the 95 % horizontal position bound [m] (RTCA DO-260B / DO-242A); 0 = unknown.
 NACP_EPU_M = {11: 3.0, 10: 10.0, 9: 30.0, 8: 0.05 * NM_M, 7: 0.1 * NM_M, 6: 0.3 * NM_M,
@@ -77,6 +91,8 @@ def normalise(table: pd.DataFrame, renames: dict[str, str] | None = None) -> pd.
     as float, ``icao24`` lower-case strings. Raises :class:`TableError` naming a missing column
     or one that cannot be read."""
     df = table.rename(columns=renames or {})
+    if is_opensky_states(df):
+        df = from_opensky_states(df)
     if "NACp" in df.columns and "nacp" not in df.columns:
         df = df.rename(columns={"NACp": "nacp"})
     for name in REQUIRED:
@@ -95,6 +111,21 @@ def normalise(table: pd.DataFrame, renames: dict[str, str] | None = None) -> pd.
     for name in ("latitude", "longitude", *ALTITUDES, *VELOCITY, "nacp"):
         out[name] = _numbers(df[name], name) if name in df.columns else np.nan
     out["onground"] = _booleans(df["onground"]) if "onground" in df.columns else False
+    return out
+
+
+def is_opensky_states(df: pd.DataFrame) -> bool:
+    """Whether ``df``'s columns are those of an OpenSky state-vector dataset (module docstring)."""
+    names = set(df.columns)
+    return {"time", "lat", "lon"} <= names and not {"timestamp", "latitude", "longitude"} & names
+
+
+def from_opensky_states(df: pd.DataFrame) -> pd.DataFrame:
+    """An OpenSky state-vector table renamed and scaled to the convention (:data:`OPENSKY_STATES`)."""
+    out = df.drop(columns=[c for c in OPENSKY_STATES if c in df.columns])
+    for theirs, (ours, factor) in OPENSKY_STATES.items():
+        if theirs in df.columns:
+            out[ours] = df[theirs] if factor is None else _numbers(df[theirs], theirs) * factor
     return out
 
 
