@@ -16,7 +16,9 @@ Per step, with particles ``p`` (mode ``m_p``, weight ``w_p``):
    pruned below ``PRUNE`` of the largest; when more than ``PRESELECT`` times the budget remain
    (models where every mode can always switch, such as aircraft.yaml), they are first thinned
    to that many by the same optimal selection on their prior weights (unbiased, so the
-   two-stage selection is too), which bounds the cost of a step;
+   two-stage selection is too), which bounds the cost of a step; a step without a measurement
+   selects its N survivors here (step 4 on the same prior weights: no likelihood would change
+   them), so that only the survivors are predicted;
 2. each candidate's SR-UKF time update in mode q;
 3. with a measurement: each candidate's SR-UKF update and its weight times the likelihood
    ``N(r; 0, S_y S_y^T)`` (the exact marginal likelihood of the mode history's Gaussian), and
@@ -87,7 +89,10 @@ def step(model: HybridModel, observer: Observer, cfg: FilterConfig, pb: Particle
     parent, mode = np.nonzero(keep)
     logw = logc[parent, mode]
     logw -= _logsumexp(logw)
-    if logw.size > PRESELECT * budget:  # many live switches: thin the candidates by their prior first
+    if y is None and logw.size > budget:  # no likelihood to come: select now, predict only the survivors
+        idx, logw = _select(cfg.settings.resampling, np.exp(logw), budget, rng)
+        parent, mode = parent[idx], mode[idx]
+    elif logw.size > PRESELECT * budget:  # many live switches: thin the candidates by their prior first
         idx, w_pre = optimal_selection(np.exp(logw), PRESELECT * budget, rng)
         parent, mode, logw = parent[idx], mode[idx], np.log(w_pre / w_pre.sum())
     x, S = pb.x[parent], pb.S[parent]
