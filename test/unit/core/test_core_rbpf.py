@@ -159,3 +159,44 @@ def test_selection_survives_candidates_whose_weight_underflows():
     assert pb.x.shape[0] == 2 and np.all(pb.mode == 0)
     np.testing.assert_allclose(out.alpha, [1.0, 0.0], atol=1e-300)
     assert np.isfinite(out.x).all()
+
+
+def test_a_prediction_step_selects_before_predicting_and_stays_unbiased():
+    """A step without a measurement selects its survivors on the candidates' prior weights and
+    predicts only them (rbpf.step's docstring): never more than the budget, each survivor its
+    parent's SR-UKF predicted in its own mode (the single-filter prediction as the oracle), and
+    the mode probabilities unbiased: over seeded runs their mean is the full candidate mixture's,
+    sum_p w_p expm(G dt)[m_p, q] (scipy), within 4 standard errors."""
+    from shepf_ros.core import bank
+
+    model = linear_model({"LEVEL": {"DESC": 0.8}, "DESC": {"LEVEL": 0.5}})
+    observer = LinearObserver(model.layout)
+    cfg = step_config(model, particles=3)
+    rng0 = np.random.default_rng(5)
+    N = 8  # 16 candidates > 2 x the budget: the prior thinning of a measured step would apply
+    x = X0_LIN + rng0.normal(0.0, 1.0, (N, X0_LIN.size)) * np.sqrt(P0_LIN)
+    S = np.broadcast_to(chol_psd(np.diag(P0_LIN)), (N, X0_LIN.size, X0_LIN.size)).copy()
+    mode = np.array([0, 1] * (N // 2))
+    w = rng0.dirichlet(np.ones(N))
+    pb = rbpf.ParticleBank(x, S, mode, np.log(w))
+    ns = noise.initial_noise(model, model.filter_defaults)
+    u = np.array([0.0, 0.0, 2.0, 0.0, 0.0, 0.0])
+    dt = 1.0  # switches likely (the rates 0.8 and 0.5 per s): a selection that lost them would show
+    ctx = linear_context(u, dt)
+    T = expm(model.imm_rates * dt)
+    full = w @ T[mode]  # (2,) the candidates' mixture over the next mode
+    sw = bank.sigma_weights(model, cfg.settings)
+    alphas = []
+    for seed in range(2000):
+        out_pb, _, out = rbpf.step(model, observer, cfg, pb, ns, ctx, None, None, np.random.default_rng(seed))
+        assert out_pb.x.shape[0] == 3
+        alphas.append(out.alpha)
+        if seed < 3:  # every survivor: some parent's filter predicted in the survivor's mode
+            for xs, q in zip(out_pb.x, out_pb.mode, strict=True):
+                preds = [bank.predict(model, ns, x[p:p + 1], S[p:p + 1], np.array([q]), ctx, sw)[0][0]
+                         for p in range(N)]
+                assert min(np.abs(xs - pr).max() for pr in preds) < 1e-12
+    alphas = np.array(alphas)
+    se = alphas.std(axis=0) / np.sqrt(len(alphas))
+    assert np.all(np.abs(alphas.mean(axis=0) - full) < 4 * se + 1e-12), (alphas.mean(axis=0), full, se)
+    assert se[0] > 1e-3  # the selection does vary the mode probabilities: the test has power
