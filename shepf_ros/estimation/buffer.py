@@ -18,7 +18,7 @@ Holding. Fixes, altitudes and velocity samples wait as pending measurements, sor
 (arrival order within a stamp); velocity and IMU samples are also kept as input series
 (:class:`~.series.InputSeries`) for interpolation.
 
-Inputs (:meth:`SampleBuffer.inputs`). The step from ``t_a`` to ``t_b`` uses
+Inputs (:meth:`SampleBuffer.step_inputs`, a :class:`StepInputs`). The step from ``t_a`` to ``t_b`` uses
 ``u = (v(t_a), a(t_a))`` (6,) built from the samples stamped at or before ``t_b`` only: ``v`` is
 linearly interpolated between the two velocity samples around ``t_a``; after the last one it
 is carried on with the IMU (the last sample plus the IMU acceleration integrated since it,
@@ -28,9 +28,9 @@ acceleration, interpolated and held the same way (for at most ``IMU_FRESH_S``), 
 fresh IMU (or with
 ``use_imu`` false), the slope of the velocity between the same two samples (the last two when
 holding). Velocity older than
-``input_timeout_s`` at ``t_b`` is stale: no ``u``. How the velocity was read (held how long,
-or interpolated over what interval: :meth:`SampleBuffer.velocity_timing`) goes to the step with
-``u``: the model widens the position's process noise by it.
+``input_timeout_s`` at ``t_b`` is stale: no inputs. How the velocity was read (held how long,
+or interpolated over what interval: ``held_s``, ``span_s``) goes to the step with ``u``: the
+model widens the position's process noise by it.
 """
 from __future__ import annotations
 
@@ -38,6 +38,7 @@ import bisect
 import math
 from collections import Counter
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -68,6 +69,18 @@ class Pending:
     stamp: float
     kind: str
     sample: Sample
+
+
+class StepInputs(NamedTuple):
+    """What one step reads from the inputs: u (6,) = (v [m/s], a [m/s^2]) in the local NED axes;
+    ``held_s`` [s], how long the velocity has been held after its last sample at the step's
+    start (0 while interpolated, or carried on by an IMU: its error is then the IMU's);
+    ``span_s`` [s], the interval of the two samples it is interpolated between (0 when held)
+    (``HybridEstimator.step``)."""
+
+    u: np.ndarray
+    held_s: float
+    span_s: float
 
 
 class SampleBuffer:
@@ -185,19 +198,24 @@ class SampleBuffer:
         del self._pending[:len(group)]
         self._pending_velocity -= sum(1 for item in group if item.kind == "velocity")
 
-    def inputs(self, t_a: float, t_b: float) -> np.ndarray | None:
-        """u (6,) = (v [m/s], a [m/s^2]) for the step t_a -> t_b [s], or None when the velocity is stale."""
+    def step_inputs(self, t_a: float, t_b: float) -> StepInputs | None:
+        """The inputs of the step t_a -> t_b [s] (module docstring), or None when the velocity is stale."""
         timeout = self.params.input_timeout_s
         latest = self.velocity.latest_at(t_b)
         if latest is None or t_b - latest > timeout:
             return None
         v_a, v_slope = self.velocity.evaluate(t_a, t_b, timeout)
         accel = self.imu_at(t_a, t_b)
+        held_s = span_s = 0.0
         if t_a > latest:  # holding: carry the last sample on with the IMU where it covers the hold
             carry = self.imu_carry(latest, t_a, t_b)
-            if carry is not None:
+            if carry is None:
+                held_s = t_a - latest
+            else:
                 v_a = v_a + carry
-        return np.concatenate([v_a, v_slope if accel is None else accel])
+        elif t_a < latest and (before := self.velocity.latest_at(t_a)) is not None:
+            span_s = self.velocity.stamps[bisect.bisect_right(self.velocity.stamps, t_a)] - before
+        return StepInputs(np.concatenate([v_a, v_slope if accel is None else accel]), held_s, span_s)
 
     def imu_carry(self, t_v: float, t_a: float, t_b: float) -> np.ndarray | None:
         """Velocity change (3,) [m/s] from the velocity sample at ``t_v`` to ``t_a`` [s]: the IMU
@@ -207,21 +225,6 @@ class SampleBuffer:
         if self.imu_at(t_a, t_b) is None:
             return None
         return self.imu.integral(t_v, t_a, t_b, IMU_FRESH_S)
-
-    def velocity_timing(self, t_a: float, t_b: float) -> tuple[float, float]:
-        """How :meth:`inputs` reads the velocity for the step t_a -> t_b [s]: ``(held_s,
-        span_s)``, the interval of the two samples it is interpolated between, else (span 0) the
-        time it has been held after its last sample at t_a (0 when an IMU carries it on: its
-        error is then the IMU's) (``HybridEstimator.step``); (0, 0) without a sample at or
-        before t_a."""
-        latest = self.velocity.latest_at(t_b)
-        before = self.velocity.latest_at(t_a)
-        if latest is None or before is None:
-            return 0.0, 0.0
-        if t_a >= latest:
-            return (0.0 if self.imu_carry(latest, t_a, t_b) is not None else t_a - latest), 0.0
-        after = self.velocity.stamps[bisect.bisect_right(self.velocity.stamps, t_a)]
-        return 0.0, after - before
 
     def imu_at(self, t: float, t_b: float) -> np.ndarray | None:
         """IMU acceleration (3,) [m/s^2] at t from the samples stamped <= t_b, None without one

@@ -277,8 +277,8 @@ class EstimationPipeline:
 
     def _step(self, t: float, y: Measurement | None, kinds: tuple[str, ...]) -> Estimate | None:
         """One estimator step to ``t`` with the measurement ``y`` (or none) of ``kinds``."""
-        u = self._buffer.inputs(self._t, t)
-        if u is None:
+        inputs = self._buffer.step_inputs(self._t, t)
+        if inputs is None:
             self.stats["input_timeout"] += 1
             for kind in kinds:
                 self.stats[f"{kind}_stale_input"] += 1
@@ -286,8 +286,8 @@ class EstimationPipeline:
             return None
         gate = self.params.rejection_probability or None
         try:
-            held_s, span_s = self._buffer.velocity_timing(self._t, t)
-            estimate = self._estimator.step(t, u, y, gate=gate, held_s=held_s, span_s=span_s)
+            estimate = self._estimator.step(t, inputs.u, y, gate=gate, held_s=inputs.held_s,
+                                            span_s=inputs.span_s)
         except (ValueError, ArithmeticError) as exc:
             return self._fail("estimator_error", str(exc), t)
         if not (np.all(np.isfinite(estimate.x)) and np.all(np.isfinite(estimate.P))):
@@ -298,7 +298,7 @@ class EstimationPipeline:
         for sensor in estimate.diagnostics.get("refused", ()):
             self.stats[f"{sensor}_gated"] += 1
         estimate.diagnostics["source"] = "+".join(kinds) if kinds else "predict"
-        estimate.diagnostics["held_s"] = held_s  # the velocity read after its sample (core.hold_bridge)
+        estimate.diagnostics["held_s"] = inputs.held_s  # read after its sample (core.hold_bridge)
         if "fix" in kinds and self._track.lost(t, bool(estimate.diagnostics.get("rejected"))):
             reason = "start_refuted" if self._track.refuted else "track_lost"
             self.stats[reason] += 1
@@ -352,8 +352,8 @@ class EstimationPipeline:
                 return
             height = alt[1]
             self.stats["started_on_baro_height"] += 1
-        u = self._buffer.inputs(fix.stamp, fix.stamp)
-        if u is None:
+        inputs = self._buffer.step_inputs(fix.stamp, fix.stamp)
+        if inputs is None:
             self.stats["fix_waiting_for_velocity"] += 1
             return
         if self._datum is None:
@@ -371,7 +371,7 @@ class EstimationPipeline:
                                       datum=self._datum, forgetting_factor=p.forgetting_factor or None,
                                       resampling=p.resampling or None)
             start = self._rows(replace(fix, alt_m=height), fix.stamp)  # the fix's row, its height filled
-            estimator.initialize_from_fix(fix.stamp, start, u)
+            estimator.initialize_from_fix(fix.stamp, start, inputs.u)
         except (ValueError, ArithmeticError) as exc:
             self._fail("init_failed", str(exc), fix.stamp)
             return

@@ -1,5 +1,5 @@
 """The velocity between and after its samples (noise.held_velocity_variance, the buffer's
-velocity_timing, the pipeline's use of both).
+step_inputs, the pipeline's use of both).
 
 Oracles: a seeded Monte Carlo of the integrated Brownian motion and of the integrated Brownian
 bridge (the velocity error the model assumes); the exact identity that the per-step increments
@@ -115,20 +115,20 @@ def _buffer():
     return SampleBuffer(p, Counter())
 
 
-def test_velocity_timing_says_held_or_interpolated():
+def test_step_inputs_say_held_or_interpolated():
     buf = _buffer()
     for t in (0.0, 2.0):
         buf.add(VelocitySample(t, np.array([10.0, 0.0, 0.0])), now=None)
-    assert buf.velocity_timing(0.5, 2.0) == (0.0, 2.0)  # between the two samples
-    assert buf.velocity_timing(0.5, 1.5) == (0.5, 0.0)  # the second is not in by 1.5 s: held
-    assert buf.velocity_timing(2.0, 3.0) == (0.0, 0.0)  # held from the last one, at the start
-    assert buf.velocity_timing(5.0, 6.0) == (3.0, 0.0)  # 3 s after it
+    assert buf.step_inputs(0.5, 2.0)[1:] == (0.0, 2.0)  # between the two samples
+    assert buf.step_inputs(0.5, 1.5)[1:] == (0.5, 0.0)  # the second is not in by 1.5 s: held
+    assert buf.step_inputs(2.0, 3.0)[1:] == (0.0, 0.0)  # held from the last one, at the start
+    assert buf.step_inputs(5.0, 6.0)[1:] == (3.0, 0.0)  # 3 s after it
     buf.add(ImuSample(5.5, np.array([0.0, 0.0, 0.0])), now=None)
     # a fresh IMU, but none from 2.0 to 5.5: it does not cover the hold, which stays held
-    assert buf.velocity_timing(5.6, 6.0) == (5.6 - 2.0, 0.0)
+    assert buf.step_inputs(5.6, 6.0)[1:] == (5.6 - 2.0, 0.0)
     for t in np.arange(1.9, 5.5, 0.5):
         buf.add(ImuSample(float(t), np.array([0.0, 0.0, 0.0])), now=None)
-    assert buf.velocity_timing(5.6, 6.0) == (0.0, 0.0)  # an IMU over the whole hold carries it on
+    assert buf.step_inputs(5.6, 6.0)[1:] == (0.0, 0.0)  # an IMU over the whole hold carries it on
 
 
 def test_a_fix_after_a_gap_pulls_the_track_back():
