@@ -47,6 +47,7 @@ sys.path.insert(0, str(ROOT / "test"))
 from adsb_synthetic import straight_flight  # noqa: E402
 
 from shepf_ros.core.geodesy import Datum, model_ned_to_geodetic  # noqa: E402
+from shepf_ros.core.methods import METHODS  # noqa: E402
 from shepf_ros.io import messages  # noqa: E402
 from shepf_ros.io.adsb.beast import COUNTER_HZ, encode  # noqa: E402
 from shepf_ros.io.adsb.frames import Frame  # noqa: E402
@@ -252,7 +253,8 @@ def climb_share(run: dict) -> tuple[float, int]:
 
 
 # ------------------------------------------------------------------------------ the load
-def load(aircraft: int, seconds: float, particles: int, filters: bool) -> tuple[float, int]:
+def load(aircraft: int, seconds: float, particles: int, filters: bool,
+         method: str = "asr_upf") -> tuple[float, int]:
     """CPU seconds per second of traffic of ``aircraft`` synthetic aircraft (and frames)."""
     datum = Datum(48.7, 2.3, 100.0)
     rng = np.random.default_rng(0)
@@ -265,7 +267,8 @@ def load(aircraft: int, seconds: float, particles: int, filters: bool) -> tuple[
                                start_ned=start, v_ned=v)
         frames += [Frame(r.stamp, r.hex) for r in rows]
     frames.sort(key=lambda f: f.stamp)
-    tracker = AdsbTracker(AdsbParams(receiver=[datum.lat_deg, datum.lon_deg, datum.h_m], particles=particles))
+    tracker = AdsbTracker(AdsbParams(receiver=[datum.lat_deg, datum.lon_deg, datum.h_m], particles=particles,
+                                     method=method))
     warm = [f for f in frames if f.stamp < 1.7e9 + 1.0]  # every aircraft's start (first pairs, JIT)
     rest = frames[len(warm):]
     for f in warm:
@@ -283,6 +286,8 @@ def main(argv=None) -> int:
     ap.add_argument("--rate", type=float, default=10.0, help="replay speed of the flight (10; 0 = as fast "
                                                              "as possible)")
     ap.add_argument("--particles", type=int, default=AdsbParams().particles)
+    ap.add_argument("--load-method", default="asr_upf", choices=METHODS,
+                    help="estimator of the load measurement (the flight sections use the default)")
     ap.add_argument("--load-aircraft", type=int, default=1000)
     ap.add_argument("--load-seconds", type=float, default=2.0)
     ap.add_argument("--load-filter-aircraft", type=int, default=50,
@@ -339,13 +344,15 @@ def main(argv=None) -> int:
               f"({len(lat)} fixes; latency_s {AdsbParams().latency_s:g} s of it is the pipeline's wait for "
               f"late frames)\n")
     dec, n_frames = load(args.load_aircraft, args.load_seconds, args.particles, filters=False)
-    full, _ = load(args.load_filter_aircraft, args.load_seconds, args.particles, filters=True)
+    full, _ = load(args.load_filter_aircraft, args.load_seconds, args.particles, filters=True,
+                   method=args.load_method)
     per_aircraft = full / args.load_filter_aircraft
     print("## Load: synthetic aircraft, 2 positions/s + 2 velocities/s each, one process\n")
     print("| what | aircraft | CPU s per s of traffic | live (<= 1) |\n|---|---:|---:|---|")
     print(f"| decoder + CPR ({n_frames / args.load_seconds:.0f} frames/s) | {args.load_aircraft} | {dec:.2f} "
           f"| {'yes' if dec <= 1 else 'no'} |")
-    print(f"| decoder + filters (asr_upf {args.particles}) | {args.load_filter_aircraft} | {full:.2f} "
+    filters = f"asr_upf {args.particles}" if args.load_method == "asr_upf" else args.load_method
+    print(f"| decoder + filters ({filters}) | {args.load_filter_aircraft} | {full:.2f} "
           f"| {'yes' if full <= 1 else 'no'} |")
     est = dec + per_aircraft * args.load_aircraft
     print(f"| extrapolated, filters at the measured per-aircraft cost | {args.load_aircraft} | {est:.1f} "
