@@ -7,7 +7,9 @@
 name: aircraft
 projection: tangent_plane
 dt_nominal: 0.1
-states: {turn_rate: true, velocity_bias: true, baro_bias: true}
+# No velocity-bias states (decisions.md M6): a GNSS or ADS-B ground velocity has none, and one
+# learnt where the fixes disagree with the velocity for other reasons carried the track off.
+states: {turn_rate: true, velocity_bias: false, baro_bias: true}
 track_measurement: true
 modes:
   - {name: STRAIGHT_LEVEL, lateral: heading_hold, vertical: constant_height}
@@ -41,7 +43,7 @@ imm_rates:                           # 1/s, for the constant-rate IMM baseline: 
   TURN_CLIMB: {STRAIGHT_CLIMB: 0.02, TURN_LEVEL: 0.01}
   TURN_DESCENT: {STRAIGHT_DESCENT: 0.02, TURN_LEVEL: 0.01}
 noise:
-  P0: {position: [100.0, 100.0, 100.0], psi: 0.05, turn_rate: 3.0e-3, velocity_bias: [0.01, 0.01, 0.04],
+  P0: {position: [100.0, 100.0, 100.0], psi: 0.05, turn_rate: 3.0e-3,
        baro_bias: 1.0e4}             # baro bias: pressure and geometric height differ by ~100 m
   velocity_var: [0.25, 0.25, 0.25]   # m^2/s^2: a GNSS or ADS-B ground velocity, 0.5 m/s
   acceleration_var: 0.01             # m^2/s^4: an IMU, 0.1 m/s^2
@@ -56,7 +58,6 @@ noise:
     turn_rate: 1.0e-5                # rad^2/s^3: roll in and out
     lateral_acceleration: 0.5        # m/s^2 of unpredictable lateral acceleration: at 100 m/s psi
                                      # wanders by 0.3 deg/s^0.5, and a hovering vehicle leaves on any track
-    velocity_bias: 1.0e-6            # (m/s)^2/s
     baro_bias: 1.0e-2                # m^2/s: the pressure field drifts ~6 m per hour
     timing: 0.05                     # s^2/s: a surveillance fix's age wanders by ~0.2 s/s^0.5, so its
                                      # along-track error is a random walk of V * 0.22 m/s^0.5
