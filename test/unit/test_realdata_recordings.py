@@ -4,7 +4,7 @@ The recordings live beside the repository (their licences and traps are in their
 these tests skip where that folder is absent (set ``SHEPF_REALDATA`` to point at it). The
 3.5-hour ADS-B calibration flight is left to ``benchmarks/realdata.py`` (minutes to replay).
 Bounds: the PX4 EKF2 reference (median horizontal 0.21 m from the raw GNSS; the estimate must
-stay within 3x that) and its height (issue 9: within 1.5 m, the baro bias learned); the ADS-B
+stay within 3x that, and below it with PX4's GPS delay set) and its height (issue 9: within 1.5 m, the baro bias learned); the ADS-B
 fixes (15 m noise): the estimate follows them (the helicopter's: median within 2 sigma; the
 noisy take-off's are noisier than they say, 33 m median today) and is smoother (the
 helicopter's; the take-off's restarts make its track as rough as its fixes today). What counts
@@ -111,3 +111,43 @@ def test_rega_helicopter_predicts_held_out_fixes_about_as_well_as_the_straight_l
     assert s["smoother"]["median"] <= 1.1 * s["line"]["median"], s
     assert s["filter"]["median"] <= 1.25 * s["line"]["median"], s
     assert s["smoother"]["rms"] <= 3 * s["smoother"]["median"], s
+
+
+def test_px4_with_its_gps_delay_is_closer_to_ekf2_than_its_gnss_and_beats_the_line_held_out():
+    """The PX4 log as a PX4 user sets it up (``fix_delay_s`` = ``velocity_delay_s`` = 0.11 s,
+    EKF2_GPS_DELAY's default): the track's median horizontal distance to EKF2 below the raw
+    GNSS's own (both at EKF2's positions; measured 0.13 against 0.21 m), and every 5th GNSS fix
+    held out, the smoother predicts them better than the straight line between the neighbouring
+    fixes (measured 0.70x) and the filter within 1.6x of it (1.37x)."""
+    from dataclasses import replace
+
+    from shepf_ros.estimation.model_and_datum import load_configured_model
+    from shepf_ros.estimation.params import EstimatorParams
+    from shepf_ros.evaluation.protocol import run_holdout
+    from shepf_ros.io.replay.run import FilterPass
+    from shepf_ros.io.replay.sources import open_source
+
+    path = REALDATA / "px4_ulog_15864"
+    params = replace(EstimatorParams.from_yaml(EstimatorParams.default_yaml_path()), fix_delay_s=0.11,
+                     velocity_delay_s=0.11)
+    model = load_configured_model(params)
+    source = open_source(path / "bag", params, {})
+    samples = [ev.sample for ev in source.events() if ev.sample is not None and ev.role != "truth"]
+    source.close()
+    replay = FilterPass(params, model, False)
+    track = [(e.t, e.x[0], e.x[1]) for e in replay.estimates(samples)]
+    t, n, e = np.array(track).T
+    datum = replay.pipeline.datum
+    ekf = np.genfromtxt(path / "ekf2_global_position.csv", delimiter=",", names=True)
+    gnss = np.genfromtxt(path / "gnss.csv", delimiter=",", names=True)
+    en, ee, _ = geodetic_to_ned(ekf["lat"], ekf["lon"], ekf["alt"], datum)
+    gn, ge, _ = geodetic_to_ned(gnss["lat"], gnss["lon"], gnss["alt"], datum)
+    inside = (ekf["t"] >= t[0]) & (ekf["t"] <= t[-1])
+    t_ekf = ekf["t"][inside]
+    d_est = np.hypot(np.interp(t_ekf, t, n) - en[inside], np.interp(t_ekf, t, e) - ee[inside])
+    d_raw = np.hypot(gn - np.interp(gnss["t"], ekf["t"], en), ge - np.interp(gnss["t"], ekf["t"], ee))
+    assert np.median(d_est) < np.median(d_raw), (np.median(d_est), np.median(d_raw))
+    s = run_holdout(samples, params, model, "every5", smooth=True).stats()
+    assert s["line"]["count"] >= 15
+    assert s["smoother"]["median"] < s["line"]["median"], s
+    assert s["filter"]["median"] <= 1.6 * s["line"]["median"], s
