@@ -118,14 +118,13 @@ def guard_matrix(model: HybridModel, src: np.ndarray, f: np.ndarray, Cf: np.ndar
     """
     k = dt / model.dt_nominal
     modes, lateral, vertical = model.guard_tables
-    gamma = _guard_rows(model.guards, modes, src, len(model.modes), f, Cf, k)
-    if model.lateral_guards or model.vertical_guards:
+    if model.lateral_guards or model.vertical_guards:  # then no mode guards (a model file gives one kind)
         lat, ver = model.lateral_index, model.vertical_index
         G_lat = _guard_rows(model.lateral_guards, lateral, lat[src], len(LATERAL), f, Cf, k)  # (B, 2)
         G_ver = _guard_rows(model.vertical_guards, vertical, ver[src], len(VERTICAL), f, Cf, k)  # (B, 3)
         gamma = G_lat[:, lat] * G_ver[:, ver]
         return gamma / gamma.sum(axis=1, keepdims=True)
-    return gamma
+    return _guard_rows(model.guards, modes, src, len(model.modes), f, Cf, k)
 
 
 def _guard_rows(guards: tuple[Guard, ...], table: GuardTable, src: np.ndarray, M: int, f: np.ndarray,
