@@ -4,12 +4,12 @@ The recordings live beside the repository (their licences and traps are in their
 these tests skip where that folder is absent (set ``SHEPF_REALDATA`` to point at it). The
 3.5-hour ADS-B calibration flight is left to ``benchmarks/realdata.py`` (minutes to replay).
 Bounds: the PX4 EKF2 reference (median horizontal 0.21 m from the raw GNSS; the estimate must
-stay within 3x that, and below it with PX4's GPS delay set) and its height (issue 9: within 1.5 m, the baro bias learned); the ADS-B
-fixes (15 m noise): the estimate follows them (the helicopter's: median within 2 sigma; the
-noisy take-off's are noisier than they say, 33 m median today) and is smoother (the
-helicopter's; the take-off's restarts make its track as rough as its fixes today). What counts
-first is how well the track predicts fixes it was not given (issue 16's held-out protocol):
-against the straight line between the neighbouring fixes.
+stay within 3x that, and below it with PX4's GPS delay set) and its height (issue 9: within 1.5
+m, the baro bias learned); the ADS-B fixes (15 m noise): the estimate follows them (the
+helicopter's: median within 2 sigma; the noisy take-off's are noisier than they say, 33 m median
+today) and is smoother (the helicopter's; the take-off's restarts make its track as rough as its
+fixes today). What counts first is how well the track predicts fixes it was not given (issue
+16's held-out protocol): against the straight line between the neighbouring fixes.
 """
 from __future__ import annotations
 
