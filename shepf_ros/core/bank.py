@@ -207,6 +207,18 @@ def mixture_moments(x: np.ndarray, S: np.ndarray, w: np.ndarray, model: HybridMo
     return m, 0.5 * (P + P.T)
 
 
+def _rows_in(rows: np.ndarray, group: tuple[int, ...]) -> np.ndarray:
+    """(m,) bool: which of the measurement rows (m,) are in ``group`` (np.isin, without its set-up
+    cost on a handful of rows)."""
+    return (rows[:, None] == np.array(group)[None, :]).any(axis=1)
+
+
+@functools.lru_cache(maxsize=64)
+def _gate_bound(gate: float, rows: int) -> float:
+    """The chi-square quantile ``1 - gate`` with ``rows`` degrees of freedom (the gate's NIS bound)."""
+    return float(chi2.isf(gate, rows))
+
+
 def update(model: HybridModel, observer: Observer, cfg: FilterConfig, ns: NoiseState, x: np.ndarray,
            S: np.ndarray, w_prior: np.ndarray, y: Measurement, ctx: StepContext, sw: SigmaWeights,
            gate: float | None) -> MeasurementResult:
@@ -256,11 +268,11 @@ def update(model: HybridModel, observer: Observer, cfg: FilterConfig, ns: NoiseS
     names: list[str] = []
     if gate is not None:
         for name, group in GATE_GROUPS.items():
-            g = np.flatnonzero(np.isin(rows, group))
-            if g.size and rbar[g] @ np.linalg.solve(Pyy[np.ix_(g, g)], rbar[g]) > chi2.isf(gate, g.size):
+            g = np.flatnonzero(_rows_in(rows, group))
+            if g.size and rbar[g] @ np.linalg.solve(Pyy[np.ix_(g, g)], rbar[g]) > _gate_bound(gate, g.size):
                 refused[g] = True
                 names.append(name)
-    horizontal = np.isin(rows, (NORTH, EAST))
+    horizontal = _rows_in(rows, GATE_GROUPS["fix"])
     rejected = bool(refused[horizontal].any()) if horizontal.any() else bool(refused.any())
     if refused.any():
         keep = np.flatnonzero(~refused)
