@@ -131,16 +131,15 @@ def _guard_rows(guards: tuple[Guard, ...], table: GuardTable, src: np.ndarray, M
                 Cf: np.ndarray, k: float) -> np.ndarray:
     """Rows (B, M) over M states (modes or sub-modes) of filters in src (B,), stay included,
     over k nominal steps; ``table`` is ``guards`` as arrays (the compiled kernel's input)."""
-    gamma = np.zeros((src.shape[0], M))
     if kernels.enabled() and guards:
         p = np.empty((src.shape[0], len(guards)))  # (B, G) per nominal step; 0 where g leaves no src
-        t = table
-        kernels.guard_probabilities(np.ascontiguousarray(src, np.int64), f, Cf, t.src, t.rows, t.L, t.mu,
-                                    t.Sigma, t.angle, t.a, t.b, p)
+        kernels.guard_probabilities(np.ascontiguousarray(src, np.int64), f, Cf, table.src, table.rows,
+                                    table.L, table.mu, table.Sigma, table.angle, table.a, table.b, p)
         for i in np.flatnonzero(np.isnan(p).any(axis=0)):  # left to the reference (kernels.guards)
             sel = np.flatnonzero(np.isnan(p[:, i]))
             p[sel, i] = _fire_probability(guards[i], f[sel], Cf[sel])
         return _with_stay((1.0 - (1.0 - p) ** k) @ np.eye(M)[table.dst], src)
+    gamma = np.zeros((src.shape[0], M))
     for g in guards:
         sel = np.flatnonzero(src == g.src)
         if sel.size:

@@ -1,5 +1,5 @@
-"""The guards' firing probabilities (``guard_probabilities``): ``transitions._guard_rows``'s
-loop over the guards, with its normal CDFs, compiled.
+"""The guards' firing probabilities (``guard_probabilities``): ``transitions._fire_probability``
+over every guard of a group, with its normal CDFs, compiled.
 
 A guard reads at most two rows of ``L f - mu``. One row: ``Phi(z / sd)``. Two rows: the
 bivariate normal CDF by Plackett's identity in the angle form (the first branch of Genz 2004,
