@@ -48,20 +48,24 @@ def coverage(t_est, t_inputs, gap_s=30.0):
     return float(np.mean(near[~in_gap]))
 
 
+def to_ekf2(datum, t, n, e, d):
+    """Horizontal and vertical distances [m] of a track (stamps t, n, e, d in ``datum``'s NED) to
+    the PX4 log's EKF2 positions at their stamps inside the track, and the EKF2 stamps."""
+    ekf = np.genfromtxt(REALDATA / "px4_ulog_15864" / "ekf2_global_position.csv", delimiter=",", names=True)
+    en, ee, ed = geodetic_to_ned(ekf["lat"], ekf["lon"], ekf["alt"], datum)
+    inside = (ekf["t"] >= t[0]) & (ekf["t"] <= t[-1])
+    te = ekf["t"][inside]
+    d_h = np.hypot(np.interp(te, t, n) - en[inside], np.interp(te, t, e) - ee[inside])
+    return d_h, np.abs(np.interp(te, t, d) - ed[inside]), ekf["t"]
+
+
 def test_px4_flight_is_as_close_to_ekf2_as_the_gnss_and_learns_the_baro_bias(tmp_path):
     path = REALDATA / "px4_ulog_15864"
     status, s, est = replay(path / "bag", tmp_path / "o")
     assert status == 0 and not s["restarts"]
-    datum = Datum(*s["datum"])
-    ekf = np.genfromtxt(path / "ekf2_global_position.csv", delimiter=",", names=True)
-    en, ee, ed = geodetic_to_ned(ekf["lat"], ekf["lon"], ekf["alt"], datum)
-    inside = (ekf["t"] >= est["t_s"][0]) & (ekf["t"] <= est["t_s"][-1])
-    t = ekf["t"][inside]
-    d_h = np.hypot(np.interp(t, est["t_s"], est["n_m"]) - en[inside],
-                   np.interp(t, est["t_s"], est["e_m"]) - ee[inside])
-    d_v = np.abs(np.interp(t, est["t_s"], est["d_m"]) - ed[inside])
+    d_h, d_v, ekf_t = to_ekf2(Datum(*s["datum"]), est["t_s"], est["n_m"], est["e_m"], est["d_m"])
     assert np.median(d_h) < 3 * 0.21 and np.median(d_v) < 1.5, (np.median(d_h), np.median(d_v))
-    assert coverage(est["t_s"], ekf["t"]) >= 0.95
+    assert coverage(est["t_s"], ekf_t) >= 0.95
 
 
 @pytest.mark.parametrize("name", ["rega_helicopter_zurich", "noisy_takeoff"])
@@ -135,16 +139,13 @@ def test_px4_with_its_gps_delay_is_closer_to_ekf2_than_its_gnss_and_beats_the_li
     samples = [ev.sample for ev in source.events() if ev.sample is not None and ev.role != "truth"]
     source.close()
     replay = FilterPass(params, model, False)
-    track = [(e.t, e.x[0], e.x[1]) for e in replay.estimates(samples)]
-    t, n, e = np.array(track).T
+    track = np.array([(e.t, *e.x[:3]) for e in replay.estimates(samples)])  # (T, 4) t, n, e, d
     datum = replay.pipeline.datum
+    d_est, _, _ = to_ekf2(datum, *track.T)
     ekf = np.genfromtxt(path / "ekf2_global_position.csv", delimiter=",", names=True)
     gnss = np.genfromtxt(path / "gnss.csv", delimiter=",", names=True)
     en, ee, _ = geodetic_to_ned(ekf["lat"], ekf["lon"], ekf["alt"], datum)
     gn, ge, _ = geodetic_to_ned(gnss["lat"], gnss["lon"], gnss["alt"], datum)
-    inside = (ekf["t"] >= t[0]) & (ekf["t"] <= t[-1])
-    t_ekf = ekf["t"][inside]
-    d_est = np.hypot(np.interp(t_ekf, t, n) - en[inside], np.interp(t_ekf, t, e) - ee[inside])
     d_raw = np.hypot(gn - np.interp(gnss["t"], ekf["t"], en), ge - np.interp(gnss["t"], ekf["t"], ee))
     assert np.median(d_est) < np.median(d_raw), (np.median(d_est), np.median(d_raw))
     s = run_holdout(samples, params, model, "every5", smooth=True).stats()
