@@ -16,6 +16,7 @@ the aircraft's local NED axes. The same seed gives bit-identical output.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -94,6 +95,8 @@ def step(model: HybridModel, observer: Observer, cfg: FilterConfig, state: Estim
     ns = state.noise
     if y is not None and y.velocity is not None:
         ns = noise.observe_velocity(ns, t, y.velocity, cfg.settings, cfg.adaptive)
+    if y is not None and math.isfinite(y.lat_deg):
+        ns = noise.observe_fix(ns, t)
     if y is not None and not model.track_measurement and y.velocity is not None:
         y = dataclasses.replace(y, velocity=None)
         y = None if y.rows.size == 0 else y

@@ -113,6 +113,7 @@ class ProcessNoise:
     velocity_bias: float = 1e-8  # (m/s)^2/s on each velocity bias
     baro_bias: float = 1e-3  # m^2/s on the baro bias
     timing: float = 0.0  # s^2/s: diffusion of the data's timing error; n and e get timing * V^2
+    timing_correlation: float = 0.0  # s: correlation time of that error (0: a random walk), noise.py
     acceleration: float = 0.0  # m^2/s^3: white acceleration the velocity samples miss: a velocity held
     # for tau s errs by a random walk of this intensity, its position by acceleration * tau^3 / 3 (noise.py)
 

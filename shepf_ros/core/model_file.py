@@ -69,7 +69,8 @@ from .model_fields import ModelFileError, array, boolean, mapping, no_unknown, n
 from .state import StateLayout
 
 PROCESS_KEYS = ("horizontal", "vertical", "level", "heading_hold", "turning", "turn_rate",
-                "lateral_acceleration", "velocity_bias", "baro_bias", "timing", "acceleration")
+                "lateral_acceleration", "velocity_bias", "baro_bias", "timing", "timing_correlation",
+                "acceleration")
 
 
 def data_path(name: str) -> Path:

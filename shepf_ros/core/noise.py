@@ -13,7 +13,13 @@ the model file (``ProcessNoise``). Per step of ``dt`` and per filter:
   from one report to the next), so the fixes' along-track error is a slowly varying
   ``V tau`` that is modelled as a random walk of the position the fixes measure, not as white
   noise (fixes with white noise of that size would be averaged, and the track would then lag
-  or lead every run of them). Diagonal, so on both axes;
+  or lead every run of them). The age is a stationary Gauss-Markov process of diffusion
+  ``q_timing`` and correlation time ``T_c`` (``process.timing_correlation``; 0: a pure random
+  walk): between fixes ``T_f`` apart its change has variance ``q_timing T_c (1 - exp(-T_f /
+  T_c))``, which the random walk gives at the rate :func:`timing_rate`, ``q_timing (1 - e^-x)
+  / x`` with ``x = T_f / T_c`` (``T_f`` the measured fix period, ``NoiseState.t_f``): fixes much
+  closer than ``T_c`` see the full diffusion, fixes far apart (10 s rows) an age change bounded
+  by twice the age's variance, whatever their spacing. Diagonal, so on both axes;
 * n, e, and d in climb / descent modes, between and after the velocity samples: the samples
   miss the vehicle's acceleration, white of intensity ``q_a`` (``process.acceleration``
   [m^2/s^3]), so a velocity is a Brownian motion between its samples. Interpolated between two
@@ -66,7 +72,7 @@ from .types import TRACK, TURN_RATE
 VB_ITERATIONS = 50  # at most; stops when R changes by less than VB_TOLERANCE
 VB_TOLERANCE = 1e-4
 VELOCITY_PRIOR_WEIGHT = 0.01  # samples: the model's velocity noise counts only until data arrive
-T_V_SMOOTHING = 0.1  # EWMA weight of a new velocity interval in the period estimate
+T_V_SMOOTHING = 0.1  # EWMA weight of a new interval in the velocity's and the fixes' period estimates
 
 
 class NoiseState(NamedTuple):
@@ -84,6 +90,8 @@ class NoiseState(NamedTuple):
     w_v: float
     t_v: float
     v_hist: np.ndarray
+    t_f: float = np.nan
+    t_fix: float = np.nan
 
 
 def initial_noise(model: HybridModel, settings: FilterSettings) -> NoiseState:
@@ -124,6 +132,26 @@ def observe_velocity(ns: NoiseState, t: float, v: np.ndarray, settings: FilterSe
     return ns._replace(var_v=var_v, w_v=w_v, t_v=t_v, v_hist=hist)
 
 
+def observe_fix(ns: NoiseState, t: float) -> NoiseState:
+    """A fix at ``t`` [s]: the fix period estimate ``t_f`` [s], an EWMA (weight ``T_V_SMOOTHING``)
+    of the intervals from the first one on; a stamp at or before the last fix's changes nothing."""
+    if np.isfinite(ns.t_fix) and t > ns.t_fix:
+        gap = t - ns.t_fix
+        t_f = gap if not np.isfinite(ns.t_f) else (1 - T_V_SMOOTHING) * ns.t_f + T_V_SMOOTHING * gap
+        return ns._replace(t_f=t_f, t_fix=t)
+    return ns._replace(t_fix=t)
+
+
+def timing_rate(q: float, t_c: float, t_f: float) -> float:
+    """Rate [s^2/s] of the timing random walk for fixes ``t_f`` [s] apart: over ``t_f`` it adds
+    the variance of the change of a Gauss-Markov age of diffusion ``q`` [s^2/s] and correlation
+    time ``t_c`` [s] (module docstring); ``q`` itself without a correlation time or a period."""
+    if t_c <= 0.0 or not np.isfinite(t_f) or t_f <= 0.0:
+        return q
+    x = t_f / t_c
+    return q * -np.expm1(-x) / x
+
+
 def held_velocity_variance(q_a: float, dt: float, held_s: float, span_s: float) -> float:
     """Position variance [m^2] a step of dt [s] adds per axis from the velocity's error between
     and after its samples (module docstring): interpolated between two samples ``span_s`` [s]
@@ -144,7 +172,8 @@ def process_noise(ns: NoiseState, model: HybridModel, kind: np.ndarray, dt: floa
     q = np.zeros((B, layout.dim))
     var_vh = 0.5 * (ns.var_v[0] + ns.var_v[1])
     held = held_velocity_variance(p.acceleration, dt, held_s, span_s)
-    q[:, 0] = q[:, 1] = (var_vh * ns.t_v + p.horizontal + p.timing * speed**2) * dt + held
+    timing = timing_rate(p.timing, p.timing_correlation, ns.t_f)  # [s^2/s]
+    q[:, 0] = q[:, 1] = (var_vh * ns.t_v + p.horizontal + timing * speed**2) * dt + held
     q[:, 2] = np.where(mode_kind.level(kind), p.level * dt, (ns.var_v[2] * ns.t_v + p.vertical) * dt + held)
     lateral = (p.lateral_acceleration / max(speed, V_MIN)) ** 2  # a slow vehicle turns at will
     q[:, 3] = (np.where(mode_kind.turning(kind), p.turning, p.heading_hold) + lateral) * dt

@@ -59,8 +59,10 @@ noise:
     lateral_acceleration: 0.5        # m/s^2 of unpredictable lateral acceleration: at 100 m/s psi
                                      # wanders by 0.3 deg/s^0.5, and a hovering vehicle leaves on any track
     baro_bias: 1.0e-2                # m^2/s: the pressure field drifts ~6 m per hour
-    timing: 0.05                     # s^2/s: a surveillance fix's age wanders by ~0.2 s/s^0.5, so its
-                                     # along-track error is a random walk of V * 0.22 m/s^0.5
+    timing: 0.07                     # s^2/s: a surveillance fix's age (its position is that old) is a
+    timing_correlation: 1.0          # Gauss-Markov process of correlation time 1 s: its change between
+                                     # fixes 1 s apart has variance 0.044 s^2, between fixes 10 s apart
+                                     # 0.07 s^2 (at most 2 x its variance), never more (decisions.md M7)
     acceleration: 0.25               # m^2/s^3: the acceleration the velocity samples miss (0.5 m/s^2,
                                      # as lateral_acceleration): a velocity held 10 s after its last
                                      # sample puts the position 9 m (1 sigma) off

@@ -259,3 +259,70 @@ def test_timing_noise_adds_its_density_times_the_squared_speed_on_n_and_e():
     q1 = noise.process_noise(ns, timed, kinds, dt, speed)
     np.testing.assert_allclose(q1[:, :2] - q0[:, :2], 0.05 * speed**2 * dt, rtol=1e-12)
     np.testing.assert_array_equal(q1[:, 2:], q0[:, 2:])
+
+
+@pytest.mark.parametrize("period_s", [0.2, 1.0, 10.0])
+def test_timing_rate_over_one_fix_period_is_the_change_of_a_gauss_markov_age(period_s):
+    """Oracle: a fix age simulated as a stationary Gauss-Markov (Ornstein-Uhlenbeck) process of
+    diffusion q and correlation time t_c (variance q t_c / 2), sampled at two fixes period_s
+    apart, exactly discretised. The variance of its change is what the random walk of rate
+    ``timing_rate`` must add over that period. N = 400,000 pairs: the sample variance's standard
+    error is 0.22 %, so a 1 % error in the rate is a 4.5-sigma miss."""
+    q, t_c, n = 0.07, 1.0, 400_000
+    rng = np.random.default_rng(11)
+    var = q * t_c / 2.0
+    a = np.exp(-period_s / t_c)
+    tau0 = rng.normal(0.0, np.sqrt(var), n)
+    tau1 = a * tau0 + rng.normal(0.0, np.sqrt(var * (1.0 - a * a)), n)
+    d = tau1 - tau0
+    sample_var, se = d.var(), d.var() * np.sqrt(2.0 / n)
+    z = (noise.timing_rate(q, t_c, period_s) * period_s - sample_var) / se
+    assert abs(z) < 3.5, f"rate x period vs the simulated change's variance {sample_var:.5f}: z = {z:.1f}"
+
+
+def test_timing_rate_limits_random_walk_for_close_fixes_and_bounded_change_for_far_ones():
+    """Closed forms of the two limits: fixes much closer than t_c see the random walk q; fixes
+    much further apart see independent ages, a change of variance q t_c whatever their spacing;
+    no correlation time (0) is the random walk at every spacing."""
+    q, t_c = 0.07, 1.0
+    assert noise.timing_rate(q, t_c, 1e-4) == pytest.approx(q, rel=1e-4)
+    assert noise.timing_rate(q, t_c, 1e3) * 1e3 == pytest.approx(q * t_c, rel=1e-9)
+    assert noise.timing_rate(q, 0.0, 10.0) == q
+    assert noise.timing_rate(q, t_c, np.nan) == q  # no period seen yet: the random walk
+
+
+def test_fix_period_is_learnt_from_the_fixes_and_sets_the_timing_noise():
+    """Regular fixes 10 s apart: the period estimate converges to 10 s (an EWMA from the first
+    interval on, so exactly 10 here), a repeated stamp changes nothing, and the position noise
+    of a step is then the Gauss-Markov rate for that period times V^2."""
+    base = load_model()
+    timed = dataclasses.replace(base, process=dataclasses.replace(base.process, timing=0.07,
+                                                                  timing_correlation=1.0))
+    ns = noise.initial_noise(timed, timed.filter_defaults)
+    assert np.isnan(ns.t_f)
+    for t in (100.0, 110.0, 120.0, 120.0, 130.0):
+        ns = noise.observe_fix(ns, t)
+    assert ns.t_f == pytest.approx(10.0, rel=1e-12) and ns.t_fix == 130.0
+    ns2 = noise.observe_fix(ns, 131.0)
+    assert ns2.t_f == pytest.approx(0.9 * 10.0 + 0.1 * 1.0, rel=1e-12)
+    kinds = np.array([ModeKind.HEADING_HOLD_DESCENT])
+    dt, speed = 1.0, 230.0
+    q_untimed = noise.process_noise(ns, base, kinds, dt, speed)
+    q_timed = noise.process_noise(ns, timed, kinds, dt, speed)
+    ou_change = 0.07 * 1.0 * (1.0 - np.exp(-10.0))  # variance of the age's change over 10 s [s^2]
+    np.testing.assert_allclose(q_timed[:, :2] - q_untimed[:, :2], ou_change / 10.0 * speed**2 * dt,
+                               rtol=1e-12)
+
+
+def test_an_estimator_learns_the_fix_period_from_its_fixes_only():
+    """The step wires fixes (not baro rows, not bare predictions) into the fix period: fixes
+    every 10 s with baro rows and predictions at 1 s between them give t_f = 10 s."""
+    model = rest_model(R_TRUE)
+    est = make_estimator(model, "sr_ukf")
+    lat, lon, h = rest_position()
+    est.initialize_from_fix(0.0, Measurement.fix(lat, lon, h), np.zeros(6))
+    for k in range(1, 61):
+        y = Measurement.fix(lat, lon, h) if k % 10 == 0 else Measurement.baro(h) if k % 10 == 5 else None
+        est.step(float(k), np.zeros(6), y)
+    assert est.state.noise.t_f == pytest.approx(10.0, rel=1e-12)
+    assert est.state.noise.t_fix == 60.0
