@@ -35,12 +35,18 @@ the model file (``ProcessNoise``). Per step of ``dt`` and per filter:
 * omega (the optional turn-rate state): ``q_turn_rate dt`` in every mode (a random walk).
 
 **Adapting Q where it is identifiable.** The adaptive methods estimate the velocity noise
-``var_v`` from the velocity samples themselves, by windowed covariance matching of their
-second divided differences (the true velocity is smooth at the sample rate, so those
-differences are noise: variance ``var_v (1/h1^2 + (1/h1 + 1/h2)^2 + 1/h2^2)`` for intervals
-h1, h2). That estimate does not involve the fixes at all, so it cannot trade off against R:
-Q and R are estimated from different data. The track row's noise is the same ``var_vh``
-divided by the squared ground speed (observation.py).
+``var_v`` from the velocity samples themselves, from their second divided differences (where
+the true velocity is smooth at the sample rate those differences are noise: variance
+``var_v (1/h1^2 + (1/h1 + 1/h2)^2 + 1/h2^2)`` for intervals h1, h2). The estimate is the median
+of the last ``FilterSettings.velocity_noise_window`` normalised squares over the median of a
+chi-square with one degree of freedom, not their mean: where the samples are sparse the
+vehicle's own manoeuvres are in those differences too (an airliner entering a 3 deg/s turn
+between two velocities 10 s apart gives 12 m/s^2, read as 2,400 m^2/s^2 of noise), and a mean
+took them all as noise, so the filter stopped trusting its velocity. Manoeuvre onsets are a
+minority of the differences; the median ignores them. Until ``VELOCITY_NOISE_MIN_SAMPLES``
+differences the model's ``velocity_var`` stands. That estimate does not involve the fixes at
+all, so it cannot trade off against R: Q and R are estimated from different data. The track
+row's noise is the same ``var_vh`` divided by the squared ground speed (observation.py).
 
 **Adapting R.** Variational-Bayes adaptive measurement noise (Särkkä & Nummenmaa 2009): per row
 (north, east, GNSS up, baro) an inverse-gamma posterior ``IG(alpha, beta)`` on a *scale* ``s``
@@ -64,14 +70,16 @@ from typing import NamedTuple
 import numpy as np
 
 from . import mode_kind
-from .dynamics import V_MIN
+from .dynamics import CRUISE_SPEED, V_MIN
 from .filter_config import FilterSettings
 from .hybrid_model import HybridModel
 from .types import TRACK, TURN_RATE
 
 VB_ITERATIONS = 50  # at most; stops when R changes by less than VB_TOLERANCE
 VB_TOLERANCE = 1e-4
-VELOCITY_PRIOR_WEIGHT = 0.01  # samples: the model's velocity noise counts only until data arrive
+VELOCITY_NOISE_MIN_SAMPLES = 5  # second differences before their median replaces the model's velocity_var
+CHI2_1_MEDIAN = 0.4549364231195724  # median of a chi-square variable with one degree of freedom
+MAX_VELOCITY_NOISE_WINDOW = 10_000  # [samples] cap of the window kept for the median
 T_V_SMOOTHING = 0.1  # EWMA weight of a new interval in the velocity's and the fixes' period estimates
 
 
@@ -79,17 +87,20 @@ class NoiseState(NamedTuple):
     """Noise estimates shared by every filter of an estimator.
 
     alpha, beta (4,): inverse-gamma parameters of the R scale per row (north, east, up, baro);
-    var_v (3,): velocity input noise per sample [m^2/s^2], local N, E, D; w_v: weight (samples)
-    behind var_v; t_v: velocity sample period [s]; v_hist (3, 4): the last three velocity
-    samples (t, v_n, v_e, v_d), NaN until seen.
+    var_v (3,): velocity input noise per sample [m^2/s^2], local N, E, D; n_dd: second
+    differences behind var_v (at most the window); t_v: velocity sample period [s]; v_hist
+    (3, 4): the last three velocity samples (t, v_n, v_e, v_d), NaN until seen; dd_hist (W, 3):
+    the last W normalised squared second differences [m^2/s^2], NaN until seen; t_f: fix period
+    [s], NaN until two fixes; t_fix: stamp of the last fix [s], NaN until one.
     """
 
     alpha: np.ndarray
     beta: np.ndarray
     var_v: np.ndarray
-    w_v: float
+    n_dd: int
     t_v: float
     v_hist: np.ndarray
+    dd_hist: np.ndarray
     t_f: float = np.nan
     t_fix: float = np.nan
 
@@ -103,8 +114,9 @@ def initial_noise(model: HybridModel, settings: FilterSettings) -> NoiseState:
     a0 = settings.prior_strength
     p0 = model.P0[[0, 1, 2, 2]]
     s0 = np.maximum(1.0, p0 / model.R0)
-    return NoiseState(np.full(4, a0), a0 * s0, model.velocity_var.astype(float).copy(),
-                      VELOCITY_PRIOR_WEIGHT, model.dt_nominal, np.full((3, 4), np.nan))
+    window = int(min(settings.velocity_noise_window, MAX_VELOCITY_NOISE_WINDOW))
+    return NoiseState(np.full(4, a0), a0 * s0, model.velocity_var.astype(float).copy(), 0,
+                      model.dt_nominal, np.full((3, 4), np.nan), np.full((max(window, 1), 3), np.nan))
 
 
 def observe_velocity(ns: NoiseState, t: float, v: np.ndarray, settings: FilterSettings,
@@ -120,16 +132,32 @@ def observe_velocity(ns: NoiseState, t: float, v: np.ndarray, settings: FilterSe
     t_v = ns.t_v
     if np.isfinite(hist[-2, 0]):
         t_v = (1 - T_V_SMOOTHING) * t_v + T_V_SMOOTHING * (hist[-1, 0] - hist[-2, 0])
-    var_v, w_v = ns.var_v, ns.w_v
-    if adaptive and np.isfinite(hist[0, 0]):
-        h1, h2 = hist[1, 0] - hist[0, 0], hist[2, 0] - hist[1, 0]
-        dd = (hist[2, 1:] - hist[1, 1:]) / h2 - (hist[1, 1:] - hist[0, 1:]) / h1  # (3,)
-        gain = 1.0 / h1**2 + (1.0 / h1 + 1.0 / h2) ** 2 + 1.0 / h2**2
-        rho = 1.0 - 1.0 / settings.velocity_noise_window
-        w_new = rho * w_v + 1.0
-        var_v = (rho * w_v * var_v + dd * dd / gain) / w_new
-        w_v = w_new
-    return ns._replace(var_v=var_v, w_v=w_v, t_v=t_v, v_hist=hist)
+    if not (adaptive and np.isfinite(hist[0, 0])):
+        return ns._replace(t_v=t_v, v_hist=hist)
+    dd_hist = np.concatenate([ns.dd_hist[1:], normalised_second_differences(hist)[None]])  # (W, 3)
+    n_dd = min(ns.n_dd + 1, dd_hist.shape[0])
+    var_v = ns.var_v
+    if n_dd >= VELOCITY_NOISE_MIN_SAMPLES:
+        var_v = np.median(dd_hist[-n_dd:], axis=0) / CHI2_1_MEDIAN
+    return ns._replace(var_v=var_v, n_dd=n_dd, t_v=t_v, v_hist=hist, dd_hist=dd_hist)
+
+
+def normalised_second_differences(hist: np.ndarray) -> np.ndarray:
+    """Squared second divided differences of three velocity samples ``hist`` (3, 4) rows (t [s],
+    v_n, v_e, v_d [m/s]) over their noise gain: (3,) [m^2/s^2], each an estimate of the noise
+    variance of one axis. Horizontally in speed and track (the track's difference times the
+    middle speed): a steady turn or a constant acceleration then differs by nothing, where in
+    north / east a 3 deg/s turn sampled every 10 s differs by 6 m/s^2. Below ``CRUISE_SPEED`` the
+    track means nothing and north / east are used. Last axis: down."""
+    h1, h2 = hist[1, 0] - hist[0, 0], hist[2, 0] - hist[1, 0]
+    gain = 1.0 / h1**2 + (1.0 / h1 + 1.0 / h2) ** 2 + 1.0 / h2**2  # [1/s^2]
+    speed = np.hypot(hist[:, 1], hist[:, 2])  # (3,)
+    v = hist[:, 1:]
+    if speed.min() >= CRUISE_SPEED:
+        track = np.unwrap(np.arctan2(hist[:, 2], hist[:, 1]))
+        v = np.column_stack([speed, speed[1] * track, hist[:, 3]])  # (3, 3): along, across [m/s], down
+    dd = (v[2] - v[1]) / h2 - (v[1] - v[0]) / h1  # (3,) [m/s^2]
+    return dd * dd / gain
 
 
 def observe_fix(ns: NoiseState, t: float) -> NoiseState:

@@ -14,13 +14,14 @@ import dataclasses
 import numpy as np
 import pymap3d
 import pytest
+from scipy import stats
 
 from shepf_ros.core import noise
 from shepf_ros.core.estimators import make_estimator
 from shepf_ros.core.filter_config import FilterSettings
 from shepf_ros.core.mode_kind import ModeKind
 from shepf_ros.core.model_file import load_model, parse_model
-from shepf_ros.core.noise import VB_ITERATIONS, VB_TOLERANCE, NoiseState
+from shepf_ros.core.noise import VB_ITERATIONS, VB_TOLERANCE
 from shepf_ros.core.types import BARO, Measurement
 
 DATUM = {"lat_deg": 29.3, "lon_deg": 90.9, "h_m": 3567.5}
@@ -28,35 +29,68 @@ DATUM = {"lat_deg": 29.3, "lon_deg": 90.9, "h_m": 3567.5}
 
 # ------------------------------------------------------------------ (a) velocity noise
 @pytest.mark.parametrize("intervals", ["equal", "unequal"])
-def test_velocity_noise_estimator_is_unbiased(intervals):
-    """K independent channels of a smooth velocity plus white noise of variance var; a huge
-    window makes each channel's estimate the plain mean of its d_k^2 / gain_k (plus the prior's
-    weight 0.01, accounted for exactly). The channels are independent, so their mean has the
-    standard error std / sqrt(K); |z| < 4 fails a correct estimator with probability 6e-5.
-    Per channel the relative spread is ~11 % (about 300 correlated terms), so with K = 20000 the
-    standard error is ~0.08 %: a 1 % error in the variance factor is a ~12-sigma shift."""
-    settings = FilterSettings(velocity_noise_window=1e12)
+def test_velocity_noise_estimator_is_the_median_of_the_window_and_consistent(intervals):
+    """An aircraft at ~60 m/s in a slow turn, speeding up, plus white noise of variance var on
+    each axis. (1) The estimate equals the reference written here (speed, middle speed x
+    unwrapped track, down; scipy's chi-square median as the constant): a 1 % error anywhere
+    fails it. (2) It is consistent with the true var: the median of 10,000 differences has a
+    relative standard error of ~2.3 % per axis, so the mean of the three is within 5 % of var.
+    (3) The model's velocity_var stands until the minimum number of differences."""
+    window = 10_000
+    settings = FilterSettings(velocity_noise_window=window)
     rng = np.random.default_rng(4)
-    K, N, var, prior = 20000, 300, 0.04, 0.01
+    N, var = window + 2, 0.04
     h = np.full(N - 1, 0.1) if intervals == "equal" else rng.uniform(0.05, 0.25, N - 1)
     t = np.concatenate([[0.0], np.cumsum(h)]) + 3.0
-    phase = rng.uniform(0, 2 * np.pi, K)
-    ns = NoiseState(np.full(4, 2.0), np.full(4, 2.0), np.full(K, prior), noise.VELOCITY_PRIOR_WEIGHT, 0.1,
-                    np.full((3, K + 1), np.nan))
-    for tk in t:
-        v = 30.0 + 5.0 * np.sin(0.05 * tk + phase) + rng.normal(0.0, np.sqrt(var), K)
-        ns = noise.observe_velocity(ns, float(tk), v, settings, adaptive=True)
-    # expected value of the EWMA with rho = 1 - 1/window, from the prior weight w0
-    rho = 1.0 - 1.0 / settings.velocity_noise_window
-    n_dd = N - 2
-    w0 = noise.VELOCITY_PRIOR_WEIGHT
-    w_end = w0 * rho**n_dd + np.sum(rho ** np.arange(n_dd))
-    assert abs(ns.w_v - w_end) < 1e-9 * w_end
-    expected = (w0 * rho**n_dd * prior + (w_end - w0 * rho**n_dd) * var) / w_end
-    se = ns.var_v.std(ddof=1) / np.sqrt(K)
-    z = (ns.var_v.mean() - expected) / se
-    assert abs(z) < 4.0, f"biased: mean {ns.var_v.mean():.6f}, expected {expected:.6f}, z={z:.1f}"
-    assert se < 0.002 * var  # the test resolves a 1 % error
+    speed, track = 60.0 + 0.01 * t, np.radians(10.0) + np.radians(1.0) * t
+    v = np.column_stack([speed * np.cos(track), speed * np.sin(track), 2.0 + 0.0 * t])
+    v += rng.normal(0.0, np.sqrt(var), v.shape)
+    model = load_model()
+    ns = noise.initial_noise(model, settings)
+    for k, tk in enumerate(t):
+        ns = noise.observe_velocity(ns, float(tk), v[k], settings, adaptive=True)
+        if k == noise.VELOCITY_NOISE_MIN_SAMPLES:  # one difference short of the minimum
+            np.testing.assert_array_equal(ns.var_v, model.velocity_var)
+    assert ns.n_dd == window
+    s_ = np.hypot(v[:, 0], v[:, 1])
+    polar = np.column_stack([s_, np.unwrap(np.arctan2(v[:, 1], v[:, 0])), v[:, 2]])  # (N, 3)
+    dd = np.diff(polar, axis=0)[1:] / h[1:, None] - np.diff(polar, axis=0)[:-1] / h[:-1, None]
+    dd[:, 1] *= s_[1:-1]
+    gain = 1.0 / h[:-1] ** 2 + (1.0 / h[:-1] + 1.0 / h[1:]) ** 2 + 1.0 / h[1:] ** 2
+    reference = np.median(dd * dd / gain[:, None], axis=0) / stats.chi2(1).median()
+    np.testing.assert_allclose(ns.var_v, reference, rtol=1e-9)
+    assert abs(ns.var_v.mean() / var - 1.0) < 0.05, ns.var_v
+
+
+def test_velocity_noise_of_a_slow_vehicle_uses_north_and_east():
+    """Below CRUISE_SPEED the track means nothing: the differences are north / east / down."""
+    hist = np.array([[0.0, 1.0, 0.5, 0.0], [1.0, 1.2, 0.4, 0.1], [3.0, 0.9, 0.9, 0.0]])
+    h1, h2 = 1.0, 2.0
+    dd = (hist[2, 1:] - hist[1, 1:]) / h2 - (hist[1, 1:] - hist[0, 1:]) / h1
+    gain = 1.0 / h1**2 + (1.0 / h1 + 1.0 / h2) ** 2 + 1.0 / h2**2
+    np.testing.assert_allclose(noise.normalised_second_differences(hist), dd * dd / gain, rtol=1e-12)
+
+
+def test_velocity_noise_ignores_the_manoeuvres_of_sparse_samples():
+    """Velocities 10 s apart of an airliner (230 m/s) that turns 90 deg at 3 deg/s every 300 s,
+    plus white noise of 1 m^2/s^2. In north / east every difference inside a turn is ~6 m/s^2;
+    in speed and track only the two around each roll-in or roll-out (~12 m/s^2, read as noise:
+    ~2,400 m^2/s^2), 7 % of them. The median stays within 20 % of the noise; the mean of the
+    track's differences (what the estimator this replaced took) is more than 50x it."""
+    model = load_model()
+    settings = FilterSettings(velocity_noise_window=10_000)  # all 3,000 differences: 4 % spread
+    rng = np.random.default_rng(8)
+    t = np.arange(0.0, 30000.0, 10.0)
+    rate = np.where(t % 300.0 < 30.0, np.radians(3.0), 0.0)  # 30 s of every 300 s
+    psi = np.concatenate([[0.0], np.cumsum(rate[:-1] * 10.0)])
+    v = np.column_stack([230.0 * np.cos(psi), 230.0 * np.sin(psi), np.zeros_like(t)])
+    v += rng.normal(0.0, 1.0, v.shape) * np.array([1.0, 1.0, 0.0])
+    ns = noise.initial_noise(model, settings)
+    for tk, vk in zip(t, v, strict=True):
+        ns = noise.observe_velocity(ns, float(tk), vk, settings, adaptive=True)
+    assert np.all(np.abs(ns.var_v[:2] - 1.0) < 0.2), ns.var_v
+    across = ns.dd_hist[-ns.n_dd:, 1]  # the track's differences: the roll-ins and roll-outs are in them
+    assert across.mean() > 50.0
 
 
 def test_velocity_noise_skips_repeated_and_old_samples():
