@@ -12,7 +12,9 @@ velocity says the vehicle has since moved more than ``REPEAT_DISTANCE_M``. A vel
 the fixes disagree with (:class:`~.fix_velocity.VelocityCheck`) is refused. At each fix the
 velocity derived from the fixes (:class:`~.fix_velocity.FixVelocity`) is added, just before the
 fix, when no velocity sample came for ``FIX_VELOCITY_AFTER_S`` or the velocity input is
-distrusted.
+distrusted; one added for the silence is withdrawn when a velocity sample of the fix's own stamp
+follows it before its step (a table row of a fix and a velocity every 10 s: the row's fix comes
+first, and its own velocity, not one from fixes 10 s apart, is that step's).
 
 Holding. Fixes, altitudes and velocity samples wait as pending measurements, sorted by stamp
 (arrival order within a stamp); velocity and IMU samples are also kept as input series
@@ -105,6 +107,7 @@ class SampleBuffer:
         self._last_recorded_velocity = -math.inf  # stamp [s] of the newest velocity sample pushed
         self._velocity_check = VelocityCheck()
         self._seq = 0
+        self._silence_velocity: Pending | None = None  # the last velocity from fixes added for a silence
 
     def __len__(self) -> int:
         """Number of samples held (measurements waiting, and the inputs kept for interpolation);
@@ -129,6 +132,7 @@ class SampleBuffer:
             if not self._velocity_check.trusts(sample):
                 return "velocity_disagrees_with_fixes"
             self._last_recorded_velocity = max(self._last_recorded_velocity, sample.stamp)
+            self._withdraw_silence_velocity(sample.stamp)
         elif isinstance(sample, AltitudeSample):
             self.fix_velocity.add_height(sample.stamp, sample.alt_m)
             self._velocity_check.add_height(sample.stamp, sample.alt_m)
@@ -140,7 +144,8 @@ class SampleBuffer:
             if not check.trusted and check.derived is not None and check.derived.stamp == sample.stamp:
                 derived = check.derived  # the input judged wrong: the check's longer derivation
             if derived is not None and (silent or not check.trusted):
-                self._insert(derived)  # before the fix: the fix's step has a velocity at its stamp
+                pending = self._insert(derived)  # before the fix: the fix's step has a velocity at its stamp
+                self._silence_velocity = pending if check.trusted else None
                 self.stats["velocity_from_fixes"] += 1
         self._insert(sample)
         return None
@@ -151,18 +156,33 @@ class SampleBuffer:
         v = self.velocity.newest_value(t_b)
         return v is not None and float(np.linalg.norm(v)) * (t_b - t_a) > REPEAT_DISTANCE_M
 
-    def _insert(self, sample: Sample) -> None:
-        """Buffer one accepted sample."""
+    def _insert(self, sample: Sample) -> Pending | None:
+        """Buffer one accepted sample; its pending measurement (None for an IMU sample)."""
         kind = sample.kind
         if kind == "imu":
             self.imu.insert(sample.stamp, np.asarray(sample.a_ned, dtype=float).copy())
-            return
+            return None
         if kind == "velocity":
             self.velocity.insert(sample.stamp, np.asarray(sample.v_ned, dtype=float).copy())
             self._pending_velocity += 1
         self._seq += 1
-        bisect.insort(self._pending, ((sample.stamp, self._seq), Pending(sample.stamp, kind, sample)),
-                      key=lambda it: it[0])
+        pending = Pending(sample.stamp, kind, sample)
+        bisect.insort(self._pending, ((sample.stamp, self._seq), pending), key=lambda it: it[0])
+        return pending
+
+    def _withdraw_silence_velocity(self, stamp: float) -> None:
+        """Withdraw the velocity from fixes added for a silence at ``stamp`` [s] (module
+        docstring), if its step has not run yet: a velocity sample of that stamp came."""
+        derived, self._silence_velocity = self._silence_velocity, None
+        if derived is None or abs(derived.stamp - stamp) > MERGE_EPS_S:
+            return
+        for i, (_, item) in enumerate(self._pending):
+            if item is derived:
+                del self._pending[i]
+                self._pending_velocity -= 1
+                self.velocity.discard(derived.stamp, derived.sample.v_ned)
+                self.stats["velocity_from_fixes"] -= 1
+                return
 
     def _check(self, sample, now: float | None) -> str | None:
         if not isinstance(sample, SAMPLE_TYPES):

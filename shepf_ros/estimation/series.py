@@ -29,6 +29,15 @@ class InputSeries:
     def __len__(self) -> int:
         return len(self.stamps)
 
+    def discard(self, stamp: float, value: np.ndarray) -> None:
+        """Remove the sample of ``stamp`` whose value equals ``value`` (nothing if none)."""
+        i = bisect.bisect_left(self.stamps, stamp)
+        while i < len(self.stamps) and self.stamps[i] == stamp:
+            if np.array_equal(self.values[i], value):
+                del self.stamps[i], self.values[i]
+                return
+            i += 1
+
     def latest_at(self, t: float) -> float | None:
         """Stamp of the newest sample at or before ``t``, None if none."""
         hi = bisect.bisect_right(self.stamps, t)

@@ -77,13 +77,38 @@ def test_pipeline_derives_the_velocity_only_while_none_is_recorded():
     # initialised at the third fix (t = 2 s: the first derived velocity), its first step a period later
     assert out and out[0].t == pytest.approx(2.1)
     derived = pipeline.stats["velocity_from_fixes"]
-    assert derived == 9  # fixes 2 .. 10 s: the fix at 10 s is pushed before the first velocity sample
+    assert derived == 8  # fixes 2 .. 9 s; at 10 s a velocity sample of the fix's stamp withdraws it
     assert pipeline.accepted["velocity"] == 20  # recorded samples only
     # the datum is the fix the filter started on (2 s): the track is the line from there
     start = fix_at(2.0)
     assert (pipeline.datum.lat_deg, pipeline.datum.lon_deg) == (start.lat_deg, start.lon_deg)
     errors = [np.hypot(*(e.x[:2] - V[:2] * (e.t - 2.0))) for e in out]
     assert max(errors) < 1.0, max(errors)
+
+
+@pytest.mark.parametrize("method", ["sr_ukf", "asr_upf"])
+def test_a_rows_own_velocity_replaces_the_one_from_fixes_whatever_the_order_in_the_row(method):
+    """Table rows every 10 s, each a fix, an altitude and a velocity of one stamp. Every row's
+    velocity comes 10 s after the last, so at each fix the velocity from fixes was added for the
+    silence; the row's own velocity then withdraws it. Oracle: the same rows with the velocity
+    first (no silence at any fix) give the same estimates, and no velocity from fixes is used.
+    The row velocities are the line's plus a 5 m/s error that the fixes do not have: a velocity
+    from fixes left in would pull the estimates apart."""
+    rng = np.random.default_rng(2)
+    stamps = np.arange(0.0, 300.0, 10.0)
+    rows = [(fix_at(float(t)), AltitudeSample(float(t), DATUM.h_m - V[2] * t),
+             VelocitySample(float(t), V + np.r_[rng.normal(0.0, 5.0, 2), 0.0])) for t in stamps]
+    runs = []
+    for velocity_first in (False, True):
+        order = (2, 0, 1) if velocity_first else (0, 1, 2)
+        samples = [row[i] for row in rows for i in order]
+        params = EstimatorParams(method=method, rate_hz=1.0)
+        pipeline = EstimationPipeline(params, model=load_model("aircraft"))
+        runs.append((pipeline.run(samples), pipeline.stats["velocity_from_fixes"]))
+    (a, derived_a), (b, derived_b) = runs
+    assert derived_a == derived_b == 0
+    assert len(a) == len(b) > 250
+    np.testing.assert_allclose([e.x for e in a], [e.x for e in b], rtol=0, atol=1e-9)
 
 
 def test_velocity_check_needs_15_s_of_disagreement_to_lose_and_of_agreement_to_regain_trust():
