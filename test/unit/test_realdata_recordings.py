@@ -117,6 +117,48 @@ def test_rega_helicopter_predicts_held_out_fixes_about_as_well_as_the_straight_l
     assert s["smoother"]["rms"] <= 3 * s["smoother"]["median"], s
 
 
+SWISS_FLIGHTS = 10
+
+
+def swiss_flights(count: int) -> list[list]:
+    """Samples of ``count`` flights (>= 30 rows) spread over the Swiss day, read as a user's
+    ``shepf-replay TABLE`` reads them."""
+    from shepf_ros.io.tables.flights import split_flights
+    from shepf_ros.io.tables.reading import read_table
+    from shepf_ros.io.tables.samples import flight_samples
+
+    table = read_table(REALDATA / "adsb_opensky" / "switzerland_2018-08-01.parquet")
+    flights = [f for f in split_flights(table)
+               if len(f.rows) >= 30]
+    return [flight_samples(f.rows)[0] for f in flights[::len(flights) // count][:count]]
+
+
+def test_swiss_day_flights_beat_the_straight_line_on_held_out_fixes():
+    """Ten flights of the Swiss day (10 s rows), every 5th fix held out, the table defaults,
+    pooled (~230 fixes). Measured at this commit (filter / smoother / line median): 41.4 / 34.5
+    / 40.3 m (1.03x / 0.86x); before the Gauss-Markov fix age (M7), the velocity noise's median
+    (C17) and the row's own velocity (E16): 47.5 / 41.9 m (1.18x / 1.04x); without E16 alone
+    42.2 / 37.0 m (1.05x / 0.92x). The smoother's bound is issue 16's target (<= 0.9x); its filter
+    target (<= 1.0x) is not met on these ten flights (it is on the benchmark's 50: 0.88x), so the
+    filter's bound guards what is, with 7 % of margin."""
+    from shepf_ros.estimation.model_and_datum import load_configured_model
+    from shepf_ros.estimation.params import EstimatorParams
+    from shepf_ros.evaluation.protocol import run_holdout
+    from shepf_ros.io.tables.run import table_defaults
+
+    params = table_defaults(EstimatorParams.from_yaml(EstimatorParams.default_yaml_path()))
+    model = load_configured_model(params)
+    d = {k: [] for k in ("filter", "smoother", "line")}
+    for samples in swiss_flights(SWISS_FLIGHTS):
+        r = run_holdout(samples, params, model, "every5")
+        for k in d:
+            d[k].append(np.hypot(*(r.predictions[k] - r.fixes_ne).T))
+    med = {k: float(np.median(np.concatenate(v))) for k, v in d.items()}
+    assert sum(x.size for x in d["line"]) >= 150
+    assert med["filter"] <= 1.10 * med["line"], med
+    assert med["smoother"] <= 0.90 * med["line"], med
+
+
 def test_px4_with_its_gps_delay_is_closer_to_ekf2_than_its_gnss_and_beats_the_line_held_out():
     """The PX4 log as a PX4 user sets it up (``fix_delay_s`` = ``velocity_delay_s`` = 0.11 s,
     EKF2_GPS_DELAY's default): the track's median horizontal distance to EKF2 below the raw
