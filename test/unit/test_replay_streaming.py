@@ -141,10 +141,13 @@ def test_replay_memory_does_not_grow_with_the_length(tmp_path, monkeypatch):
     monkeypatch.setattr(decimated, "PLOT_ROWS", 64)
     flight = simulate_flight(SimConfig(), seed=2)
     bags = {}
-    for length in (20.0, 40.0, 160.0):
+    for length in (40.0, 160.0):
         bags[length] = tmp_path / f"sim{int(length)}"
         record.write_rosbag(flight, bags[length], duration_s=length)
-    _replay_peak(tmp_path, bags[20.0], "warm")  # imports, compiled kernels, typestore caches
+    # imports, compiled kernels, typestore caches, and the interpreter's free lists: tuples freed by
+    # a replay are kept for reuse (up to 2,000 per size), and tracemalloc counts them; warmed as far
+    # as the long replay fills them, they do not count as its growth
+    _replay_peak(tmp_path, bags[160.0], "warm")
     short, peak_short = _replay_peak(tmp_path, bags[40.0], "short")
     long, peak_long = _replay_peak(tmp_path, bags[160.0], "long")
     assert long["estimates"] - short["estimates"] > 1100
