@@ -87,7 +87,9 @@ class NoiseState(NamedTuple):
     """Noise estimates shared by every filter of an estimator.
 
     alpha, beta (4,): inverse-gamma parameters of the R scale per row (north, east, up, baro);
-    var_v (3,): velocity input noise per sample [m^2/s^2], local N, E, D; n_dd: second
+    var_v (3,): velocity input noise per sample [m^2/s^2]: along and across the track, down
+    (north, east, down for differences taken below CRUISE_SPEED; the process noise and the
+    track row use the mean of the first two, so the pairing does not matter); n_dd: second
     differences behind var_v (at most the window); t_v: velocity sample period [s]; v_hist
     (3, 4): the last three velocity samples (t, v_n, v_e, v_d), NaN until seen; dd_hist (W, 3):
     the last W normalised squared second differences [m^2/s^2], NaN until seen; t_f: fix period
@@ -131,7 +133,7 @@ def observe_velocity(ns: NoiseState, t: float, v: np.ndarray, settings: FilterSe
     hist = np.vstack([hist[1:], np.r_[t, v]])
     t_v = ns.t_v
     if np.isfinite(hist[-2, 0]):
-        t_v = (1 - T_V_SMOOTHING) * t_v + T_V_SMOOTHING * (hist[-1, 0] - hist[-2, 0])
+        t_v = _smoothed_period(t_v, hist[-1, 0] - hist[-2, 0])
     if not (adaptive and np.isfinite(hist[0, 0])):
         return ns._replace(t_v=t_v, v_hist=hist)
     dd_hist = np.concatenate([ns.dd_hist[1:], normalised_second_differences(hist)[None]])  # (W, 3)
@@ -164,10 +166,16 @@ def observe_fix(ns: NoiseState, t: float) -> NoiseState:
     """A fix at ``t`` [s]: the fix period estimate ``t_f`` [s], an EWMA (weight ``T_V_SMOOTHING``)
     of the intervals from the first one on; a stamp at or before the last fix's changes nothing."""
     if np.isfinite(ns.t_fix) and t > ns.t_fix:
-        gap = t - ns.t_fix
-        t_f = gap if not np.isfinite(ns.t_f) else (1 - T_V_SMOOTHING) * ns.t_f + T_V_SMOOTHING * gap
-        return ns._replace(t_f=t_f, t_fix=t)
+        return ns._replace(t_f=_smoothed_period(ns.t_f, t - ns.t_fix), t_fix=t)
     return ns._replace(t_fix=t)
+
+
+def _smoothed_period(period: float, interval: float) -> float:
+    """A sample period estimate [s] after one more ``interval`` [s]: the EWMA of weight
+    ``T_V_SMOOTHING``, started at the first interval when there is no estimate yet (NaN)."""
+    if not np.isfinite(period):
+        return interval
+    return (1 - T_V_SMOOTHING) * period + T_V_SMOOTHING * interval
 
 
 def timing_rate(q: float, t_c: float, t_f: float) -> float:
