@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+FLOAT_MAX = float(np.finfo(float).max)
+
 
 def _from_positions(w: np.ndarray, positions: np.ndarray) -> np.ndarray:
     cdf = np.cumsum(w)
@@ -60,15 +62,14 @@ def optimal_selection(w: np.ndarray, n: int, rng: np.random.Generator) -> tuple[
     ws = w[order]
     tail = np.cumsum(ws[::-1])[::-1]  # tail[k] = sum of ws[k:]
     k = 0
-    while k < n and tail[k] > 0:  # the k largest are kept whole; c from the rest
-        c = (n - k) / tail[k]
-        if c * ws[k] < 1.0:
-            break
+    # the k largest are kept whole while c w_k >= 1 with c = (n - k) / tail[k], compared without
+    # the division: a tail of subnormal weights (1e-320) would overflow c
+    while k < n and tail[k] > 0 and (n - k) * ws[k] >= tail[k]:
         k += 1
-    else:  # all that is left has zero weight (or no place): the k kept whole are the selection
-        kept = order[:k]
-        return kept, w[kept].copy()
     kept = order[:k]
+    if k == n or not tail[k] > (n - k) / FLOAT_MAX:  # no place left, or nothing of weight (zero, or
+        return kept, w[kept].copy()  # so small that c overflows): the k kept whole are the selection
+    c = (n - k) / tail[k]
     rest = order[k:]
     p = c * w[rest]  # (C - k,) each < 1, sum = n - k
     u = rng.random()

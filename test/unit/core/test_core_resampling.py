@@ -102,3 +102,17 @@ def test_optimal_selection_with_underflowed_weights_keeps_every_nonzero_candidat
     nz = np.flatnonzero(w)
     np.testing.assert_array_equal(np.sort(idx), nz)
     np.testing.assert_array_equal(wn[np.argsort(idx)], w[nz])
+
+
+def test_optimal_selection_with_a_subnormal_tail_keeps_the_weighty_and_warns_of_nothing():
+    """Weights of 1e-320 beside normal ones (exp of log weights 740 below the largest): c =
+    (n - k) / tail overflows if divided out. Closed form: with n = 3 places and weights (0.6,
+    0.4, 1e-320 x 4), c = 1 / 1e-320 is past the largest float, so the selection is the two whole
+    candidates (c w >= 1 for them at any admissible c), weights their own, no others, and no
+    overflow."""
+    tiny = 1e-320
+    w = np.array([tiny, 0.6, tiny, 0.4, tiny, tiny])
+    with np.errstate(all="raise"):
+        idx, wn = optimal_selection(w, 3, np.random.default_rng(0))
+    np.testing.assert_array_equal(np.sort(idx), [1, 3])
+    np.testing.assert_array_equal(wn[np.argsort(idx)], [0.6, 0.4])
