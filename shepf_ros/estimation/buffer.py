@@ -90,7 +90,8 @@ class SampleBuffer:
 
     ``params``: the validated :class:`EstimatorParams` (its ``future_tolerance_s``,
     ``buffer_limit``, ``altitude_source``, ``use_imu``, ``input_timeout_s``); ``stats``: the
-    Counter that counts ``velocity_from_fixes`` (the pipeline's :attr:`stats`).
+    Counter that counts ``velocity_from_fixes`` and, of them, ``velocity_from_fixes_distrusted``
+    (the velocity input distrusted, not silent) (the pipeline's :attr:`stats`).
     """
 
     def __init__(self, params: EstimatorParams, stats: Counter):
@@ -147,6 +148,8 @@ class SampleBuffer:
                 pending = self._insert(derived)  # before the fix: the fix's step has a velocity at its stamp
                 self._silence_velocity = pending if check.trusted else None
                 self.stats["velocity_from_fixes"] += 1
+                if not check.trusted:
+                    self.stats["velocity_from_fixes_distrusted"] += 1  # of them: the input judged wrong
         self._insert(sample)
         return None
 

@@ -73,8 +73,25 @@ def test_real_bag_rejections_are_reported_and_inputs_copied(run):
     assert s["messages_read"] == {"imu": 11865, "fix": 989}
     used = s["messages_used"]  # the messages the pipeline accepted; the velocity derived from the fixes apart
     assert used == {"fix": 989, "imu": 11865} and 900 < s["velocity_from_fixes"] <= 989
+    assert s["velocity_from_fixes_distrusted"] == 0  # no velocity topic: silent, never judged wrong
     with BagReader(out / "bag") as r:
         counts = {t: i.count for t, i in r.topics.items()}
     assert counts["/fix"] == 989 and counts["/imu/data"] == 11865
     assert counts["/husky_velocity_controller/odom"] == 3952  # ROS 1 Odometry re-serialised as CDR
     assert counts["/shepf/pose"] == s["estimates"]
+
+
+def test_the_summary_says_why_the_velocity_came_from_the_fixes(run):
+    """The robot bag has no velocity topic: every derived velocity is for a silence. With 7 of
+    10 derived for a distrusted input (as on the Toulouse flight), the line gives both counts."""
+    from shepf_ros.io.replay.outputs import format_summary
+
+    _, out = run
+    s = json.loads((out / "summary.json").read_text())
+    n = s["velocity_from_fixes"]
+    line, = [ln for ln in format_summary(s).splitlines() if ln.startswith("  velocity derived")]
+    assert line.endswith(f"at {n} fixes ({n} with no velocity sample for 3 s)"), line
+    line, = [ln for ln in format_summary(dict(s, velocity_from_fixes=10, velocity_from_fixes_distrusted=7)
+                                         ).splitlines() if ln.startswith("  velocity derived")]
+    assert line.endswith("at 10 fixes (3 with no velocity sample for 3 s; 7 with the velocity input "
+                         "distrusted: it disagrees with the fixes)"), line

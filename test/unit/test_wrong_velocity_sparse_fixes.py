@@ -59,6 +59,10 @@ def _run(samples):
 def test_a_frozen_velocity_is_distrusted_on_sparse_fixes():
     pipeline, err, _, _ = _run(_flight())
     assert pipeline.stats["velocity_disagrees_with_fixes"] > 30  # most of the 40 samples
+    # each refused sample's step has the velocity from the fixes instead, counted as distrusted
+    distrusted = pipeline.stats["velocity_from_fixes_distrusted"]
+    assert distrusted >= pipeline.stats["velocity_disagrees_with_fixes"] - 1
+    assert distrusted <= pipeline.stats["velocity_from_fixes"]
     assert np.median(err) < 50.0, np.median(err)  # the wrong velocity: kilometres
     # trusted for its first 40 s (3 disagreements over 15 s), it loses the track a few times then
     assert sum(pipeline.restarts.values()) <= 5, dict(pipeline.restarts)

@@ -228,8 +228,12 @@ def format_summary(s: dict) -> str:
     used = ", ".join(f"{k} {v}" for k, v in s["messages_used"].items())
     lines.append("  messages used: " + (used or "none"))
     if s.get("velocity_from_fixes"):
-        lines.append(f"  velocity derived from the fixes at {s['velocity_from_fixes']} fixes "
-                     f"(no velocity sample for {FIX_VELOCITY_AFTER_S:g} s)")
+        derived, distrusted = s["velocity_from_fixes"], s.get("velocity_from_fixes_distrusted", 0)
+        why = [f"{derived - distrusted} with no velocity sample for {FIX_VELOCITY_AFTER_S:g} s"] * (
+            derived > distrusted)
+        if distrusted:
+            why.append(f"{distrusted} with the velocity input distrusted: it disagrees with the fixes")
+        lines.append(f"  velocity derived from the fixes at {derived} fixes ({'; '.join(why)})")
     rejected = s["rejected"]
     lines.append("  rejected: " + (", ".join(f"{k} {v}" for k, v in rejected.items()) or "none"))
     if s["corrupt_skipped"]:

@@ -49,7 +49,7 @@ from shepf_ros.io.replay.sources import TRUTH_MODE, TRUTH_POSE, Event
 
 # pipeline.stats keys that count events, not refused samples
 NOT_REJECTIONS = ("initializations", "resets", "started_on_baro_height", "track_lost", "start_refuted",
-                  "height_lost", "velocity_from_fixes")
+                  "height_lost", "velocity_from_fixes", "velocity_from_fixes_distrusted")
 
 
 class FilterPass:
@@ -260,6 +260,7 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
         "messages_read": dict(rec.read),
         "messages_used": dict(pipeline.accepted),
         "velocity_from_fixes": int(pipeline.stats.get("velocity_from_fixes", 0)),  # derived, none recorded
+        "velocity_from_fixes_distrusted": int(pipeline.stats.get("velocity_from_fixes_distrusted", 0)),
         "rejected": {k: int(v) for k, v in sorted(rejected.items())},
         "corrupt_skipped": {k: int(v) for k, v in source.corrupt.items()},
         "initializations": int(pipeline.stats.get("initializations", 0)),
