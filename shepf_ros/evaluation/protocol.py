@@ -63,7 +63,12 @@ def measured_fixes(samples: list) -> np.ndarray:
 
 def held_out_mask(samples: list, protocol: str, fix_idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(S,) bool over ``samples`` (stamp order): removed from the replay; (S,) bool: the held-out
-    fixes among ``fix_idx`` (:func:`measured_fixes` of ``samples``)."""
+    fixes among ``fix_idx`` (:func:`measured_fixes` of ``samples``).
+
+    A removed fix's repeats (the fixes after it with its position, a forward-filled receiver's)
+    are removed with it: they are the same measurement, and the replay would otherwise take
+    the first of them for a new one, seconds stale (the product refuses a repeat only of a fix
+    it was given)."""
     t_fix = np.array([samples[i].stamp for i in fix_idx])
     removed = np.zeros(len(samples), dtype=bool)
     held = np.zeros(len(samples), dtype=bool)
@@ -76,7 +81,22 @@ def held_out_mask(samples: list, protocol: str, fix_idx: np.ndarray) -> tuple[np
         held[fix_idx] = removed[fix_idx]
     else:
         raise ValueError(f"protocol {protocol!r}: one of {', '.join(PROTOCOLS)}")
-    return removed, held
+    return _with_repeats(samples, removed), held
+
+
+def _with_repeats(samples: list, removed: np.ndarray) -> np.ndarray:
+    """``removed`` (S,) with the repeats of every removed fix removed too (held_out_mask)."""
+    out = removed.copy()
+    last, last_removed = None, False
+    for i, s in enumerate(samples):
+        if not isinstance(s, FixSample):
+            continue
+        position = (s.lat_deg, s.lon_deg)
+        if position == last and last_removed:
+            out[i] = True
+        else:
+            last, last_removed = position, bool(out[i])
+    return out
 
 
 def run_holdout(samples: list, params, model, protocol: str = "every5", smooth: bool = True

@@ -71,3 +71,27 @@ def test_the_same_repeats_taken_as_fixes_would_drag_it(seed):
     t, err = _east_error(nudged)
     during = (t >= STALE[0]) & (t <= STALE[1] + 5.0)
     assert np.max(np.abs(err[during])) > 50.0
+
+
+def test_holding_out_a_forward_filled_fix_holds_out_its_repeats():
+    """The held-out protocol on the same run: the fix at 30 s is held out (every 5th measured
+    fix), so its repeats at 31-35 s are removed with it. Kept, the first of them would reach the
+    replay as a new fix 1 s stale (120 m behind: the buffer refuses a repeat only of a fix it was
+    given), and the smoother, pulled back to it, misses the held-out fix by ~47 m."""
+    from shepf_ros.estimation.model_and_datum import load_configured_model
+    from shepf_ros.evaluation.protocol import held_out_mask, measured_fixes, run_holdout
+
+    samples = sorted(_samples(stale=True), key=lambda s: s.stamp)
+    removed, held = held_out_mask(samples, "every5", measured_fixes(samples))
+    fix_t = {s.stamp: r for s, r in zip(samples, removed, strict=True) if isinstance(s, FixSample)}
+    removed_in_run = [t for t, r in fix_t.items() if r and STALE[0] <= t <= STALE[1]]
+    assert removed_in_run == [30.0, 31.0, 32.0, 33.0, 34.0, 35.0]
+    assert not fix_t[36.0] and not fix_t[29.0]  # the fixes around it stay
+    held_t = [s.stamp for s, h in zip(samples, held, strict=True) if h and STALE[0] <= s.stamp <= 40]
+    assert held_t == [30.0, 40.0]
+    params = EstimatorParams()
+    params.validate()
+    r = run_holdout(samples, params, load_configured_model(params), "every5")
+    i = int(np.argmin(np.abs(r.t - STALE[0])))
+    assert r.t[i] == STALE[0]
+    assert np.hypot(*(r.predictions["smoother"][i] - r.fixes_ne[i])) < 10.0
