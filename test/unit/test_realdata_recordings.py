@@ -117,6 +117,27 @@ def test_rega_helicopter_predicts_held_out_fixes_about_as_well_as_the_straight_l
     assert s["smoother"]["rms"] <= 3 * s["smoother"]["median"], s
 
 
+def test_noisy_takeoff_bag_predicts_held_out_fixes_no_worse_than_the_straight_line():
+    """Every 5th fix held out, defaults, on the forward-filled take-off (positions repeated for
+    seconds). Measured at this commit (median filter / smoother / line): 11.9 / 12.6 / 12.1 m.
+    The smoother was 13.6 m while the protocol left a held-out fix's repeats in the replay (the
+    first of them then a new, stale fix: decisions E17). Guards: the filter within 5 % of the
+    line, the smoother within 10 % (issue 16's 0.9x is not met on this flight)."""
+    from shepf_ros.estimation.model_and_datum import load_configured_model
+    from shepf_ros.estimation.params import EstimatorParams
+    from shepf_ros.evaluation.protocol import run_holdout
+    from shepf_ros.io.replay.sources import open_source
+
+    params = EstimatorParams.from_yaml(EstimatorParams.default_yaml_path())
+    source = open_source(REALDATA / "adsb_opensky" / "noisy_takeoff", params, {})
+    samples = [ev.sample for ev in source.events() if ev.sample is not None and ev.role != "truth"]
+    source.close()
+    s = run_holdout(samples, params, load_configured_model(params), "every5").stats()
+    assert s["line"]["count"] >= 80
+    assert s["filter"]["median"] <= 1.05 * s["line"]["median"], s
+    assert s["smoother"]["median"] <= 1.10 * s["line"]["median"], s
+
+
 SWISS_FLIGHTS = 10
 
 
