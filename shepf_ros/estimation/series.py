@@ -100,8 +100,15 @@ class InputSeries:
         return self.values[i] + frac * (self.values[i + 1] - self.values[i])
 
     def prune_before(self, t: float) -> None:
-        """Drop samples no longer needed by steps starting at or after ``t`` (keeps two before)."""
-        i = bisect.bisect_right(self.stamps, t) - 2
+        """Drop samples no longer needed by steps starting at or after ``t``: keep the two at or
+        before it, and every sample back to the newest at or before ``MIN_SLOPE_SPAN_S`` before
+        the last of them (a slope's pair widened back: :meth:`evaluate`), so that a step reads
+        the same slope however often the samples were pruned."""
+        hi = bisect.bisect_right(self.stamps, t)
+        if hi == 0:
+            return
+        widened = bisect.bisect_right(self.stamps, self.stamps[hi - 1] - MIN_SLOPE_SPAN_S) - 1
+        i = min(hi - 2, widened)
         if i > 0:
             del self.stamps[:i]
             del self.values[:i]

@@ -85,3 +85,19 @@ def test_vibration_averages_out_of_the_integral():
 def test_no_integral_where_the_samples_do_not_cover_the_span(t0, t1, t_b, why):
     s = series([(t, [1.0, 0, 0]) for t in (1.0, 1.5, 2.0, 2.5, 9.0, 9.5, 10.0)])
     assert s.integral(t0, t1, t_b, 1.0) is None, why
+
+
+@pytest.mark.parametrize("t_a", [2.0, 2.05, 2.35])  # on a sample, between two, and holding after the last
+def test_pruning_before_a_step_leaves_its_value_and_slope_as_they_were(t_a):
+    """Samples every 0.1 s (a 10 Hz velocity): a slope needs a pair 0.2 s apart, so it is
+    widened back past the two samples before the step. Oracle: the unpruned series. Pruned to
+    the step's start, it must read the same value and slope (it read no slope when it kept two:
+    estimates then depended on how often the pipeline ticked)."""
+    a = np.array([0.3, -1.0, 0.2])
+    points = [(round(t, 3), a * t * t) for t in np.arange(0.0, 2.31, 0.1)]  # accelerating
+    full, pruned = series(points), series(points)
+    pruned.prune_before(min(t_a, 2.3))
+    assert len(pruned) < len(full)
+    for got, want in zip(pruned.evaluate(t_a, 2.4, MAX_GAP), full.evaluate(t_a, 2.4, MAX_GAP), strict=True):
+        np.testing.assert_array_equal(got, want)
+    assert np.abs(full.evaluate(t_a, 2.4, MAX_GAP)[1]).max() > 0.1
