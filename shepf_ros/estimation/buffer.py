@@ -12,9 +12,12 @@ velocity says the vehicle has since moved more than ``REPEAT_DISTANCE_M``. A vel
 the fixes disagree with (:class:`~.fix_velocity.VelocityCheck`) is refused. At each fix the
 velocity derived from the fixes (:class:`~.fix_velocity.FixVelocity`) is added, just before the
 fix, when no velocity sample came for ``FIX_VELOCITY_AFTER_S`` or the velocity input is
-distrusted; one added for the silence is withdrawn when a velocity sample of the fix's own stamp
-follows it before its step (a table row of a fix and a velocity every 10 s: the row's fix comes
-first, and its own velocity, not one from fixes 10 s apart, is that step's).
+distrusted; one added for a silence is withdrawn when a velocity sample that ends the silence (stamped
+less than ``FIX_VELOCITY_AFTER_S`` before the fix, or at its stamp) arrives after it, before its
+step: the buffer then holds what it would have held had the samples come in stamp order (a table
+row of a fix and a velocity every 10 s: the row's fix comes first, and its own velocity, not one
+from fixes 10 s apart, is that step's; a bag played at 10x on a busy machine: a velocity sample
+can come 3 s of stamps after the fix it precedes).
 
 Holding. Fixes, altitudes and velocity samples wait as pending measurements, sorted by stamp
 (arrival order within a stamp); velocity and IMU samples are also kept as input series
@@ -108,7 +111,7 @@ class SampleBuffer:
         self._last_recorded_velocity = -math.inf  # stamp [s] of the newest velocity sample pushed
         self._velocity_check = VelocityCheck()
         self._seq = 0
-        self._silence_velocity: Pending | None = None  # the last velocity from fixes added for a silence
+        self._silence_velocities: list[Pending] = []  # velocities from fixes added for silences
 
     def __len__(self) -> int:
         """Number of samples held (measurements waiting, and the inputs kept for interpolation);
@@ -146,7 +149,9 @@ class SampleBuffer:
                 derived = check.derived  # the input judged wrong: the check's longer derivation
             if derived is not None and (silent or not check.trusted):
                 pending = self._insert(derived)  # before the fix: the fix's step has a velocity at its stamp
-                self._silence_velocity = pending if check.trusted else None
+                if check.trusted and pending is not None:  # those stepped over are forgotten
+                    self._silence_velocities = [d for d in self._silence_velocities if d.stamp > self.horizon]
+                    self._silence_velocities.append(pending)
                 self.stats["velocity_from_fixes"] += 1
                 if not check.trusted:
                     self.stats["velocity_from_fixes_distrusted"] += 1  # of them: the input judged wrong
@@ -174,18 +179,21 @@ class SampleBuffer:
         return pending
 
     def _withdraw_silence_velocity(self, stamp: float) -> None:
-        """Withdraw the velocity from fixes added for a silence at ``stamp`` [s] (module
-        docstring), if its step has not run yet: a velocity sample of that stamp came."""
-        derived, self._silence_velocity = self._silence_velocity, None
-        if derived is None or abs(derived.stamp - stamp) > MERGE_EPS_S:
+        """Withdraw the velocities from fixes added for a silence that a velocity sample stamped
+        ``stamp`` [s] ends (module docstring), where their steps have not run yet."""
+        if not self._silence_velocities:
             return
-        for i, (_, item) in enumerate(self._pending):
-            if item is derived:
-                del self._pending[i]
-                self._pending_velocity -= 1
-                self.velocity.discard(derived.stamp, derived.sample.v_ned)
-                self.stats["velocity_from_fixes"] -= 1
-                return
+        waiting = {id(item) for _, item in self._pending}
+        ended = {id(d) for d in self._silence_velocities
+                 if id(d) in waiting and stamp - MERGE_EPS_S <= d.stamp <= stamp + FIX_VELOCITY_AFTER_S}
+        if not ended:
+            return
+        self._silence_velocities = [d for d in self._silence_velocities if id(d) not in ended]
+        for i in reversed([i for i, (_, item) in enumerate(self._pending) if id(item) in ended]):
+            derived = self._pending.pop(i)[1]
+            self._pending_velocity -= 1
+            self.velocity.discard(derived.stamp, derived.sample.v_ned)
+            self.stats["velocity_from_fixes"] -= 1
 
     def _check(self, sample, now: float | None) -> str | None:
         if not isinstance(sample, SAMPLE_TYPES):

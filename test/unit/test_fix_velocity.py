@@ -136,3 +136,34 @@ def test_velocity_check_needs_15_s_of_disagreement_to_lose_and_of_agreement_to_r
     # far from any derived velocity (no fix within 1 s): no vote
     check.derived = VelocitySample(100.0, truth)
     assert all(check.trusts(VelocitySample(t, wrapped)) for t in np.arange(102.0, 140.0, 1.0))
+
+
+@pytest.mark.parametrize("method", ["sr_ukf", "asr_upf"])
+def test_velocity_samples_that_come_seconds_after_the_fixes_they_precede_change_nothing(method):
+    """A bag played at 10x on a busy machine: the velocity topic (10 Hz) comes 3.5 s of stamps
+    behind the fixes (1 Hz), within the 5 s the pipeline waits. At each fix the newest velocity
+    sample is then 3.5 s old, so a velocity from fixes is added for the silence; the samples that
+    come next show there was none, and withdraw it. Oracle: the same samples in stamp order give
+    the same estimates, and no velocity from fixes is used. The velocity samples carry a 0.5 m/s
+    noise the fixes do not: a velocity from fixes left in would pull the estimates apart."""
+    rng = np.random.default_rng(3)
+    samples = []
+    for t in np.arange(0.0, 120.0, 0.1):
+        t = round(float(t), 3)
+        if abs(t - round(t)) < 1e-9:
+            samples += [fix_at(t), AltitudeSample(t, DATUM.h_m - V[2] * t)]
+        samples.append(VelocitySample(t, V + rng.normal(0.0, 0.5, 3)))
+    params = EstimatorParams(method=method, rate_hz=10.0, latency_s=5.0)
+    in_order = EstimationPipeline(params, model=load_model("aircraft"))
+    a = in_order.run(samples)
+    delayed = EstimationPipeline(params, model=load_model("aircraft"))
+    b = []
+    arrival = sorted(samples, key=lambda s: s.stamp + (3.5 if isinstance(s, VelocitySample) else 0.0))
+    for s in arrival:
+        now = s.stamp + (3.5 if isinstance(s, VelocitySample) else 0.0)
+        assert delayed.push(s, now) is None
+        b += delayed.tick(now)
+    b += delayed.tick(samples[-1].stamp + params.latency_s)  # the flush of run()
+    assert in_order.stats["velocity_from_fixes"] == delayed.stats["velocity_from_fixes"] == 0
+    assert len(a) == len(b) > 1000
+    np.testing.assert_allclose([e.x for e in a], [e.x for e in b], rtol=0, atol=1e-9)
