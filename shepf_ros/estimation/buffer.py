@@ -180,15 +180,13 @@ class SampleBuffer:
 
     def _withdraw_silence_velocity(self, stamp: float) -> None:
         """Withdraw the velocities from fixes added for a silence that a velocity sample stamped
-        ``stamp`` [s] ends (module docstring), where their steps have not run yet."""
-        if not self._silence_velocities:
-            return
-        waiting = {id(item) for _, item in self._pending}
-        ended = {id(d) for d in self._silence_velocities
-                 if id(d) in waiting and stamp - MERGE_EPS_S <= d.stamp <= stamp + FIX_VELOCITY_AFTER_S}
+        ``stamp`` [s] ends (module docstring), where their steps have not run yet (stamped after
+        the horizon: still pending)."""
+        live = [d for d in self._silence_velocities if d.stamp > self.horizon]
+        ended = {id(d) for d in live if stamp - MERGE_EPS_S <= d.stamp <= stamp + FIX_VELOCITY_AFTER_S}
+        self._silence_velocities = [d for d in live if id(d) not in ended]
         if not ended:
             return
-        self._silence_velocities = [d for d in self._silence_velocities if id(d) not in ended]
         for i in reversed([i for i, (_, item) in enumerate(self._pending) if id(item) in ended]):
             derived = self._pending.pop(i)[1]
             self._pending_velocity -= 1
