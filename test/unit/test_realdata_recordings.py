@@ -96,21 +96,34 @@ def test_adsb_flights_follow_their_fixes_smoother_than_them(tmp_path, name):
     assert coverage(est["t_s"], t) >= 0.80
 
 
+def recording_samples(path: Path, params) -> list:
+    """The input samples of a recording (its truth left out), as the replay reads them."""
+    from shepf_ros.io.replay.sources import open_source
+
+    source = open_source(path, params, {})
+    try:
+        return [ev.sample for ev in source.events() if ev.sample is not None and ev.role != "truth"]
+    finally:
+        source.close()
+
+
+def adsb_bag_holdout_stats(name: str) -> dict:
+    """Issue 16's every-5th-fix statistics (``HoldoutResult.stats``) of a shared ADS-B bag, defaults."""
+    from shepf_ros.estimation.model_and_datum import load_configured_model
+    from shepf_ros.estimation.params import EstimatorParams
+    from shepf_ros.evaluation.protocol import run_holdout
+
+    params = EstimatorParams.from_yaml(EstimatorParams.default_yaml_path())
+    samples = recording_samples(REALDATA / "adsb_opensky" / name, params)
+    return run_holdout(samples, params, load_configured_model(params), "every5").stats()
+
+
 def test_rega_helicopter_predicts_held_out_fixes_about_as_well_as_the_straight_line():
     """Every 5th fix held out, defaults. Measured at this commit (median filter / smoother /
     line): 4.3 / 3.9 / 3.8 m; before the timing noise and the VB floor the filter was 8.0 m
     against the line's 4.3 (1.9x). Issue 16's targets (smoother <= 0.9x, filter <= 1.0x) are
     not met yet on this flight; this guards what is: within 10 % (smoother) and 25 % (filter)."""
-    from shepf_ros.estimation.model_and_datum import load_configured_model
-    from shepf_ros.estimation.params import EstimatorParams
-    from shepf_ros.evaluation.protocol import run_holdout
-    from shepf_ros.io.replay.sources import open_source
-
-    params = EstimatorParams.from_yaml(EstimatorParams.default_yaml_path())
-    source = open_source(REALDATA / "adsb_opensky" / "rega_helicopter_zurich", params, {})
-    samples = [ev.sample for ev in source.events() if ev.sample is not None and ev.role != "truth"]
-    source.close()
-    s = run_holdout(samples, params, load_configured_model(params), "every5").stats()
+    s = adsb_bag_holdout_stats("rega_helicopter_zurich")
     assert s["line"]["count"] >= 60
     assert s["smoother"]["median"] <= 1.1 * s["line"]["median"], s
     assert s["filter"]["median"] <= 1.25 * s["line"]["median"], s
@@ -123,16 +136,7 @@ def test_noisy_takeoff_bag_predicts_held_out_fixes_no_worse_than_the_straight_li
     The smoother was 13.6 m while the protocol left a held-out fix's repeats in the replay (the
     first of them then a new, stale fix: decisions E17). Guards: the filter within 5 % of the
     line, the smoother within 10 % (issue 16's 0.9x is not met on this flight)."""
-    from shepf_ros.estimation.model_and_datum import load_configured_model
-    from shepf_ros.estimation.params import EstimatorParams
-    from shepf_ros.evaluation.protocol import run_holdout
-    from shepf_ros.io.replay.sources import open_source
-
-    params = EstimatorParams.from_yaml(EstimatorParams.default_yaml_path())
-    source = open_source(REALDATA / "adsb_opensky" / "noisy_takeoff", params, {})
-    samples = [ev.sample for ev in source.events() if ev.sample is not None and ev.role != "truth"]
-    source.close()
-    s = run_holdout(samples, params, load_configured_model(params), "every5").stats()
+    s = adsb_bag_holdout_stats("noisy_takeoff")
     assert s["line"]["count"] >= 80
     assert s["filter"]["median"] <= 1.05 * s["line"]["median"], s
     assert s["smoother"]["median"] <= 1.10 * s["line"]["median"], s
@@ -192,15 +196,12 @@ def test_px4_with_its_gps_delay_is_closer_to_ekf2_than_its_gnss_and_beats_the_li
     from shepf_ros.estimation.params import EstimatorParams
     from shepf_ros.evaluation.protocol import run_holdout
     from shepf_ros.io.replay.run import FilterPass
-    from shepf_ros.io.replay.sources import open_source
 
     path = REALDATA / "px4_ulog_15864"
     params = replace(EstimatorParams.from_yaml(EstimatorParams.default_yaml_path()), fix_delay_s=0.11,
                      velocity_delay_s=0.11)
     model = load_configured_model(params)
-    source = open_source(path / "bag", params, {})
-    samples = [ev.sample for ev in source.events() if ev.sample is not None and ev.role != "truth"]
-    source.close()
+    samples = recording_samples(path / "bag", params)
     replay = FilterPass(params, model, False)
     track = np.array([(e.t, *e.x[:3]) for e in replay.estimates(samples)])  # (T, 4) t, n, e, d
     datum = replay.pipeline.datum
