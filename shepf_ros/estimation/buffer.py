@@ -13,7 +13,7 @@ the fixes disagree with (:class:`~.fix_velocity.VelocityCheck`) is refused. At e
 velocity derived from the fixes (:class:`~.fix_velocity.FixVelocity`) is added, just before the
 fix, when no velocity sample came for ``FIX_VELOCITY_AFTER_S`` or the velocity input is
 distrusted; one added for a silence is withdrawn when a velocity sample that ends the silence (stamped
-less than ``FIX_VELOCITY_AFTER_S`` before the fix, or at its stamp) arrives after it, before its
+at most ``FIX_VELOCITY_AFTER_S`` before the fix, or at its stamp) arrives after it, before its
 step: the buffer then holds what it would have held had the samples come in stamp order (a table
 row of a fix and a velocity every 10 s: the row's fix comes first, and its own velocity, not one
 from fixes 10 s apart, is that step's; a bag played at 10x on a busy machine: a velocity sample
@@ -149,8 +149,7 @@ class SampleBuffer:
                 derived = check.derived  # the input judged wrong: the check's longer derivation
             if derived is not None and (silent or not check.trusted):
                 pending = self._insert(derived)  # before the fix: the fix's step has a velocity at its stamp
-                if check.trusted and pending is not None:  # those stepped over are forgotten
-                    self._silence_velocities = [d for d in self._silence_velocities if d.stamp > self.horizon]
+                if check.trusted and pending is not None:
                     self._silence_velocities.append(pending)
                 self.stats["velocity_from_fixes"] += 1
                 if not check.trusted:
@@ -180,13 +179,13 @@ class SampleBuffer:
 
     def _withdraw_silence_velocity(self, stamp: float) -> None:
         """Withdraw the velocities from fixes added for a silence that a velocity sample stamped
-        ``stamp`` [s] ends (module docstring), where their steps have not run yet (stamped after
-        the horizon: still pending)."""
-        live = [d for d in self._silence_velocities if d.stamp > self.horizon]
-        ended = {id(d) for d in live if stamp - MERGE_EPS_S <= d.stamp <= stamp + FIX_VELOCITY_AFTER_S}
-        self._silence_velocities = [d for d in live if id(d) not in ended]
+        ``stamp`` [s] ends (module docstring); :meth:`prune` keeps only those whose steps have
+        not run yet."""
+        ended = {id(d) for d in self._silence_velocities
+                 if stamp - MERGE_EPS_S <= d.stamp <= stamp + FIX_VELOCITY_AFTER_S}
         if not ended:
             return
+        self._silence_velocities = [d for d in self._silence_velocities if id(d) not in ended]
         for i in reversed([i for i, (_, item) in enumerate(self._pending) if id(item) in ended]):
             derived = self._pending.pop(i)[1]
             self._pending_velocity -= 1
@@ -265,7 +264,9 @@ class SampleBuffer:
 
     def prune(self, t: float) -> None:
         """Drop the input samples no step starting at or after ``t`` [s] needs (nothing if t is
-        not finite)."""
+        not finite), and forget the velocities from fixes added for silences that the horizon
+        has passed (stepped over: no longer to withdraw)."""
+        self._silence_velocities = [d for d in self._silence_velocities if d.stamp > self.horizon]
         if math.isfinite(t):
             held_since = self.velocity.latest_at(t)  # a held velocity is carried on with the IMU since then
             self.velocity.prune_before(t)

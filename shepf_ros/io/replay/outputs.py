@@ -229,8 +229,9 @@ def format_summary(s: dict) -> str:
     lines.append("  messages used: " + (used or "none"))
     if s.get("velocity_from_fixes"):
         derived, distrusted = s["velocity_from_fixes"], s.get("velocity_from_fixes_distrusted", 0)
-        why = [f"{derived - distrusted} with no velocity sample for {FIX_VELOCITY_AFTER_S:g} s"] * (
-            derived > distrusted)
+        why = []
+        if derived > distrusted:
+            why.append(f"{derived - distrusted} with no velocity sample for {FIX_VELOCITY_AFTER_S:g} s")
         if distrusted:
             why.append(f"{distrusted} with the velocity input distrusted: it disagrees with the fixes")
         lines.append(f"  velocity derived from the fixes at {derived} fixes ({'; '.join(why)})")
