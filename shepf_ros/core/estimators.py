@@ -84,6 +84,13 @@ def _maps(model: HybridModel, observer: Observer, state: EstimatorState, u: np.n
     return bank.StepContext(u, dt, at(0.5) if dt > 0 else A0, at(1.0) if dt > 0 else A0)
 
 
+def _fix_ne(model: HybridModel, observer: Observer, y: Measurement, x: np.ndarray) -> np.ndarray:
+    """The fix of ``y`` in the model frame, n, e (2,) [m], at the estimate ``x``'s height."""
+    h = float(observer.geodetic(x)[2])
+    n, e, _ = projection_to_ned(model.projection)(y.lat_deg, y.lon_deg, h, observer.datum)
+    return np.array([float(n), float(e)])
+
+
 def step(model: HybridModel, observer: Observer, cfg: FilterConfig, state: EstimatorState, t: float,
          u: np.ndarray, y: Measurement | None, gate: float | None, rng: np.random.Generator,
          record: bool = False, held_s: float = 0.0, span_s: float = 0.0):
@@ -95,7 +102,12 @@ def step(model: HybridModel, observer: Observer, cfg: FilterConfig, state: Estim
     ns = state.noise
     if y is not None and y.velocity is not None:
         ns = noise.observe_velocity(ns, t, y.velocity, cfg.settings, cfg.adaptive)
+    w = ctx.A_mid @ (u[:3] - (state.x[model.layout.indices_of(("bv_n", "bv_e", "bv_d"))]
+                                if model.layout.has("bv_n") else 0.0))
+    ns = noise.advance_input(ns, w, dt)
     if y is not None and math.isfinite(y.lat_deg):
+        ns = noise.observe_fix_position(ns, t, _fix_ne(model, observer, y, state.x),
+                                        cfg.adaptive and model.process.timing > 0)
         ns = noise.observe_fix(ns, t)
     if y is not None and not model.track_measurement and y.velocity is not None:
         y = dataclasses.replace(y, velocity=None)
@@ -148,6 +160,19 @@ class HybridEstimator:
             raise ValueError("P0 must be symmetric positive definite")
         self.state = initial_state(self.model, self.cfg, t, x0, P0)
         self.last = None
+
+    @property
+    def source_noise(self) -> noise.NoiseState | None:
+        """The noise estimates (None before :meth:`initialize`), for a restart's
+        :meth:`adopt_source_noise`."""
+        return None if self.state is None else self.state.noise
+
+    def adopt_source_noise(self, old: noise.NoiseState) -> None:
+        """After :meth:`initialize`: take the noise estimates of the sources from ``old``, the
+        noise of a stopped filter of the same sources (a restart; ``noise.carried``)."""
+        if self.state is None:
+            raise ValueError("estimator not initialised: call initialize() or initialize_from_fix() first")
+        self.state = self.state._replace(noise=noise.carried(self.state.noise, old))
 
     def initialize_from_fix(self, t: float, y: Measurement, u) -> None:
         """Start from a fix with a height (position) and the inputs' velocity (azimuth = its track)."""

@@ -48,6 +48,19 @@ differences the model's ``velocity_var`` stands. That estimate does not involve 
 all, so it cannot trade off against R: Q and R are estimated from different data. The track
 row's noise is the same ``var_vh`` divided by the squared ground speed (observation.py).
 
+**Adapting the timing where the fixes show more.** ``q_timing`` is a floor: a source whose
+positions are seconds old (a resampled table: the Toulouse calibration flight's 5 s rows carry
+positions 1-2 s off their stamps) needs more. The adaptive methods measure it, when the model
+has a timing term at all (``q_timing`` > 0: a source that stamps its fixes exactly has none):
+between two fixes the fix's displacement less the input's (:func:`observe_fix_position`),
+divided by the input's speed, is the age change along the track [s]; across the track the same
+quotient holds the fixes' and the input's noise but no age. The age change's variance is the
+median of the along-track squares less that of the across-track ones, each over
+``CHI2_1_MEDIAN``, over the same window as the velocity noise; above ``CRUISE_SPEED`` only,
+after ``TIMING_MIN_PAIRS`` pairs. Over the fix period ``T_f`` it gives the walk rate
+``var_dtau / T_f``, which replaces :func:`timing_rate` where it is larger. A restart keeps
+these estimates of the sources (:func:`carried`): the track restarts, the sensors do not.
+
 **Adapting R.** Variational-Bayes adaptive measurement noise (Särkkä & Nummenmaa 2009): per row
 (north, east, GNSS up, baro) an inverse-gamma posterior ``IG(alpha, beta)`` on a *scale* ``s``
 of a reference variance ``r_ref`` (the variance the measurement reports, else the model's R0),
@@ -80,6 +93,8 @@ VB_TOLERANCE = 1e-4
 VELOCITY_NOISE_MIN_SAMPLES = 5  # second differences before their median replaces the model's velocity_var
 CHI2_1_MEDIAN = 0.4549364231195724  # median of a chi-square variable with one degree of freedom
 MAX_VELOCITY_NOISE_WINDOW = 10_000  # [samples] cap of the window kept for the median
+TIMING_MIN_PAIRS = 10  # fix pairs before the measured age change can raise the model's
+TIMING_MAX_GAP_S = 30.0  # [s] fixes further apart are not paired
 T_V_SMOOTHING = 0.1  # EWMA weight of a new interval in the velocity's and the fixes' period estimates
 
 
@@ -93,7 +108,11 @@ class NoiseState(NamedTuple):
     differences behind var_v (at most the window); t_v: velocity sample period [s]; v_hist
     (3, 4): the last three velocity samples (t, v_n, v_e, v_d), NaN until seen; dd_hist (W, 3):
     the last W normalised squared second differences [m^2/s^2], NaN until seen; t_f: fix period
-    [s], NaN until two fixes; t_fix: stamp of the last fix [s], NaN until one.
+    [s], NaN until two fixes; t_fix: stamp of the last fix [s], NaN until one; fix_ne (2,): the
+    last fix, model frame n, e [m], NaN until one; moved (2,): the input's displacement since
+    then [m]; tau_hist (W, 2): the last W squared along / across age changes [s^2], NaN until
+    seen, behind n_tau; var_dtau: the fixes' age change between fixes [s^2], NaN until
+    ``TIMING_MIN_PAIRS`` (:func:`observe_fix_position`).
     """
 
     alpha: np.ndarray
@@ -105,6 +124,11 @@ class NoiseState(NamedTuple):
     dd_hist: np.ndarray
     t_f: float = np.nan
     t_fix: float = np.nan
+    fix_ne: np.ndarray = np.full(2, np.nan)  # never written in place: the default is shared
+    moved: np.ndarray = np.zeros(2)
+    tau_hist: np.ndarray = np.full((1, 2), np.nan)
+    n_tau: int = 0
+    var_dtau: float = np.nan
 
 
 def initial_noise(model: HybridModel, settings: FilterSettings) -> NoiseState:
@@ -118,7 +142,51 @@ def initial_noise(model: HybridModel, settings: FilterSettings) -> NoiseState:
     s0 = np.maximum(1.0, p0 / model.R0)
     window = int(min(settings.velocity_noise_window, MAX_VELOCITY_NOISE_WINDOW))
     return NoiseState(np.full(4, a0), a0 * s0, model.velocity_var.astype(float).copy(), 0,
-                      model.dt_nominal, np.full((3, 4), np.nan), np.full((max(window, 1), 3), np.nan))
+                      model.dt_nominal, np.full((3, 4), np.nan), np.full((max(window, 1), 3), np.nan),
+                      tau_hist=np.full((max(window, 1), 2), np.nan))
+
+
+def carried(fresh: NoiseState, old: NoiseState) -> NoiseState:
+    """A restarted filter's noise: ``fresh``'s R scales and fix pairing, ``old``'s estimates of
+    the sources (velocity noise, sample periods, the fixes' age change): the track restarts,
+    the sensors are the same."""
+    return old._replace(alpha=fresh.alpha, beta=fresh.beta, fix_ne=fresh.fix_ne, moved=fresh.moved)
+
+
+def advance_input(ns: NoiseState, w: np.ndarray, dt: float) -> NoiseState:
+    """The input velocity w (2,) [m/s] (model frame n, e) held over dt [s]: the displacement
+    the next fix is compared with (:func:`observe_fix_position`)."""
+    if not np.isfinite(ns.fix_ne[0]) or dt <= 0:
+        return ns
+    return ns._replace(moved=ns.moved + w[:2] * dt)
+
+
+def observe_fix_position(ns: NoiseState, t: float, ne: np.ndarray, adaptive: bool) -> NoiseState:
+    """A fix at ``t`` [s] at ne (2,) [m] (model frame); call before :func:`observe_fix`.
+
+    The fix's displacement from the last one, less the input's (``moved``), split along and
+    across the input's direction and divided by its speed, is the change of the fixes' age
+    along the track [s] (plus the fixes' noise and the input's error, on both axes). Its variance
+    is the median of the along-track squares less that of the across-track ones, over the
+    median of a chi-square with one degree of freedom (the module docstring's median estimate);
+    pairs below ``CRUISE_SPEED`` or more than ``TIMING_MAX_GAP_S`` apart are not used."""
+    h = t - ns.t_fix
+    ns2 = ns._replace(fix_ne=np.asarray(ne, float)[:2].copy(), moved=np.zeros(2))
+    if not (adaptive and np.isfinite(ns.fix_ne[0]) and 0.0 < h <= TIMING_MAX_GAP_S):
+        return ns2
+    speed = float(np.hypot(*ns.moved)) / h
+    if speed < CRUISE_SPEED:
+        return ns2
+    along = ns.moved / (speed * h)  # (2,) unit
+    dp = (ns2.fix_ne - ns.fix_ne - ns.moved) / speed  # (2,) [s]
+    sq = np.array([dp @ along, dp[1] * along[0] - dp[0] * along[1]]) ** 2  # (2,) [s^2]
+    hist = np.concatenate([ns.tau_hist[1:], sq[None]])
+    n_tau = min(ns.n_tau + 1, hist.shape[0])
+    var_dtau = ns.var_dtau
+    if n_tau >= TIMING_MIN_PAIRS:
+        med = np.median(hist[-n_tau:], axis=0) / CHI2_1_MEDIAN
+        var_dtau = max(0.0, float(med[0] - med[1]))
+    return ns2._replace(tau_hist=hist, n_tau=n_tau, var_dtau=var_dtau)
 
 
 def observe_velocity(ns: NoiseState, t: float, v: np.ndarray, settings: FilterSettings,
@@ -209,6 +277,8 @@ def process_noise(ns: NoiseState, model: HybridModel, kind: np.ndarray, dt: floa
     var_vh = 0.5 * (ns.var_v[0] + ns.var_v[1])
     held = held_velocity_variance(p.acceleration, dt, held_s, span_s)
     timing = timing_rate(p.timing, p.timing_correlation, ns.t_f)  # [s^2/s]
+    if p.timing > 0 and np.isfinite(ns.var_dtau) and np.isfinite(ns.t_f) and ns.t_f > 0:
+        timing = max(timing, ns.var_dtau / ns.t_f)  # the age change the fixes show, where larger
     q[:, 0] = q[:, 1] = (var_vh * ns.t_v + p.horizontal + timing * speed**2) * dt + held
     q[:, 2] = np.where(mode_kind.level(kind), p.level * dt, (ns.var_v[2] * ns.t_v + p.vertical) * dt + held)
     lateral = (p.lateral_acceleration / max(speed, V_MIN)) ** 2  # a slow vehicle turns at will

@@ -62,7 +62,9 @@ noise:
     timing: 0.07                     # s^2/s: a surveillance fix's age (its position is that old) is a
     timing_correlation: 1.0          # Gauss-Markov process of correlation time 1 s: its change between
                                      # fixes 1 s apart has variance 0.044 s^2, between fixes 10 s apart
-                                     # 0.07 s^2 (at most 2 x its variance), never more (decisions.md M7)
+                                     # 0.07 s^2 (at most 2 x its variance) (decisions.md M7); a floor:
+                                     # the adaptive methods raise it to the change the fixes show
+                                     # (a source whose positions are seconds old, M8)
     acceleration: 0.25               # m^2/s^3: the acceleration the velocity samples miss (0.5 m/s^2,
                                      # as lateral_acceleration): a velocity held 10 s after its last
                                      # sample puts the position 9 m (1 sigma) off

@@ -117,6 +117,7 @@ class EstimationPipeline:
         self._height = TrackLoss(self.params.track_loss_fixes, self.params.track_loss_s)  # the baro's
         self._lost_at: float | None = None  # stamp [s] of the fix that last showed a lost track
         self._last_altitude: tuple[float, float] | None = None  # (stamp, alt) for a start without height
+        self._source_noise = None  # the stopped filter's NoiseState: its sources' estimates go on
 
     def _datum_from_config(self, datum) -> Datum | None:
         if datum:
@@ -317,6 +318,7 @@ class EstimationPipeline:
     def _stop(self, reason: str, t: float | None = None) -> None:
         """Stop the running filter (it restarts at the next valid fix), recording why."""
         if self._estimator is not None:
+            self._source_noise = self._estimator.source_noise
             self.restarts[reason] += 1
             self.last_restart = reason if t is None else f"{reason} at t={t:.3f} s"
         self._estimator = None
@@ -372,6 +374,8 @@ class EstimationPipeline:
                                       resampling=p.resampling or None)
             start = self._rows(replace(fix, alt_m=height), fix.stamp)  # the fix's row, its height filled
             estimator.initialize_from_fix(fix.stamp, start, inputs.u)
+            if self._source_noise is not None:
+                estimator.adopt_source_noise(self._source_noise)
         except (ValueError, ArithmeticError) as exc:
             self._fail("init_failed", str(exc), fix.stamp)
             return

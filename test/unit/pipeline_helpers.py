@@ -29,6 +29,13 @@ class Recorder:
     def initialize_from_fix(self, t, y, u):
         self.calls.append(("init", t, y, np.array(u)))
 
+    @property
+    def source_noise(self):
+        return ("noise of", id(self))  # a token: what the next estimator must adopt on a restart
+
+    def adopt_source_noise(self, old):
+        self.calls.append(("adopt", old))
+
     def step(self, t, u, y=None, gate=None, held_s=0.0, span_s=0.0):
         self.calls.append(("step", t, y, np.array(u), gate))
         if self.fail_at is not None and t >= self.fail_at:
