@@ -177,6 +177,31 @@ def test_waits_for_velocity_then_restarts_after_input_timeout(model):
     assert pl.initialized and pl.stats["initializations"] == 2
 
 
+def test_a_restarted_filter_adopts_the_stopped_ones_source_noise_a_new_recording_does_not(model):
+    """The input timeout stops the filter; the next start takes its noise estimates of the
+    sources (the stopped estimator's ``source_noise``), the first start none; after the clock
+    jumped back (a new recording) there is nothing to adopt."""
+    pl, f = make(model, latency_s=0.0, input_timeout_s=0.95)
+    for s in velocities(0.0, 2.0, 0.1):
+        pl.push(s)
+    pl.push(fix(0.5))
+    pl.tick(3.5)
+    assert pl.stats["input_timeout"] == 1 and not pl.initialized
+    for s in velocities(6.0, 8.0, 0.1):
+        pl.push(s, now=s.stamp)
+    pl.push(fix(6.5), now=6.5)
+    pl.tick(7.0)
+    first, second = f.made
+    assert not [c for c in first.calls if c[0] == "adopt"]
+    assert [c for c in second.calls if c[0] == "adopt"] == [("adopt", first.source_noise)]
+    pl.tick(-100.0)  # the clock jumped back: a new recording
+    for s in velocities(-99.0, -97.0, 0.1):
+        pl.push(s, now=s.stamp)
+    pl.push(fix(-98.5), now=-98.5)
+    pl.tick(-98.0)
+    assert len(f.made) == 3 and not [c for c in f.made[2].calls if c[0] == "adopt"]
+
+
 def test_altitude_before_initialization_counted(model):
     pl, _ = make(model, latency_s=0.0)
     pl.push(AltitudeSample(0.5, ALT))

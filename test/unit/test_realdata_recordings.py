@@ -120,7 +120,7 @@ def adsb_bag_holdout_stats(name: str) -> dict:
 
 def test_rega_helicopter_predicts_held_out_fixes_about_as_well_as_the_straight_line():
     """Every 5th fix held out, defaults. Measured at this commit (median filter / smoother /
-    line): 4.3 / 3.9 / 3.8 m; before the timing noise and the VB floor the filter was 8.0 m
+    line): 4.2 / 4.0 / 3.8 m; before the timing noise and the VB floor the filter was 8.0 m
     against the line's 4.3 (1.9x). Issue 16's targets (smoother <= 0.9x, filter <= 1.0x) are
     not met yet on this flight; this guards what is: within 10 % (smoother) and 25 % (filter)."""
     s = adsb_bag_holdout_stats("rega_helicopter_zurich")
@@ -132,10 +132,11 @@ def test_rega_helicopter_predicts_held_out_fixes_about_as_well_as_the_straight_l
 
 def test_noisy_takeoff_bag_predicts_held_out_fixes_no_worse_than_the_straight_line():
     """Every 5th fix held out, defaults, on the forward-filled take-off (positions repeated for
-    seconds). Measured at this commit (median filter / smoother / line): 11.9 / 12.6 / 12.1 m.
-    The smoother was 13.6 m while the protocol left a held-out fix's repeats in the replay (the
-    first of them then a new, stale fix: decisions E17). Guards: the filter within 5 % of the
-    line, the smoother within 10 % (issue 16's 0.9x is not met on this flight)."""
+    seconds). Measured at this commit (median filter / smoother / line): 11.9 / 13.1 / 12.1 m
+    (12.6 m before its restart kept the sources' noise, M8: paired, p 0.78). The smoother was
+    13.6 m while the protocol left a held-out fix's repeats in the replay (the first of them
+    then a new, stale fix: decisions E17). Guards: the filter within 5 % of the line, the
+    smoother within 10 % (issue 16's 0.9x is not met on this flight)."""
     s = adsb_bag_holdout_stats("noisy_takeoff")
     assert s["line"]["count"] >= 80
     assert s["filter"]["median"] <= 1.05 * s["line"]["median"], s
@@ -160,12 +161,13 @@ def swiss_flights(count: int) -> list[list]:
 
 def test_swiss_day_flights_beat_the_straight_line_on_held_out_fixes():
     """Ten flights of the Swiss day (10 s rows), every 5th fix held out, the table defaults,
-    pooled (~230 fixes). Measured at this commit (filter / smoother / line median): 41.4 / 34.5
-    / 40.3 m (1.03x / 0.86x); before the Gauss-Markov fix age (M7), the velocity noise's median
-    (C17) and the row's own velocity (E16): 47.5 / 41.9 m (1.18x / 1.04x); without E16 alone
-    42.2 / 37.0 m (1.05x / 0.92x). The smoother's bound is issue 16's target (<= 0.9x); its filter
-    target (<= 1.0x) is not met on these ten flights (it is on the benchmark's 50: 0.88x), so the
-    filter's bound guards what is, with 7 % of margin."""
+    pooled (~230 fixes). Measured at this commit (filter / smoother / line median): 42.5 / 35.4
+    / 40.3 m (1.05x / 0.88x); 41.4 / 34.5 m before the measured age change (M8); 47.5 / 41.9 m
+    (1.18x / 1.04x) before the Gauss-Markov fix age (M7), the velocity noise's median (C17) and
+    the row's own velocity (E16); without E16 alone 42.2 / 37.0 m (1.05x / 0.92x). The
+    smoother's bound is issue 16's target (<= 0.9x); its filter target (<= 1.0x) is not met on
+    these ten flights (it is on the benchmark's 50), so the filter's bound guards what is, with
+    5 % of margin."""
     from shepf_ros.estimation.model_and_datum import load_configured_model
     from shepf_ros.estimation.params import EstimatorParams
     from shepf_ros.evaluation.protocol import run_holdout
@@ -216,3 +218,32 @@ def test_px4_with_its_gps_delay_is_closer_to_ekf2_than_its_gnss_and_beats_the_li
     assert s["line"]["count"] >= 15
     assert s["smoother"]["median"] < s["line"]["median"], s
     assert s["filter"]["median"] <= 1.6 * s["line"]["median"], s
+
+
+def test_toulouse_rows_seconds_off_their_stamps_keep_the_track_with_the_measured_age():
+    """The Toulouse calibration flight as a table, its first 1,500 s (5 s rows, the velocity's
+    track wrong in the source: the product runs on the velocity from the fixes), every 5th fix
+    held out, the table defaults. Its positions are 1-2 s off their stamps; the measured age
+    change (noise.observe_fix_position, decisions M8) widens the timing noise ~20x. Measured at
+    this commit (filter / smoother / line median): 139 / 75 / 24.5 m, 22 restarts; before M8
+    150 / 154 / 24.5 m, 43 restarts. The product does not beat the line here: 42 % of the rows
+    are interpolated between sparser positions, where the line is exact. Guards: the smoother
+    within 4x the line (6.3x before) and at most 30 restarts."""
+    from shepf_ros.estimation.model_and_datum import load_configured_model
+    from shepf_ros.estimation.params import EstimatorParams
+    from shepf_ros.evaluation.protocol import run_holdout
+    from shepf_ros.io.tables.flights import split_flights
+    from shepf_ros.io.tables.reading import read_table
+    from shepf_ros.io.tables.run import table_defaults
+    from shepf_ros.io.tables.samples import flight_samples
+
+    params = table_defaults(EstimatorParams.from_yaml(EstimatorParams.default_yaml_path()))
+    (flight,) = split_flights(read_table(REALDATA / "adsb_opensky" / "toulouse_vor_calibration.csv"))
+    samples = flight_samples(flight.rows)[0]
+    t0 = min(s.stamp for s in samples)
+    r = run_holdout([s for s in samples if s.stamp - t0 < 1500.0], params, load_configured_model(params),
+                    "every5")
+    s = r.stats()
+    assert s["line"]["count"] >= 50
+    assert s["smoother"]["median"] <= 4.0 * s["line"]["median"], s
+    assert sum(r.restarts.values()) <= 30, r.restarts
