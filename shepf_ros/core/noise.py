@@ -56,9 +56,11 @@ between two fixes the fix's displacement less the input's (:func:`observe_fix_po
 divided by the input's speed, is the age change along the track [s]; across the track the same
 quotient holds the fixes' and the input's noise but no age. The age change's variance is the
 median of the along-track squares less that of the across-track ones, each over
-``CHI2_1_MEDIAN``, over the same window as the velocity noise; above ``CRUISE_SPEED`` only,
-after ``TIMING_MIN_PAIRS`` pairs. Over the fix period ``T_f`` it gives the walk rate
-``var_dtau / T_f``, which replaces :func:`timing_rate` where it is larger. A restart keeps
+``CHI2_1_MEDIAN``, over the same window as the velocity noise, less two standard errors (a
+lower confidence bound: on the Swiss day's 10 s rows the age change measured, ~0.1 s^2, is
+within its noise of the floor's 0.07 s^2, and raising Q to it made those flights 3 % worse);
+above ``CRUISE_SPEED`` only, after ``TIMING_MIN_PAIRS`` pairs. Over the fix period ``T_f`` it
+gives the walk rate ``var_dtau / T_f``, which replaces :func:`timing_rate` where it is larger. A restart keeps
 these estimates of the sources (:func:`carried`): the track restarts, the sensors do not.
 
 **Adapting R.** Variational-Bayes adaptive measurement noise (Särkkä & Nummenmaa 2009): per row
@@ -93,6 +95,10 @@ VB_TOLERANCE = 1e-4
 VELOCITY_NOISE_MIN_SAMPLES = 5  # second differences before their median replaces the model's velocity_var
 CHI2_1_MEDIAN = 0.4549364231195724  # median of a chi-square variable with one degree of freedom
 MAX_VELOCITY_NOISE_WINDOW = 10_000  # [samples] cap of the window kept for the median
+# relative standard error x sqrt(n) of a variance estimated as the median of n chi-square(1)
+# squares over CHI2_1_MEDIAN: 1 / (2 f(m) m), f the chi-square(1) density at its median m
+MEDIAN_VARIANCE_SE = 2.3327745748888433
+TIMING_CONFIDENCE = 2.0  # standard errors: the age change used is a lower confidence bound
 TIMING_MIN_PAIRS = 10  # fix pairs before the measured age change can raise the model's
 TIMING_MAX_GAP_S = 30.0  # [s] fixes further apart are not paired
 T_V_SMOOTHING = 0.1  # EWMA weight of a new interval in the velocity's and the fixes' period estimates
@@ -111,8 +117,8 @@ class NoiseState(NamedTuple):
     [s], NaN until two fixes; t_fix: stamp of the last fix [s], NaN until one; fix_ne (2,): the
     last fix, model frame n, e [m], NaN until one; moved (2,): the input's displacement since
     then [m]; tau_hist (W, 2): the last W squared along / across age changes [s^2], NaN until
-    seen, behind n_tau; var_dtau: the fixes' age change between fixes [s^2], NaN until
-    ``TIMING_MIN_PAIRS`` (:func:`observe_fix_position`).
+    seen, behind n_tau; var_dtau: a lower confidence bound of the variance of the fixes' age
+    change between fixes [s^2], NaN until ``TIMING_MIN_PAIRS`` (:func:`observe_fix_position`).
     """
 
     alpha: np.ndarray
@@ -167,9 +173,12 @@ def observe_fix_position(ns: NoiseState, t: float, ne: np.ndarray, adaptive: boo
     The fix's displacement from the last one, less the input's (``moved``), split along and
     across the input's direction and divided by its speed, is the change of the fixes' age
     along the track [s] (plus the fixes' noise and the input's error, on both axes). Its variance
-    is the median of the along-track squares less that of the across-track ones, over the
-    median of a chi-square with one degree of freedom (the module docstring's median estimate);
-    pairs below ``CRUISE_SPEED`` or more than ``TIMING_MAX_GAP_S`` apart are not used."""
+    is the median of the along-track squares less that of the across-track ones, each over the
+    median of a chi-square with one degree of freedom (the module docstring's median estimate),
+    less ``TIMING_CONFIDENCE`` standard errors of that difference (``MEDIAN_VARIANCE_SE``, the
+    two medians taken as independent), and at least 0: the model's floor is raised only by
+    what the data show with confidence. Pairs below ``CRUISE_SPEED`` or more than
+    ``TIMING_MAX_GAP_S`` apart are not used."""
     h = t - ns.t_fix
     ns2 = ns._replace(fix_ne=np.asarray(ne, float)[:2].copy(), moved=np.zeros(2))
     if not (adaptive and np.isfinite(ns.fix_ne[0]) and 0.0 < h <= TIMING_MAX_GAP_S):
@@ -184,8 +193,9 @@ def observe_fix_position(ns: NoiseState, t: float, ne: np.ndarray, adaptive: boo
     n_tau = min(ns.n_tau + 1, hist.shape[0])
     var_dtau = ns.var_dtau
     if n_tau >= TIMING_MIN_PAIRS:
-        med = np.median(hist[-n_tau:], axis=0) / CHI2_1_MEDIAN
-        var_dtau = max(0.0, float(med[0] - med[1]))
+        med = np.median(hist[-n_tau:], axis=0) / CHI2_1_MEDIAN  # (2,) along, across [s^2]
+        se = MEDIAN_VARIANCE_SE * float(np.hypot(*med)) / np.sqrt(n_tau)  # of their difference
+        var_dtau = max(0.0, float(med[0] - med[1]) - TIMING_CONFIDENCE * se)
     return ns2._replace(tau_hist=hist, n_tau=n_tau, var_dtau=var_dtau)
 
 

@@ -59,14 +59,18 @@ def test_age_change_equals_the_reference_and_is_consistent_with_the_simulated_on
     r = (np.diff(p, axis=0) - v * period) / speed  # (N-1, 2) [s]
     along = r @ UNIT
     across = r @ np.array([-UNIT[1], UNIT[0]])
-    c = stats.chi2(1).median()
-    reference = np.median(along**2) / c - np.median(across**2) / c
+    chi2 = stats.chi2(1)
+    c = chi2.median()
+    va, vc = np.median(along**2) / c, np.median(across**2) / c
+    # the lower confidence bound: a median's standard error is 1 / (2 f(m) sqrt(n)), f the
+    # density at the median m, so a variance's is va / (2 f(m) m sqrt(n)); two of them
+    se = np.hypot(va, vc) / (2 * chi2.pdf(c) * c * np.sqrt(window))
+    reference = va - vc - 2.0 * se
     assert ns.var_dtau == pytest.approx(reference, rel=1e-9)
-    # consistent: the change of two white ages has variance 2 sigma^2; each median variance has a
-    # relative standard error of ~2.3 % at 10,000 pairs (test_core_noise), along ~2.1 s^2
+    # consistent: the change of two white ages has variance 2 sigma^2, and the bound lies ~2 SE
+    # (~5 %) below it
     truth = 2 * age_sigma**2
-    se = 0.023 * (truth + 2 * (fix_sigma / speed) ** 2) * np.sqrt(2)
-    assert abs(ns.var_dtau - truth) < 3 * se, (ns.var_dtau, truth, se)
+    assert abs(va - vc - truth) < 3 * se and ns.var_dtau < truth, (va - vc, ns.var_dtau, truth, se)
 
 
 def test_without_an_age_the_estimate_is_near_zero_and_the_floor_stands():
@@ -78,7 +82,7 @@ def test_without_an_age_the_estimate_is_near_zero_and_the_floor_stands():
     t, p = straight_fixes(2_001, speed, period, 0.0, 15.0, seed=8)
     ns = feed(noise.initial_noise(model, settings), t, p, speed * UNIT)
     noise_var = 2 * (15.0 / speed) ** 2  # [s^2] of each component
-    assert abs(ns.var_dtau) < 3 * 0.05 * noise_var * np.sqrt(2)
+    assert 0.0 <= ns.var_dtau < 3 * 0.05 * noise_var * np.sqrt(2)
     kinds = np.array([ModeKind.HEADING_HOLD_CONSTANT_HEIGHT])
     untimed = dataclasses.replace(model, process=dataclasses.replace(model.process, timing=0.0))
     q = (noise.process_noise(ns, model, kinds, 0.1, speed)
@@ -148,9 +152,9 @@ def test_a_restart_keeps_the_sources_estimates_and_starts_r_and_the_pairing_afre
 def test_an_estimator_measures_the_age_change_of_its_fixes(model_name, method, learns):
     """The step wires the input and the fixes into the estimate: fixes every 5 s of a racetrack
     (legs of 100 fixes, north-east and back, 75 km) at 150 m/s whose positions are white ages of
-    0.7 s old; the estimate is consistent with 2 x 0.49 s^2 (2,000 pairs, 20 of them across a
-    reversal: ~5 % standard error). Only an adaptive method with a model that has a timing term
-    measures it."""
+    0.7 s old; the estimate, a bound 2 standard errors (~10 %) below the age change, is within
+    3 standard errors of that bound under 2 x 0.49 s^2 (2,000 pairs, 20 of them across a
+    reversal). Only an adaptive method with a model that has a timing term measures it."""
     from shepf_ros.core.estimators import make_estimator
     from shepf_ros.core.geodesy import Datum, ned_to_geodetic
     from shepf_ros.core.types import Measurement
@@ -179,4 +183,5 @@ def test_an_estimator_measures_the_age_change_of_its_fixes(model_name, method, l
         return
     assert ns.n_tau == window - 1  # the start's fix is not paired
     truth = 2 * age**2
-    assert abs(ns.var_dtau - truth) < 3 * 0.055 * truth, (ns.var_dtau, truth)
+    se = 2.33 * truth / np.sqrt(window - 1)  # the along-track median's; the across one is ~0
+    assert abs(ns.var_dtau - (truth - 2 * se)) < 3 * se * np.sqrt(2), (ns.var_dtau, truth, se)
