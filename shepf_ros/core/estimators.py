@@ -168,8 +168,8 @@ class HybridEstimator:
         return None if self.state is None else self.state.noise
 
     def adopt_source_noise(self, old: noise.NoiseState) -> None:
-        """After :meth:`initialize`: take the noise estimates of the sources from ``old``, the
-        noise of a stopped filter of the same sources (a restart; ``noise.carried``)."""
+        """After :meth:`initialize`: take what ``noise.carried`` keeps (the measured age change)
+        from ``old``, the noise of a stopped filter of the same sources (a restart)."""
         if self.state is None:
             raise ValueError("estimator not initialised: call initialize() or initialize_from_fix() first")
         self.state = self.state._replace(noise=noise.carried(self.state.noise, old))

@@ -61,7 +61,7 @@ lower confidence bound: on the Swiss day's 10 s rows the age change measured, ~0
 within its noise of the floor's 0.07 s^2, and raising Q to it made those flights 3 % worse);
 above ``CRUISE_SPEED`` only, after ``TIMING_MIN_PAIRS`` pairs. Over the fix period ``T_f`` it
 gives the walk rate ``var_dtau / T_f``, which replaces :func:`timing_rate` where it is larger. A restart keeps
-these estimates of the sources (:func:`carried`): the track restarts, the sensors do not.
+the measured age change (:func:`carried`): the track restarts, the source's timing does not.
 
 **Adapting R.** Variational-Bayes adaptive measurement noise (Särkkä & Nummenmaa 2009): per row
 (north, east, GNSS up, baro) an inverse-gamma posterior ``IG(alpha, beta)`` on a *scale* ``s``
@@ -153,10 +153,12 @@ def initial_noise(model: HybridModel, settings: FilterSettings) -> NoiseState:
 
 
 def carried(fresh: NoiseState, old: NoiseState) -> NoiseState:
-    """A restarted filter's noise: ``fresh``'s R scales and fix pairing, ``old``'s estimates of
-    the sources (velocity noise, sample periods, the fixes' age change): the track restarts,
-    the sensors are the same."""
-    return old._replace(alpha=fresh.alpha, beta=fresh.beta, fix_ne=fresh.fix_ne, moved=fresh.moved)
+    """A restarted filter's noise: ``fresh``, with the age change ``old`` measured (its pairs
+    and estimate). The track restarts, the source's timing does not; measured on the
+    Toulouse rows (a restart every ~30 s) the estimate otherwise never reached its 10 pairs.
+    The rest restarts from the priors: keeping the velocity noise and the sample periods too
+    made the Swiss day's filter closer on 40 % of the fixes only (paired, p 2e-5)."""
+    return fresh._replace(tau_hist=old.tau_hist, n_tau=old.n_tau, var_dtau=old.var_dtau)
 
 
 def advance_input(ns: NoiseState, w: np.ndarray, dt: float) -> NoiseState:

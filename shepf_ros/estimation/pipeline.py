@@ -117,7 +117,7 @@ class EstimationPipeline:
         self._height = TrackLoss(self.params.track_loss_fixes, self.params.track_loss_s)  # the baro's
         self._lost_at: float | None = None  # stamp [s] of the fix that last showed a lost track
         self._last_altitude: tuple[float, float] | None = None  # (stamp, alt) for a start without height
-        self._source_noise = None  # the stopped filter's NoiseState: its sources' estimates go on
+        self._source_noise = None  # the stopped filter's NoiseState: its measured age change goes on
 
     def _datum_from_config(self, datum) -> Datum | None:
         if datum:

@@ -128,7 +128,7 @@ def test_the_estimate_waits_for_enough_pairs_and_skips_slow_far_and_non_adaptive
     assert feed(noise.initial_noise(model, settings), tf, pf, speed * UNIT).n_tau == 0
 
 
-def test_a_restart_keeps_the_sources_estimates_and_starts_r_and_the_pairing_afresh():
+def test_a_restart_keeps_the_measured_age_change_and_nothing_else():
     model = load_model("aircraft")
     settings = model.filter_defaults
     speed = 200.0
@@ -137,13 +137,12 @@ def test_a_restart_keeps_the_sources_estimates_and_starts_r_and_the_pairing_afre
     for k in range(6):
         old = noise.observe_velocity(old, 300.0 + k, np.array([150.0 + k * k, 10.0, 0.0]), settings, True)
     old = old._replace(alpha=old.alpha * 3.0, beta=old.beta * 7.0)
+    assert np.isfinite(old.var_dtau) and np.isfinite(old.t_f)
     fresh = noise.initial_noise(model, settings)
     new = noise.carried(fresh, old)
-    for kept in ("var_v", "n_dd", "t_v", "v_hist", "dd_hist", "t_f", "t_fix",
-                 "tau_hist", "n_tau", "var_dtau"):
-        np.testing.assert_array_equal(getattr(new, kept), getattr(old, kept), err_msg=kept)
-    for restarted in ("alpha", "beta", "fix_ne", "moved"):
-        np.testing.assert_array_equal(getattr(new, restarted), getattr(fresh, restarted), err_msg=restarted)
+    for name in noise.NoiseState._fields:
+        kept = name in ("tau_hist", "n_tau", "var_dtau")
+        np.testing.assert_array_equal(getattr(new, name), getattr(old if kept else fresh, name), err_msg=name)
 
 
 @pytest.mark.parametrize("model_name, method, learns", [("aircraft", "asr_ukf", True),
