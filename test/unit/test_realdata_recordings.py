@@ -132,11 +132,10 @@ def test_rega_helicopter_predicts_held_out_fixes_about_as_well_as_the_straight_l
 
 def test_noisy_takeoff_bag_predicts_held_out_fixes_no_worse_than_the_straight_line():
     """Every 5th fix held out, defaults, on the forward-filled take-off (positions repeated for
-    seconds). Measured at this commit (median filter / smoother / line): 11.9 / 13.1 / 12.1 m
-    (12.6 m before its restart kept the sources' noise, M8: paired, p 0.78). The smoother was
-    13.6 m while the protocol left a held-out fix's repeats in the replay (the first of them
-    then a new, stale fix: decisions E17). Guards: the filter within 5 % of the line, the
-    smoother within 10 % (issue 16's 0.9x is not met on this flight)."""
+    seconds). Measured at this commit (median filter / smoother / line): 11.9 / 12.6 / 12.1 m.
+    The smoother was 13.6 m while the protocol left a held-out fix's repeats in the replay (the
+    first of them then a new, stale fix: decisions E17). Guards: the filter within 5 % of the
+    line, the smoother within 10 % (issue 16's 0.9x is not met on this flight)."""
     s = adsb_bag_holdout_stats("noisy_takeoff")
     assert s["line"]["count"] >= 80
     assert s["filter"]["median"] <= 1.05 * s["line"]["median"], s
@@ -227,7 +226,7 @@ def test_toulouse_rows_seconds_off_their_stamps_keep_the_track_with_the_measured
     held out, the table defaults. Its positions are 1-2 s off their stamps; the measured age
     change (noise.observe_fix_position, decisions M8) raises the timing noise where it is
     confidently above the model's floor. Measured at this commit (filter / smoother / line
-    median): 135 / 99 / 24.5 m, 32 restarts; before M8 150 / 154 / 24.5 m, 43 restarts. The
+    median): 135 / 92 / 24.5 m, 28 restarts; before M8 150 / 154 / 24.5 m, 43 restarts. The
     product does not beat the line here: 42 % of the rows are interpolated between sparser
     positions, where the line is exact. Guards: the smoother within 5x the line (6.3x before)
     and at most 38 restarts."""
