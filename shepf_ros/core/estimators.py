@@ -62,10 +62,16 @@ def step_context(model: HybridModel, observer: Observer, state: EstimatorState, 
     return _maps(model, observer, state, u, dt)._replace(held_s=held_s, span_s=span_s)
 
 
+def _ground_velocity(model: HybridModel, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """The input's velocity (3,) [m/s], local NED, less the estimate ``x``'s velocity biases."""
+    layout = model.layout
+    return u[:3] - (x[layout.indices_of(("bv_n", "bv_e", "bv_d"))] if layout.has("bv_n") else 0.0)
+
+
 def _maps(model: HybridModel, observer: Observer, state: EstimatorState, u: np.ndarray,
           dt: float) -> bank.StepContext:
     x = state.x
-    v = u[:3] - (x[model.layout.indices_of(("bv_n", "bv_e", "bv_d"))] if model.layout.has("bv_n") else 0.0)
+    v = _ground_velocity(model, x, u)
     if kernels.enabled() and model.projection == "tangent_plane":  # the same maps, compiled
         maps = np.empty((3, 3, 3))
         kernels.input_maps(np.ascontiguousarray(x[:3], float), np.ascontiguousarray(v, float), float(dt),
@@ -102,12 +108,12 @@ def step(model: HybridModel, observer: Observer, cfg: FilterConfig, state: Estim
     ns = state.noise
     if y is not None and y.velocity is not None:
         ns = noise.observe_velocity(ns, t, y.velocity, cfg.settings, cfg.adaptive)
-    w = ctx.A_mid @ (u[:3] - (state.x[model.layout.indices_of(("bv_n", "bv_e", "bv_d"))]
-                                if model.layout.has("bv_n") else 0.0))
-    ns = noise.advance_input(ns, w, dt)
+    measures_timing = cfg.adaptive and model.process.timing > 0  # the fixes' age change (noise.py)
+    if measures_timing:
+        ns = noise.advance_input(ns, ctx.A_mid @ _ground_velocity(model, state.x, u), dt)
     if y is not None and math.isfinite(y.lat_deg):
-        ns = noise.observe_fix_position(ns, t, _fix_ne(model, observer, y, state.x),
-                                        cfg.adaptive and model.process.timing > 0)
+        if measures_timing:
+            ns = noise.observe_fix_position(ns, t, _fix_ne(model, observer, y, state.x))
         ns = noise.observe_fix(ns, t)
     if y is not None and not model.track_measurement and y.velocity is not None:
         y = dataclasses.replace(y, velocity=None)
@@ -116,8 +122,7 @@ def step(model: HybridModel, observer: Observer, cfg: FilterConfig, state: Estim
         b, ns, out = rbpf.step(model, observer, cfg, state.bank, ns, ctx, y, gate, rng, record)
     else:
         b, ns, out = imm.step(model, observer, cfg, state.bank, ns, ctx, y, gate, record)
-    layout = model.layout
-    v = u[:3] - (out.x[layout.indices_of(("bv_n", "bv_e", "bv_d"))] if layout.has("bv_n") else 0.0)
+    v = _ground_velocity(model, out.x, u)
     new = EstimatorState(t, b, ns, out.x, out.P, state.n_fallback + out.n_fallback)
     return new, StepResult(out, ctx.A_end @ v)
 

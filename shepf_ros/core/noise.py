@@ -169,8 +169,9 @@ def advance_input(ns: NoiseState, w: np.ndarray, dt: float) -> NoiseState:
     return ns._replace(moved=ns.moved + w[:2] * dt)
 
 
-def observe_fix_position(ns: NoiseState, t: float, ne: np.ndarray, adaptive: bool) -> NoiseState:
-    """A fix at ``t`` [s] at ne (2,) [m] (model frame); call before :func:`observe_fix`.
+def observe_fix_position(ns: NoiseState, t: float, ne: np.ndarray) -> NoiseState:
+    """A fix at ``t`` [s] at ne (2,) [m] (model frame); call before :func:`observe_fix`, and
+    only for an adaptive method of a model with a timing term (the step decides).
 
     The fix's displacement from the last one, less the input's (``moved``), split along and
     across the input's direction and divided by its speed, is the change of the fixes' age
@@ -183,7 +184,7 @@ def observe_fix_position(ns: NoiseState, t: float, ne: np.ndarray, adaptive: boo
     ``TIMING_MAX_GAP_S`` apart are not used."""
     h = t - ns.t_fix
     ns2 = ns._replace(fix_ne=np.asarray(ne, float)[:2].copy(), moved=np.zeros(2))
-    if not (adaptive and np.isfinite(ns.fix_ne[0]) and 0.0 < h <= TIMING_MAX_GAP_S):
+    if not (np.isfinite(ns.fix_ne[0]) and 0.0 < h <= TIMING_MAX_GAP_S):
         return ns2
     speed = float(np.hypot(*ns.moved)) / h
     if speed < CRUISE_SPEED:

@@ -34,7 +34,7 @@ def straight_fixes(n: int, speed: float, period_s: float, age_sigma_s: float, fi
     return t, p
 
 
-def feed(ns, t, p, velocity, adaptive=True):
+def feed(ns, t, p, velocity):
     """The fixes to ``ns`` as an estimator's step does: the input's displacement in steps of a
     fifth of the interval, then the fix."""
     for k in range(len(t)):
@@ -42,7 +42,7 @@ def feed(ns, t, p, velocity, adaptive=True):
             h = (t[k] - t[k - 1]) / 5
             for _ in range(5):
                 ns = noise.advance_input(ns, velocity, h)
-        ns = noise.observe_fix_position(ns, float(t[k]), p[k], adaptive)
+        ns = noise.observe_fix_position(ns, float(t[k]), p[k])
         ns = noise.observe_fix(ns, float(t[k]))
     return ns
 
@@ -110,7 +110,8 @@ def test_a_measured_age_change_above_the_floor_sets_the_timing_noise():
     np.testing.assert_allclose(no_estimate[:, :2] - q0[:, :2], rate * speed**2 * dt, rtol=1e-9)
 
 
-def test_the_estimate_waits_for_enough_pairs_and_skips_slow_far_and_non_adaptive_ones():
+def test_the_estimate_waits_for_enough_pairs_and_skips_slow_and_far_ones():
+    """(Which methods and models measure at all is the step's: the estimator test below.)"""
     model = load_model("aircraft")
     settings = model.filter_defaults
     speed = 200.0
@@ -118,8 +119,6 @@ def test_the_estimate_waits_for_enough_pairs_and_skips_slow_far_and_non_adaptive
     short = feed(noise.initial_noise(model, settings), t[:-1], p[:-1], speed * UNIT)
     assert short.n_tau == noise.TIMING_MIN_PAIRS - 1 and np.isnan(short.var_dtau)
     assert np.isfinite(feed(noise.initial_noise(model, settings), t, p, speed * UNIT).var_dtau)
-    off = feed(noise.initial_noise(model, settings), t, p, speed * UNIT, adaptive=False)
-    assert off.n_tau == 0 and np.isnan(off.var_dtau)
     slow = noise.CRUISE_SPEED * 0.9
     ts, ps = straight_fixes(noise.TIMING_MIN_PAIRS + 1, slow, 1.0, 0.0, 0.0, seed=2)
     assert feed(noise.initial_noise(model, settings), ts, ps, slow * UNIT).n_tau == 0
