@@ -14,7 +14,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from . import kernels, noise
-from .dynamics import propagate
+from .dynamics import CRUISE_SPEED, propagate
 from .filter_config import FilterConfig, FilterSettings
 from .geodesy import MEAN_EARTH_RADIUS, _ned_rotation, geodetic_to_ecef, radii_of_curvature
 from .hybrid_model import HybridModel
@@ -251,6 +251,9 @@ def update(model: HybridModel, observer: Observer, cfg: FilterConfig, ns: NoiseS
                                  layout.residual)
     reported = y.reported_variances()
     ref = noise.reference_variances(model, reported, rows)
+    to_track, known = _along_track(ns, model, rows, ctx)
+    if to_track is not None:
+        ref = _variances_in_track_axes(ref, to_track, rows)
     R = noise.measurement_variances(ns, model, rows, ref, reported, speeds, cfg.adaptive)
     if TRACK in rows:
         x2, S2 = _set_psi_from_track(x, S, y, ctx, observer, float(R[list(rows).index(TRACK)]))
@@ -258,11 +261,13 @@ def update(model: HybridModel, observer: Observer, cfg: FilterConfig, ns: NoiseS
             x, S = x2, S2
             pm = predict_measurement(x, S, lambda X: observer.predict(X, y, rows, ctx.A_end, ctx.u[:3]), sw,
                                      layout.residual)
+    if to_track is not None:
+        pm = _in_track_axes(pm, to_track)
     r = yv - pm.zm  # (B, m)
     rbar = w_prior @ r
     dr = r - rbar
     spread = np.einsum("b,bij->ij", w_prior, pm.Pzz + dr[:, :, None] * dr[:, None, :])  # (m, m)
-    Pyy = spread + np.diag(R)
+    Pyy = spread + np.diag(R + known)
     nis = float(rbar @ np.linalg.solve(Pyy, rbar))
     refused = np.zeros(rows.size, dtype=bool)
     names: list[str] = []
@@ -280,17 +285,20 @@ def update(model: HybridModel, observer: Observer, cfg: FilterConfig, ns: NoiseS
             return MeasurementResult(x, S, np.zeros(x.shape[0]), nis, rows.size, rejected, ns, 0,
                                      tuple(names))
         rows, yv, ref, R, r, rbar = rows[keep], yv[keep], ref[keep], R[keep], r[:, keep], rbar[keep]
+        known = known[keep]
         spread = spread[np.ix_(keep, keep)]
         pm = _keep_rows(pm, keep)
     if cfg.adaptive:
-        ns, R_vb = noise.vb_update(ns, model, cfg.settings, rows, ref, reported, rbar, np.diag(spread))
+        ns, R_vb = noise.vb_update(ns, model, cfg.settings, rows, ref, reported, rbar, np.diag(spread), known)
         R = np.where(np.isnan(R_vb), R, R_vb)
+    R = R + known
     if isinstance(pm, _KernelPrediction):
         keep_rows = None if not refused.any() else keep
 
         def reference(f):  # the numpy reference's prediction for the filters f
             p = predict_measurement(x[f], S[f], lambda X: observer.predict(X, y, all_rows, ctx.A_end,
                                                                            ctx.u[:3]), sw, layout.residual)
+            p = p if to_track is None else _in_track_axes(p, to_track)
             return p if keep_rows is None else _keep_rows(p, keep_rows)
 
         all_rows = observer.rows(y, ctx.A_end, ctx.u[:3])
@@ -299,6 +307,45 @@ def update(model: HybridModel, observer: Observer, cfg: FilterConfig, ns: NoiseS
         x_post, S_post, Sy, n_fb = measurement_update(x, S, pm, yv, R[None, :], sw, layout.normalize)
         log_lik = log_normal(r, Sy)
     return MeasurementResult(x_post, S_post, log_lik, nis, rows.size, rejected, ns, n_fb, tuple(names))
+
+
+def _along_track(ns: NoiseState, model: HybridModel, rows: np.ndarray, ctx: StepContext):
+    """Where the fixes' age has a white part (noise.timing_noise) and the step has a fix and
+    an input at ``CRUISE_SPEED`` or more: the map (m, m) that turns the fix's north / east rows
+    into along / across the input's direction (the other rows unchanged), and the white age's
+    variance per row (m,) [m^2], ``r V^2`` on the along-track row. Else (None, zeros)."""
+    known = np.zeros(rows.size)
+    white = noise.timing_noise(ns, model)[1]
+    if not (white > 0.0 and NORTH in rows):
+        return None, known
+    w = ctx.A_end @ ctx.u[:3]  # the input velocity in the model frame [m/s]
+    v = float(np.hypot(w[0], w[1]))
+    if v < CRUISE_SPEED:
+        return None, known
+    k = int(np.flatnonzero(rows == NORTH)[0])  # the fix's north row; its east row follows
+    to_track = np.eye(rows.size)
+    to_track[k:k + 2, k:k + 2] = np.array([[w[0], w[1]], [-w[1], w[0]]]) / v
+    known[k] = white * v * v
+    return to_track, known
+
+
+def _variances_in_track_axes(ref: np.ndarray, to_track: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Reference variances (m,) of independent rows as the diagonal of
+    ``to_track diag(ref) to_track^T`` (exact for the fix's rows where north and east report the
+    same variance, as ADS-B does); only the fix's two rows change (the others may be NaN)."""
+    k = int(np.flatnonzero(rows == NORTH)[0])
+    out = ref.copy()
+    out[k:k + 2] = (to_track[k:k + 2, k:k + 2] ** 2) @ ref[k:k + 2]
+    return out
+
+
+def _in_track_axes(pm, to_track: np.ndarray):
+    """The predicted measurement of rows mapped by ``to_track`` (m, m): means, deviations, spreads."""
+    zm, Pzz, Pxz = pm.zm @ to_track.T, to_track @ pm.Pzz @ to_track.T, pm.Pxz @ to_track.T
+    if isinstance(pm, _KernelPrediction):  # Dz by tiles (tiles, 2n+1, m, TILE)
+        Dz = np.ascontiguousarray(np.einsum("jm,tpmx->tpjx", to_track, pm.Dz))
+        return _KernelPrediction(zm, Dz, Pzz, Pxz)
+    return PredictedMeasurement(zm, pm.Dz @ to_track.T, pm.Dx, Pzz, Pxz)
 
 
 class _KernelPrediction(NamedTuple):

@@ -63,6 +63,23 @@ above ``CRUISE_SPEED`` only, after ``TIMING_MIN_PAIRS`` pairs. Over the fix peri
 gives the walk rate ``var_dtau / T_f``, which replaces :func:`timing_rate` where it is larger. A restart keeps
 the measured age change (:func:`carried`): the track restarts, the source's timing does not.
 
+**The white part of the age, along the track in R.** A random walk lets the track follow every
+fix; an age that is new at every fix (white: the Swiss day's 10 s rows, an airliner's raw
+frames) is better averaged. A white part of variance ``r`` makes two consecutive age changes
+anti-correlated, so that the change over two fix intervals, ``gamma_2``, is less than twice the
+change over one, ``gamma_1``: ``r = (2 gamma_1 - gamma_2) / 2`` (a walk plus white noise fitted
+to the age's variogram at one and two fix intervals). Both are measured as the age change is,
+from the same pairs and from the pairs two fixes apart (:func:`observe_fix_position`). The
+estimate is the point estimate, at least 0, not a confidence bound as the age change's: it
+moves variance between Q and R and leaves their sum over a fix period as it was (with a bound
+1 or 2 standard errors below it the Swiss day kept a half or a tenth of the gain, decisions.md
+M9). :func:`timing_noise` splits the age change over one fix period ``gamma_1`` (the floor, or
+the measured change where larger) into the white part ``r`` (at most ``gamma_1 / 2``), which
+the fix's along-track row takes as variance ``r V^2`` (``bank.update`` turns the fix's rows to
+along and across the input's direction for it), and the walk ``gamma_1 - 2 r``, which Q takes.
+Until measured the age is all walk (M7). A velocity error that grows over the two intervals
+raises ``gamma_2`` and so lowers ``r``: an input that drifts keeps the walk.
+
 **Adapting R.** Variational-Bayes adaptive measurement noise (Särkkä & Nummenmaa 2009): per row
 (north, east, GNSS up, baro) an inverse-gamma posterior ``IG(alpha, beta)`` on a *scale* ``s``
 of a reference variance ``r_ref`` (the variance the measurement reports, else the model's R0),
@@ -76,7 +93,10 @@ the step's predicted moments (exact for a linear row): ``R = (beta / alpha) r_re
 scale never goes below the model's ``reported_scale_min`` (1: a receiver that says 2 m is never
 trusted to 0.5 m; below 1 for sources whose report is a bound, not an estimate: an ADS-B NACp,
 or a fixed guess written by a converter); ``r_max`` caps R. The rows are treated as
-independent (diagonal R), as the paper's ``diag(diag(.))``.
+independent (diagonal R), as the paper's ``diag(diag(.))``. Where the fix's rows are along and
+across the track (the white age above), the north and east scales are those of the along- and
+across-track rows, and the white age's ``r V^2`` is a known part of the along-track row's
+noise: the update then takes the adapted part's posterior second moment (:func:`vb_update`).
 """
 from __future__ import annotations
 
@@ -118,7 +138,12 @@ class NoiseState(NamedTuple):
     last fix, model frame n, e [m], NaN until one; moved (2,): the input's displacement since
     then [m]; tau_hist (W, 2): the last W squared along / across age changes [s^2], NaN until
     seen, behind n_tau; var_dtau: a lower confidence bound of the variance of the fixes' age
-    change between fixes [s^2], NaN until ``TIMING_MIN_PAIRS`` (:func:`observe_fix_position`).
+    change between fixes [s^2], NaN until ``TIMING_MIN_PAIRS`` (:func:`observe_fix_position`);
+    fix_before (2,), moved_before (2,), h_before: the fix before the last (n, e [m], NaN until
+    seen), the input's displacement from it to the last one [m] and their interval [s];
+    tau_hist (W, 4) holds the squares over one fix interval (along, across), then over two;
+    white_tau: the white part of the age [s^2], NaN until ``TIMING_MIN_PAIRS`` pairs two fixes
+    apart.
     """
 
     alpha: np.ndarray
@@ -132,9 +157,13 @@ class NoiseState(NamedTuple):
     t_fix: float = np.nan
     fix_ne: np.ndarray = np.full(2, np.nan)  # never written in place: the default is shared
     moved: np.ndarray = np.zeros(2)
-    tau_hist: np.ndarray = np.full((1, 2), np.nan)
+    tau_hist: np.ndarray = np.full((1, 4), np.nan)
     n_tau: int = 0
     var_dtau: float = np.nan
+    fix_before: np.ndarray = np.full(2, np.nan)  # never written in place: the default is shared
+    moved_before: np.ndarray = np.zeros(2)
+    h_before: float = np.nan
+    white_tau: float = np.nan
 
 
 def initial_noise(model: HybridModel, settings: FilterSettings) -> NoiseState:
@@ -149,16 +178,17 @@ def initial_noise(model: HybridModel, settings: FilterSettings) -> NoiseState:
     window = int(min(settings.velocity_noise_window, MAX_VELOCITY_NOISE_WINDOW))
     return NoiseState(np.full(4, a0), a0 * s0, model.velocity_var.astype(float).copy(), 0,
                       model.dt_nominal, np.full((3, 4), np.nan), np.full((max(window, 1), 3), np.nan),
-                      tau_hist=np.full((max(window, 1), 2), np.nan))
+                      tau_hist=np.full((max(window, 1), 4), np.nan))
 
 
 def carried(fresh: NoiseState, old: NoiseState) -> NoiseState:
     """A restarted filter's noise: ``fresh``, with the age change ``old`` measured (its pairs
-    and estimate). The track restarts, the source's timing does not; measured on the
+    and estimates). The track restarts, the source's timing does not; measured on the
     Toulouse rows (a restart every ~30 s) the estimate otherwise never reached its 10 pairs.
     The rest restarts from the priors: keeping the velocity noise and the sample periods too
     made the Swiss day's filter closer on 40 % of the fixes only (paired, p 2e-5)."""
-    return fresh._replace(tau_hist=old.tau_hist, n_tau=old.n_tau, var_dtau=old.var_dtau)
+    return fresh._replace(tau_hist=old.tau_hist, n_tau=old.n_tau, var_dtau=old.var_dtau,
+                          white_tau=old.white_tau)
 
 
 def advance_input(ns: NoiseState, w: np.ndarray, dt: float) -> NoiseState:
@@ -181,25 +211,52 @@ def observe_fix_position(ns: NoiseState, t: float, ne: np.ndarray) -> NoiseState
     less ``TIMING_CONFIDENCE`` standard errors of that difference (``MEDIAN_VARIANCE_SE``, the
     two medians taken as independent), and at least 0: the model's floor is raised only by
     what the data show with confidence. Pairs below ``CRUISE_SPEED`` or more than
-    ``TIMING_MAX_GAP_S`` apart are not used."""
+    ``TIMING_MAX_GAP_S`` apart are not used. The same from the fix before the last gives the
+    change over two intervals, and with it the white part of the age (module docstring)."""
     h = t - ns.t_fix
-    ns2 = ns._replace(fix_ne=np.asarray(ne, float)[:2].copy(), moved=np.zeros(2))
+    ne = np.asarray(ne, float)[:2].copy()
+    ns2 = ns._replace(fix_ne=ne, moved=np.zeros(2), fix_before=ns.fix_ne, moved_before=ns.moved, h_before=h)
     if not (np.isfinite(ns.fix_ne[0]) and 0.0 < h <= TIMING_MAX_GAP_S):
+        return ns2._replace(fix_before=np.full(2, np.nan))
+    one = _age_change_squares(ne - ns.fix_ne, ns.moved, h)
+    if one is None:
         return ns2
-    speed = float(np.hypot(*ns.moved)) / h
-    if speed < CRUISE_SPEED:
-        return ns2
-    along = ns.moved / (speed * h)  # (2,) unit
-    dp = (ns2.fix_ne - ns.fix_ne - ns.moved) / speed  # (2,) [s]
-    sq = np.array([dp @ along, dp[1] * along[0] - dp[0] * along[1]]) ** 2  # (2,) [s^2]
-    hist = np.concatenate([ns.tau_hist[1:], sq[None]])
+    two = None
+    if np.isfinite(ns.fix_before[0]):
+        two = _age_change_squares(ne - ns.fix_before, ns.moved + ns.moved_before, h + ns.h_before)
+    hist = np.concatenate([ns.tau_hist[1:], np.r_[one, two if two is not None else (np.nan, np.nan)][None]])
     n_tau = min(ns.n_tau + 1, hist.shape[0])
-    var_dtau = ns.var_dtau
-    if n_tau >= TIMING_MIN_PAIRS:
-        med = np.median(hist[-n_tau:], axis=0) / CHI2_1_MEDIAN  # (2,) along, across [s^2]
-        se = MEDIAN_VARIANCE_SE * float(np.hypot(*med)) / np.sqrt(n_tau)  # of their difference
-        var_dtau = max(0.0, float(med[0] - med[1]) - TIMING_CONFIDENCE * se)
-    return ns2._replace(tau_hist=hist, n_tau=n_tau, var_dtau=var_dtau)
+    if n_tau < TIMING_MIN_PAIRS:
+        return ns2._replace(tau_hist=hist, n_tau=n_tau)
+    g1, se1 = _age_change_variance(hist[-n_tau:, :2])
+    var_dtau = max(0.0, g1 - TIMING_CONFIDENCE * se1)
+    pairs_two = hist[-n_tau:, 2:]
+    pairs_two = pairs_two[np.isfinite(pairs_two[:, 0])]
+    white_tau = ns.white_tau
+    if pairs_two.shape[0] >= TIMING_MIN_PAIRS:
+        g2 = _age_change_variance(pairs_two)[0]
+        white_tau = max(0.0, (2.0 * g1 - g2) / 2.0)  # the point estimate (module docstring)
+    return ns2._replace(tau_hist=hist, n_tau=n_tau, var_dtau=var_dtau, white_tau=white_tau)
+
+
+def _age_change_squares(d_fix: np.ndarray, d_input: np.ndarray, h: float) -> np.ndarray | None:
+    """The fixes' displacement d_fix (2,) [m] less the input's d_input (2,) [m] over h [s],
+    squared along and across the input's direction after division by its speed: (2,) [s^2];
+    None below ``CRUISE_SPEED``."""
+    speed = float(np.hypot(*d_input)) / h
+    if speed < CRUISE_SPEED:
+        return None
+    along = d_input / (speed * h)  # (2,) unit
+    dp = (d_fix - d_input) / speed  # (2,) [s]
+    return np.array([dp @ along, dp[1] * along[0] - dp[0] * along[1]]) ** 2
+
+
+def _age_change_variance(sq: np.ndarray) -> tuple[float, float]:
+    """Squares (k, 2) along, across [s^2] -> the age change's variance (the difference of their
+    median estimates) [s^2] and its standard error [s^2]."""
+    med = np.median(sq, axis=0) / CHI2_1_MEDIAN  # (2,) along, across [s^2]
+    se = MEDIAN_VARIANCE_SE * float(np.hypot(*med)) / np.sqrt(sq.shape[0])  # the two taken as independent
+    return float(med[0] - med[1]), se
 
 
 def observe_velocity(ns: NoiseState, t: float, v: np.ndarray, settings: FilterSettings,
@@ -269,6 +326,22 @@ def timing_rate(q: float, t_c: float, t_f: float) -> float:
     return q * -np.expm1(-x) / x
 
 
+def timing_noise(ns: NoiseState, model: HybridModel) -> tuple[float, float]:
+    """The fixes' age as (walk rate [s^2/s] for Q, white part [s^2] for the fix's along-track
+    row) (module docstring): the change over one fix period, the floor's or the measured one
+    where larger, less twice the white part measured (at most half of it). Without a fix period
+    yet: the floor's rate and no white part; a model without a timing term has neither."""
+    p = model.process
+    rate = timing_rate(p.timing, p.timing_correlation, ns.t_f)
+    if p.timing <= 0 or not (np.isfinite(ns.t_f) and ns.t_f > 0):
+        return rate, 0.0
+    change = rate * ns.t_f  # [s^2] over one fix period
+    if np.isfinite(ns.var_dtau):
+        change = max(change, ns.var_dtau)  # the age change the fixes show, where larger
+    white = min(ns.white_tau, 0.5 * change) if np.isfinite(ns.white_tau) else 0.0
+    return (change - 2.0 * white) / ns.t_f, white
+
+
 def held_velocity_variance(q_a: float, dt: float, held_s: float, span_s: float) -> float:
     """Position variance [m^2] a step of dt [s] adds per axis from the velocity's error between
     and after its samples (module docstring): interpolated between two samples ``span_s`` [s]
@@ -289,9 +362,7 @@ def process_noise(ns: NoiseState, model: HybridModel, kind: np.ndarray, dt: floa
     q = np.zeros((B, layout.dim))
     var_vh = 0.5 * (ns.var_v[0] + ns.var_v[1])
     held = held_velocity_variance(p.acceleration, dt, held_s, span_s)
-    timing = timing_rate(p.timing, p.timing_correlation, ns.t_f)  # [s^2/s]
-    if p.timing > 0 and np.isfinite(ns.var_dtau) and np.isfinite(ns.t_f) and ns.t_f > 0:
-        timing = max(timing, ns.var_dtau / ns.t_f)  # the age change the fixes show, where larger
+    timing = timing_noise(ns, model)[0]  # [s^2/s]
     q[:, 0] = q[:, 1] = (var_vh * ns.t_v + p.horizontal + timing * speed**2) * dt + held
     q[:, 2] = np.where(mode_kind.level(kind), p.level * dt, (ns.var_v[2] * ns.t_v + p.vertical) * dt + held)
     lateral = (p.lateral_acceleration / max(speed, V_MIN)) ** 2  # a slow vehicle turns at will
@@ -336,11 +407,15 @@ def measurement_variances(ns: NoiseState, model: HybridModel, rows: np.ndarray, 
 
 
 def vb_update(ns: NoiseState, model: HybridModel, settings: FilterSettings, rows: np.ndarray, ref: np.ndarray,
-              reported: np.ndarray, r: np.ndarray, Pzz: np.ndarray) -> tuple[NoiseState, np.ndarray]:
+              reported: np.ndarray, r: np.ndarray, Pzz: np.ndarray,
+              known: np.ndarray | None = None) -> tuple[NoiseState, np.ndarray]:
     """VB update of the R scales of ``rows`` (module docstring); the track and turn-rate rows are not adapted.
 
-    ref (m,) reference variances, r (m,) innovations, Pzz (m,) predicted spread of the rows.
-    Returns the new state and the variances (m,) to fuse the measurement with.
+    ref (m,) reference variances, r (m,) innovations, Pzz (m,) predicted spread of the rows;
+    known (m,) a further noise variance of the rows that is not adapted (the white age along the
+    track), independent of the adapted one: the update takes the adapted part's posterior second
+    moment, ``e^2 + R (S - R) / S`` with ``e = R r / S`` and ``S = Pzz + R + known``. Returns the
+    new state and the adapted variances (m,) (the rows' noise is these plus ``known``).
     """
     rho = settings.forgetting_factor
     alpha, beta = ns.alpha.copy(), ns.beta.copy()
@@ -354,10 +429,11 @@ def vb_update(ns: NoiseState, model: HybridModel, settings: FilterSettings, rows
         b0 = rho * beta[row]
         floor = model.reported_scale_min
         R = _bounded(beta[row] / alpha[row], ref[k], has_report, model.r_max[row], floor)
+        c = 0.0 if known is None else float(known[k])
         for _ in range(VB_ITERATIONS):
-            S = Pzz[k] + R
+            S = Pzz[k] + R + c
             e = R * r[k] / S
-            post = Pzz[k] - Pzz[k] ** 2 / S
+            post = Pzz[k] - Pzz[k] ** 2 / S + c * (R - Pzz[k]) / S  # = R (S - R) / S
             b = b0 + 0.5 * (e * e + post) / ref[k]
             R_new = _bounded(b / a, ref[k], has_report, model.r_max[row], floor)
             converged = abs(R_new - R) <= VB_TOLERANCE * R

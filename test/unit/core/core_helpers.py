@@ -12,6 +12,7 @@ from itertools import groupby
 
 import numpy as np
 
+from shepf_ros.core import noise
 from shepf_ros.core.types import Measurement
 
 try:  # the sample types may move from io to estimation
@@ -215,3 +216,17 @@ def smoothed_arrays(rec):
     out = rec.smooth()
     return (np.array([s.t for s in out]), np.array([s.x for s in out]), np.array([s.P for s in out]),
             np.array([s.mode_probabilities for s in out]))
+
+
+def feed_fixes(ns, t, p, velocity):
+    """Fixes at stamps t (N,) [s] and positions p (N, 2) [m] (model frame n, e) to the noise
+    state ``ns`` as an estimator's step does: the input velocity (2,) [m/s] in steps of a fifth
+    of each interval, then the fix (``noise.observe_fix_position``, ``noise.observe_fix``)."""
+    for k in range(len(t)):
+        if k:
+            h = (t[k] - t[k - 1]) / 5
+            for _ in range(5):
+                ns = noise.advance_input(ns, velocity, h)
+        ns = noise.observe_fix_position(ns, float(t[k]), p[k])
+        ns = noise.observe_fix(ns, float(t[k]))
+    return ns

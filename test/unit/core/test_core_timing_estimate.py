@@ -12,6 +12,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from core_helpers import feed_fixes
 from scipy import stats
 
 from shepf_ros.core import noise
@@ -34,19 +35,6 @@ def straight_fixes(n: int, speed: float, period_s: float, age_sigma_s: float, fi
     return t, p
 
 
-def feed(ns, t, p, velocity):
-    """The fixes to ``ns`` as an estimator's step does: the input's displacement in steps of a
-    fifth of the interval, then the fix."""
-    for k in range(len(t)):
-        if k:
-            h = (t[k] - t[k - 1]) / 5
-            for _ in range(5):
-                ns = noise.advance_input(ns, velocity, h)
-        ns = noise.observe_fix_position(ns, float(t[k]), p[k])
-        ns = noise.observe_fix(ns, float(t[k]))
-    return ns
-
-
 def test_age_change_equals_the_reference_and_is_consistent_with_the_simulated_one():
     window = 10_000
     settings = FilterSettings(velocity_noise_window=window)
@@ -54,7 +42,7 @@ def test_age_change_equals_the_reference_and_is_consistent_with_the_simulated_on
     speed, period, age_sigma, fix_sigma = 200.0, 5.0, 0.8, 15.0
     t, p = straight_fixes(window + 1, speed, period, age_sigma, fix_sigma, seed=3)
     v = speed * UNIT
-    ns = feed(noise.initial_noise(model, settings), t, p, v)
+    ns = feed_fixes(noise.initial_noise(model, settings), t, p, v)
     assert ns.n_tau == window
     r = (np.diff(p, axis=0) - v * period) / speed  # (N-1, 2) [s]
     along = r @ UNIT
@@ -80,7 +68,7 @@ def test_without_an_age_the_estimate_is_near_zero_and_the_floor_stands():
     model = load_model("aircraft")
     speed, period = 200.0, 1.0
     t, p = straight_fixes(2_001, speed, period, 0.0, 15.0, seed=8)
-    ns = feed(noise.initial_noise(model, settings), t, p, speed * UNIT)
+    ns = feed_fixes(noise.initial_noise(model, settings), t, p, speed * UNIT)
     noise_var = 2 * (15.0 / speed) ** 2  # [s^2] of each component
     assert 0.0 <= ns.var_dtau < 3 * 0.05 * noise_var * np.sqrt(2)
     kinds = np.array([ModeKind.HEADING_HOLD_CONSTANT_HEIGHT])
@@ -116,31 +104,31 @@ def test_the_estimate_waits_for_enough_pairs_and_skips_slow_and_far_ones():
     settings = model.filter_defaults
     speed = 200.0
     t, p = straight_fixes(noise.TIMING_MIN_PAIRS + 1, speed, 1.0, 0.5, 1.0, seed=1)
-    short = feed(noise.initial_noise(model, settings), t[:-1], p[:-1], speed * UNIT)
+    short = feed_fixes(noise.initial_noise(model, settings), t[:-1], p[:-1], speed * UNIT)
     assert short.n_tau == noise.TIMING_MIN_PAIRS - 1 and np.isnan(short.var_dtau)
-    assert np.isfinite(feed(noise.initial_noise(model, settings), t, p, speed * UNIT).var_dtau)
+    assert np.isfinite(feed_fixes(noise.initial_noise(model, settings), t, p, speed * UNIT).var_dtau)
     slow = noise.CRUISE_SPEED * 0.9
     ts, ps = straight_fixes(noise.TIMING_MIN_PAIRS + 1, slow, 1.0, 0.0, 0.0, seed=2)
-    assert feed(noise.initial_noise(model, settings), ts, ps, slow * UNIT).n_tau == 0
+    assert feed_fixes(noise.initial_noise(model, settings), ts, ps, slow * UNIT).n_tau == 0
     far = noise.TIMING_MAX_GAP_S * 1.1
     tf, pf = straight_fixes(noise.TIMING_MIN_PAIRS + 1, speed, far, 0.5, 1.0, seed=2)
-    assert feed(noise.initial_noise(model, settings), tf, pf, speed * UNIT).n_tau == 0
+    assert feed_fixes(noise.initial_noise(model, settings), tf, pf, speed * UNIT).n_tau == 0
 
 
-def test_a_restart_keeps_the_measured_age_change_and_nothing_else():
+def test_a_restart_keeps_the_measured_age_change_and_its_white_part_and_nothing_else():
     model = load_model("aircraft")
     settings = model.filter_defaults
     speed = 200.0
     t, p = straight_fixes(30, speed, 5.0, 0.8, 10.0, seed=5)
-    old = feed(noise.initial_noise(model, settings), t, p, speed * UNIT)
+    old = feed_fixes(noise.initial_noise(model, settings), t, p, speed * UNIT)
     for k in range(6):
         old = noise.observe_velocity(old, 300.0 + k, np.array([150.0 + k * k, 10.0, 0.0]), settings, True)
     old = old._replace(alpha=old.alpha * 3.0, beta=old.beta * 7.0)
-    assert np.isfinite(old.var_dtau) and np.isfinite(old.t_f)
+    assert np.isfinite(old.var_dtau) and np.isfinite(old.white_tau) and np.isfinite(old.t_f)
     fresh = noise.initial_noise(model, settings)
     new = noise.carried(fresh, old)
     for name in noise.NoiseState._fields:
-        kept = name in ("tau_hist", "n_tau", "var_dtau")
+        kept = name in ("tau_hist", "n_tau", "var_dtau", "white_tau")
         np.testing.assert_array_equal(getattr(new, name), getattr(old if kept else fresh, name), err_msg=name)
 
 
