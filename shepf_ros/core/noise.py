@@ -70,13 +70,15 @@ anti-correlated, so that the change over two fix intervals, ``gamma_2``, is less
 change over one, ``gamma_1``: ``r = (2 gamma_1 - gamma_2) / 2`` (a walk plus white noise fitted
 to the age's variogram at one and two fix intervals). Both are measured as the age change is,
 from the same pairs and from the pairs two fixes apart (:func:`observe_fix_position`). The
-estimate is the point estimate, at least 0, not a confidence bound as the age change's: it
-moves variance between Q and R and leaves their sum over a fix period as it was (with a bound
-1 or 2 standard errors below it the Swiss day kept a half or a tenth of the gain, decisions.md
-M9). :func:`timing_noise` splits the age change over one fix period ``gamma_1`` (the floor, or
-the measured change where larger) into the white part ``r`` (at most ``gamma_1 / 2``), which
-the fix's along-track row takes as variance ``r V^2`` (``bank.update`` turns the fix's rows to
-along and across the input's direction for it), and the walk ``gamma_1 - 2 r``, which Q takes.
+estimate used is ``WHITE_AGE_CONFIDENCE`` (1) standard error below the point estimate, at least
+0 (the two medians taken as independent): with the point estimate itself the Swiss day gained
+twice as much, but the noisy take-off's filter and Toulouse's smoother lost 4-7 %; with two
+standard errors the Swiss day kept a tenth of the gain (decisions.md M9). The split moves
+variance between Q and R; their sum over a fix period stays. :func:`timing_noise` splits the
+age change over one fix period ``gamma_1`` (the floor, or the measured change where larger)
+into the white part ``r`` (at most ``gamma_1 / 2``), which the fix's along-track row takes as
+variance ``r V^2`` (``bank.update`` turns the fix's rows to along and across the input's
+direction for it), and the walk ``gamma_1 - 2 r``, which Q takes.
 Until measured the age is all walk (M7). A velocity error that grows over the two intervals
 raises ``gamma_2`` and so lowers ``r``: an input that drifts keeps the walk.
 
@@ -120,6 +122,7 @@ MAX_VELOCITY_NOISE_WINDOW = 10_000  # [samples] cap of the window kept for the m
 MEDIAN_VARIANCE_SE = 2.3327745748888433
 TIMING_CONFIDENCE = 2.0  # standard errors: the age change used is a lower confidence bound
 TIMING_MIN_PAIRS = 10  # fix pairs before the measured age change can raise the model's
+WHITE_AGE_CONFIDENCE = 1.0  # standard errors: the white age used is this far below its estimate
 TIMING_MAX_GAP_S = 30.0  # [s] fixes further apart are not paired
 T_V_SMOOTHING = 0.1  # EWMA weight of a new interval in the velocity's and the fixes' period estimates
 
@@ -234,8 +237,9 @@ def observe_fix_position(ns: NoiseState, t: float, ne: np.ndarray) -> NoiseState
     pairs_two = pairs_two[np.isfinite(pairs_two[:, 0])]
     white_tau = ns.white_tau
     if pairs_two.shape[0] >= TIMING_MIN_PAIRS:
-        g2 = _age_change_variance(pairs_two)[0]
-        white_tau = max(0.0, (2.0 * g1 - g2) / 2.0)  # the point estimate (module docstring)
+        g2, se2 = _age_change_variance(pairs_two)
+        se = 0.5 * float(np.hypot(2.0 * se1, se2))  # of (2 g1 - g2) / 2, the two taken as independent
+        white_tau = max(0.0, (2.0 * g1 - g2) / 2.0 - WHITE_AGE_CONFIDENCE * se)
     return ns2._replace(tau_hist=hist, n_tau=n_tau, var_dtau=var_dtau, white_tau=white_tau)
 
 

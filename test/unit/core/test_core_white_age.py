@@ -62,13 +62,17 @@ def test_white_age_equals_the_reference_and_is_consistent_with_the_simulated_one
     assert ns.n_tau == window
     va1, vc1 = median_variances(p, v, 1, speed, period)
     va2, vc2 = median_variances(p, v, 2, speed, period)  # every pair two apart (the first fix has none)
-    reference = ((2 * (va1 - vc1)) - (va2 - vc2)) / 2
-    assert ns.white_tau == pytest.approx(reference, rel=1e-9)
-    # consistent: gamma_1 = walk + 2 white^2, gamma_2 = 2 walk + 2 white^2
+    # a median variance's standard error is va / (2 f(m) m sqrt(n)), f the chi-square(1) density
+    # at its median m; of the white part (2 g1 - g2) / 2 with g1, g2 taken as independent
     chi2 = stats.chi2(1)
-    se_rel = 1.0 / (2 * chi2.pdf(chi2.median()) * chi2.median() * np.sqrt(window))
-    se = 0.5 * np.hypot(2 * se_rel * np.hypot(va1, vc1), se_rel * np.hypot(va2, vc2))
-    assert abs(ns.white_tau - white**2) < 3 * se, (ns.white_tau, white**2, se)
+    se_rel = 1.0 / (2 * chi2.pdf(chi2.median()) * chi2.median())
+    se1 = se_rel * np.hypot(va1, vc1) / np.sqrt(window)
+    se2 = se_rel * np.hypot(va2, vc2) / np.sqrt(window - 1)
+    se = 0.5 * np.hypot(2 * se1, se2)
+    point = ((2 * (va1 - vc1)) - (va2 - vc2)) / 2
+    assert ns.white_tau == pytest.approx(point - 1.0 * se, rel=1e-9)  # one standard error below
+    # consistent: gamma_1 = walk + 2 white^2, gamma_2 = 2 walk + 2 white^2
+    assert abs(point - white**2) < 3 * se, (point, white**2, se)
 
 
 def test_a_random_walk_age_has_no_white_part():
