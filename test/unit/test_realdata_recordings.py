@@ -160,14 +160,12 @@ def swiss_flights(count: int) -> list[list]:
 
 def test_swiss_day_flights_beat_the_straight_line_on_held_out_fixes():
     """Ten flights of the Swiss day (10 s rows), every 5th fix held out, the table defaults,
-    pooled (~230 fixes). Measured at this commit (filter / smoother / line median): 41.4 / 34.5
-    / 40.3 m (1.03x / 0.86x; the same before M8, whose confidence bound leaves these flights'
-    timing at the floor; 42.5 / 35.4 m without that bound); 47.5 / 41.9 m (1.18x / 1.04x) before
-    the Gauss-Markov fix age (M7), the velocity noise's median (C17) and the row's own velocity
-    (E16); without E16 alone 42.2 / 37.0 m (1.05x / 0.92x). The
-    smoother's bound is issue 16's target (<= 0.9x); its filter target (<= 1.0x) is not met on
-    these ten flights (it is on the benchmark's 50), so the filter's bound guards what is, with
-    7 % of margin."""
+    pooled (~230 fixes): issue 16's targets, filter <= 1.0x and smoother <= 0.9x the line.
+    Measured at this commit (filter / smoother / line median): 39.4 / 32.3 / 40.3 m (0.98x /
+    0.80x); 41.4 / 34.5 m (1.03x / 0.86x) before the white part of the fixes' age went to the
+    fix's along-track row (M9), so the filter's bound fails there; 47.5 / 41.9 m (1.18x / 1.04x)
+    before the Gauss-Markov fix age (M7), the velocity noise's median (C17) and the row's own
+    velocity (E16)."""
     from shepf_ros.estimation.model_and_datum import load_configured_model
     from shepf_ros.estimation.params import EstimatorParams
     from shepf_ros.evaluation.protocol import run_holdout
@@ -182,7 +180,7 @@ def test_swiss_day_flights_beat_the_straight_line_on_held_out_fixes():
             d[k].append(np.hypot(*(r.predictions[k] - r.fixes_ne).T))
     med = {k: float(np.median(np.concatenate(v))) for k, v in d.items()}
     assert sum(x.size for x in d["line"]) >= 150
-    assert med["filter"] <= 1.10 * med["line"], med
+    assert med["filter"] <= 1.0 * med["line"], med
     assert med["smoother"] <= 0.90 * med["line"], med
 
 
