@@ -137,7 +137,8 @@ def _replay_peak(tmp_path, bag, tag):
 def test_replay_memory_does_not_grow_with_the_length(tmp_path, monkeypatch):
     """Replays of 40 s and 160 s of the same flight: the Python memory traced at the peak may
     not grow with the number of estimates (the old per-estimate lists cost ~0.5 kB each, ~0.6 MB
-    for the 1,200 more estimates here). The plot buffers are capped small for the test."""
+    for the 1,200 more estimates here; a 1 kB-per-estimate list fails it at 1,241 / 1,271 / 1,326
+    kB). The plot buffers are capped small for the test."""
     monkeypatch.setattr(decimated, "PLOT_ROWS", 64)
     flight = simulate_flight(SimConfig(), seed=2)
     bags = {}
@@ -148,12 +149,19 @@ def test_replay_memory_does_not_grow_with_the_length(tmp_path, monkeypatch):
     # a replay are kept for reuse (up to 2,000 per size), and tracemalloc counts them; warmed as far
     # as the long replay fills them, they do not count as its growth
     _replay_peak(tmp_path, bags[160.0], "warm")
-    short, peak_short = _replay_peak(tmp_path, bags[40.0], "short")
-    long, peak_long = _replay_peak(tmp_path, bags[160.0], "long")
+    # the allocator's and the free lists' state still moves a single pair's difference by up to
+    # ~0.6 MB either way (measured at 109abd5 in one process: -25, 567, 114 kB), more so in an
+    # xdist worker that ran other tests first; a leak grows every pair, so the least growth of
+    # three pairs is what is tested
+    growths = []
+    for k in range(3):
+        short, peak_short = _replay_peak(tmp_path, bags[40.0], f"short{k}")
+        long, peak_long = _replay_peak(tmp_path, bags[160.0], f"long{k}")
+        growths.append(peak_long - peak_short)
     assert long["estimates"] - short["estimates"] > 1100
     assert long["truth"]["compared"] > 1300
-    growth = peak_long - peak_short
-    assert growth < 250_000, f"replay memory grew by {growth / 1e3:.0f} kB with the length"
+    grown = [round(g / 1e3) for g in growths]
+    assert min(growths) < 250_000, f"replay memory grew by {grown} kB with the length"
 
 
 def test_modes_of_other_names_are_not_comparable_not_zero_percent():
