@@ -233,7 +233,10 @@ def update(model: HybridModel, observer: Observer, cfg: FilterConfig, ns: NoiseS
     are. The track and turn-rate rows are never gated: they are what tells the modes apart,
     and a mode switch the filter has not yet made is exactly when they disagree most with its
     prediction. ``rejected`` says whether the position was refused: the fix's horizontal
-    group, or, in a step without a fix, the altitude.
+    group, or, in a step without a fix, the altitude. Where the fixes' age has a white part
+    (``noise.timing_noise``), the fix's rows are along and across the input's direction, the
+    along-track one with the white age's variance (``_along_track``); the gate's NIS, the log
+    likelihood and the update are the same in either axes but for that noise.
     """
     layout = observer.layout
     rows = observer.rows(y, ctx.A_end, ctx.u[:3])

@@ -4,8 +4,10 @@
 the velocity input's noise carried through the model, plus small model-error densities from
 the model file (``ProcessNoise``). Per step of ``dt`` and per filter:
 
-* n, e: ``(var_vh T_v + q_horizontal + q_timing V^2) dt`` with ``var_vh`` the velocity noise
-  variance per sample (mean of north and east) and ``T_v`` the velocity sample period: a
+* n, e: ``(var_vh T_v + q_horizontal + q_timing V^2) dt`` (``q_timing``: the walk part of the
+  fixes' age, :func:`timing_noise`; its white part is the fix's along-track noise, below) with
+  ``var_vh`` the velocity noise variance per sample (mean of north and east) and ``T_v`` the
+  velocity sample period: a
   sample's error is held for ``T_v``, so position error grows as a random walk of
   ``var_v T_v`` per second. ``q_timing`` [s^2/s] is the diffusion of the data's timing error,
   ``V`` the ground speed: a surveillance fix is stamped when it was sent on, not when it was
