@@ -318,8 +318,10 @@ def _along_track(ns: NoiseState, model: HybridModel, rows: np.ndarray, ctx: Step
     into along / across the input's direction (the other rows unchanged), and the white age's
     variance per row (m,) [m^2], ``r V^2`` on the along-track row. Else (None, zeros)."""
     known = np.zeros(rows.size)
+    if NORTH not in rows:  # no fix: most steps, without computing the split
+        return None, known
     white = noise.timing_noise(ns, model)[1]
-    if not (white > 0.0 and NORTH in rows):
+    if white <= 0.0:
         return None, known
     w = ctx.A_end @ ctx.u[:3]  # the input velocity in the model frame [m/s]
     v = float(np.hypot(w[0], w[1]))

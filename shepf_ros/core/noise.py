@@ -15,7 +15,8 @@ the model file (``ProcessNoise``). Per step of ``dt`` and per filter:
   from one report to the next), so the fixes' along-track error is a slowly varying
   ``V tau`` that is modelled as a random walk of the position the fixes measure, not as white
   noise (fixes with white noise of that size would be averaged, and the track would then lag
-  or lead every run of them). The age is a stationary Gauss-Markov process of diffusion
+  or lead every run of them); only a white part the fixes show is noise of the fix (below). The
+  age is a stationary Gauss-Markov process of diffusion
   ``q_timing`` and correlation time ``T_c`` (``process.timing_correlation``; 0: a pure random
   walk): between fixes ``T_f`` apart its change has variance ``q_timing T_c (1 - exp(-T_f /
   T_c))``, which the random walk gives at the rate :func:`timing_rate`, ``q_timing (1 - e^-x)
@@ -141,12 +142,12 @@ class NoiseState(NamedTuple):
     the last W normalised squared second differences [m^2/s^2], NaN until seen; t_f: fix period
     [s], NaN until two fixes; t_fix: stamp of the last fix [s], NaN until one; fix_ne (2,): the
     last fix, model frame n, e [m], NaN until one; moved (2,): the input's displacement since
-    then [m]; tau_hist (W, 2): the last W squared along / across age changes [s^2], NaN until
-    seen, behind n_tau; var_dtau: a lower confidence bound of the variance of the fixes' age
+    then [m]; tau_hist (W, 4): the last W squared age changes [s^2] over one fix interval (along,
+    across the track), then over two (NaN where the fix before was not paired), NaN until seen,
+    behind n_tau; var_dtau: a lower confidence bound of the variance of the fixes' age
     change between fixes [s^2], NaN until ``TIMING_MIN_PAIRS`` (:func:`observe_fix_position`);
     fix_before (2,), moved_before (2,), h_before: the fix before the last (n, e [m], NaN until
     seen), the input's displacement from it to the last one [m] and their interval [s];
-    tau_hist (W, 4) holds the squares over one fix interval (along, across), then over two;
     white_tau: the white part of the age [s^2], NaN until ``TIMING_MIN_PAIRS`` pairs two fixes
     apart.
     """
