@@ -11,7 +11,7 @@ import threading
 from typing import NamedTuple
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import chdtri
 
 from . import kernels, noise
 from .dynamics import CRUISE_SPEED, propagate
@@ -215,8 +215,9 @@ def _rows_in(rows: np.ndarray, group: tuple[int, ...]) -> np.ndarray:
 
 @functools.lru_cache(maxsize=64)
 def _gate_bound(gate: float, rows: int) -> float:
-    """The chi-square quantile ``1 - gate`` with ``rows`` degrees of freedom (the gate's NIS bound)."""
-    return float(chi2.isf(gate, rows))
+    """The chi-square quantile ``1 - gate`` with ``rows`` degrees of freedom (the gate's NIS bound;
+    scipy.special's inverse survival function, which spares the core scipy.stats' import)."""
+    return float(chdtri(rows, gate))
 
 
 def update(model: HybridModel, observer: Observer, cfg: FilterConfig, ns: NoiseState, x: np.ndarray,

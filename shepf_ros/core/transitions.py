@@ -13,7 +13,6 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 from scipy.special import ndtr, owens_t
-from scipy.stats import multivariate_normal
 
 from . import kernels
 from .dynamics import kinematics
@@ -55,6 +54,8 @@ def normal_cdf(z: np.ndarray, C: np.ndarray) -> np.ndarray:
     corr = C / (sd[:, :, None] * sd[:, None, :])
     if r == 2:
         return bivariate_normal_cdf(u[:, 0], u[:, 1], corr[:, 0, 1])
+    from scipy.stats import multivariate_normal  # here: the rare case pays scipy.stats' import
+
     out = np.empty(z.shape[0])
     for i in range(z.shape[0]):  # rare (guards on three or more features); scipy's QMC, seeded
         if np.allclose(corr[i], np.eye(r), atol=1e-12):

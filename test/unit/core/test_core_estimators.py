@@ -180,3 +180,14 @@ def test_a_corrupt_baro_sample_beside_a_good_fix_leaves_the_fix_used(method):
     assert not a.diagnostics["rejected"] and a.diagnostics["rows"] == b.diagnostics["rows"] == 3
     np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-9)
     np.testing.assert_allclose(a.P, b.P, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("gate, rows", [(1e-3, 1), (1e-3, 2), (1e-3, 6), (0.05, 3)])
+def test_gate_bound_is_the_chi_square_quantile(gate, rows):
+    """The NIS bound of the outlier gate (scipy.special's inverse survival function in the core)
+    equals scipy.stats' chi-square quantile ``1 - gate``."""
+    from scipy.stats import chi2
+
+    from shepf_ros.core.bank import _gate_bound
+
+    assert _gate_bound(gate, rows) == pytest.approx(chi2.ppf(1.0 - gate, rows), rel=1e-9)
