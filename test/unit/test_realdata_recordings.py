@@ -218,16 +218,15 @@ def test_px4_with_its_gps_delay_is_closer_to_ekf2_than_its_gnss_and_beats_the_li
     assert s["filter"]["median"] <= 1.6 * s["line"]["median"], s
 
 
-def test_toulouse_rows_seconds_off_their_stamps_keep_the_track_with_the_measured_age():
-    """The Toulouse calibration flight as a table, its first 1,500 s (5 s rows, the velocity's
-    track wrong in the source: the product runs on the velocity from the fixes), every 5th fix
-    held out, the table defaults. Its positions are 1-2 s off their stamps; the measured age
-    change (noise.observe_fix_position, decisions M8) raises the timing noise where it is
-    confidently above the model's floor. Measured at this commit (filter / smoother / line
-    median): 135 / 92 / 24.5 m, 28 restarts; before M8 150 / 154 / 24.5 m, 43 restarts. The
-    product does not beat the line here: 42 % of the rows are interpolated between sparser
-    positions, where the line is exact. Guards: the smoother within 5x the line (6.3x before)
-    and at most 38 restarts."""
+def test_toulouse_rows_with_their_track_read_as_signed_bytes_keep_the_track():
+    """The Toulouse calibration flight as a table, its first 1,500 s (5 s rows), every 5th fix
+    held out, the table defaults. Its track column is a signed byte (io/tables/track_byte.py):
+    read back, the velocity is the aircraft's, not the fixes'. 40 % of its rows are interpolated
+    linearly between sparser positions, where the line is exact by construction, so the product
+    is measured on the held-out fixes the line misses by 0.5 m or more. Measured at this commit
+    (filter / smoother / line median there): 102.9 / 103.8 / 94.5 m, 6 restarts; with the
+    column as it stands 136.7 / 128.4 / 94.5 m, 28 restarts. Guards: the smoother within 1.2x
+    the line there (1.36x before) and at most 12 restarts."""
     from shepf_ros.estimation.model_and_datum import load_configured_model
     from shepf_ros.estimation.params import EstimatorParams
     from shepf_ros.evaluation.protocol import run_holdout
@@ -238,11 +237,14 @@ def test_toulouse_rows_seconds_off_their_stamps_keep_the_track_with_the_measured
 
     params = table_defaults(EstimatorParams.from_yaml(EstimatorParams.default_yaml_path()))
     (flight,) = split_flights(read_table(REALDATA / "adsb_opensky" / "toulouse_vor_calibration.csv"))
-    samples = flight_samples(flight.rows)[0]
+    samples, counts = flight_samples(flight.rows)
+    assert counts["track_signed_byte"] == len(flight.rows)
     t0 = min(s.stamp for s in samples)
     r = run_holdout([s for s in samples if s.stamp - t0 < 1500.0], params, load_configured_model(params),
                     "every5")
-    s = r.stats()
-    assert s["line"]["count"] >= 50
-    assert s["smoother"]["median"] <= 5.0 * s["line"]["median"], s
-    assert sum(r.restarts.values()) <= 38, r.restarts
+    d = {k: np.hypot(*(p - r.fixes_ne).T) for k, p in r.predictions.items()}
+    off = d["line"] >= 0.5  # the held-out fixes the line does not reproduce: measured positions
+    assert off.sum() >= 30 and (~off).sum() >= 15  # and many it does: interpolated rows
+    medians = {k: float(np.median(v[off])) for k, v in d.items()}
+    assert medians["smoother"] <= 1.2 * medians["line"], medians
+    assert sum(r.restarts.values()) <= 12, r.restarts

@@ -15,7 +15,9 @@ Each row gives up to three samples (``shepf_ros/estimation/samples.py``):
 * a :class:`VelocitySample` at ``timestamp`` from ``groundspeed`` [kt], ``track`` [deg from
   true north] and ``vertical_rate`` [ft/min, up]: ENU (as the bags' ``/velocity`` TwistStamped)
   turned to local NED as :func:`shepf_ros.io.convert.twist_to_sample` does; none where one of
-  them is NaN (``velocity_missing``).
+  them is NaN (``velocity_missing``). A flight's ``track`` column written as a signed byte
+  (values in [-128, 128) that the flight's motion reads modulo 256) is read back first
+  (:mod:`~shepf_ros.io.tables.track_byte`), its rows counted (``track_signed_byte``).
 
 The samples come sorted by stamp (a stale ``last_position`` is earlier than its row), so the
 pipeline's latency window never drops one as late.
@@ -44,6 +46,7 @@ from shepf_ros.io.tables.columns import (
     KT_MPS,
     nacp_sigma_m,
 )
+from shepf_ros.io.tables.track_byte import repair_signed_byte_track
 
 
 def fix_covariance_enu(nacp: float) -> np.ndarray:
@@ -68,6 +71,11 @@ def flight_samples(rows: pd.DataFrame) -> tuple[list[Sample], Counter]:
     samples: list[Sample] = []
     previous_fix_t = math.nan
     covariances: dict[float, np.ndarray] = {}
+    track = repair_signed_byte_track(rows["t_s"].to_numpy(), rows["latitude"].to_numpy(),
+                                     rows["longitude"].to_numpy(), rows["track"].to_numpy())
+    if track is not None:
+        rows = rows.assign(track=track)
+        counts["track_signed_byte"] = int(np.isfinite(track).sum())
     for r in rows.itertuples(index=False):
         if not (math.isfinite(r.latitude) and math.isfinite(r.longitude)):
             counts["position_missing"] += 1
