@@ -17,7 +17,10 @@ the packaged parameter file and default model (what a user gets):
   kept rows resampled to 1 s (ADS-B only; its own venv: ``benchmarks/baselines/setup_traffic.sh``);
 * per recording and pooled: median / RMS / p99 horizontal distance [m], the ratio of the
   product's medians to the line's, the estimates more than 500 m from the fix nearest in time,
-  restarts, and the speed (x real time, filter and smoother in one pass).
+  restarts, and the speed (x real time, filter and smoother in one pass);
+* the share of held-out fixes the line predicts within ``ON_LINE_M`` (positions a source made by
+  interpolating linearly between others, not measured: the line is exact there by
+  construction); where that share is ``ON_LINE_SHARE`` or more, a second row on the others.
 
 Prints one markdown table; ``--out FILE`` also writes it.
 """
@@ -38,6 +41,8 @@ from shepf_ros.core.methods import METHODS
 HERE = Path(__file__).resolve().parent
 ADSB_BAGS = ("rega_helicopter_zurich", "noisy_takeoff", "toulouse_vor_calibration")
 PREDICTORS = ("filter", "smoother", "line", "traffic_kf", "traffic_ks")
+ON_LINE_M = 0.5  # [m] a held-out fix this close to the line between its neighbours lies on it
+ON_LINE_SHARE = 0.1  # recordings with this share of held-out fixes on the line get a row without them
 PX4_GPS_DELAY_S = 0.11  # PX4's EKF2_GPS_DELAY default [s]: the fix is that much older than its stamp
 
 
@@ -141,10 +146,17 @@ def _stats(d: np.ndarray) -> tuple[float, float, float]:
     return float(np.median(d)), float(np.sqrt(np.mean(d**2))), float(np.percentile(d, 99))
 
 
+def off_the_line(result: dict) -> dict:
+    """``result`` on its held-out fixes that the line misses by ``ON_LINE_M`` or more (the
+    estimates' counts stay the whole recording's)."""
+    keep = ~(result["distances"]["line"] < ON_LINE_M)
+    return {**result, "distances": {k: d[keep] for k, d in result["distances"].items()}}
+
+
 def table(results: list[dict]) -> str:
     present = [p for p in PREDICTORS if any(p in r["distances"] for r in results)]
     head = ["recording", "protocol", "held-out fixes"] + [f"{p} median / RMS / p99" for p in present] + \
-           ["filter / line", "smoother / line", "> 500 m", "restarts", "x real time"]
+           ["filter / line", "smoother / line", "on the line %", "> 500 m", "restarts", "x real time"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
 
     def row(label, protocol, group):
@@ -155,8 +167,10 @@ def table(results: list[dict]) -> str:
             m, rms, p99 = _stats(d)
             med[p] = m
             cells.append(f"{m:.1f} / {rms:.1f} / {p99:.0f}")
+        line = np.concatenate([r["distances"]["line"] for r in group])
+        on_line = 100 * np.mean(line[np.isfinite(line)] < ON_LINE_M)
         cells += [f"{med['filter'] / med['line']:.2f}", f"{med.get('smoother', math.nan) / med['line']:.2f}",
-                  str(sum(r["far"] for r in group)), str(sum(r["restarts"] for r in group)),
+                  f"{on_line:.0f}", str(sum(r["far"] for r in group)), str(sum(r["restarts"] for r in group)),
                   f"{np.nanmedian([r['speed'] for r in group]):.0f}"]
         lines.append("| " + " | ".join(cells) + " |")
 
@@ -165,6 +179,9 @@ def table(results: list[dict]) -> str:
         singles = [r for r in group if not r["name"].startswith("swiss/")]
         for r in singles:
             row(r["name"], protocol, [r])
+            line = r["distances"]["line"]
+            if np.mean(line[np.isfinite(line)] < ON_LINE_M) >= ON_LINE_SHARE:
+                row(f"{r['name']}, fixes off the line", protocol, [off_the_line(r)])
         swiss = [r for r in group if r["name"].startswith("swiss/")]
         if swiss:
             row(f"swiss day, {len(swiss)} flights (pooled)", protocol, swiss)
@@ -241,7 +258,9 @@ longitude; ratios are of medians. "> 500 m": estimates more than 500 m from the 
 fixes around them (where those are <= 30 s apart). traffic's filters do not apply to PX4 (nan).
 Pooled rows pool each predictor over the recordings it has. "(table)" rows read the bags' CSVs
 with the product's table reader (fixes at OpenSky's last_position); the bags and the Swiss day
-stamp fixes at the state vectors' timestamps."""
+stamp fixes at the state vectors' timestamps. "on the line %": held-out fixes the line predicts
+within 0.5 m (1-3 % of real positions; 40 % of the Toulouse rows, which its source interpolated
+linearly between positions up to 25 s apart); "fixes off the line" rows leave those out."""
 
 
 def _write(out: Path | None, results: list[dict], argv: list[str], done: bool) -> None:
