@@ -20,7 +20,8 @@ the packaged parameter file and default model (what a user gets):
   restarts, and the speed (x real time, filter and smoother in one pass);
 * the share of held-out fixes the line predicts within ``ON_LINE_M`` (positions a source made by
   interpolating linearly between others, not measured: the line is exact there by
-  construction); where that share is ``ON_LINE_SHARE`` or more, a second row on the others.
+  construction); where that share is ``ON_LINE_SHARE`` or more, and for the pooled ADS-B, a
+  second row on the others.
 
 Prints one markdown table; ``--out FILE`` also writes it.
 """
@@ -188,6 +189,7 @@ def table(results: list[dict]) -> str:
         adsb = [r for r in group if not r["name"].startswith("px4_ulog_15864")]
         if len(adsb) > 1:
             row("ADS-B pooled", protocol, adsb)
+            row("ADS-B pooled, fixes off the line", protocol, [off_the_line(r) for r in adsb])
     return "\n".join(lines)
 
 
