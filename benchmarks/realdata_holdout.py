@@ -65,6 +65,17 @@ def bag_samples(path: Path, params) -> list:
         src.close()
 
 
+def bag_params(path: Path, params):
+    """``params`` as ``shepf-replay BAG`` without ``--params`` uses them (the recording's grid)."""
+    from shepf_ros.io.replay.sources import open_source, recording_defaults
+
+    src = open_source(path, params, {})
+    try:
+        return recording_defaults(params, src)
+    finally:
+        src.close()
+
+
 def table_flights(path: Path, count: int | None = None, min_rows: int = 30) -> list[tuple[str, list, object]]:
     """Flights of a trajectory table read by the product's table reader: (flight_id, samples,
     rows in the traffic convention); ``count`` of them spread over the table (None: all)."""
@@ -219,12 +230,14 @@ def main(argv=None) -> int:
     cases = []  # (name, samples loader, rows loader, parameters)
     for name in ADSB_BAGS:
         bag, csv = rd / "adsb_opensky" / name, rd / "adsb_opensky" / f"{name}.csv"
-        cases.append((name, lambda b=bag: bag_samples(b, params), lambda c=csv: _csv_rows(c), params))
-    cases.append(("px4_ulog_15864", lambda: bag_samples(rd / "px4_ulog_15864" / "bag", params), lambda: None,
-                  params))
+        cases.append((name, lambda b=bag: bag_samples(b, params), lambda c=csv: _csv_rows(c),
+                      bag_params(bag, params)))
+    px4 = rd / "px4_ulog_15864" / "bag"
+    cases.append(("px4_ulog_15864", lambda: bag_samples(px4, params), lambda: None, bag_params(px4, params)))
     cases.append((f"px4_ulog_15864, fix and velocity delay {PX4_GPS_DELAY_S} s",  # as a PX4 user sets it
-                  lambda: bag_samples(rd / "px4_ulog_15864" / "bag", params), lambda: None,
-                  replace(params, fix_delay_s=PX4_GPS_DELAY_S, velocity_delay_s=PX4_GPS_DELAY_S)))
+                  lambda: bag_samples(px4, params), lambda: None,
+                  replace(bag_params(px4, params), fix_delay_s=PX4_GPS_DELAY_S,
+                          velocity_delay_s=PX4_GPS_DELAY_S)))
     for name in ADSB_BAGS:  # the same flights' rows as tables: fixes stamped at OpenSky's last_position
         csv = rd / "adsb_opensky" / f"{name}.csv"
         if csv.exists():
@@ -254,7 +267,8 @@ def main(argv=None) -> int:
 
 
 NOTES = """Defaults (the packaged parameter file and model; tables on their 1 Hz grid, as
-`shepf-replay TABLE` without `--params`), 2 CPUs shared with other work. Distances are
+`shepf-replay TABLE` without `--params`, bags on twice their fastest input's rate, 2-10 Hz, as
+`shepf-replay BAG` without `--params`), 2 CPUs shared with other work. Distances are
 horizontal [m] from each predictor to the held-out fixes, positions compared as latitude /
 longitude; ratios are of medians. "> 500 m": estimates more than 500 m from the line between the
 fixes around them (where those are <= 30 s apart). traffic's filters do not apply to PX4 (nan).

@@ -96,13 +96,15 @@ def test_adsb_flights_follow_their_fixes_smoother_than_them(tmp_path, name):
     assert coverage(est["t_s"], t) >= 0.80
 
 
-def recording_samples(path: Path, params) -> list:
-    """The input samples of a recording (its truth left out), as the replay reads them."""
-    from shepf_ros.io.replay.sources import open_source
+def recording_samples(path: Path, params) -> tuple[list, object]:
+    """The input samples of a recording (its truth left out), as the replay reads them, and
+    ``params`` as a replay without a parameter file uses them there (its grid)."""
+    from shepf_ros.io.replay.sources import open_source, recording_defaults
 
     source = open_source(path, params, {})
     try:
-        return [ev.sample for ev in source.events() if ev.sample is not None and ev.role != "truth"]
+        samples = [ev.sample for ev in source.events() if ev.sample is not None and ev.role != "truth"]
+        return samples, recording_defaults(params, source)
     finally:
         source.close()
 
@@ -114,15 +116,17 @@ def adsb_bag_holdout_stats(name: str) -> dict:
     from shepf_ros.evaluation.protocol import run_holdout
 
     params = EstimatorParams.from_yaml(EstimatorParams.default_yaml_path())
-    samples = recording_samples(REALDATA / "adsb_opensky" / name, params)
+    samples, params = recording_samples(REALDATA / "adsb_opensky" / name, params)
+    assert params.rate_hz == 2.0  # 1 Hz inputs: a 2 Hz grid
     return run_holdout(samples, params, load_configured_model(params), "every5").stats()
 
 
 def test_rega_helicopter_predicts_held_out_fixes_about_as_well_as_the_straight_line():
-    """Every 5th fix held out, defaults. Measured at this commit (median filter / smoother /
-    line): 4.2 / 4.0 / 3.8 m; before the timing noise and the VB floor the filter was 8.0 m
-    against the line's 4.3 (1.9x). Issue 16's targets (smoother <= 0.9x, filter <= 1.0x) are
-    not met yet on this flight; this guards what is: within 10 % (smoother) and 25 % (filter)."""
+    """Every 5th fix held out, defaults (a 2 Hz grid). Measured at this commit (median filter /
+    smoother / line): 4.2 / 3.9 / 3.8 m (4.2 / 4.0 on the 10 Hz grid); before the timing noise
+    and the VB floor the filter was 8.0 m against the line's 4.3 (1.9x). Issue 16's targets
+    (smoother <= 0.9x, filter <= 1.0x) are not met yet on this flight; this guards what is:
+    within 10 % (smoother) and 25 % (filter)."""
     s = adsb_bag_holdout_stats("rega_helicopter_zurich")
     assert s["line"]["count"] >= 60
     assert s["smoother"]["median"] <= 1.1 * s["line"]["median"], s
@@ -132,7 +136,8 @@ def test_rega_helicopter_predicts_held_out_fixes_about_as_well_as_the_straight_l
 
 def test_noisy_takeoff_bag_predicts_held_out_fixes_no_worse_than_the_straight_line():
     """Every 5th fix held out, defaults, on the forward-filled take-off (positions repeated for
-    seconds). Measured at this commit (median filter / smoother / line): 11.9 / 12.6 / 12.1 m.
+    seconds), a 2 Hz grid. Measured at this commit (median filter / smoother / line): 11.6 / 12.3 /
+    12.1 m (11.9 / 12.6 on the 10 Hz grid).
     The smoother was 13.6 m while the protocol left a held-out fix's repeats in the replay (the
     first of them then a new, stale fix: decisions E17). Guards: the filter within 5 % of the
     line, the smoother within 10 % (issue 16's 0.9x is not met on this flight)."""
@@ -201,7 +206,8 @@ def test_px4_with_its_gps_delay_is_closer_to_ekf2_than_its_gnss_and_beats_the_li
     params = replace(EstimatorParams.from_yaml(EstimatorParams.default_yaml_path()), fix_delay_s=0.11,
                      velocity_delay_s=0.11)
     model = load_configured_model(params)
-    samples = recording_samples(path / "bag", params)
+    samples, params = recording_samples(path / "bag", params)
+    assert params.rate_hz == 10.0  # a 20 Hz IMU: the parameter file's grid
     replay = FilterPass(params, model, False)
     track = np.array([(e.t, *e.x[:3]) for e in replay.estimates(samples)])  # (T, 4) t, n, e, d
     datum = replay.pipeline.datum

@@ -15,7 +15,13 @@ from shepf_ros.io.bag import BagError
 from shepf_ros.io.interrupt import sigterm_as_interrupt
 from shepf_ros.io.replay.outputs import format_summary
 from shepf_ros.io.replay.run import replay
-from shepf_ros.io.replay.sources import ReplayError, embedded_recording, open_source, parse_topic_map
+from shepf_ros.io.replay.sources import (
+    ReplayError,
+    embedded_recording,
+    open_source,
+    parse_topic_map,
+    recording_defaults,
+)
 from shepf_ros.io.tables import cli as table_cli
 from shepf_ros.io.tables.columns import TableError
 from shepf_ros.io.tables.reading import is_table_path
@@ -65,7 +71,8 @@ def add_estimator_arguments(p: argparse.ArgumentParser) -> None:
     """--params, --model and the overrides of the parameter file (shared with ``shepf-fleet``)."""
     p.add_argument("--params", type=Path, default=None,
                    help="estimator parameter file (ROS 2 format, as config/estimator.yaml; "
-                        "default: the packaged one, on a 1 Hz grid for a table input)")
+                        "default: the packaged one, on a 1 Hz grid for a table input, and for a "
+                        "recording on a grid of twice its fastest input's rate, 2-10 Hz)")
     p.add_argument("--model", default=None,
                    help="hybrid model file or packaged model name: aircraft (the general model, the "
                         "default), base_turn (the paper's procedure; the default for the embedded "
@@ -142,6 +149,8 @@ def main(argv=None) -> int:
         if table_cli.table_only_options(args):
             raise ReplayError(f"{', '.join(table_cli.table_only_options(args))}: for table inputs only")
         source = open_source(path, params, parse_topic_map(args.topic_map))
+        if not args.params:
+            params = recording_defaults(params, source)
         _prepare_out(out, args.force)
         result = replay(source, params, out, storage=args.format, progress=not args.no_progress,
                         plot=not args.no_plot, model=model, smooth=args.smooth)

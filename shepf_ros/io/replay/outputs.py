@@ -224,7 +224,7 @@ def format_summary(s: dict) -> str:
     speed = f"{s['speedup']:.0f}x real time" if s["speedup"] else "-"
     method = f"{s['method']} ({s['particles']} particles)" if s["method"] == "asr_upf" else s["method"]
     lines.append(f"  recording {s['duration_s']:.1f} s replayed in {s['wall_s']:.1f} s ({speed}); "
-                 f"{method}, model {s['model']}")
+                 f"{method}, model {s['model']}, {s['rate_hz']:g} Hz grid")
     used = ", ".join(f"{k} {v}" for k, v in s["messages_used"].items())
     lines.append("  messages used: " + (used or "none"))
     if s.get("velocity_from_fixes"):

@@ -269,6 +269,7 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
         "estimates": log.count,
         "method": params.method,
         "particles": params.particles,
+        "rate_hz": params.rate_hz,
         "model": model.name,
         "datum": None if datum is None else [datum.lat_deg, datum.lon_deg, datum.h_m],
         "truth": metrics,

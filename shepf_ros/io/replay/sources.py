@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 
@@ -27,6 +27,9 @@ from shepf_ros.io.mavlink.tlog import TlogError, read_tlog
 from shepf_ros.io.roles import ROLES
 
 TRUTH_POSE, TRUTH_MODE = "/truth/pose", "/truth/mode"
+GRID_PER_INPUT = 2.0  # a replay's default grid: this many steps per period of its fastest input
+GRID_STEP_HZ = 0.5  # [Hz] rounded to a multiple of this (339 fixes in 338 s: 2 Hz, not 2.006)
+MIN_GRID_HZ = 2.0  # [Hz] and never coarser than this
 
 
 class ReplayError(Exception):
@@ -119,6 +122,16 @@ class BagSource:
         self.rejected: Counter[str] = Counter()
         self.truth_datum = _simulation_datum(path)
 
+    @property
+    def input_rate_hz(self) -> float:
+        """[Hz] the mean rate of the fastest input the parameters use (its messages over the
+        recording's span); NaN for a recording without a span."""
+        counts = [self.reader.topics[topic].count for role, topic in self.roles.items()
+                  if ROLES[role].used(self.params)]
+        if not counts or not self.duration_s > 0:
+            return math.nan
+        return max(counts) / self.duration_s
+
     def close(self) -> None:
         self.reader.close()
 
@@ -174,6 +187,7 @@ class TlogSource:
                       f"altitude_message {b.altitude_message}"]
         self.total = max(1, path.stat().st_size // 60)  # rough packet count for the progress bar
         self.duration_s = 0.0
+        self.input_rate_hz = math.nan  # unknown before the log is read: the parameter file's grid
         self.rejected: Counter[str] = Counter()
         self._types = messages.MessageTypes.rosbags(jazzy_typestore())
         self._node_params = topics.in_bridge_axes(params)
@@ -240,6 +254,20 @@ def _simulation_datum(path: Path) -> geodesy.Datum | None:
         return geodesy.Datum(d["lat_deg"], d["lon_deg"], d["h_m"])
     except (OSError, KeyError, TypeError, ValueError, yaml.YAMLError):
         return None
+
+
+def recording_defaults(params: EstimatorParams, source) -> EstimatorParams:
+    """``params`` as a replay of ``source`` without a parameter file uses them: the time-update
+    grid ``GRID_PER_INPUT`` times the rate of its fastest input (``source.input_rate_hz``) to the
+    nearest ``GRID_STEP_HZ``, at least ``MIN_GRID_HZ``, at most the parameter file's ``rate_hz``
+    (the live node's tick). A 1 Hz
+    ADS-B recording then steps at 2 Hz, not 10: 3-4x faster, its held-out fixes as close
+    (decisions.md M10); the demo (10 Hz velocity), an autopilot's IMU keep 10 Hz."""
+    rate = source.input_rate_hz
+    if not math.isfinite(rate):
+        return params
+    grid = round(GRID_PER_INPUT * rate / GRID_STEP_HZ) * GRID_STEP_HZ
+    return replace(params, rate_hz=min(params.rate_hz, max(MIN_GRID_HZ, grid)))
 
 
 def open_source(path: Path, params: EstimatorParams, topic_map: dict[str, str]):
