@@ -18,10 +18,10 @@ the packaged parameter file and default model (what a user gets):
 * per recording and pooled: median / RMS / p99 horizontal distance [m], the ratio of the
   product's medians to the line's, the estimates more than 500 m from the fix nearest in time,
   restarts, and the speed (x real time, filter and smoother in one pass);
-* the share of held-out fixes the line predicts within ``ON_LINE_M`` (positions a source made by
-  interpolating linearly between others, not measured: the line is exact there by
-  construction); where that share is ``ON_LINE_SHARE`` or more, and for the pooled ADS-B, a
-  second row on the others.
+* the share of held-out fixes the line predicts within ``ON_LINE`` of the distance between the
+  fixes it runs between (positions a source made by interpolating linearly between others, not
+  measured: the line is exact there by construction); where that share is ``ON_LINE_SHARE`` or
+  more, and for the pooled ADS-B, a second row on the others.
 
 Prints one markdown table; ``--out FILE`` also writes it.
 """
@@ -42,7 +42,7 @@ from shepf_ros.core.methods import METHODS
 HERE = Path(__file__).resolve().parent
 ADSB_BAGS = ("rega_helicopter_zurich", "noisy_takeoff", "toulouse_vor_calibration")
 PREDICTORS = ("filter", "smoother", "line", "traffic_kf", "traffic_ks")
-ON_LINE_M = 0.5  # [m] a held-out fix this close to the line between its neighbours lies on it
+ON_LINE = 1e-3  # a held-out fix this share of its neighbours' distance from their line lies on it
 ON_LINE_SHARE = 0.1  # recordings with this share of held-out fixes on the line get a row without them
 PX4_GPS_DELAY_S = 0.11  # PX4's EKF2_GPS_DELAY default [s]: the fix is that much older than its stamp
 
@@ -145,8 +145,9 @@ def measure(name: str, samples: list, params, model, protocol: str, rows=None, t
                 return ~periodic_gaps(t, t0)
         preds.update(traffic_predictions(rows, r.t, kept, r.datum, model.projection))
     span = max(s.stamp for s in samples) - min(s.stamp for s in samples)
-    return {"name": name, "protocol": protocol, "fixes": r.fixes_ne,
-            "distances": {k: np.hypot(*(p - r.fixes_ne).T) for k, p in preds.items()},
+    distances = {k: np.hypot(*(p - r.fixes_ne).T) for k, p in preds.items()}
+    return {"name": name, "protocol": protocol, "fixes": r.fixes_ne, "distances": distances,
+            "on_line": distances["line"] < ON_LINE * r.line_span,
             "far": r.far_estimates, "estimates": r.estimates,
             "restarts": sum(r.restarts.values()), "speed": span / r.wall_s if r.wall_s > 0 else math.nan}
 
@@ -159,10 +160,11 @@ def _stats(d: np.ndarray) -> tuple[float, float, float]:
 
 
 def off_the_line(result: dict) -> dict:
-    """``result`` on its held-out fixes that the line misses by ``ON_LINE_M`` or more (the
-    estimates' counts stay the whole recording's)."""
-    keep = ~(result["distances"]["line"] < ON_LINE_M)
-    return {**result, "distances": {k: d[keep] for k, d in result["distances"].items()}}
+    """``result`` on its held-out fixes off the line (the estimates' counts stay the whole
+    recording's)."""
+    keep = ~result["on_line"]
+    return {**result, "on_line": result["on_line"][keep],
+            "distances": {k: d[keep] for k, d in result["distances"].items()}}
 
 
 def table(results: list[dict]) -> str:
@@ -179,8 +181,7 @@ def table(results: list[dict]) -> str:
             m, rms, p99 = _stats(d)
             med[p] = m
             cells.append(f"{m:.1f} / {rms:.1f} / {p99:.0f}")
-        line = np.concatenate([r["distances"]["line"] for r in group])
-        on_line = 100 * np.mean(line[np.isfinite(line)] < ON_LINE_M)
+        on_line = 100 * np.mean(np.concatenate([r["on_line"] for r in group]))
         cells += [f"{med['filter'] / med['line']:.2f}", f"{med.get('smoother', math.nan) / med['line']:.2f}",
                   f"{on_line:.0f}", str(sum(r["far"] for r in group)), str(sum(r["restarts"] for r in group)),
                   f"{np.nanmedian([r['speed'] for r in group]):.0f}"]
@@ -191,8 +192,7 @@ def table(results: list[dict]) -> str:
         singles = [r for r in group if not r["name"].startswith("swiss/")]
         for r in singles:
             row(r["name"], protocol, [r])
-            line = r["distances"]["line"]
-            if np.mean(line[np.isfinite(line)] < ON_LINE_M) >= ON_LINE_SHARE:
+            if np.mean(r["on_line"]) >= ON_LINE_SHARE:
                 row(f"{r['name']}, fixes off the line", protocol, [off_the_line(r)])
         swiss = [r for r in group if r["name"].startswith("swiss/")]
         if swiss:
@@ -275,8 +275,9 @@ fixes around them (where those are <= 30 s apart). traffic's filters do not appl
 Pooled rows pool each predictor over the recordings it has. "(table)" rows read the bags' CSVs
 with the product's table reader (fixes at OpenSky's last_position); the bags and the Swiss day
 stamp fixes at the state vectors' timestamps. "on the line %": held-out fixes the line predicts
-within 0.5 m (1-3 % of real positions; 40 % of the Toulouse rows, which its source interpolated
-linearly between positions up to 25 s apart); "fixes off the line" rows leave those out."""
+within 1/1000 of the distance between the fixes it runs between (1-2 % of real positions; 42 % of
+the Toulouse rows, which its source interpolated linearly between positions up to 25 s apart);
+"fixes off the line" rows leave those out."""
 
 
 def _write(out: Path | None, results: list[dict], argv: list[str], done: bool) -> None:

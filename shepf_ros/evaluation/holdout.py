@@ -65,6 +65,21 @@ def straight_line(kept_t: np.ndarray, kept_ne: np.ndarray, t: np.ndarray) -> np.
     return interpolate_track(kept_t, kept_ne, t)
 
 
+def line_span(kept_t: np.ndarray, kept_ne: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(Q,) distance [m] between the two kept fixes (K,) stamps, (K, 2) n, e that the straight
+    line runs between at each query stamp ``t`` (Q,); NaN outside their span. A held-out fix
+    within a small share of it from the line lies on the line: a position a source interpolated,
+    not measured (``benchmarks/realdata_holdout.py``)."""
+    kept_t, kept_ne, t = np.asarray(kept_t, float), np.asarray(kept_ne, float), np.asarray(t, float)
+    out = np.full(t.size, np.nan)
+    if kept_t.size < 2:
+        return out
+    inside = (t >= kept_t[0]) & (t <= kept_t[-1])
+    after = np.clip(np.searchsorted(kept_t, t[inside], side="right"), 1, kept_t.size - 1)
+    out[inside] = np.hypot(*(kept_ne[after] - kept_ne[after - 1]).T)
+    return out
+
+
 def distance_stats(predicted_ne: np.ndarray, fixes_ne: np.ndarray) -> dict[str, float]:
     """Horizontal distances (Q,) between predictions and held-out fixes, both (Q, 2) [m]:
     ``median``, ``rms``, ``p99`` [m] and ``count`` over the finite pairs (NaN where none)."""

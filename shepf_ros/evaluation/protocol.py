@@ -22,6 +22,7 @@ from shepf_ros.evaluation.holdout import (
     every_nth,
     excursions,
     interpolate_track,
+    line_span,
     periodic_gaps,
     straight_line,
 )
@@ -42,6 +43,7 @@ class HoldoutResult:
     restarts: dict = field(default_factory=dict)
     wall_s: float = math.nan
     datum: object = None  # the replay's datum (core.geodesy.Datum): the frame of every position
+    line_span: np.ndarray | None = None  # (Q,) [m] between the kept fixes the line runs between
 
     def stats(self) -> dict[str, dict[str, float]]:
         return {k: distance_stats(p, self.fixes_ne) for k, p in self.predictions.items()}
@@ -138,4 +140,5 @@ def run_holdout(samples: list, params, model, protocol: str = "every5", smooth: 
     wall = time.perf_counter() - wall0
     far = excursions(track_t, horizontal(track_ned), t_fix - params.fix_delay_s, ne)
     return HoldoutResult(protocol, q, ne[is_held], predictions, far, int(track_t.size),
-                         dict(replay.pipeline.restarts), wall, datum)
+                         dict(replay.pipeline.restarts), wall, datum,
+                         line_span(t_fix[~is_held], ne[~is_held], q))

@@ -7,6 +7,7 @@ from shepf_ros.evaluation.holdout import (
     every_nth,
     excursions,
     interpolate_track,
+    line_span,
     periodic_gaps,
     straight_line,
 )
@@ -74,3 +75,13 @@ def test_an_excursion_is_counted_between_close_fixes_not_across_a_gap():
     assert excursions(track_t, off, fix_t, fix_ne) == 1
     off[(track_t > 1.2) & (track_t < 1.8), 1] = 499.0
     assert excursions(track_t, off, fix_t, fix_ne) == 0
+
+
+def test_the_line_span_is_the_distance_between_the_fixes_it_runs_between():
+    """Kept fixes at 0, 10, 30 s on a 3-4-5 path: a query inside each interval gets that
+    interval's length, one on a kept stamp the interval after it, one outside NaN."""
+    kept_t = np.array([0.0, 10.0, 30.0])
+    kept_ne = np.array([[0.0, 0.0], [30.0, 40.0], [30.0, 140.0]])
+    span = line_span(kept_t, kept_ne, np.array([5.0, 10.0, 29.0, 30.0, -1.0, 31.0]))
+    np.testing.assert_allclose(span[:4], [50.0, 100.0, 100.0, 100.0])
+    assert np.isnan(span[4:]).all()
