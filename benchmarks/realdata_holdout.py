@@ -18,10 +18,10 @@ the packaged parameter file and default model (what a user gets):
 * per recording and pooled: median / RMS / p99 horizontal distance [m], the ratio of the
   product's medians to the line's, the estimates more than 500 m from the fix nearest in time,
   restarts, and the speed (x real time, filter and smoother in one pass);
-* the share of held-out fixes the line predicts within ``ON_LINE`` of the distance between the
-  fixes it runs between (positions a source made by interpolating linearly between others, not
-  measured: the line is exact there by construction); where that share is ``ON_LINE_SHARE`` or
-  more, and for the pooled ADS-B, a second row on the others.
+* the share of held-out fixes the line predicts within ``ON_LINE_M`` and within ``ON_LINE`` of
+  the distance between the fixes it runs between (positions a source made by interpolating
+  linearly between others, not measured: the line is exact there by construction); where that
+  share is ``ON_LINE_SHARE`` or more, and for the pooled ADS-B, a second row on the others.
 
 Prints one markdown table; ``--out FILE`` also writes it.
 """
@@ -42,7 +42,8 @@ from shepf_ros.core.methods import METHODS
 HERE = Path(__file__).resolve().parent
 ADSB_BAGS = ("rega_helicopter_zurich", "noisy_takeoff", "toulouse_vor_calibration")
 PREDICTORS = ("filter", "smoother", "line", "traffic_kf", "traffic_ks")
-ON_LINE = 1e-3  # a held-out fix this share of its neighbours' distance from their line lies on it
+ON_LINE_M = 0.05  # [m] a held-out fix this close to the line between its neighbours, and
+ON_LINE = 1e-3  # this share of their distance (PX4's centimetre fixes 3 m apart), lies on it
 ON_LINE_SHARE = 0.1  # recordings with this share of held-out fixes on the line get a row without them
 PX4_GPS_DELAY_S = 0.11  # PX4's EKF2_GPS_DELAY default [s]: the fix is that much older than its stamp
 
@@ -147,7 +148,7 @@ def measure(name: str, samples: list, params, model, protocol: str, rows=None, t
     span = max(s.stamp for s in samples) - min(s.stamp for s in samples)
     distances = {k: np.hypot(*(p - r.fixes_ne).T) for k, p in preds.items()}
     return {"name": name, "protocol": protocol, "fixes": r.fixes_ne, "distances": distances,
-            "on_line": distances["line"] < ON_LINE * r.line_span,
+            "on_line": distances["line"] < np.minimum(ON_LINE_M, ON_LINE * r.line_span),
             "far": r.far_estimates, "estimates": r.estimates,
             "restarts": sum(r.restarts.values()), "speed": span / r.wall_s if r.wall_s > 0 else math.nan}
 
@@ -275,8 +276,9 @@ fixes around them (where those are <= 30 s apart). traffic's filters do not appl
 Pooled rows pool each predictor over the recordings it has. "(table)" rows read the bags' CSVs
 with the product's table reader (fixes at OpenSky's last_position); the bags and the Swiss day
 stamp fixes at the state vectors' timestamps. "on the line %": held-out fixes the line predicts
-within 1/1000 of the distance between the fixes it runs between (1-2 % of real positions; 42 % of
-the Toulouse rows, which its source interpolated linearly between positions up to 25 s apart);
+within 5 cm and within 1/1000 of the distance between the fixes it runs between (0-2 % of real
+positions; 40 % of the Toulouse rows, which its source interpolated linearly between positions up
+to 25 s apart: within 2 cm);
 "fixes off the line" rows leave those out."""
 
 

@@ -229,10 +229,10 @@ def test_toulouse_rows_with_their_track_read_as_signed_bytes_keep_the_track():
     held out, the table defaults. Its track column is a signed byte (io/tables/track_byte.py):
     read back, the velocity is the aircraft's, not the fixes'. 40 % of its rows are interpolated
     linearly between sparser positions, where the line is exact by construction, so the product
-    is measured on the held-out fixes the line misses by 1/1000 of its span or more. Measured
-    at this commit (filter / smoother / line median there): 102.9 / 103.8 / 94.5 m, 6 restarts; with the
-    column as it stands 136.7 / 128.4 / 94.5 m, 28 restarts. Guards: the smoother within 1.2x
-    the line there (1.36x before) and at most 12 restarts."""
+    is measured on the held-out fixes the line misses by 5 cm and 1/1000 of its span or more.
+    Measured at this commit (filter / smoother / line median there): 102.9 / 103.8 / 94.5 m,
+    6 restarts; with the column as it stands 136.7 / 128.4 / 94.5 m, 28 restarts. Guards: the
+    smoother within 1.2x the line there (1.36x before) and at most 12 restarts."""
     from shepf_ros.estimation.model_and_datum import load_configured_model
     from shepf_ros.estimation.params import EstimatorParams
     from shepf_ros.evaluation.protocol import run_holdout
@@ -249,7 +249,7 @@ def test_toulouse_rows_with_their_track_read_as_signed_bytes_keep_the_track():
     r = run_holdout([s for s in samples if s.stamp - t0 < 1500.0], params, load_configured_model(params),
                     "every5")
     d = {k: np.hypot(*(p - r.fixes_ne).T) for k, p in r.predictions.items()}
-    off = d["line"] >= 1e-3 * r.line_span  # the held-out fixes the line does not reproduce: measured
+    off = d["line"] >= np.minimum(0.05, 1e-3 * r.line_span)  # the fixes the line misses: measured
     assert off.sum() >= 30 and (~off).sum() >= 15  # and many it does: interpolated rows
     medians = {k: float(np.median(v[off])) for k, v in d.items()}
     assert medians["smoother"] <= 1.2 * medians["line"], medians
