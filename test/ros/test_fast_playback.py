@@ -40,6 +40,7 @@ def _stop(proc, sig=signal.SIGINT, timeout=20.0):
             proc.wait()
 
 
+@pytest.mark.alone  # its CPU hog is the load it tests; an xdist neighbour would add more
 def test_ten_times_clock_under_cpu_load_no_late_samples_no_restarts(tmp_path):
     params = tmp_path / "params.yaml"
     params.write_text("estimator:\n  ros__parameters:\n    use_sim_time: true\n    qos_depth: 1000\n"
