@@ -278,8 +278,7 @@ with the product's table reader (fixes at OpenSky's last_position); the bags and
 stamp fixes at the state vectors' timestamps. "on the line %": held-out fixes the line predicts
 within 5 cm and within 1/1000 of the distance between the fixes it runs between (0-2 % of real
 positions; 40 % of the Toulouse rows, which its source interpolated linearly between positions up
-to 25 s apart: within 2 cm);
-"fixes off the line" rows leave those out."""
+to 25 s apart: within 2 cm); "fixes off the line" rows leave those out."""
 
 
 def _write(out: Path | None, results: list[dict], argv: list[str], done: bool) -> None:
