@@ -21,10 +21,13 @@ PARAMS = EstimatorParams.from_yaml(EstimatorParams.default_yaml_path())
 
 def counted_rate_hz(path: Path, topics: tuple[str, ...]) -> float:
     """[Hz] the fastest of ``topics``: its messages over the span of the recording's messages."""
+    stamps, counts = [], dict.fromkeys(topics, 0)
     with BagReader(path) as reader:
-        stamps = [m.log_time_ns * 1e-9 for m in reader.messages()]
-        counts = [sum(1 for _ in reader.messages([t])) for t in topics]
-    return max(counts) / (max(stamps) - min(stamps))
+        for m in reader.messages():  # one pass: every stamp, and the topics' counts
+            stamps.append(m.log_time_ns * 1e-9)
+            if m.topic in counts:
+                counts[m.topic] += 1
+    return max(counts.values()) / (max(stamps) - min(stamps))
 
 
 def grid_of(path: Path, params: EstimatorParams = PARAMS) -> float:

@@ -260,9 +260,9 @@ def recording_defaults(params: EstimatorParams, source) -> EstimatorParams:
     """``params`` as a replay of ``source`` without a parameter file uses them: the time-update
     grid ``GRID_PER_INPUT`` times the rate of its fastest input (``source.input_rate_hz``) to the
     nearest ``GRID_STEP_HZ``, at least ``MIN_GRID_HZ``, at most the parameter file's ``rate_hz``
-    (the live node's tick). A 1 Hz
-    ADS-B recording then steps at 2 Hz, not 10: 3-4x faster, its held-out fixes as close
-    (decisions.md M10); the demo (10 Hz velocity), an autopilot's IMU keep 10 Hz."""
+    (the live node's tick). A 1 Hz ADS-B recording then steps at 2 Hz, not 10: 3-4x faster, its
+    held-out fixes as close (decisions.md M11); the demo (10 Hz velocity), an autopilot's IMU
+    keep 10 Hz."""
     rate = source.input_rate_hz
     if not math.isfinite(rate):
         return params

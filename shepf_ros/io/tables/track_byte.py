@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from shepf_ros.core.frames import wrap_deg
 from shepf_ros.core.geodesy import WGS84_A
 
 BYTE = 256.0  # [deg] the period of a track angle written as a signed 8-bit integer
@@ -28,7 +29,7 @@ DISAGREES_DEG = 30.0  # median distance [deg] over which the plain reading disag
 
 def angle_between(a_deg: np.ndarray, b_deg: np.ndarray) -> np.ndarray:
     """|a - b| on the circle [deg], in [0, 180]."""
-    return np.abs((np.asarray(a_deg) - np.asarray(b_deg) + 180.0) % 360.0 - 180.0)
+    return np.abs(wrap_deg(np.asarray(a_deg) - np.asarray(b_deg)))
 
 
 def motion_direction(t_s: np.ndarray, lat_deg: np.ndarray, lon_deg: np.ndarray) -> np.ndarray:
