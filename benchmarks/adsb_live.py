@@ -62,6 +62,7 @@ CDG = (49.0097, 2.5479, 119.0)  # airport reference point (lat, lon [deg], eleva
 FLIGHT = "adsb_raw/afr_cdg_tls_first40min.jsonl.gz"
 HOLD_OUT_EVERY = 5
 CLIMB_FPM = 300.0
+LOCAL_FIT_S = 3.0  # [s] half window of the local quadratic through the positions
 
 
 def _recording() -> Path:
@@ -182,13 +183,14 @@ def run_offline(particles: int) -> dict:
 
 
 def error_row(name: str, err: np.ndarray, surface: np.ndarray) -> str:
-    air, ground = np.median(err[~surface]), np.median(err[surface])
-    return (f"| {name} | {np.median(err):.1f} | {np.sqrt(np.mean(err ** 2)):.1f} "
-            f"| {np.percentile(err, 95):.1f} | {air:.1f} | {ground:.1f} |")
+    air, ground = err[~surface], err[surface]
+    rms = lambda e: np.sqrt(np.mean(e ** 2))  # noqa: E731
+    return (f"| {name} | {np.median(err):.1f} | {rms(err):.1f} | {np.percentile(err, 95):.1f} "
+            f"| {np.median(air):.2f} | {rms(air):.2f} | {np.median(ground):.2f} | {rms(ground):.2f} |")
 
 
-ERROR_HEADER = ("| horizontal error [m] | median | RMS | p95 | airborne median | surface median |\n"
-                "|---|---:|---:|---:|---:|---:|")
+ERROR_HEADER = ("| horizontal error [m] | median | RMS | p95 | airborne median | airborne RMS "
+                "| surface median | surface RMS |\n|---|---:|---:|---:|---:|---:|---:|---:|")
 
 
 def accounting(run: dict) -> list[tuple[str, int]]:
@@ -216,7 +218,10 @@ def accounting(run: dict) -> list[tuple[str, int]]:
 def held_out_errors(run: dict) -> dict:
     """Horizontal distance [m] from each held-out position to the estimates' position (on the
     earth: the model's projection inverted at the datum) linearly interpolated at its stamp,
-    and to the straight line between the sent positions before and after it."""
+    to the straight line between the sent positions before and after it, and to a least-squares
+    quadratic in time through the sent positions within ``LOCAL_FIT_S`` (no velocity: what the
+    positions alone predict, the line where fewer than 4; no window or degree did better than the
+    line, results file)."""
     datum = Datum(*CDG)
     ests = [e.estimate for e in run["estimates"]]
     t = np.array([e.t for e in ests]) - run["offset"]
@@ -225,7 +230,7 @@ def held_out_errors(run: dict) -> dict:
     sent = run["sender"].sent_positions
     ts = np.array([r["timestamp"] for r in sent])
     s_lat, s_lon = np.array([r["latitude"] for r in sent]), np.array([r["longitude"] for r in sent])
-    out: dict[str, list] = {"filter": [], "line": [], "surface": []}
+    out: dict[str, list] = {"filter": [], "line": [], "local_fit": [], "surface": []}
     for row in run["sender"].held_out:
         tq, truth = row["timestamp"], (row["latitude"], row["longitude"])
         i, j = np.searchsorted(t, tq), np.searchsorted(ts, tq)
@@ -235,8 +240,12 @@ def held_out_errors(run: dict) -> dict:
                np.interp(tq, t[i - 1:i + 1], lon[i - 1:i + 1]))
         line = (np.interp(tq, ts[j - 1:j + 1], s_lat[j - 1:j + 1]),
                 np.interp(tq, ts[j - 1:j + 1], s_lon[j - 1:j + 1]))
+        near = np.abs(ts - tq) < LOCAL_FIT_S
+        fit = line if near.sum() < 4 else tuple(np.polyval(np.polyfit(ts[near] - tq, v[near], 2), 0.0)
+                                                 for v in (s_lat, s_lon))
         out["filter"].append(distance_m(est, truth))
         out["line"].append(distance_m(line, truth))
+        out["local_fit"].append(distance_m(fit, truth))
         out["surface"].append(row.get("bds") == "06")
     return {k: np.asarray(v) for k, v in out.items()}
 
@@ -332,6 +341,8 @@ def main(argv=None) -> int:
         print(error_row("filter (the live track)", filt["filter"], filt["surface"]))
         print(error_row("smoother (`--smooth`)", smooth["filter"], smooth["surface"]))
         print(error_row("straight line between neighbours", filt["line"], filt["surface"]))
+        print(error_row(f"quadratic through the positions +-{LOCAL_FIT_S:g} s", filt["local_fit"],
+                        filt["surface"]))
         print()
     if args.live_seconds > 0:
         live = run_flight(1.0, args.particles, args.live_start, args.live_seconds)

@@ -16,6 +16,7 @@ adsb_tracker:
     clock_resync_s: 10.0
     reconnect_max_s: 10.0
     model_file: aircraft
+    position_timing: 0.001
     method: asr_upf
     particles: 100
     seed: 0

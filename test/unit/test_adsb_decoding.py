@@ -1,6 +1,6 @@
 """Positions resolved frame by frame (rs1090 local / pair decoding) against the fields rs1090
-itself decoded in the shared recording (the oracle); NACp / NUCp -> covariance; implausible
-jumps rejected and counted; the receiver's samples and their units."""
+itself decoded in the shared recording (the oracle); NACp -> covariance (the type code gives
+none); implausible jumps rejected and counted; the receiver's samples and their units."""
 import math
 import sys
 from pathlib import Path
@@ -11,6 +11,7 @@ from adsb_data import CDG, rows
 
 from shepf_ros.estimation.samples import (
     COVARIANCE_TYPE_DIAGONAL_KNOWN,
+    COVARIANCE_TYPE_UNKNOWN,
     AltitudeSample,
     FixSample,
     VelocitySample,
@@ -47,11 +48,10 @@ def test_without_a_receiver_airborne_pairs_resolve_and_surface_frames_wait():
     assert len(resolved) > 2500  # the airborne ones, once the first pair came
 
 
-def test_nacp_and_nucp_bounds_to_sigma():
-    assert horizontal_sigma(9, None) == pytest.approx(30.0 / 2.4477, rel=1e-4)  # EPU < 30 m
-    assert horizontal_sigma(8, 7) == pytest.approx(92.6 / 2.4477, rel=1e-3)  # NACp wins over NUCp
-    assert horizontal_sigma(None, 7) == pytest.approx(92.6 / 2.4477, rel=1e-3)  # NUCp 7: mu < 0.05 NM
-    assert horizontal_sigma(0, 0) is None
+def test_nacp_bounds_to_sigma_and_the_type_code_gives_none():
+    assert horizontal_sigma(9) == pytest.approx(30.0 / 2.4477, rel=1e-4)  # EPU < 30 m
+    assert horizontal_sigma(11) == pytest.approx(3.0 / 2.4477, rel=1e-4)  # EPU < 3 m
+    assert horizontal_sigma(0) is None and horizontal_sigma(None) is None
     cov, kind = fix_covariance(10.0)
     assert kind == COVARIANCE_TYPE_DIAGONAL_KNOWN and np.allclose(np.diag(cov), [100.0, 100.0, 400.0])
 
@@ -77,7 +77,9 @@ def test_receiver_samples_units_and_frames():
             samples += got.samples
     fixes = [s for s in samples if isinstance(s, FixSample)]
     assert fixes and all(math.isnan(f.alt_m) for f in fixes)
-    assert all(f.covariance_type == COVARIANCE_TYPE_DIAGONAL_KNOWN for f in fixes)
+    # no operational status in this recording: its type code 11 (rs1090's NUCp 7) is a containment
+    # bound of unknown kind, so the fixes leave the noise to the model's adapted R0
+    assert all(f.covariance_type == COVARIANCE_TYPE_UNKNOWN and f.covariance_enu is None for f in fixes)
     alts = [s for s in samples if isinstance(s, AltitudeSample)]
     assert all(abs(a.alt_m - 575 * 0.3048) < 200 for a in alts[:10])  # at the gate: 575 ft [m]
     # a velocity row of the recording: 160.9 kt on 263.9 deg climbing 2176 ft/min -> NED [m/s]

@@ -2,7 +2,7 @@
 
 ``frames.py`` (the frame record), ``beast.py`` / ``avr.py`` (the receivers' wire formats),
 ``clock.py`` (the 12 MHz counter -> UTC), ``sources.py`` / ``tcp.py`` / ``files.py`` (where
-frames come from), ``decode.py`` (rs1090), ``accuracy.py`` (NACp / NUCp -> covariance),
+frames come from), ``decode.py`` (rs1090), ``accuracy.py`` (NACp -> covariance),
 ``positions.py`` (CPR resolution per aircraft, implausible jumps), ``receiver.py`` (frames ->
 samples per aircraft), ``tracker.py`` (one ``EstimationPipeline`` per aircraft), ``params.py``
 (the settings), ``table.py`` (the refined tracks as Parquet), ``cli.py`` (``shepf-adsb``).

@@ -1,11 +1,18 @@
-"""ADS-B position quality (NACp, NUCp) -> the fix's covariance (ENU, m^2).
+"""ADS-B position quality (NACp) -> the fix's covariance (ENU, m^2).
 
 NACp (DO-260A/B, ADS-B version 1-2; from the operational status or target state messages)
-bounds the horizontal error with 95 % probability (EPU); NUCp (DO-260, version 0; from the
-position message's type code) gives the 95 % containment radius mu. Either bound R is a
-circle holding 95 % of a two-dimensional Gaussian with equal axes: 1-sigma per axis =
-R / sqrt(chi2_2(0.95)) = R / 2.448. An unknown quality (0) gives no covariance (the model
-file's R0 serves).
+bounds the horizontal error with 95 % probability (EPU). That bound R is a circle holding 95 %
+of a two-dimensional Gaussian with equal axes: 1-sigma per axis = R / sqrt(chi2_2(0.95)) =
+R / 2.448. An unknown NACp (none heard yet, or 0) gives no covariance: the model file's R0
+serves, adapted by the filter.
+
+The position message's own quality, its type code, is not used: it reads as NUCp under
+version 0 and as NIC, an integrity containment radius, under versions 1-2, and without the
+version neither is the fix's accuracy. On the shared flight (type code 11, read as NUCp 7,
+mu < 92.6 m) the positions scatter 1.7 m across the track in the air and 0.4 m on the surface;
+taken as a 37.8 m sigma under the model's 100x floor (``reported_scale_min``), R could not go
+below 3.8 m, and the taxi's track sat 1.0 m from held-out positions the straight line between
+their neighbours predicted within 0.6 m (decisions.md M12).
 """
 from __future__ import annotations
 
@@ -13,18 +20,13 @@ import numpy as np
 
 from ...estimation.samples import COVARIANCE_TYPE_DIAGONAL_KNOWN, COVARIANCE_TYPE_UNKNOWN
 from ..tables.columns import CHI2_2D_95_RADIUS, NACP_EPU_M
-from ..tables.columns import NM_M as NM
 
-NUCP_MU_M = {9: 3.0, 8: 10.0, 7: 0.05 * NM, 6: 0.1 * NM, 5: 0.25 * NM, 4: 0.5 * NM, 3: 1.0 * NM,
-             2: 5.0 * NM, 1: 10.0 * NM}
 VERTICAL_PER_HORIZONTAL = 2.0  # GNSS height: sigma taken twice the horizontal one
 
 
-def horizontal_sigma(nac_p: int | None, nuc_p: int | None) -> float | None:
-    """1-sigma [m] per horizontal axis from NACp (preferred) or NUCp, or None if unknown."""
+def horizontal_sigma(nac_p: int | None) -> float | None:
+    """1-sigma [m] per horizontal axis from NACp, or None if unknown."""
     bound = NACP_EPU_M.get(nac_p) if nac_p is not None else None
-    if bound is None and nuc_p is not None:
-        bound = NUCP_MU_M.get(nuc_p)
     return None if bound is None else bound / CHI2_2D_95_RADIUS
 
 

@@ -67,6 +67,12 @@ class AdsbParams(Settings):
                                      low=0.1, high=3600.0)
     model_file: str = setting("aircraft", "Hybrid model of every aircraft (a packaged model's name or a "
                                           "YAML file)", non_empty=True)
+    position_timing: float = setting(0.001, "Floor of the positions' age diffusion, in place of the model's "
+                                            "process.timing: a frame is stamped at its reception, so its "
+                                            "position is as old as the transponder's latency, new at every "
+                                            "frame (the model's value is for a network's resampled state "
+                                            "vectors); the filter raises it where the positions show more; "
+                                            "0 = no age term", unit="s^2/s", low=0.0, high=10.0)
     method: str = setting("asr_upf", "Estimator of every aircraft", choices=METHODS)
     particles: int = setting(100, "Mode histories (particles) of asr_upf per aircraft", low=2, high=100000)
     seed: int = setting(0, "Random seed of every aircraft's filter", low=0, high=2**63 - 1)

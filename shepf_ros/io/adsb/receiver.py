@@ -6,7 +6,7 @@ time:
 
 * a position (DF17/18, BDS 0,5 airborne or 0,6 surface), resolved per aircraft
   (``positions.py``) -> :class:`FixSample` (lat, lon [deg]; alt NaN, except the GNSS height
-  [m] of type codes 20-22; covariance ENU (3, 3) [m^2] from NACp / NUCp, ``accuracy.py``,
+  [m] of type codes 20-22; covariance ENU (3, 3) [m^2] from NACp (else none), ``accuracy.py``,
   DIAGONAL_KNOWN) and, for an airborne one with a barometric altitude, an
   :class:`AltitudeSample` (pressure altitude re 1013.25 hPa [m]) at the same stamp;
 * an airborne velocity over ground (BDS 0,9 subtypes 1-2) -> :class:`VelocitySample`, local
@@ -151,7 +151,7 @@ class AdsbReceiver:
         surface = msg.get("bds") == "06"
         alt_ft = msg.get("altitude")
         gnss = msg.get("tc") in GNSS_HEIGHT_TYPECODES and alt_ft is not None
-        cov, cov_type = fix_covariance(horizontal_sigma(ac.nac_p, msg.get("NUCp")))
+        cov, cov_type = fix_covariance(horizontal_sigma(ac.nac_p))
         height = float(alt_ft) * FT if gnss else math.nan
         out.samples.append(FixSample(frame.stamp, result[0], result[1], height, covariance_enu=cov,
                                      covariance_type=cov_type))

@@ -1,20 +1,21 @@
 """One estimator per aircraft: the tracking engine of the node and of ``shepf-adsb``.
 
 :class:`AdsbTracker` feeds frames through an :class:`~.receiver.AdsbReceiver` and gives each
-aircraft (ICAO address) its own :class:`~shepf_ros.estimation.pipeline.EstimationPipeline`
-with the packaged ``aircraft`` model (or ``model_file``), created at the aircraft's first
-resolved position and dropped after ``silence_s`` without a frame. Every pipeline estimates in
-one frame, ``map_ned``: NED at the receiver (``receiver``, else the first position seen, at
-its barometric altitude). Clock: stamp time only. A frame ticks its own aircraft's pipeline
-at its reception time before its samples are pushed (as ``EstimationPipeline.iter_run``), so
-an aircraft's track does not depend on the other aircraft heard; :meth:`advance` ticks every
-pipeline (the newest reception time, carried on by the caller between frames) and drops the
-silent ones (into :attr:`ended`); :meth:`finish` flushes all. With ``smooth`` every track also
-records its steps for the smoother (``Track.recorder``: memory grows with the track's length;
-``shepf-adsb --smooth`` smooths a track when it ends, the live node does not).
-"""
+aircraft (ICAO address) its own :class:`~shepf_ros.estimation.pipeline.EstimationPipeline` with
+the packaged ``aircraft`` model (or ``model_file``; its ``process.timing`` replaced by
+``position_timing``), created at the aircraft's first resolved position and dropped after
+``silence_s`` without a frame. Every pipeline estimates in one frame, ``map_ned``: NED at the
+receiver (``receiver``, else the first position seen, at its barometric altitude). Clock: stamp
+time only. A frame ticks its own aircraft's pipeline at its reception time before its samples
+are pushed (as ``EstimationPipeline.iter_run``), so an aircraft's track does not depend on the
+other aircraft heard; :meth:`advance` ticks every pipeline (the newest reception time, carried
+on by the caller between frames) and drops the silent ones (into :attr:`ended`); :meth:`finish`
+flushes all. With ``smooth`` every track also records its steps for the smoother
+(``Track.recorder``: memory grows with the track's length; ``shepf-adsb --smooth`` smooths a
+track when it ends, the live node does not)."""
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import Counter
 from collections.abc import Iterable
@@ -62,7 +63,10 @@ class AdsbTracker:
         params.validate()
         self.params = params
         self.smooth = smooth
-        self.model = model if model is not None else load_configured_model(params.estimator_params([0, 0, 0]))
+        model = model if model is not None else load_configured_model(params.estimator_params([0, 0, 0]))
+        # frames are stamped at reception: the positions' age floor is the receiver's (params.py)
+        self.model = dataclasses.replace(
+            model, process=dataclasses.replace(model.process, timing=params.position_timing))
         ref = tuple(params.receiver[:2]) if params.receiver else None
         self.receiver = AdsbReceiver(params.position_rules(), ref, params.use_altitude_replies)
         self.datum: list[float] | None = list(params.receiver) if params.receiver else None
