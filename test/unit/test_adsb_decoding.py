@@ -96,29 +96,23 @@ def test_receiver_samples_units_and_frames():
     assert rx.receive(Frame(2.0, "zz")) is None and rx.stats["decode_failures"] == 2
 
 
-def test_slow_surface_movement_gives_no_velocity_and_is_counted():
-    """On the surface the angle of a slow aircraft can be its heading (pushed back, it moves tail
-    first): below SURFACE_TRACK_MIN_KT (but not stopped) no velocity; stopped or faster, the
-    groundspeed and track rs1090 decodes, as NED."""
-    from shepf_ros.io.adsb.receiver import SURFACE_TRACK_MIN_KT
-
+def test_a_moving_surface_position_gives_no_velocity_and_a_stopped_one_zero():
+    """The surface movement field is coarser than the positions (on the shared flight it differs
+    from their motion by 0.78 m/s median, 1.8 m/s at 2.5-5 m/s) and slow its angle can be the
+    heading (pushed back, the aircraft moves tail first): a moving surface position gives no
+    velocity, counted; a stopped one (groundspeed 0) gives zero, whatever its angle."""
     rx = AdsbReceiver(PositionRules(), reference=CDG[:2])
-    slow = given = 0
+    moving = stopped = 0
     for row in rows():
         got = rx.receive(Frame(row["timestamp"], row["frame"]))
         if row.get("bds") != "06" or got is None or got.position is None:
             continue
         velocities = [s for s in got.samples if isinstance(s, VelocitySample)]
-        msg = decode(row["frame"])
-        gs = msg["groundspeed"]
-        if 0 < gs < SURFACE_TRACK_MIN_KT:
+        if decode(row["frame"])["groundspeed"] > 0:
             assert velocities == [], row
-            slow += 1
+            moving += 1
         else:
-            track = math.radians(msg["track"] or 0.0)
-            speed = gs * 1852 / 3600
-            expected = [speed * math.cos(track), speed * math.sin(track), 0.0]
-            assert velocities[0].v_ned == pytest.approx(expected, abs=1e-9), row
-            given += 1
-    assert slow > 100 and given > 100  # the pushback and slow taxi; the gate and the taxi
-    assert rx.stats["surface_velocity_slow"] == slow
+            assert len(velocities) == 1 and not np.any(velocities[0].v_ned), row
+            stopped += 1
+    assert moving > 1000 and stopped > 100  # the pushback, the taxi and the roll; the gate, the holds
+    assert rx.stats["surface_movement_unused"] == moving

@@ -10,10 +10,10 @@ time:
   DIAGONAL_KNOWN) and, for an airborne one with a barometric altitude, an
   :class:`AltitudeSample` (pressure altitude re 1013.25 hPa [m]) at the same stamp;
 * an airborne velocity over ground (BDS 0,9 subtypes 1-2) -> :class:`VelocitySample`, local
-  NED [m/s] from groundspeed [kt], track [deg] and vertical rate [ft/min]; a surface position's
-  groundspeed and track give one too (vertical 0), when stopped or faster than
-  :data:`SURFACE_TRACK_MIN_KT` (slower, the angle can be the heading: an aircraft pushed back
-  moves tail first; counted ``surface_velocity_slow``, the fixes' motion gives the velocity);
+  NED [m/s] from groundspeed [kt], track [deg] and vertical rate [ft/min]; a surface position
+  gives a zero one when its groundspeed is 0, and none while it moves (counted
+  ``surface_movement_unused``; the fixes' motion gives the velocity: the movement field is
+  coarser than the positions, and slow its angle can be the heading, decisions.md I6);
   airspeed-and-heading velocities (subtypes 3-4) are not a ground velocity and are counted,
   not used;
 * the altitude of Mode S replies (DF0/4/16/20) of an aircraft heard in a CRC-checked
@@ -50,10 +50,6 @@ REPLY_ALTITUDE_GAP_S = 5.0  # s
 SQUITTERS = ("17", "18")  # extended squitters: CRC-checked address
 ALTITUDE_REPLIES = ("0", "4", "16", "20")
 GNSS_HEIGHT_TYPECODES = (20, 21, 22)
-# [kt] a surface position's groundspeed and track below this (and above 0) give no velocity: in
-# the pushback of the shared CDG flight the angle stayed on the nose (50-80 deg) while the fixes
-# moved at 2.2 m/s towards 250-270 deg, and the track drifted 45 m from them.
-SURFACE_TRACK_MIN_KT = 5.0
 
 
 @dataclass
@@ -160,8 +156,8 @@ class AdsbReceiver:
             ac.baro_stamp = frame.stamp
         if surface:
             v = _ground_velocity(msg, surface=True)
-            if v is not None and 0.0 < float(msg["groundspeed"]) < SURFACE_TRACK_MIN_KT:
-                self.stats["surface_velocity_slow"] += 1
+            if v is not None and float(msg["groundspeed"]) > 0.0:
+                self.stats["surface_movement_unused"] += 1
             elif v is not None:
                 out.samples.append(VelocitySample(frame.stamp, v))
 
