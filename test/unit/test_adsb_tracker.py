@@ -13,7 +13,7 @@ from shepf_ros.io.adsb.params import AdsbParams
 from shepf_ros.io.adsb.tracker import AdsbTracker
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from adsb_synthetic import KT, position, straight_flight, velocity  # noqa: E402
+from adsb_synthetic import FT, KT, position, straight_flight, velocity  # noqa: E402
 
 RECEIVER = Datum(48.7, 2.3, 100.0)
 T0 = 1.7e9
@@ -95,7 +95,7 @@ def test_without_a_receiver_the_first_position_is_the_datum():
     assert out and all(abs(e.estimate.x[2]) < 50.0 for e in out)
 
 
-def _aged_flight(seed: int, duration_s: float = 120.0):
+def _aged_flight(seed: int, duration_s: float):
     """A straight flight (158 m/s) whose positions are broadcast 0-0.2 s after they were valid
     (uniform, new at every frame: a transponder's GNSS at 5 Hz, as the shared flight shows),
     2 positions/s and 2 velocities/s: ``(frames, [(stamp, n, e) of each position's truth])``."""
@@ -106,23 +106,23 @@ def _aged_flight(seed: int, duration_s: float = 120.0):
         sent = T0 + 0.5 * k + rng.uniform(-0.05, 0.05)
         n, e, d = (np.array([0.0, 0.0, -3000.0]) + v * (sent - T0 - rng.uniform(0.0, 0.2)))
         lat, lon, h = ned_to_geodetic(n, e, d, RECEIVER)
-        frames.append(Frame(sent, position(icao, float(lat), float(lon), float(h) / 0.3048, bool(k % 2))))
+        frames.append(Frame(sent, position(icao, float(lat), float(lon), float(h) / FT, bool(k % 2))))
         frames.append(Frame(sent + 0.125, velocity(icao, v[0] / KT, v[1] / KT, 0.0)))
         truth.append((sent, n, e))
     return frames, truth
 
 
-def test_positions_with_a_white_age_are_averaged_not_followed(seed=1):
+def test_positions_with_a_white_age_are_averaged_not_followed():
     """Positions stamped at reception carry the transponder's latency, new at every frame: the
     receiver's age floor (``position_timing``) lets the filter average it, and its prediction of
     held-out positions beats the straight line between their neighbours (RMS). The model's own
     floor, meant for a network's state vectors, lets the track follow every position: it does not."""
-    frames, truth = _aged_flight(seed, 600.0)
+    frames, truth = _aged_flight(1, 600.0)
     held = set(range(4, len(truth), 5))
     sent = [f for k, f in enumerate(frames) if k // 2 not in held or k % 2]
     kept = np.array([p for k, p in enumerate(truth) if k not in held])  # the line: their exact values
 
-    def median_errors(params):
+    def rms_errors(params):
         _, out = _run(sent, params)
         est = sorted((te.estimate for te in out), key=lambda e: e.t)
         t, x = np.array([e.t for e in est]), np.array([e.x[:2] for e in est])
@@ -138,8 +138,8 @@ def test_positions_with_a_white_age_are_averaged_not_followed(seed=1):
             l_err.append(np.hypot(*(np.array(line) - measured)))
         return np.sqrt(np.mean(np.square(f_err))), np.sqrt(np.mean(np.square(l_err)))
 
-    f_floor, line = median_errors(_params())
-    f_model, _ = median_errors(_params(position_timing=0.07))
+    f_floor, line = rms_errors(_params())
+    f_model, _ = rms_errors(_params(position_timing=0.07))
     # RMS, not the median: the age is uniform, the line's error (three of them) more Gaussian,
     # so the median favours the line; measured RMS 10.9 / 13.1 / 12.8 m (seed 1)
     assert f_floor < 0.94 * line and f_floor < 0.94 * f_model

@@ -154,20 +154,20 @@ class AdsbReceiver:
         if not surface and not gnss and alt_ft is not None:
             out.samples.append(AltitudeSample(frame.stamp, float(alt_ft) * FT))
             ac.baro_stamp = frame.stamp
-        if surface:
-            v = _ground_velocity(msg, surface=True)
-            if v is not None and float(msg["groundspeed"]) > 0.0:
+        gs = msg.get("groundspeed")
+        if surface and gs is not None:
+            if float(gs) == 0.0:  # stopped: zero, whatever the angle
+                out.samples.append(VelocitySample(frame.stamp, np.zeros(3)))
+            elif msg.get("track") is not None:
                 self.stats["surface_movement_unused"] += 1
-            elif v is not None:
-                out.samples.append(VelocitySample(frame.stamp, v))
 
 
-def _ground_velocity(msg: dict, surface: bool = False) -> np.ndarray | None:
-    """Local NED ground velocity [m/s] of a velocity (or surface position) reading, or None."""
+def _ground_velocity(msg: dict) -> np.ndarray | None:
+    """Local NED ground velocity [m/s] of an airborne velocity reading, or None."""
     gs, track = msg.get("groundspeed"), msg.get("track")
     if gs is None or (track is None and gs > 0):
         return None
-    vr = 0.0 if surface else msg.get("vertical_rate")
+    vr = msg.get("vertical_rate")
     if vr is None:
         return None
     psi = math.radians(track or 0.0)
