@@ -77,11 +77,12 @@ def step(model: HybridModel, observer: Observer, cfg: FilterConfig, pb: Particle
     budget = cfg.particles
     if budget is None:
         raise ValueError(f"{cfg.method}: a particle step needs a particle budget (FilterConfig.particles)")
+    P_par = None
     if cfg.constant_rates:
         gamma = constant_rate_matrix(model, pb.mode, ctx.dt)  # (N, M)
     else:
-        f, Cf = guard_features(pb.x, pb.S @ np.swapaxes(pb.S, -1, -2), ctx.u, ctx.A_mid, observer,
-                               model.guard_features_read)
+        P_par = covariance(pb.S)  # (N, n, n)
+        f, Cf = guard_features(pb.x, P_par, ctx.u, ctx.A_mid, observer, model.guard_features_read)
         gamma = guard_matrix(model, pb.mode, f, Cf, ctx.dt)
     with np.errstate(divide="ignore"):
         logc = pb.logw[:, None] + np.log(gamma)  # (N, M)
@@ -102,7 +103,7 @@ def step(model: HybridModel, observer: Observer, cfg: FilterConfig, pb: Particle
     if ctx.dt > 0:
         x, S, n_fb, *cross = bank.predict(model, ns, x, S, mode, ctx, sw, cross=record)
         C = cross[0] if record else None
-    xp, Sp = x, S
+    xp, Sp, predicted = x, S, logw  # the survivors are these candidates with these weights until they change
     nis, n_rows, rejected = None, 0, False
     refused: tuple[str, ...] = ()
     if y is not None:
@@ -127,10 +128,17 @@ def step(model: HybridModel, observer: Observer, cfg: FilterConfig, pb: Particle
     tr = None
     if record:
         assert w_prior is not None  # set with record
-        M, P0 = len(model.modes), covariance(S0)
-        summary = mixture_transition(model.layout, M, pb.mode[parent], cand, w_prior, x0, P0, xp,
-                                     covariance(Sp), P0 if C is None else C)
-        xm, Pm, _ = group_moments(model.layout, x, covariance(S), w, mode, M)
+        M = len(model.modes)
+        P0 = covariance(S0) if P_par is None else P_par[parent]
+        Pp = covariance(Sp)
+        summary = mixture_transition(model.layout, M, pb.mode[parent], cand, w_prior, x0, P0, xp, Pp,
+                                     P0 if C is None else C)
+        if logw is predicted and x is xp:  # no measurement, evidence or selection since the prediction:
+            modes, _, _, mp, Pmp = summary[:5]  # the modes' moments are the predicted ones
+            xm, Pm = np.zeros((M, mp.shape[1])), np.zeros((M, *Pmp.shape[1:]))
+            xm[modes], Pm[modes] = mp, Pmp
+        else:
+            xm, Pm, _ = group_moments(model.layout, x, Pp if S is Sp else covariance(S), w, mode, M)
         tr = Transition._make((*summary, xm, Pm, alpha, False))
     out = StepOutput(xf, Pf, alpha, nis, n_rows, rejected, n_eff, n_fb, tr, refused)
     return ParticleBank(x, S, mode, logw), ns, out

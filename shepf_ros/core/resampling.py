@@ -61,11 +61,11 @@ def optimal_selection(w: np.ndarray, n: int, rng: np.random.Generator) -> tuple[
     order = np.argsort(w)[::-1]
     ws = w[order]
     tail = np.cumsum(ws[::-1])[::-1]  # tail[k] = sum of ws[k:]
-    k = 0
     # the k largest are kept whole while c w_k >= 1 with c = (n - k) / tail[k], compared without
-    # the division: a tail of subnormal weights (1e-320) would overflow c
-    while k < n and tail[k] > 0 and (n - k) * ws[k] >= tail[k]:
-        k += 1
+    # the division: a tail of subnormal weights (1e-320) would overflow c; k is the first that is not
+    head = np.arange(n)  # n < C here
+    whole = (tail[:n] > 0) & ((n - head) * ws[:n] >= tail[:n])  # (n,)
+    k = int(np.argmin(whole)) if not whole.all() else n
     kept = order[:k]
     if k == n or not tail[k] > (n - k) / FLOAT_MAX:  # no place left, or nothing of weight (zero, or
         return kept, w[kept].copy()  # so small that c overflows): the k kept whole are the selection

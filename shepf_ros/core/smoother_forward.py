@@ -62,13 +62,32 @@ def group_moments(layout: StateLayout, x: np.ndarray, P: np.ndarray, w: np.ndarr
     normalised within the group): means (G, n), covariances (G, n, n), and each component's
     deviation (C, n) from its group's mean. Groups without a component are zero. The means are
     StateLayout.mean's (angles as wrapped offsets from the group's first component)."""
-    W = group_weights(w, group, n_groups)
-    present, first = np.unique(group, return_index=True)
-    ref = np.zeros((n_groups, x.shape[-1]))
-    ref[present] = x[first]
-    mean = layout.normalize(ref + W @ layout.residual(x, ref[group]))
-    dev = layout.residual(x, mean[group])
-    return mean, weighted_sum(W, P, dev, dev), dev
+    return _moments(layout, x, P, Grouping.of(w, group, n_groups))
+
+
+class Grouping(NamedTuple):
+    """Components (C,) in groups: ``W`` (G, C) their weights normalised within each group
+    (:func:`group_weights`), ``group`` (C,), and the groups ``present`` with the index of the
+    ``first`` component of each."""
+
+    W: np.ndarray
+    group: np.ndarray
+    present: np.ndarray
+    first: np.ndarray
+
+    @classmethod
+    def of(cls, w: np.ndarray, group: np.ndarray, n_groups: int) -> Grouping:
+        present, first = np.unique(group, return_index=True)
+        return cls(group_weights(w, group, n_groups), group, present, first)
+
+
+def _moments(layout: StateLayout, x: np.ndarray, P: np.ndarray, g: Grouping):
+    """:func:`group_moments` of components x (C, n), P (C, n, n) grouped by ``g``."""
+    ref = np.zeros((g.W.shape[0], x.shape[-1]))
+    ref[g.present] = x[g.first]
+    mean = layout.normalize(ref + g.W @ layout.residual(x, ref[g.group]))
+    dev = layout.residual(x, mean[g.group])
+    return mean, weighted_sum(g.W, P, dev, dev), dev
 
 
 def group_weights(w: np.ndarray, group: np.ndarray, n_groups: int) -> np.ndarray:
@@ -82,10 +101,12 @@ def group_weights(w: np.ndarray, group: np.ndarray, n_groups: int) -> np.ndarray
 
 
 def weighted_sum(W: np.ndarray, P: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``sum_c W_gc (P_c + a_c b_c^T)`` (G, n, n) of W (G, C), P (C, n, n), a, b (C, n)."""
+    """``sum_c W_gc (P_c + a_c b_c^T)`` (G, n, n) of W (G, C), P (C, n, n), a, b (C, n): one
+    matrix product over the flattened terms."""
     G, (C, n) = W.shape[0], a.shape
-    spread = np.swapaxes(W[:, :, None] * a[None], -1, -2) @ b  # (G, n, n)
-    return (W @ P.reshape(C, n * n)).reshape(G, n, n) + spread
+    terms = a[:, :, None] * b[:, None, :]  # (C, n, n)
+    terms += P
+    return (W @ terms.reshape(C, n * n)).reshape(G, n, n)
 
 
 def mixture_transition(layout: StateLayout, n_modes: int, src: np.ndarray, dst: np.ndarray, w: np.ndarray,
@@ -98,9 +119,10 @@ def mixture_transition(layout: StateLayout, n_modes: int, src: np.ndarray, dst: 
     modes = np.unique(dst)
     K = modes.size
     col = np.searchsorted(modes, dst)
-    m0, c0, d0 = group_moments(layout, x0, P0, w, col, K)
-    mp, cp, dp = group_moments(layout, xp, Pp, w, col, K)
-    Cq = weighted_sum(group_weights(w, col, K), C, d0, dp)
+    g = Grouping.of(w, col, K)
+    m0, c0, d0 = _moments(layout, x0, P0, g)
+    mp, cp, dp = _moments(layout, xp, Pp, g)
+    Cq = weighted_sum(g.W, C, d0, dp)
     pair, inverse = np.unique(src * K + col, return_inverse=True)  # pairs (j, q), sorted
     weight = np.bincount(inverse, weights=w, minlength=pair.size)
     Wp = group_weights(w, inverse, pair.size)  # the pair's share of q's mixture: its mean offsets

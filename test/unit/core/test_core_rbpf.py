@@ -200,3 +200,59 @@ def test_a_prediction_step_selects_before_predicting_and_stays_unbiased():
     se = alphas.std(axis=0) / np.sqrt(len(alphas))
     assert np.all(np.abs(alphas.mean(axis=0) - full) < 4 * se + 1e-12), (alphas.mean(axis=0), full, se)
     assert se[0] > 1e-3  # the selection does vary the mode probabilities: the test has power
+
+
+def test_the_record_holds_the_survivors_moments_per_mode_with_and_without_a_measurement():
+    """What a recorded step gives the smoother as its filtered moments per mode (Transition x, P)
+    is the mixture of the survivors it returns, grouped by mode (smoother_forward.group_moments,
+    itself tested against a per-group loop): after a step without a measurement (the survivors
+    are then its predicted candidates, whose moments the record reuses) and after one with a
+    measurement, with constant rates and with guards. And the prior of each mode entered
+    (x0, P0) is the mixture of the parents' (x, S S^T) weighted by w_p gamma_pq, with gamma
+    computed here from scipy's expm or the transitions' functions (the step reuses the parents'
+    covariances of the guards for it)."""
+    from scipy.linalg import expm
+
+    from shepf_ros.core.smoother_forward import covariance, group_moments
+    from shepf_ros.core.transitions import guard_features, guard_matrix
+
+    guard = [{"from": "LEVEL", "to": "DESC", "L": [[0, 0, 1, 0]], "mu": [float(X0_LIN[2])],
+              "Sigma": [[4.0]], "a": 0.05, "b": 0.3},
+             {"from": "DESC", "to": "LEVEL", "L": [[0, 0, 1, 0]], "mu": [float(X0_LIN[2])],
+              "Sigma": [[4.0]], "a": 0.05, "b": 0.3}]
+    cases = [(linear_model({"LEVEL": {"DESC": 0.8}, "DESC": {"LEVEL": 0.5}}), True),
+             (linear_model(transitions=guard), False)]
+    rng0 = np.random.default_rng(3)
+    dt, u = 1.0, np.array([0.0, 0.0, 2.0, 0.0, 0.0, 0.0])
+    for model, constant in cases:
+        observer = LinearObserver(model.layout)
+        cfg = step_config(model, particles=6, constant_rates=constant)  # 12 candidates: all updated
+        N, n, M = 6, X0_LIN.size, len(model.modes)
+        x = X0_LIN + rng0.normal(0.0, 1.0, (N, n)) * np.sqrt(P0_LIN)
+        S = np.array([chol_psd(np.diag(P0_LIN) * rng0.uniform(0.5, 2.0)) for _ in range(N)])
+        pb = rbpf.ParticleBank(x, S, np.array([0, 1] * (N // 2)), np.log(rng0.dirichlet(np.ones(N))))
+        ns = noise.initial_noise(model, model.filter_defaults)
+        ctx = linear_context(u, dt)
+        for y in (None, metric_fix(H_LIN @ X0_LIN + 1.0), None):
+            prior = pb
+            pb, ns, out = rbpf.step(model, observer, cfg, pb, ns, ctx, y, None, rng0, record=True)
+            tr = out.transition
+            xm, Pm, _ = group_moments(model.layout, pb.x, covariance(pb.S), np.exp(pb.logw), pb.mode, M)
+            live = out.alpha > 0
+            assert live.sum() == 2, out.alpha  # both modes survive: each mode's row is checked
+            np.testing.assert_allclose(tr.x[live], xm[live], rtol=1e-12, atol=1e-9)
+            np.testing.assert_allclose(tr.P[live], Pm[live], rtol=1e-12, atol=1e-9)
+            if y is None:
+                continue  # (its candidates were selected at random before the prediction)
+            P_par = prior.S @ np.swapaxes(prior.S, 1, 2)
+            if constant:
+                gamma = expm(model.imm_rates * dt)[prior.mode]
+            else:
+                f, Cf = guard_features(prior.x, P_par, u, ctx.A_mid, observer, model.guard_features_read)
+                gamma = guard_matrix(model, prior.mode, f, Cf, dt)
+            assert list(tr.modes) == [0, 1]
+            for q in range(M):
+                v = np.exp(prior.logw) * gamma[:, q]
+                x0, P0, _ = group_moments(model.layout, prior.x, P_par, v, np.zeros(N, int), 1)
+                np.testing.assert_allclose(tr.x0[q], x0[0], rtol=1e-12, atol=1e-9)
+                np.testing.assert_allclose(tr.P0[q], P0[0], rtol=1e-12, atol=1e-9)
