@@ -9,14 +9,15 @@ VB noise update, SR-UKF measurement update, weights, selection, mixture moments;
 measurement row at every step (GNSS fix with height, baro, track, turn rate: the worst case)
 at 10 Hz, on the default 9-state base-turn model (n, e, d, psi, omega, 3 velocity biases, baro
 bias) made *all active*: every mode switches to every other with a constant probability per
-step (guards with b = 0, so ``asr_upf`` computes all N x M candidates of its N mode histories
-every step), and the IMM's rates likewise connect every pair of modes.
+step (guards with b = 0, so ``asr_upf`` weighs all N x M candidates of its N mode histories
+every step and thins them by their prior weights to ``rbpf.PRESELECT`` x N, which it updates),
+and the IMM's rates likewise connect every pair of modes.
 
-Columns: ``filters``, the SR-UKFs updated per step (N x M candidates for asr_upf, M for the
-Gaussian methods); median and minimum ms per step over ``--steps`` timed steps (after the particle set
-has grown to its budget), for the compiled kernels (the default) and the numpy reference
-(``SHEPF_KERNELS=numpy``), and a naive reference: one FilterPy ``UnscentedKalmanFilter`` per
-candidate filter (N x M for asr_upf, M for the Gaussian methods) stepped in a Python loop with
+Columns: ``filters``, the SR-UKFs updated per step (min(N x M, PRESELECT x N) for asr_upf, M
+for the Gaussian methods); median and minimum ms per step over ``--steps`` timed steps (after the
+particle set has grown to its budget), for the compiled kernels (the default) and the numpy
+reference (``SHEPF_KERNELS=numpy``), and a naive reference: one FilterPy
+``UnscentedKalmanFilter`` per filter updated (the ``filters`` column) stepped in a Python loop with
 the core's own process and measurement functions per sigma point (predict + update only: no
 transitions, weights or selection, so its time is a lower bound). The naive loop is timed on
 at most ``--naive-filters`` filters and scaled linearly to the count (it is a plain loop).
@@ -136,6 +137,7 @@ def grow(est, data, budget):
 def time_steps(model, method, N, data, steps, backend):
     from shepf_ros.core import kernels
     from shepf_ros.core.estimators import make_estimator
+    from shepf_ros.core.rbpf import PRESELECT
 
     with kernels.using(backend):
         est = make_estimator(model, method, particles=max(N, 2), seed=1)
@@ -148,7 +150,8 @@ def time_steps(model, method, N, data, steps, backend):
             t0 = time.perf_counter()
             est.step(k * DT, data[k - 1][0], data[k][1])
             times.append(time.perf_counter() - t0)
-            cands.append(M if est.cfg.particles is None else n_prev * M)  # filters updated in the step
+            updated = M if est.cfg.particles is None else min(n_prev * M, PRESELECT * N)  # SR-UKFs updated
+            cands.append(updated)
     t = np.array(times) * 1e3
     return float(np.median(t)), float(t.min()), float(np.mean(cands))
 
