@@ -23,6 +23,8 @@ from shepf_ros.io.replay import cli
 
 BAG = Path(__file__).parents[1] / "data" / "robot_localization_test1" / "test1.bag"
 MODEL = Path(__file__).parents[2] / "shepf_ros" / "data" / "ground_vehicle.yaml"
+# the module's tests read one replay (the fixture): on one xdist worker it is made once
+pytestmark = pytest.mark.xdist_group("test1_replay")
 
 
 @pytest.fixture(scope="module")

@@ -120,17 +120,19 @@ def test_decimated_buffer_is_bounded_and_keeps_the_ends():
     assert np.all(np.diff(a[:-1]) == buf.stride)
 
 
-def _replay_peak(tmp_path, bag, tag):
+def _replay_peak(tmp_path, bag, tag, traced=True):
+    """(summary, peak traced memory [bytes], or None untraced) of a replay of ``bag``."""
     params = EstimatorParams.from_yaml(EstimatorParams.default_yaml_path())
     params.method = "sr_ukf"
     model = load_model(data_path("base_turn.yaml"))
     source = sources.open_source(bag, params, {})
-    tracemalloc.start()
+    if traced:
+        tracemalloc.start()
     try:
         result = run.replay(source, params, tmp_path / tag, progress=False, plot=False, model=model)
-        _, peak = tracemalloc.get_traced_memory()
+        peak = tracemalloc.get_traced_memory()[1] if traced else None
     finally:
-        tracemalloc.stop()
+        tracemalloc.stop()  # nothing when it was not tracing
     return result.summary, peak
 
 
@@ -147,8 +149,9 @@ def test_replay_memory_does_not_grow_with_the_length(tmp_path, monkeypatch):
         record.write_rosbag(flight, bags[length], duration_s=length)
     # imports, compiled kernels, typestore caches, and the interpreter's free lists: tuples freed by
     # a replay are kept for reuse (up to 2,000 per size), and tracemalloc counts them; warmed as far
-    # as the long replay fills them, they do not count as its growth
-    _replay_peak(tmp_path, bags[160.0], "warm")
+    # as the long replay fills them, they do not count as its growth (the warm-up fills them as
+    # well untraced, at a quarter of the traced replay's time)
+    _replay_peak(tmp_path, bags[160.0], "warm", traced=False)
     # the allocator's and the free lists' state still moves a single pair's difference by up to
     # ~0.6 MB either way (measured at 109abd5 in one process: -25, 567, 114 kB), more so in an
     # xdist worker that ran other tests first; a leak grows every pair, so the least growth of
