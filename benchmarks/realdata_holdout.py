@@ -12,9 +12,12 @@ the packaged parameter file and default model (what a user gets):
   its stamp stay); ``gaps``: 10 s of every 60 s removed (every input), the fixes inside asked
   for (:mod:`shepf_ros.evaluation`);
 * predictors of a held-out fix: the product's filter and smoother (the estimate at the fix's
-  stamp, linear between estimates), the straight line in time between the neighbouring kept
-  fixes, and with ``--traffic`` the traffic library's KalmanFilter6D / KalmanSmoother6D on the
-  kept rows resampled to 1 s (ADS-B only; its own venv: ``benchmarks/baselines/setup_traffic.sh``);
+  stamp, linear between estimates; where the filter has no track, before its first estimate,
+  after its last or in a hole longer than the input timeout where it restarted, the fix is
+  left out for every predictor and counted as "no track"), the straight line in time between
+  the neighbouring kept fixes, and with ``--traffic`` the traffic library's KalmanFilter6D /
+  KalmanSmoother6D on the kept rows resampled to 1 s (ADS-B only; its own venv:
+  ``benchmarks/baselines/setup_traffic.sh``);
 * per recording and pooled: median / RMS / p99 horizontal distance [m], the ratio of the
   product's medians to the line's, the estimates more than 500 m from the fix nearest in time,
   restarts, and the speed (x real time, filter and smoother in one pass);
@@ -149,7 +152,7 @@ def measure(name: str, samples: list, params, model, protocol: str, rows=None, t
     distances = {k: np.hypot(*(p - r.fixes_ne).T) for k, p in preds.items()}
     return {"name": name, "protocol": protocol, "fixes": r.fixes_ne, "distances": distances,
             "on_line": distances["line"] < np.minimum(ON_LINE_M, ON_LINE * r.line_span),
-            "far": r.far_estimates, "estimates": r.estimates,
+            "far": r.far_estimates, "estimates": r.estimates, "untracked": r.untracked,
             "restarts": sum(r.restarts.values()), "speed": span / r.wall_s if r.wall_s > 0 else math.nan}
 
 
@@ -170,12 +173,14 @@ def off_the_line(result: dict) -> dict:
 
 def table(results: list[dict]) -> str:
     present = [p for p in PREDICTORS if any(p in r["distances"] for r in results)]
-    head = ["recording", "protocol", "held-out fixes"] + [f"{p} median / RMS / p99" for p in present] + \
-           ["filter / line", "smoother / line", "on the line %", "> 500 m", "restarts", "x real time"]
+    head = (["recording", "protocol", "held-out fixes", "no track"]
+            + [f"{p} median / RMS / p99" for p in present]
+            + ["filter / line", "smoother / line", "on the line %", "> 500 m", "restarts", "x real time"])
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
 
     def row(label, protocol, group):
-        cells = [label, protocol, str(sum(int(np.isfinite(r["distances"]["line"]).sum()) for r in group))]
+        cells = [label, protocol, str(sum(int(np.isfinite(r["distances"]["line"]).sum()) for r in group)),
+                 str(sum(r["untracked"] for r in group))]
         med = {}
         for p in present:
             d = np.concatenate([r["distances"].get(p, np.full(0, np.nan)) for r in group])

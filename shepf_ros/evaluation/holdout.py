@@ -9,8 +9,10 @@ Real recordings have no truth, so a track is judged by the fixes it did not see.
   fixes inside the gaps.
 
 A track predicts a held-out fix by linear interpolation in time between its estimates
-(:func:`interpolate_track`); the baseline is the straight line in time between the neighbouring
-kept fixes (:func:`straight_line`). Positions are horizontal (n, e) [m] in one local frame
+(:func:`interpolate_track`), where it has estimates: not before its first, after its last or
+inside a hole (estimates further apart than the replay's input timeout: the product restarted
+there and says so); the baseline is the straight line in time between the neighbouring kept
+fixes (:func:`straight_line`). Positions are horizontal (n, e) [m] in one local frame
 (the replay's ``map_ned``); :func:`distance_stats` summarises the horizontal distances.
 """
 from __future__ import annotations
@@ -46,14 +48,21 @@ def periodic_gaps(t: np.ndarray, t0: float, gap_s: float = 10.0, period_s: float
     return (t - t0 >= start_s) & (phase < gap_s)
 
 
-def interpolate_track(track_t: np.ndarray, track_x: np.ndarray, t: np.ndarray) -> np.ndarray:
+def interpolate_track(track_t: np.ndarray, track_x: np.ndarray, t: np.ndarray,
+                      max_gap_s: float | None = None) -> np.ndarray:
     """(Q, k) positions of the track (T,) stamps, (T, k) positions (n, e [, d] [m]) at the query
-    stamps ``t`` (Q,), linear in time between estimates; NaN outside the track's span."""
+    stamps ``t`` (Q,), linear in time between estimates; NaN outside the track's span, and where
+    the estimates around a stamp are more than ``max_gap_s`` [s] apart (a hole in the track)."""
     track_t, track_x, t = np.asarray(track_t, float), np.asarray(track_x, float), np.asarray(t, float)
     out = np.full((t.size, track_x.shape[1]), np.nan)
     if track_t.size < 2:
         return out
     inside = (t >= track_t[0]) & (t <= track_t[-1])
+    if max_gap_s is not None:
+        k = np.searchsorted(track_t, t, side="left")  # (Q,) the first estimate at or after t
+        on_estimate = track_t[np.clip(k, 0, track_t.size - 1)] == t
+        k = np.clip(k, 1, track_t.size - 1)
+        inside &= on_estimate | (track_t[k] - track_t[k - 1] <= max_gap_s)
     for j in range(track_x.shape[1]):
         out[inside, j] = np.interp(t[inside], track_t, track_x[:, j])
     return out

@@ -44,6 +44,7 @@ class HoldoutResult:
     wall_s: float = math.nan
     datum: object = None  # the replay's datum (core.geodesy.Datum): the frame of every position
     line_span: np.ndarray | None = None  # (Q,) [m] between the kept fixes the line runs between
+    untracked: int = 0  # held-out fixes where the track has no estimate (holdout.interpolate_track): left out
 
     def stats(self) -> dict[str, dict[str, float]]:
         return {k: distance_stats(p, self.fixes_ne) for k, p in self.predictions.items()}
@@ -106,7 +107,10 @@ def run_holdout(samples: list, params, model, protocol: str = "every5", smooth: 
     """Replay ``samples`` (one flight, any order) without what ``protocol`` holds out and predict
     the held-out fixes; ``params``: :class:`EstimatorParams`, ``model``: a ``HybridModel``. A
     fix measured the position ``params.fix_delay_s`` before its stamp, so the track predicts it
-    from there (the straight line between fixes is the same either way)."""
+    from there (the straight line between fixes is the same either way). Held-out fixes where the
+    filter's track has no estimate (before its first, after its last, or in a hole longer than
+    ``params.input_timeout_s``, where it restarted) are left out for every predictor and counted
+    (``untracked``)."""
     from shepf_ros.io.replay.outputs import estimate_horizontal_ne, horizontal_ne
     from shepf_ros.io.replay.run import FilterPass
 
@@ -132,13 +136,16 @@ def run_holdout(samples: list, params, model, protocol: str = "every5", smooth: 
     is_held = held[fix_idx]
     q = t_fix[is_held]
     q_track = q - params.fix_delay_s  # the time of the position a fix measured: the track's time
-    predictions = {"filter": horizontal(interpolate_track(track_t, track_ned, q_track))}
+    hole = params.input_timeout_s  # estimates further apart: the filter restarted between them
+    predictions = {"filter": horizontal(interpolate_track(track_t, track_ned, q_track, hole))}
     smoothed = replay.smoothed()
     if smoothed is not None:
-        predictions["smoother"] = horizontal(interpolate_track(smoothed.t, smoothed.x[:, :3], q_track))
+        predictions["smoother"] = horizontal(interpolate_track(smoothed.t, smoothed.x[:, :3], q_track, hole))
     predictions["line"] = straight_line(t_fix[~is_held], ne[~is_held], q)
     wall = time.perf_counter() - wall0
     far = excursions(track_t, horizontal(track_ned), t_fix - params.fix_delay_s, ne)
-    return HoldoutResult(protocol, q, ne[is_held], predictions, far, int(track_t.size),
+    tracked = np.isfinite(predictions["filter"]).all(axis=1)  # (Q,) every predictor on these only
+    return HoldoutResult(protocol, q[tracked], ne[is_held][tracked],
+                         {k: p[tracked] for k, p in predictions.items()}, far, int(track_t.size),
                          dict(replay.pipeline.restarts), wall, datum,
-                         line_span(t_fix[~is_held], ne[~is_held], q))
+                         line_span(t_fix[~is_held], ne[~is_held], q)[tracked], int((~tracked).sum()))

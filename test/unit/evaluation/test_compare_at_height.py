@@ -81,3 +81,23 @@ def test_the_replay_fix_following_compares_at_the_datum_height():
         follow.add_fix(t, 47.4 + 0.27 + 0.009 * k, 8.5, math.nan)
         follow.add_estimate(t, float(n), float(e), float(d))
     assert follow.result() < 0.05
+
+
+def test_a_held_out_fix_where_the_filter_restarted_is_left_out_for_every_predictor():
+    """The climb with a 100 s hole in every input (longer than the 30 s input timeout: the filter
+    restarts after it, and has no estimate in it): the first fix after the hole is the 5th of its
+    run, so it is held out; nothing predicts it from a track, so it is counted, not scored, and
+    every predictor is scored on the same fixes."""
+    params = EstimatorParams(method="asr_ukf")
+    params.validate()
+    from shepf_ros.estimation.model_and_datum import load_configured_model
+
+    samples = [s for s in _climb(300) if not 100.0 <= s.stamp < 200.0]
+    full = run_holdout(samples, params, load_configured_model(params), "every5", smooth=True)
+    assert full.restarts.get("input_timeout") == 1, full.restarts
+    assert full.untracked >= 1
+    assert not np.any((full.t > 99.0) & (full.t < 202.0))  # the fixes in reach of the hole are out
+    n = full.t.size
+    assert all(p.shape == (n, 2) for p in full.predictions.values()) and full.fixes_ne.shape == (n, 2)
+    s = full.stats()
+    assert s["line"]["count"] == s["filter"]["count"] == s["smoother"]["count"] == n >= 30

@@ -63,6 +63,21 @@ def test_outside_the_track_span_is_not_predicted():
     assert distance_stats(p, np.zeros((3, 2)))["count"] == 1
 
 
+def test_a_hole_in_the_track_is_not_predicted():
+    """Estimates at 0, 1, 2 s, then a 40 s hole, then 42, 43 s: with a 30 s bound the stamps in
+    the hole get NaN (an interpolation across it would be 20 m off a fix on a track that turned);
+    the estimates' own stamps and the stamps between close estimates are predicted, exactly."""
+    tt = np.array([0.0, 1.0, 2.0, 42.0, 43.0])
+    x = np.column_stack([10.0 * tt, np.zeros(5)])
+    q = np.array([0.5, 2.0, 2.5, 30.0, 41.9, 42.0, 42.5])
+    p = interpolate_track(tt, x, q, max_gap_s=30.0)
+    np.testing.assert_array_equal(np.isnan(p[:, 0]), [False, False, True, True, True, False, False])
+    np.testing.assert_allclose(p[[0, 1, 5, 6], 0], [5.0, 20.0, 420.0, 425.0])
+    assert np.isfinite(interpolate_track(tt, x, q, max_gap_s=40.0)).all()  # the hole is 40 s: not beyond
+    assert np.isnan(interpolate_track(tt, x, q, max_gap_s=39.9)[2:5]).all()
+    assert np.isfinite(interpolate_track(tt, x, q)).all()  # without a bound: across it
+
+
 def test_an_excursion_is_counted_between_close_fixes_not_across_a_gap():
     fix_t = np.array([0.0, 1.0, 2.0, 3.0, 63.0, 64.0])  # a 60 s gap between 3 s and 63 s
     fix_ne = np.column_stack([100.0 * fix_t, np.zeros(6)])  # 100 m/s due north
