@@ -155,16 +155,19 @@ def test_replay_memory_does_not_grow_with_the_length(tmp_path, monkeypatch):
     # the allocator's and the free lists' state still moves a single pair's difference by up to
     # ~0.6 MB either way (measured at 109abd5 in one process: -25, 567, 114 kB), more so in an
     # xdist worker that ran other tests first; a leak grows every pair, so the least growth of
-    # three pairs is what is tested
-    growths = []
+    # up to three pairs is what is tested (the first pair within the bound ends the search: the
+    # least can only be smaller)
+    bound, growths = 250_000, []  # [bytes]
     for k in range(3):
         short, peak_short = _replay_peak(tmp_path, bags[40.0], f"short{k}")
         long, peak_long = _replay_peak(tmp_path, bags[160.0], f"long{k}")
         growths.append(peak_long - peak_short)
+        if growths[-1] < bound:
+            break
     assert long["estimates"] - short["estimates"] > 1100
     assert long["truth"]["compared"] > 1300
     grown = [round(g / 1e3) for g in growths]
-    assert min(growths) < 250_000, f"replay memory grew by {grown} kB with the length"
+    assert min(growths) < bound, f"replay memory grew by {grown} kB with the length"
 
 
 def test_modes_of_other_names_are_not_comparable_not_zero_percent():
