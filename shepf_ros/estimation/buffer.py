@@ -34,8 +34,9 @@ fresh IMU (or with
 ``use_imu`` false), the slope of the velocity between the same two samples (the last two when
 holding). Velocity older than
 ``input_timeout_s`` at ``t_b`` is stale: no inputs. How the velocity was read (held how long,
-or interpolated over what interval: ``held_s``, ``span_s``) goes to the step with ``u``: the
-model widens the position's process noise by it.
+or interpolated over what interval: ``held_s``, ``span_s``; and how old the samples were at
+their stamps, ``lag_s``: a velocity derived from the fixes) goes to the step with ``u``: the
+model widens the position's process noise by it (:meth:`StepInputs.noise_age`).
 """
 from __future__ import annotations
 
@@ -80,12 +81,22 @@ class StepInputs(NamedTuple):
     """What one step reads from the inputs: u (6,) = (v [m/s], a [m/s^2]) in the local NED axes;
     ``held_s`` [s], how long the velocity has been held after its last sample at the step's
     start (0 while interpolated, or carried on by an IMU: its error is then the IMU's);
-    ``span_s`` [s], the interval of the two samples it is interpolated between (0 when held)
-    (``HybridEstimator.step``)."""
+    ``span_s`` [s], the interval of the two samples it is interpolated between (0 when held);
+    ``lag_s`` [s], how long before their stamps the samples it is read from were the vehicle's
+    velocity (``series.InputSeries.lag_at``; 0 for measured velocities)."""
 
     u: np.ndarray
     held_s: float
     span_s: float
+    lag_s: float = 0.0
+
+    def noise_age(self) -> tuple[float, float]:
+        """``(held_s, span_s)`` for the process noise (``HybridEstimator.step``): a lagged
+        velocity (one derived from the fixes) is as far from the vehicle's as one held for its
+        lag longer, interpolated or not."""
+        if self.lag_s > 0.0:
+            return self.held_s + self.lag_s, 0.0
+        return self.held_s, self.span_s
 
 
 class SampleBuffer:
@@ -170,7 +181,7 @@ class SampleBuffer:
             self.imu.insert(sample.stamp, np.asarray(sample.a_ned, dtype=float).copy())
             return None
         if kind == "velocity":
-            self.velocity.insert(sample.stamp, np.asarray(sample.v_ned, dtype=float).copy())
+            self.velocity.insert(sample.stamp, np.asarray(sample.v_ned, dtype=float).copy(), sample.lag_s)
             self._pending_velocity += 1
         self._seq += 1
         pending = Pending(sample.stamp, kind, sample)
@@ -243,7 +254,8 @@ class SampleBuffer:
                 v_a = v_a + carry
         elif t_a < latest and (before := self.velocity.latest_at(t_a)) is not None:
             span_s = self.velocity.stamps[bisect.bisect_right(self.velocity.stamps, t_a)] - before
-        return StepInputs(np.concatenate([v_a, v_slope if accel is None else accel]), held_s, span_s)
+        return StepInputs(np.concatenate([v_a, v_slope if accel is None else accel]), held_s, span_s,
+                          self.velocity.lag_at(t_a, t_b))
 
     def imu_carry(self, t_v: float, t_a: float, t_b: float) -> np.ndarray | None:
         """Velocity change (3,) [m/s] from the velocity sample at ``t_v`` to ``t_a`` [s]: the IMU

@@ -15,6 +15,12 @@ The vertical slope comes from the same fixes when they all have an altitude, els
 altitude samples of the window (:meth:`add_height`: a constant offset such as a barometric
 bias cancels in a slope), else it is zero. The fixes used must span 40 % of ``window_s``. Units: stamps [s],
 altitudes [m], velocities [m/s] in the local NED axes at the newest fix.
+
+A least-squares slope is the velocity at the fixes' mean stamp (exactly so under a constant
+acceleration), not at the newest fix: the sample says so in its ``lag_s`` (the newest stamp less
+the mean, ~half the window), and the pipeline widens the position's process noise as for a
+velocity held that long (``buffer.StepInputs.noise_age``: a taxiing aircraft that turns or
+starts its take-off roll between fixes is no longer held to a velocity a second old).
 """
 from __future__ import annotations
 
@@ -78,7 +84,7 @@ class FixVelocity:
         t = np.array([f.stamp for f in used])  # (F,)
         down = _slope(t, d) if with_height else self._down_slope(fix.stamp, max(span, self.window_s))
         v = np.array([_slope(t, n), _slope(t, e), down])
-        return VelocitySample(fix.stamp, v)
+        return VelocitySample(fix.stamp, v, lag_s=fix.stamp - float(t.mean()))
 
     def _down_slope(self, stamp: float, window_s: float) -> float:
         """Down velocity [m/s] from the altitude samples of the window [s] ending at ``stamp``."""

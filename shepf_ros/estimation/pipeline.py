@@ -286,9 +286,9 @@ class EstimationPipeline:
             self._stop("input_timeout", t)
             return None
         gate = self.params.rejection_probability or None
+        held_s, span_s = inputs.noise_age()
         try:
-            estimate = self._estimator.step(t, inputs.u, y, gate=gate, held_s=inputs.held_s,
-                                            span_s=inputs.span_s)
+            estimate = self._estimator.step(t, inputs.u, y, gate=gate, held_s=held_s, span_s=span_s)
         except (ValueError, ArithmeticError) as exc:
             return self._fail("estimator_error", str(exc), t)
         if not (np.all(np.isfinite(estimate.x)) and np.all(np.isfinite(estimate.P))):

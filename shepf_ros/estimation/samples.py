@@ -52,11 +52,15 @@ class AltitudeSample:
 
 @dataclass(frozen=True)
 class VelocitySample:
-    """Ground velocity (3,) [m/s] in local NED axes."""
+    """Ground velocity (3,) [m/s] in local NED axes; ``lag_s`` [s]: how long before its stamp
+    the velocity it reports was the vehicle's (0: measured at its stamp; a slope through the
+    recent fixes, ``fix_velocity.FixVelocity``: their mean stamp's velocity, stamped at the
+    newest fix)."""
 
     kind: ClassVar[str] = "velocity"
     stamp: float
     v_ned: np.ndarray
+    lag_s: float = 0.0
 
 
 @dataclass(frozen=True)

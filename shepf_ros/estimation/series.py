@@ -15,16 +15,19 @@ MIN_SLOPE_SPAN_S = 0.2
 
 
 class InputSeries:
-    """Time-sorted (stamp, value (3,)) input samples."""
+    """Time-sorted (stamp, value (3,), lag [s]) input samples; a sample's lag: how long before
+    its stamp its value was the vehicle's (``samples.VelocitySample.lag_s``; 0 for a measurement)."""
 
     def __init__(self) -> None:
         self.stamps: list[float] = []
         self.values: list[np.ndarray] = []
+        self.lags: list[float] = []
 
-    def insert(self, stamp: float, value: np.ndarray) -> None:
+    def insert(self, stamp: float, value: np.ndarray, lag: float = 0.0) -> None:
         i = bisect.bisect_right(self.stamps, stamp)
         self.stamps.insert(i, stamp)
         self.values.insert(i, value)
+        self.lags.insert(i, lag)
 
     def __len__(self) -> int:
         return len(self.stamps)
@@ -34,7 +37,7 @@ class InputSeries:
         i = bisect.bisect_left(self.stamps, stamp)
         while i < len(self.stamps) and self.stamps[i] == stamp:
             if np.array_equal(self.values[i], value):
-                del self.stamps[i], self.values[i]
+                del self.stamps[i], self.values[i], self.lags[i]
                 return
             i += 1
 
@@ -73,6 +76,19 @@ class InputSeries:
                 slope = (self.values[j1] - self.values[j0]) / ds
         return np.array(value, dtype=float), slope
 
+    def lag_at(self, t_a: float, t_b: float) -> float:
+        """Lag [s] of the value read at ``t_a`` from the samples stamped <= ``t_b`` (as
+        :meth:`evaluate` reads the value: interpolated between the samples around t_a, else the
+        held sample's); 0 without samples."""
+        hi = bisect.bisect_right(self.stamps, t_b)
+        if hi == 0:
+            return 0.0
+        i = bisect.bisect_right(self.stamps, t_a, 0, hi) - 1
+        if i < 0:
+            return self.lags[0]
+        frac = self._share(i, t_a, hi)
+        return self.lags[i] if frac == 0.0 else self.lags[i] + frac * (self.lags[i + 1] - self.lags[i])
+
     def integral(self, t0: float, t1: float, t_b: float, max_gap: float) -> np.ndarray | None:
         """Integral (3,) of the series from ``t0`` to ``t1`` (t0 <= t1) [value * s], from the
         samples stamped <= ``t_b``: trapezoids between samples, the last sample held after it.
@@ -93,11 +109,18 @@ class InputSeries:
     def _value_after(self, i: int, t: float, hi: int) -> np.ndarray:
         """Value (3,) at ``t`` from sample ``i``, the last at or before it: interpolated to sample
         i + 1 when that is below ``hi``, else held."""
-        if i + 1 >= hi:
+        frac = self._share(i, t, hi)
+        if frac == 0.0:
             return self.values[i]
-        ds = self.stamps[i + 1] - self.stamps[i]
-        frac = (t - self.stamps[i]) / ds if ds > 0 else 1.0
         return self.values[i] + frac * (self.values[i + 1] - self.values[i])
+
+    def _share(self, i: int, t: float, hi: int) -> float:
+        """How far ``t`` is from sample ``i`` towards sample i + 1 (0 to 1; 0 when i + 1 is not
+        below ``hi``: the sample is held)."""
+        if i + 1 >= hi:
+            return 0.0
+        ds = self.stamps[i + 1] - self.stamps[i]
+        return (t - self.stamps[i]) / ds if ds > 0 else 1.0
 
     def prune_before(self, t: float) -> None:
         """Drop samples no longer needed by steps starting at or after ``t``: keep the two at or
@@ -112,3 +135,4 @@ class InputSeries:
         if i > 0:
             del self.stamps[:i]
             del self.values[:i]
+            del self.lags[:i]

@@ -37,6 +37,27 @@ def test_slope_of_a_straight_line_is_its_velocity():
     assert out[-1].stamp == 5.5
 
 
+def test_a_slope_is_the_velocity_at_the_fixes_mean_stamp_and_says_its_lag():
+    """Fixes 0.5 s apart of a constant acceleration: the least-squares slope over the 2 s window
+    is the velocity at the window's mean stamp (closed form, evenly spaced stamps: V + A (t_mean
+    - t_ref)), not at the newest fix, and the sample's lag is the newest stamp less that mean."""
+    A = np.array([2.0, -1.0, 0.0])  # m/s^2
+    t_ref = 6.0
+
+    def accelerating_fix(t):
+        lat, lon, h = ned_to_geodetic(*(V * (t - t_ref) + 0.5 * A * (t - t_ref) ** 2), DATUM)
+        return FixSample(stamp=t, lat_deg=float(lat), lon_deg=float(lon), alt_m=float(h))
+
+    fv = FixVelocity(window_s=2.0)
+    out = [fv.update(accelerating_fix(t)) for t in np.arange(0.0, t_ref + 0.25, 0.5)][-1]
+    window = np.arange(t_ref - 2.0, t_ref + 0.25, 0.5)  # the fixes within 2 s of the newest
+    t_mean = float(window.mean())
+    assert out.stamp == t_ref
+    assert out.lag_s == pytest.approx(t_ref - t_mean, abs=1e-12)
+    np.testing.assert_allclose(out.v_ned, V + A * (t_mean - t_ref), atol=1e-5)
+    assert not np.allclose(out.v_ned, V, atol=0.5)  # the velocity at the newest fix is 2 m/s away
+
+
 def test_nan_altitude_takes_the_vertical_from_the_altitude_samples():
     fv = FixVelocity()
     baro_bias = 60.0  # a constant offset cancels in the slope

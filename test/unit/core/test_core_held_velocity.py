@@ -119,16 +119,39 @@ def test_step_inputs_say_held_or_interpolated():
     buf = _buffer()
     for t in (0.0, 2.0):
         buf.add(VelocitySample(t, np.array([10.0, 0.0, 0.0])), now=None)
-    assert buf.step_inputs(0.5, 2.0)[1:] == (0.0, 2.0)  # between the two samples
-    assert buf.step_inputs(0.5, 1.5)[1:] == (0.5, 0.0)  # the second is not in by 1.5 s: held
-    assert buf.step_inputs(2.0, 3.0)[1:] == (0.0, 0.0)  # held from the last one, at the start
-    assert buf.step_inputs(5.0, 6.0)[1:] == (3.0, 0.0)  # 3 s after it
+    assert buf.step_inputs(0.5, 2.0)[1:3] == (0.0, 2.0)  # between the two samples
+    assert buf.step_inputs(0.5, 1.5)[1:3] == (0.5, 0.0)  # the second is not in by 1.5 s: held
+    assert buf.step_inputs(2.0, 3.0)[1:3] == (0.0, 0.0)  # held from the last one, at the start
+    assert buf.step_inputs(5.0, 6.0)[1:3] == (3.0, 0.0)  # 3 s after it
     buf.add(ImuSample(5.5, np.array([0.0, 0.0, 0.0])), now=None)
     # a fresh IMU, but none from 2.0 to 5.5: it does not cover the hold, which stays held
-    assert buf.step_inputs(5.6, 6.0)[1:] == (5.6 - 2.0, 0.0)
+    assert buf.step_inputs(5.6, 6.0)[1:3] == (5.6 - 2.0, 0.0)
     for t in np.arange(1.9, 5.5, 0.5):
         buf.add(ImuSample(float(t), np.array([0.0, 0.0, 0.0])), now=None)
-    assert buf.step_inputs(5.6, 6.0)[1:] == (0.0, 0.0)  # an IMU over the whole hold carries it on
+    assert buf.step_inputs(5.6, 6.0)[1:3] == (0.0, 0.0)  # an IMU over the whole hold carries it on
+
+
+def test_a_lagged_velocity_is_read_as_held_for_its_lag():
+    """A velocity from the fixes says how old it was at its stamp (``lag_s``); the step reads its
+    lag as it reads the value (interpolated between the samples around the step's start, else
+    the held sample's), and its process noise as that of a velocity held that much longer."""
+    v = np.array([10.0, 0.0, 0.0])
+    buf = _buffer()
+    buf.add(VelocitySample(0.0, v, lag_s=1.0), now=None)
+    buf.add(VelocitySample(2.0, v), now=None)  # a measured one: no lag
+    inputs = buf.step_inputs(0.5, 2.0)
+    assert inputs[1:] == (0.0, 2.0, pytest.approx(0.75))  # a quarter of the way: 1.0 -> 0.0
+    assert inputs.noise_age() == (pytest.approx(0.75), 0.0)  # held 0.75 s, not interpolated
+    buf.add(VelocitySample(3.0, v, lag_s=1.0), now=None)
+    inputs = buf.step_inputs(4.0, 5.0)  # 1 s after a sample that was 1 s old at its stamp
+    assert inputs[1:] == (1.0, 0.0, 1.0)
+    assert inputs.noise_age() == (2.0, 0.0)
+    measured = _buffer()
+    for t in (0.0, 2.0):
+        measured.add(VelocitySample(t, v), now=None)
+    for t_a, t_b in ((0.5, 2.0), (3.0, 4.0)):
+        inputs = measured.step_inputs(t_a, t_b)
+        assert inputs.lag_s == 0.0 and inputs.noise_age() == (inputs.held_s, inputs.span_s)
 
 
 def test_a_fix_after_a_gap_pulls_the_track_back():
