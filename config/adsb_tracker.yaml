@@ -24,7 +24,7 @@ adsb_tracker:
     latency_s: 0.5
     input_timeout_s: 30.0
     rejection_probability: 0.001
-    track_loss_fixes: 5
+    track_loss_fixes: 3
     track_loss_s: 10.0
     frame_id: map_ned
     publish_period_s: 0.1

@@ -85,7 +85,10 @@ class AdsbParams(Settings):
     rejection_probability: float = setting(0.001, "Fix / altitude innovations less likely than this are "
                                                   "not fused; 0 = fuse everything",
                                            low=0.0, high=1.0, open_high=True)
-    track_loss_fixes: int = setting(5, "Refused fixes in a row that restart an aircraft's filter; 0 = never",
+    # 3 (the pipeline's default is 5): positions come at 2 Hz and the decoder has already refused
+    # the implausible ones, so refusals in a row are the track's error more often than the
+    # positions'; 5 held a take-off roll's track 60 m behind for 2.5 s (decisions.md M15)
+    track_loss_fixes: int = setting(3, "Refused fixes in a row that restart an aircraft's filter; 0 = never",
                                     low=0, high=10**6)
     track_loss_s: float = setting(10.0, "Refused fixes spanning this long also restart it; 0 = never",
                                   unit="s", low=0.0, high=3600.0)
