@@ -9,7 +9,9 @@ Admission (:meth:`SampleBuffer.add`). A sample stamped at or before the :attr:`h
 beyond ``buffer_limit``, and one whose content :func:`~.samples.sample_problem` refuses. A fix
 with exactly the position of the previous one is refused (``fix_repeated``) when the newest
 velocity says the vehicle has since moved more than ``REPEAT_DISTANCE_M``. A velocity sample
-the fixes disagree with (:class:`~.fix_velocity.VelocityCheck`) is refused. At each fix the
+the fixes disagree with (:class:`~.fix_velocity.VelocityCheck`: the input distrusted, or this
+one sample far off) is refused; one refused alone has the check's derived velocity in its place
+unless one from the fixes is already pending at that stamp. At each fix the
 velocity derived from the fixes (:class:`~.fix_velocity.FixVelocity`) is added, just before the
 fix, when no velocity sample came for ``FIX_VELOCITY_AFTER_S`` or the velocity input is
 distrusted; one added for a silence is withdrawn when a velocity sample that ends the silence (stamped
@@ -144,7 +146,11 @@ class SampleBuffer:
         if reason is not None:
             return reason
         if isinstance(sample, VelocitySample):
-            if not self._velocity_check.trusts(sample):
+            check = self._velocity_check
+            if not check.trusts(sample):
+                return "velocity_disagrees_with_fixes"
+            if check.refused:  # this one sample, the input trusted: the fixes' velocity in its place
+                self._stand_in(check.derived)
                 return "velocity_disagrees_with_fixes"
             self._last_recorded_velocity = max(self._last_recorded_velocity, sample.stamp)
             self._withdraw_silence_velocity(sample.stamp)
@@ -167,6 +173,19 @@ class SampleBuffer:
                     self.stats["velocity_from_fixes_distrusted"] += 1  # of them: the input judged wrong
         self._insert(sample)
         return None
+
+    def _stand_in(self, derived: VelocitySample | None) -> None:
+        """Buffer the velocity derived from the fixes (stamped at a fix) in place of a refused
+        sample, unless one is already pending at that stamp or its step has run."""
+        if derived is None or derived.stamp <= self.horizon:
+            return
+        if any(abs(p.stamp - derived.stamp) <= MERGE_EPS_S for p in self._silence_velocities):
+            return  # one for a silence, or a stand-in already (velocity samples every 0.1 s)
+        pending = self._insert(derived)
+        if pending is not None:
+            self._silence_velocities.append(pending)
+        self.stats["velocity_from_fixes"] += 1
+        self.stats["velocity_from_fixes_distrusted"] += 1
 
     def _moved(self, t_a: float, t_b: float) -> bool:
         """Whether the newest velocity at ``t_b`` carries the vehicle more than REPEAT_DISTANCE_M

@@ -37,6 +37,11 @@ TWO_FIX_SPAN = 0.5  # two fixes are enough when they span this share of max_wind
 # horizontal difference exceeds AGREE_M_S + AGREE_SHARE x the derived speed (wide: the derived
 # velocity lags by half its window, 15 deg in a rate-one turn over 10 s)
 AGREE_M_S, AGREE_SHARE = 10.0, 0.5
+# One sample this far off the derived velocity (and off the last sample used, which agrees with
+# the derived one) is refused even while the input is trusted: at equal speeds a direction more
+# than 60 deg off (no turn within the derivation's window lags it that much); an interpolated
+# row across a wrapped track byte is 100 deg off (decisions M16)
+REFUSE_M_S, REFUSE_SHARE = AGREE_M_S, 2 * AGREE_SHARE
 CHECK_DT_S = 1.0  # a velocity sample is compared when stamped this close to the fix [s]
 CHECK_RUN, CHECK_S = 3, 15.0  # comparisons in a row, and their span [s], that lose (or regain) the trust
 CHECK_WINDOW_S = 25.0  # the check's derivation stretches this far back [s] (three 10 s fixes)
@@ -95,6 +100,11 @@ class FixVelocity:
         return -_slope(t, alt)
 
 
+def _gap(a, b) -> float:
+    """Horizontal distance [m/s] between two velocities (their first two components)."""
+    return float(np.hypot(a[0] - b[0], a[1] - b[1]))
+
+
 def _slope(t: np.ndarray, y: np.ndarray) -> float:
     """Least-squares slope of y (F,) against t (F,)."""
     tc = t - t.mean()
@@ -110,6 +120,9 @@ class VelocityCheck:
     comparisons), and regained the same way. A jump in the fixes spoils the derived velocity for
     one window only (``FixVelocity.window_s`` at 1 Hz; fixes 10 s apart stretch it to three fixes,
     up to ``max_window_s``, and a jump then spoils two comparisons, fewer than ``CHECK_RUN``).
+    A trusted input's sample that is grossly off (``REFUSE_SHARE``) both the derived velocity and
+    the last sample let through, while those two agree, is :attr:`refused` alone: one such
+    sample held over the steps to the next one carries the track hundreds of metres off.
     """
 
     def __init__(self) -> None:
@@ -118,6 +131,8 @@ class VelocityCheck:
         # a track when it is wrong, and must then be judged), stretched to three 10 s fixes
         self._from_fixes = FixVelocity(max_window_s=CHECK_WINDOW_S)
         self.trusted = True
+        self.refused = False  # the last sample compared was too far off to use (REFUSE_SHARE)
+        self._used: np.ndarray | None = None  # (2,) [m/s] north, east of the last sample let through
         self._votes = 0  # comparisons in a row against the current trust
         self._since = 0.0  # stamp [s] of the first of them
 
@@ -132,12 +147,29 @@ class VelocityCheck:
             self.derived = derived
 
     def trusts(self, v: VelocitySample) -> bool:
-        """Compare ``v`` (when a derived velocity is close in time) and return the trust."""
+        """Compare ``v`` (when a derived velocity is close in time) and return the trust;
+        :attr:`refused` says whether ``v`` alone is refused (the trust kept)."""
+        trusted = self._judge(v)
+        if trusted and not self.refused:
+            self._used = np.asarray(v.v_ned[:2], dtype=float)
+        return trusted
+
+    def _judge(self, v: VelocitySample) -> bool:
         d = self.derived
+        self.refused = False
         if d is None or abs(v.stamp - d.stamp) > CHECK_DT_S:
             return self.trusted
-        gap = float(np.hypot(*(np.asarray(v.v_ned[:2]) - d.v_ned[:2])))
-        disagrees = gap > AGREE_M_S + AGREE_SHARE * float(np.hypot(*d.v_ned[:2]))
+        speed = float(np.hypot(*d.v_ned[:2]))
+        disagrees = _gap(v.v_ned, d.v_ned) > AGREE_M_S + AGREE_SHARE * speed
+
+        def far(a, b) -> bool:
+            return _gap(a, b) > REFUSE_M_S + REFUSE_SHARE * speed
+
+        # the odd one out: far from the fixes' motion and from the last sample used, while
+        # those two agree (where the fixes jumped, the derived velocity is the odd one)
+        used = self._used
+        self.refused = (self.trusted and used is not None and far(v.v_ned, d.v_ned)
+                        and far(v.v_ned, used) and not far(d.v_ned, used))
         if disagrees != self.trusted:  # agrees with the current trust
             self._votes = 0
             return self.trusted
