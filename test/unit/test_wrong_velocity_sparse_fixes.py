@@ -64,8 +64,8 @@ def test_a_frozen_velocity_is_distrusted_on_sparse_fixes():
     assert distrusted >= pipeline.stats["velocity_disagrees_with_fixes"] - 1
     assert distrusted <= pipeline.stats["velocity_from_fixes"]
     assert np.median(err) < 50.0, np.median(err)  # the wrong velocity: kilometres
-    # its first sample starts the filter (nothing to compare it with yet); the next ones are refused
-    # alone until the input is distrusted (3 disagreements over 15 s): a restart or two
+    # trusted for its first 40 s (3 disagreements over 15 s; none is refused alone: each agrees
+    # with the wrong sample before it, decisions M16), it loses the track a few times then
     assert sum(pipeline.restarts.values()) <= 5, dict(pipeline.restarts)
 
 
