@@ -165,12 +165,9 @@ class SampleBuffer:
             if not check.trusted and check.derived is not None and check.derived.stamp == sample.stamp:
                 derived = check.derived  # the input judged wrong: the check's longer derivation
             if derived is not None and (silent or not check.trusted):
-                pending = self._insert(derived)  # before the fix: the fix's step has a velocity at its stamp
-                if check.trusted and pending is not None:
-                    self._silence_velocities.append(pending)
-                self.stats["velocity_from_fixes"] += 1
-                if not check.trusted:
-                    self.stats["velocity_from_fixes_distrusted"] += 1  # of them: the input judged wrong
+                # before the fix: the fix's step has a velocity at its stamp; for a silence only
+                # while trusted, withdrawn if a sample ends the silence
+                self._add_derived(derived, withdrawable=check.trusted, distrusted=not check.trusted)
         self._insert(sample)
         return None
 
@@ -181,11 +178,18 @@ class SampleBuffer:
             return
         if any(abs(p.stamp - derived.stamp) <= MERGE_EPS_S for p in self._silence_velocities):
             return  # one for a silence, or a stand-in already (velocity samples every 0.1 s)
+        self._add_derived(derived, withdrawable=True, distrusted=True)
+
+    def _add_derived(self, derived: VelocitySample, withdrawable: bool, distrusted: bool) -> None:
+        """Buffer a velocity derived from the fixes, counted (``velocity_from_fixes``; of them
+        ``velocity_from_fixes_distrusted``: in place of an input judged wrong); ``withdrawable``:
+        kept with the silence velocities, which a velocity sample ending the silence withdraws."""
         pending = self._insert(derived)
-        if pending is not None:
+        if withdrawable and pending is not None:
             self._silence_velocities.append(pending)
         self.stats["velocity_from_fixes"] += 1
-        self.stats["velocity_from_fixes_distrusted"] += 1
+        if distrusted:
+            self.stats["velocity_from_fixes_distrusted"] += 1
 
     def _moved(self, t_a: float, t_b: float) -> bool:
         """Whether the newest velocity at ``t_b`` carries the vehicle more than REPEAT_DISTANCE_M
