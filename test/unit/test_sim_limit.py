@@ -225,6 +225,7 @@ def seeded_runs():
     return out
 
 
+@pytest.mark.xdist_group("seeded_runs")  # one worker computes the module fixture, not each worker
 @pytest.mark.parametrize("which", ["nees_f", "nees_s"], ids=["filter", "smoother"])
 def test_position_nees_within_its_interval_over_seeded_runs(seeded_runs, which):
     """The per-run time average of the 3-dof position NEES has mean 3 over runs if the
@@ -236,6 +237,7 @@ def test_position_nees_within_its_interval_over_seeded_runs(seeded_runs, which):
     assert abs(per_run.mean() - 3.0) <= half, (per_run.mean(), half)
 
 
+@pytest.mark.xdist_group("seeded_runs")
 def test_smoother_covariance_and_error_below_the_filter(seeded_runs):
     assert all(seeded_runs["trace_ok"])  # trace(P_smooth) <= trace(P_filter) at every step
     rmse_f = np.sqrt((np.concatenate(seeded_runs["err_f"]) ** 2).mean(axis=0))
@@ -243,6 +245,7 @@ def test_smoother_covariance_and_error_below_the_filter(seeded_runs):
     assert np.all(rmse_s < 0.8 * rmse_f), (rmse_f, rmse_s)
 
 
+@pytest.mark.xdist_group("seeded_runs")
 @pytest.mark.parametrize("key", ["z_bv", "z_ba"], ids=["velocity_bias", "imu_bias"])
 def test_biases_estimated_within_their_sigma(seeded_runs, key):
     """The realised per-run biases (never shown to the filter) against the smoothed estimates."""
