@@ -13,6 +13,7 @@ broadcast shape (``...``). Scalars in give numpy float scalars (or 0-d arrays) o
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -111,11 +112,20 @@ def ecef_to_geodetic(x, y, z):
     return np.degrees(lat), wrap_lon_deg(np.degrees(lon)), h
 
 
+@functools.lru_cache(maxsize=16)
+def _datum_ecef(datum: Datum):
+    """The datum's ECEF origin (x0, y0, z0) [m] and ECEF -> NED rotation (3, 3), once per datum
+    (a third of a scalar conversion's time); the rotation is read-only, as it is shared."""
+    x0 = geodetic_to_ecef(datum.lat_deg, datum.lon_deg, datum.h_m)
+    r = _ned_rotation(math.radians(datum.lat_deg), math.radians(datum.lon_deg))
+    r.flags.writeable = False
+    return x0, r
+
+
 def geodetic_to_ned(lat_deg, lon_deg, h_m, datum: Datum):
     """Geodetic (lat, lon [deg], h [m]) -> (n, e, d) [m] in the exact WGS-84 tangent plane at ``datum``."""
     x, y, z = geodetic_to_ecef(lat_deg, lon_deg, h_m)
-    x0, y0, z0 = geodetic_to_ecef(datum.lat_deg, datum.lon_deg, datum.h_m)
-    r = _ned_rotation(math.radians(datum.lat_deg), math.radians(datum.lon_deg))  # (3, 3)
+    (x0, y0, z0), r = _datum_ecef(datum)  # r (3, 3)
     dx, dy, dz = x - x0, y - y0, z - z0
     n = r[0, 0] * dx + r[0, 1] * dy + r[0, 2] * dz
     e = r[1, 0] * dx + r[1, 1] * dy
@@ -128,8 +138,7 @@ def ned_to_geodetic(n, e, d, datum: Datum):
     n = np.asarray(n, dtype=float)
     e = np.asarray(e, dtype=float)
     d = np.asarray(d, dtype=float)
-    x0, y0, z0 = geodetic_to_ecef(datum.lat_deg, datum.lon_deg, datum.h_m)
-    r = _ned_rotation(math.radians(datum.lat_deg), math.radians(datum.lon_deg))  # (3, 3); ECEF = r.T @ ned
+    (x0, y0, z0), r = _datum_ecef(datum)  # r (3, 3); ECEF = r.T @ ned
     x = x0 + r[0, 0] * n + r[1, 0] * e + r[2, 0] * d
     y = y0 + r[0, 1] * n + r[1, 1] * e + r[2, 1] * d
     z = z0 + r[0, 2] * n + r[2, 2] * d

@@ -285,8 +285,17 @@ def observe_velocity(ns: NoiseState, t: float, v: np.ndarray, settings: FilterSe
     n_dd = min(ns.n_dd + 1, dd_hist.shape[0])
     var_v = ns.var_v
     if n_dd >= VELOCITY_NOISE_MIN_SAMPLES:
-        var_v = np.median(dd_hist[-n_dd:], axis=0) / CHI2_1_MEDIAN
+        var_v = _column_medians(dd_hist[-n_dd:]) / CHI2_1_MEDIAN
     return ns._replace(var_v=var_v, n_dd=n_dd, t_v=t_v, v_hist=hist, dd_hist=dd_hist)
+
+
+def _column_medians(a: np.ndarray) -> np.ndarray:
+    """``np.median(a, axis=0)`` of a (k, c), k >= 1, to the bit (the mean of the two middle values
+    when k is even; NaN in a column gives NaN), without its wrapper's cost: it ran every step."""
+    s = np.sort(a, axis=0)
+    k = s.shape[0]
+    mid = s[k // 2] if k % 2 else (s[k // 2 - 1] + s[k // 2]) / 2.0
+    return np.where(np.isnan(s[-1]), np.nan, mid)
 
 
 def normalised_second_differences(hist: np.ndarray) -> np.ndarray:

@@ -360,3 +360,13 @@ def test_an_estimator_learns_the_fix_period_from_its_fixes_only():
         est.step(float(k), np.zeros(6), y)
     assert est.state.noise.t_f == pytest.approx(10.0, rel=1e-12)
     assert est.state.noise.t_fix == 60.0
+
+
+def test_column_medians_are_numpys_to_the_bit():
+    """The window's median (run every step) against np.median: odd and even lengths, a NaN."""
+    rng = np.random.default_rng(3)
+    for k in range(1, 41):
+        a = rng.chisquare(1.0, (k, 3)) * rng.uniform(0.1, 100.0)
+        if k % 7 == 0:
+            a[rng.integers(k), 1] = np.nan
+        np.testing.assert_array_equal(noise._column_medians(a), np.median(a, axis=0))
