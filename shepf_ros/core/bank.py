@@ -148,11 +148,10 @@ def _set_psi_from_track(x: np.ndarray, S: np.ndarray, y: Measurement, ctx: StepC
     angle that uncertain (after a stop, or at the start) is not corrected through a wrapped
     residual of up to 180 deg, which no unscented update handles."""
     k = observer.layout.index("psi")
-    P = S @ np.swapaxes(S, -1, -2)
-    lost = P[:, k, k] > PSI_RESET_SD**2
+    lost = np.einsum("bj,bj->b", S[:, k], S[:, k]) > PSI_RESET_SD**2  # (B,) psi's variance, row k of S S^T
     if not lost.any() or y.velocity is None:
         return x, S
-    x, P = x.copy(), P[lost]
+    x, P = x.copy(), S[lost] @ np.swapaxes(S[lost], -1, -2)
     w = observer._ground_velocity(x[lost], y.velocity, ctx.A_end)  # noqa: SLF001 (one model, one place)
     x[lost, k] = np.mod(np.arctan2(w[:, 1], w[:, 0]), 2.0 * np.pi)
     P[:, k, :] = 0.0

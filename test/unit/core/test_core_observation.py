@@ -75,3 +75,40 @@ def test_track_and_turn_rate_rows():
     np.testing.assert_allclose(obs.predict(X2, y, rows[:1], A, v)[:, 0], 0.0, atol=1e-12)
     # slow vehicles: no track or turn-rate row
     assert obs.rows(y, A, np.array([0.5, 0.5, 0.0])).size == 0
+
+
+def test_psi_reset_takes_exactly_the_filters_whose_psi_variance_is_too_large():
+    """bank._set_psi_from_track: the filters whose psi variance (the (psi, psi) element of
+    S S^T, computed here the long way) exceeds PSI_RESET_SD^2 take the track's direction with
+    the row's variance and no correlation; the others keep their state and factor."""
+    from shepf_ros.core import bank
+    from shepf_ros.core.linalg import chol_psd
+
+    model, datum, layout, obs, X = setup()
+    k = layout.index("psi")
+    rng = np.random.default_rng(4)
+    sd = np.radians([5.0, 30.0, 19.0, 21.0, 90.0])  # psi's sd per filter: 2nd, 4th, 5th too large
+    S = np.empty((5, layout.dim, layout.dim))
+    for b in range(5):
+        L = np.tril(rng.normal(0.0, 0.3, (layout.dim, layout.dim)), -1) + np.eye(layout.dim)
+        P = L @ L.T
+        c = sd[b] / np.sqrt(P[k, k])
+        P[k, :] *= c
+        P[:, k] *= c
+        S[b] = chol_psd(P)
+    v = np.array([40.0, -30.0, 1.0])
+    ctx = bank.StepContext(np.r_[v, 0.0, 0.0, 0.0], 0.1, np.eye(3), np.eye(3))
+    x, S2 = bank._set_psi_from_track(X, S, Measurement.track(v), ctx, obs, 0.01)
+    P_in = S @ np.swapaxes(S, -1, -2)
+    lost = P_in[:, k, k] > bank.PSI_RESET_SD**2
+    assert list(lost) == [False, True, False, True, True]
+    np.testing.assert_array_equal(x[~lost], X[~lost])
+    np.testing.assert_array_equal(S2[~lost], S[~lost])
+    bv = X[lost][:, layout.indices_of(("bv_n", "bv_e"))]
+    track = np.mod(np.arctan2(v[1] - bv[:, 1], v[0] - bv[:, 0]), 2 * np.pi)
+    np.testing.assert_allclose(x[lost, k], track, atol=1e-12)
+    P_out = S2[lost] @ np.swapaxes(S2[lost], -1, -2)
+    np.testing.assert_allclose(P_out[:, k, k], 0.01, rtol=1e-9)
+    others = np.delete(np.arange(layout.dim), k)
+    np.testing.assert_allclose(P_out[:, k, others], 0.0, atol=1e-9)
+    np.testing.assert_allclose(P_out[:, others][:, :, others], P_in[lost][:, others][:, :, others], rtol=1e-9)
