@@ -22,6 +22,7 @@ from .linalg import chol_psd
 from .noise import NoiseState
 from .observation import Observer, speed
 from .sigma_points import SigmaWeights
+from .smoother_forward import covariance, group_moments, group_weights, mixture_transition
 from .sr_ukf import PredictedMeasurement, measurement_update, predict_measurement, time_update
 from .types import BARO, EAST, GNSS_UP, NORTH, TRACK, TURN_RATE, Measurement
 
@@ -204,6 +205,61 @@ def mixture_moments(x: np.ndarray, S: np.ndarray, w: np.ndarray, model: HybridMo
     dev = layout.residual(x, m[None])
     P = np.einsum("b,bij->ij", w, S @ np.swapaxes(S, -1, -2) + dev[:, :, None] * dev[:, None, :])
     return m, 0.5 * (P + P.T)
+
+
+def factor_group_moments(layout, x: np.ndarray, S: np.ndarray, w: np.ndarray, group: np.ndarray,
+                         n_groups: int):
+    """``smoother_forward.group_moments`` of filters x (C, n) with lower factors S (C, n, n)
+    (covariances S S^T), weights w (C,), in groups (C,) of [0, n_groups): means (G, n),
+    covariances (G, n, n), deviations (C, n); by the compiled kernel when the kernels are on."""
+    if not kernels.enabled():
+        return group_moments(layout, x, covariance(S), w, group, n_groups)
+    return _kernel_moments(layout, x, S, *_within_groups(w, group, n_groups))
+
+
+def transition_summary(layout, n_modes: int, src: np.ndarray, dst: np.ndarray, w: np.ndarray,
+                       x0: np.ndarray, S0: np.ndarray, xp: np.ndarray, Sp: np.ndarray,
+                       C: np.ndarray | None, P0: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+    """``smoother_forward.mixture_transition`` of a particle step's candidates given by their
+    factors: prior x0, S0, prediction xp, Sp (C, n), (C, n, n), cross-covariance C (None: no
+    prediction, C is the prior's covariance); ``P0``: S0 S0^T where the caller has it."""
+    if not kernels.enabled():
+        P0 = covariance(S0) if P0 is None else P0
+        return mixture_transition(layout, n_modes, src, dst, w, x0, P0, xp, covariance(Sp),
+                                  P0 if C is None else C)
+    modes = np.unique(dst)
+    K = modes.size
+    col = np.searchsorted(modes, dst)
+    groups = _within_groups(w, col, K)
+    m0, c0, d0 = _kernel_moments(layout, x0, S0, *groups)
+    mp, cp, dp = _kernel_moments(layout, xp, Sp, *groups)
+    Cq = np.empty((K, layout.dim, layout.dim))
+    kernels.cross_moments(_f64(covariance(S0) if C is None else C), d0, dp, groups[0], groups[1], Cq)
+    pair, inverse = np.unique(src * K + col, return_inverse=True)  # pairs (j, q), sorted
+    weight = np.bincount(inverse, weights=w, minlength=pair.size)
+    Wp = group_weights(w, inverse, pair.size)  # the pair's share of q's mixture: its mean offsets
+    return modes, m0, c0, mp, cp, Cq, pair // K, pair % K, weight, Wp @ d0, Wp @ dp
+
+
+def _within_groups(w: np.ndarray, group: np.ndarray, n_groups: int):
+    """The kernels' view of groups (C,) of [0, G): (C,) the weights w normalised within their
+    group (uniform where a group's sum to zero: smoother_forward.group_weights), the groups
+    (C,) int64 and (G,) int64 each group's first component (-1: none)."""
+    total = np.bincount(group, weights=w, minlength=n_groups)[group]
+    count = np.bincount(group, minlength=n_groups)[group]
+    wn = np.where(total > 0, w / np.where(total > 0, total, 1.0), 1.0 / count)
+    first = np.full(n_groups, -1, np.int64)
+    present, index = np.unique(group, return_index=True)
+    first[present] = index
+    return _f64(wn), np.ascontiguousarray(group, np.int64), first
+
+
+def _kernel_moments(layout, x: np.ndarray, S: np.ndarray, wn: np.ndarray, group: np.ndarray,
+                    first: np.ndarray):
+    G, n = first.size, layout.dim
+    mean, cov, dev = np.empty((G, n)), np.empty((G, n, n)), np.empty((x.shape[0], n))
+    kernels.group_moments(_f64(x), _f64(S), wn, group, first, layout.angles[0], mean, cov, dev)
+    return mean, cov, dev
 
 
 def _rows_in(rows: np.ndarray, group: tuple[int, ...]) -> np.ndarray:

@@ -47,7 +47,7 @@ from .imm import StepOutput
 from .noise import NoiseState
 from .observation import Observer
 from .resampling import SCHEMES, optimal_selection
-from .smoother_forward import Transition, covariance, group_moments, mixture_transition
+from .smoother_forward import Transition, covariance
 from .transitions import constant_rate_matrix, guard_features, guard_matrix
 from .types import Measurement
 
@@ -129,16 +129,14 @@ def step(model: HybridModel, observer: Observer, cfg: FilterConfig, pb: Particle
     if record:
         assert w_prior is not None  # set with record
         M = len(model.modes)
-        P0 = covariance(S0) if P_par is None else P_par[parent]
-        Pp = covariance(Sp)
-        summary = mixture_transition(model.layout, M, pb.mode[parent], cand, w_prior, x0, P0, xp, Pp,
-                                     P0 if C is None else C)
+        summary = bank.transition_summary(model.layout, M, pb.mode[parent], cand, w_prior, x0, S0, xp, Sp, C,
+                                          None if P_par is None else P_par[parent])
         if logw is predicted and x is xp:  # no measurement, evidence or selection since the prediction:
             modes, _, _, mp, Pmp = summary[:5]  # the modes' moments are the predicted ones
             xm, Pm = np.zeros((M, mp.shape[1])), np.zeros((M, *Pmp.shape[1:]))
             xm[modes], Pm[modes] = mp, Pmp
         else:
-            xm, Pm, _ = group_moments(model.layout, x, Pp if S is Sp else covariance(S), w, mode, M)
+            xm, Pm, _ = bank.factor_group_moments(model.layout, x, S, w, mode, M)
         tr = Transition._make((*summary, xm, Pm, alpha, False))
     out = StepOutput(xf, Pf, alpha, nis, n_rows, rejected, n_eff, n_fb, tr, refused)
     return ParticleBank(x, S, mode, logw), ns, out

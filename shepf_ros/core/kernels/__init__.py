@@ -19,6 +19,9 @@ kernel (module)          numpy reference
 (:mod:`.factor`)
 ``mixture_moments``      ``bank.mixture_moments``
 (:mod:`.mixture`)
+``group_moments``,       ``smoother_forward.group_moments``, ``smoother_forward.weighted_sum``
+``cross_moments``        (the smoother's record of a particle step, from the factors)
+(:mod:`.grouped`)
 ``fix_expansion``        the fix rows' geodesy to second order (``GEO_POLY``, :mod:`.geo_modes`)
 (:mod:`.expansion`)
 ``input_maps``           ``estimators.step_context``'s input maps (tangent plane)
@@ -49,11 +52,13 @@ if HAVE_NUMBA:  # importing the kernels compiles them, or loads them from the ca
     from .expansion import _fix_rows_poly, cloud_radius, fix_expansion
     from .factor import cholupdate
     from .geodetic import input_maps
+    from .grouped import cross_moments, group_moments
     from .guards import guard_probabilities
     from .measurement import correct, predict_meas
     from .mixture import mixture_moments
     from .process import time_update
 
     COMPILE_SECONDS = time.perf_counter() - _t0
-    __all__ += ["_fix_rows_poly", "cholupdate", "cloud_radius", "correct", "fix_expansion",
-                "guard_probabilities", "input_maps", "mixture_moments", "predict_meas", "time_update"]
+    __all__ += ["_fix_rows_poly", "cholupdate", "cloud_radius", "correct", "cross_moments", "fix_expansion",
+                "group_moments", "guard_probabilities", "input_maps", "mixture_moments", "predict_meas",
+                "time_update"]

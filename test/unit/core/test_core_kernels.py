@@ -343,11 +343,64 @@ def test_estimator_on_a_flight_equals_numpy(method, short_flight):
     assert err.max() <= 1e-6, float(err.max())
 
 
+def test_smoother_record_moments_kernels_equal_numpy():
+    """The smoother's record of a particle step (bank.transition_summary,
+    bank.factor_group_moments) against smoother_forward's numpy: candidates in 3 of 4 modes
+    (one empty, one whose weights are all zero: uniform within it), psi on both sides of 0 /
+    2 pi, a cross-covariance or none (a step without prediction)."""
+    model, _ = models()["base_turn"]
+    rng = np.random.default_rng(11)
+    C = 60
+    x0, S0 = random_bank(model, C, rng)
+    xp, Sp = random_bank(model, C, rng)
+    cross = rng.normal(0.0, 2.0, (C, model.layout.dim, model.layout.dim))
+    src = rng.integers(0, 4, C)
+    dst = rng.choice([0, 2, 3], C)
+    w = rng.dirichlet(np.ones(C))
+    w[dst == 3] = 0.0
+    for Cx in (cross, None):
+        k, n = both(lambda Cx=Cx: bank.transition_summary(model.layout, 4, src, dst, w, x0, S0, xp, Sp, Cx))
+        assert len(k) == len(n) == 11
+        for a, b in zip(k, n, strict=True):
+            assert a.shape == b.shape
+            close(a, b)
+    for groups in (4, 1):
+        k, n = both(lambda g=groups: bank.factor_group_moments(model.layout, xp, Sp, w + 0.01, dst % g, g))
+        for a, b in zip(k, n, strict=True):
+            close(a, b)
+        if groups == 4:  # mode 1 has no candidate: zero moments on both paths
+            assert not k[0][1].any() and not k[1][1].any()
+
+
+def test_smoothed_flight_equals_numpy(short_flight):
+    """A whole smoothed run (asr_upf, its steps recorded): the same smoothed track with the
+    compiled kernels as with the numpy reference."""
+    from core_helpers import run_estimator, smoothed_arrays
+
+    from shepf_ros.core import smoother
+
+    model = load_model()
+
+    def run():
+        est = make_estimator(model, "asr_upf", particles=30, seed=5, record_transitions=True)
+        rec = smoother.SmoothingRecorder(model.layout, model.mode_names, dtype=np.float64)
+        for e in run_estimator(est, short_flight, t_end=short_flight.t[0] + 60.0):
+            rec.add_estimate(e)
+        t, x, P, p = smoothed_arrays(rec)
+        return np.column_stack([t, x, P.reshape(len(t), -1), p])
+
+    a, b = both(run)
+    assert a.shape == b.shape and a.shape[0] > 500
+    err = np.abs(a - b) / np.maximum(1.0, np.abs(b))
+    assert err.max() <= 1e-6, float(err.max())
+
+
 def test_kernels_are_compiled_at_import_with_fixed_signatures():
     """No compilation during a step: every kernel was compiled (or loaded from the cache) at
     import for one signature, and a call with other types is refused instead of compiled."""
     for k in (kernels.time_update, kernels.predict_meas, kernels.correct, kernels.cholupdate,
-              kernels.mixture_moments, kernels.fix_expansion, kernels.cloud_radius, kernels.input_maps):
+              kernels.mixture_moments, kernels.fix_expansion, kernels.cloud_radius, kernels.input_maps,
+              kernels.group_moments, kernels.cross_moments):
         assert len(k.signatures) == 1
     with pytest.raises(TypeError):
         kernels.mixture_moments(np.zeros((2, 3), np.float32), np.zeros((2, 3, 3)), np.ones(2), 0,
