@@ -197,10 +197,10 @@ def _f64(a) -> np.ndarray:
 def mixture_moments(x: np.ndarray, S: np.ndarray, w: np.ndarray, model: HybridModel):
     """Mean (n,) and covariance (n, n) of the Gaussian mixture sum_b w_b N(x_b, S_b S_b^T)."""
     layout = model.layout
-    if kernels.enabled():
-        m, P = np.empty(layout.dim), np.empty((layout.dim, layout.dim))
-        kernels.mixture_moments(_f64(x), _f64(S), _f64(w), layout.angles[0], m, P)
-        return m, P
+    if kernels.enabled():  # one group, its weights as they are
+        B = x.shape[0]
+        m, P, _ = _kernel_moments(layout, x, S, _f64(w), np.zeros(B, np.int64), np.zeros(1, np.int64))
+        return m[0], P[0]
     m = layout.mean(x, w, axis=0)
     dev = layout.residual(x, m[None])
     P = np.einsum("b,bij->ij", w, S @ np.swapaxes(S, -1, -2) + dev[:, :, None] * dev[:, None, :])

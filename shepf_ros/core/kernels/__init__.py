@@ -17,11 +17,9 @@ kernel (module)          numpy reference
                          Joseph-form posterior factor by QR)
 ``cholupdate``           ``linalg.cholupdate`` (rank-1 update / downdate, batched)
 (:mod:`.factor`)
-``mixture_moments``      ``bank.mixture_moments``
-(:mod:`.mixture`)
-``group_moments``,       ``smoother_forward.group_moments``, ``smoother_forward.weighted_sum``
-``cross_moments``        (the smoother's record of a particle step, from the factors)
-(:mod:`.grouped`)
+``group_moments``,       ``bank.mixture_moments`` (one group), ``smoother_forward.group_moments``,
+``cross_moments``        ``smoother_forward.weighted_sum`` (the smoother's record of a particle
+(:mod:`.grouped`)        step, from the factors)
 ``fix_expansion``        the fix rows' geodesy to second order (``GEO_POLY``, :mod:`.geo_modes`)
 (:mod:`.expansion`)
 ``input_maps``           ``estimators.step_context``'s input maps (tangent plane)
@@ -55,10 +53,8 @@ if HAVE_NUMBA:  # importing the kernels compiles them, or loads them from the ca
     from .grouped import cross_moments, group_moments
     from .guards import guard_probabilities
     from .measurement import correct, predict_meas
-    from .mixture import mixture_moments
     from .process import time_update
 
     COMPILE_SECONDS = time.perf_counter() - _t0
     __all__ += ["_fix_rows_poly", "cholupdate", "cloud_radius", "correct", "cross_moments", "fix_expansion",
-                "group_moments", "guard_probabilities", "input_maps", "mixture_moments", "predict_meas",
-                "time_update"]
+                "group_moments", "guard_probabilities", "input_maps", "predict_meas", "time_update"]

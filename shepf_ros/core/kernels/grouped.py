@@ -1,7 +1,7 @@
-"""The moments of groups of a step's filters, for the smoother's record of a particle step
-(``group_moments``, ``cross_moments``): ``smoother_forward.group_moments`` /
-``smoother_forward.weighted_sum`` with the covariances taken from the filters' factors, so that
-no (C, n, n) array of terms is formed.
+"""The moments of groups of a bank's filters (``group_moments``, ``cross_moments``): the bank's
+mixture (one group, ``bank.mixture_moments``) and the smoother's record of a particle step
+(``smoother_forward.group_moments`` / ``smoother_forward.weighted_sum``), with the covariances
+taken from the filters' factors, so that no (C, n, n) array of terms is formed.
 """
 from __future__ import annotations
 

@@ -399,12 +399,13 @@ def test_kernels_are_compiled_at_import_with_fixed_signatures():
     """No compilation during a step: every kernel was compiled (or loaded from the cache) at
     import for one signature, and a call with other types is refused instead of compiled."""
     for k in (kernels.time_update, kernels.predict_meas, kernels.correct, kernels.cholupdate,
-              kernels.mixture_moments, kernels.fix_expansion, kernels.cloud_radius, kernels.input_maps,
-              kernels.group_moments, kernels.cross_moments):
+              kernels.fix_expansion, kernels.cloud_radius, kernels.input_maps, kernels.group_moments,
+              kernels.cross_moments):
         assert len(k.signatures) == 1
     with pytest.raises(TypeError):
-        kernels.mixture_moments(np.zeros((2, 3), np.float32), np.zeros((2, 3, 3)), np.ones(2), 0,
-                                np.zeros(3), np.zeros((3, 3)))
+        kernels.group_moments(np.zeros((2, 3), np.float32), np.zeros((2, 3, 3)), np.ones(2),
+                              np.zeros(2, np.int64), np.zeros(1, np.int64), 0, np.zeros((1, 3)),
+                              np.zeros((1, 3, 3)), np.zeros((2, 3)))
 
 
 def test_backend_switch():
