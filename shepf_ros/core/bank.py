@@ -16,7 +16,7 @@ from scipy.special import chdtri
 from . import kernels, noise
 from .dynamics import CRUISE_SPEED, propagate
 from .filter_config import FilterConfig, FilterSettings
-from .geodesy import MEAN_EARTH_RADIUS, _ned_rotation, geodetic_to_ecef, radii_of_curvature
+from .geodesy import MEAN_EARTH_RADIUS, datum_ecef, radii_of_curvature
 from .hybrid_model import HybridModel
 from .linalg import chol_psd
 from .noise import NoiseState
@@ -496,8 +496,7 @@ def _geodesy(observer: Observer, y: Measurement, rows, x: np.ndarray, S: np.ndar
 @functools.lru_cache(maxsize=16)
 def datum_frame(datum) -> np.ndarray:
     """The datum's ECEF origin (3,) and ECEF -> NED rotation (9,), for the kernels' geodesy."""
-    x0 = geodetic_to_ecef(datum.lat_deg, datum.lon_deg, datum.h_m)
-    r = _ned_rotation(np.radians(datum.lat_deg), np.radians(datum.lon_deg))
+    x0, r = datum_ecef(datum)
     return np.concatenate([np.array(x0, float), r.ravel()])  # shared: callers must not modify it
 
 

@@ -113,9 +113,10 @@ def ecef_to_geodetic(x, y, z):
 
 
 @functools.lru_cache(maxsize=16)
-def _datum_ecef(datum: Datum):
-    """The datum's ECEF origin (x0, y0, z0) [m] and ECEF -> NED rotation (3, 3), once per datum
-    (a third of a scalar conversion's time); the rotation is read-only, as it is shared."""
+def datum_ecef(datum: Datum):
+    """The datum's ECEF origin (x0, y0, z0) [m] and ECEF -> NED rotation (3, 3), computed once per
+    datum (a third of a scalar conversion's time) for every conversion and the kernels' frame;
+    the rotation is read-only, as it is shared."""
     x0 = geodetic_to_ecef(datum.lat_deg, datum.lon_deg, datum.h_m)
     r = _ned_rotation(math.radians(datum.lat_deg), math.radians(datum.lon_deg))
     r.flags.writeable = False
@@ -125,7 +126,7 @@ def _datum_ecef(datum: Datum):
 def geodetic_to_ned(lat_deg, lon_deg, h_m, datum: Datum):
     """Geodetic (lat, lon [deg], h [m]) -> (n, e, d) [m] in the exact WGS-84 tangent plane at ``datum``."""
     x, y, z = geodetic_to_ecef(lat_deg, lon_deg, h_m)
-    (x0, y0, z0), r = _datum_ecef(datum)  # r (3, 3)
+    (x0, y0, z0), r = datum_ecef(datum)  # r (3, 3)
     dx, dy, dz = x - x0, y - y0, z - z0
     n = r[0, 0] * dx + r[0, 1] * dy + r[0, 2] * dz
     e = r[1, 0] * dx + r[1, 1] * dy
@@ -138,7 +139,7 @@ def ned_to_geodetic(n, e, d, datum: Datum):
     n = np.asarray(n, dtype=float)
     e = np.asarray(e, dtype=float)
     d = np.asarray(d, dtype=float)
-    (x0, y0, z0), r = _datum_ecef(datum)  # r (3, 3); ECEF = r.T @ ned
+    (x0, y0, z0), r = datum_ecef(datum)  # r (3, 3); ECEF = r.T @ ned
     x = x0 + r[0, 0] * n + r[1, 0] * e + r[2, 0] * d
     y = y0 + r[0, 1] * n + r[1, 1] * e + r[2, 1] * d
     z = z0 + r[0, 2] * n + r[2, 2] * d
@@ -249,7 +250,7 @@ def _local_to_datum_matrix(lat_deg, lon_deg, datum: Datum):
     lat = np.radians(np.asarray(lat_deg, dtype=float))
     lon = np.radians(np.asarray(lon_deg, dtype=float))
     r_point = _ned_rotation(lat, lon)  # (..., 3, 3) ECEF -> local NED
-    r_datum = _ned_rotation(math.radians(datum.lat_deg), math.radians(datum.lon_deg))  # (3, 3)
+    r_datum = datum_ecef(datum)[1]  # (3, 3)
     return np.einsum("ij,...kj->...ik", r_datum, r_point)  # r_datum @ r_point.T
 
 
