@@ -22,7 +22,7 @@ from .linalg import chol_psd
 from .noise import NoiseState
 from .observation import Observer, speed
 from .sigma_points import SigmaWeights
-from .smoother_forward import covariance, group_moments, group_weights, mixture_transition
+from .smoother_forward import Grouping, covariance, group_moments, mixture_transition, mode_groups, mode_pairs
 from .sr_ukf import PredictedMeasurement, measurement_update, predict_measurement, time_update
 from .types import BARO, EAST, GNSS_UP, NORTH, TRACK, TURN_RATE, Measurement
 
@@ -214,48 +214,43 @@ def factor_group_moments(layout, x: np.ndarray, S: np.ndarray, w: np.ndarray, gr
     covariances (G, n, n), deviations (C, n); by the compiled kernel when the kernels are on."""
     if not kernels.enabled():
         return group_moments(layout, x, covariance(S), w, group, n_groups)
-    return _kernel_moments(layout, x, S, *_within_groups(w, group, n_groups))
+    return _kernel_moments(layout, x, S, *_kernel_groups(Grouping.of(w, group, n_groups)))
 
 
 def transition_summary(layout, n_modes: int, src: np.ndarray, dst: np.ndarray, w: np.ndarray,
                        x0: np.ndarray, S0: np.ndarray, xp: np.ndarray, Sp: np.ndarray,
-                       C: np.ndarray | None, P0: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+                       C: np.ndarray | None, P_parents: np.ndarray | None = None,
+                       parent: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
     """``smoother_forward.mixture_transition`` of a particle step's candidates given by their
     factors: prior x0, S0, prediction xp, Sp (C, n), (C, n, n), cross-covariance C (None: no
-    prediction, C is the prior's covariance); ``P0``: S0 S0^T where the caller has it."""
+    prediction, C is the prior's covariance). ``P_parents`` (N, n, n), ``parent`` (C,): the
+    parents' covariances where the caller has them, the priors' then (the numpy path's)."""
     if not kernels.enabled():
-        P0 = covariance(S0) if P0 is None else P0
+        P0 = covariance(S0) if P_parents is None else P_parents[parent]
         return mixture_transition(layout, n_modes, src, dst, w, x0, P0, xp, covariance(Sp),
                                   P0 if C is None else C)
-    modes = np.unique(dst)
-    K = modes.size
-    col = np.searchsorted(modes, dst)
-    groups = _within_groups(w, col, K)
-    m0, c0, d0 = _kernel_moments(layout, x0, S0, *groups)
-    mp, cp, dp = _kernel_moments(layout, xp, Sp, *groups)
-    Cq = np.empty((K, layout.dim, layout.dim))
-    kernels.cross_moments(_f64(covariance(S0) if C is None else C), d0, dp, groups[0], groups[1], Cq)
-    pair, inverse = np.unique(src * K + col, return_inverse=True)  # pairs (j, q), sorted
-    weight = np.bincount(inverse, weights=w, minlength=pair.size)
-    Wp = group_weights(w, inverse, pair.size)  # the pair's share of q's mixture: its mean offsets
-    return modes, m0, c0, mp, cp, Cq, pair // K, pair % K, weight, Wp @ d0, Wp @ dp
+    modes, col, g = mode_groups(w, dst)
+    wn, group, first = _kernel_groups(g)
+    m0, c0, d0 = _kernel_moments(layout, x0, S0, wn, group, first)
+    mp, cp, dp = _kernel_moments(layout, xp, Sp, wn, group, first)
+    Cq = np.empty((modes.size, layout.dim, layout.dim))
+    kernels.cross_moments(_f64(covariance(S0) if C is None else C), d0, dp, wn, group, Cq)
+    return (modes, m0, c0, mp, cp, Cq, *mode_pairs(src, col, modes.size, w, d0, dp))
 
 
-def _within_groups(w: np.ndarray, group: np.ndarray, n_groups: int):
-    """The kernels' view of groups (C,) of [0, G): (C,) the weights w normalised within their
-    group (uniform where a group's sum to zero: smoother_forward.group_weights), the groups
-    (C,) int64 and (G,) int64 each group's first component (-1: none)."""
-    total = np.bincount(group, weights=w, minlength=n_groups)[group]
-    count = np.bincount(group, minlength=n_groups)[group]
-    wn = np.where(total > 0, w / np.where(total > 0, total, 1.0), 1.0 / count)
-    first = np.full(n_groups, -1, np.int64)
-    present, index = np.unique(group, return_index=True)
-    first[present] = index
-    return _f64(wn), np.ascontiguousarray(group, np.int64), first
+def _kernel_groups(g: Grouping):
+    """The kernels' view of a ``smoother_forward.Grouping``: (C,) each component's weight within
+    its group, (C,) int64 its group, (G,) int64 each group's first component (-1: none)."""
+    wn = g.W[g.group, np.arange(g.group.size)]
+    first = np.full(g.W.shape[0], -1, np.int64)
+    first[g.present] = g.first
+    return _f64(wn), np.ascontiguousarray(g.group, np.int64), first
 
 
 def _kernel_moments(layout, x: np.ndarray, S: np.ndarray, wn: np.ndarray, group: np.ndarray,
                     first: np.ndarray):
+    """kernels.group_moments of x (C, n), lower factors S (C, n, n), weights within the groups
+    wn (C,), groups (C,), first components (G,): means (G, n), covariances (G, n, n), deviations (C, n)."""
     G, n = first.size, layout.dim
     mean, cov, dev = np.empty((G, n)), np.empty((G, n, n)), np.empty((x.shape[0], n))
     kernels.group_moments(_f64(x), _f64(S), wn, group, first, layout.angles[0], mean, cov, dev)

@@ -130,7 +130,7 @@ def step(model: HybridModel, observer: Observer, cfg: FilterConfig, pb: Particle
         assert w_prior is not None  # set with record
         M = len(model.modes)
         summary = bank.transition_summary(model.layout, M, pb.mode[parent], cand, w_prior, x0, S0, xp, Sp, C,
-                                          None if P_par is None else P_par[parent])
+                                          P_par, parent)
         if logw is predicted and x is xp:  # no measurement, evidence or selection since the prediction:
             modes, _, _, mp, Pmp = summary[:5]  # the modes' moments are the predicted ones
             xm, Pm = np.zeros((M, mp.shape[1])), np.zeros((M, *Pmp.shape[1:]))

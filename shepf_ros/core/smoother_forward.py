@@ -116,17 +116,29 @@ def mixture_transition(layout: StateLayout, n_modes: int, src: np.ndarray, dst: 
     ``dst[c]`` with prior weight ``w[c]``, its prior ``x0, P0``, prediction ``xp, Pp`` and their
     cross-covariance ``C``): the first eleven fields of a :class:`Transition` (modes entered,
     their moments, the pairs of modes)."""
-    modes = np.unique(dst)
-    K = modes.size
-    col = np.searchsorted(modes, dst)
-    g = Grouping.of(w, col, K)
+    modes, col, g = mode_groups(w, dst)
     m0, c0, d0 = _moments(layout, x0, P0, g)
     mp, cp, dp = _moments(layout, xp, Pp, g)
     Cq = weighted_sum(g.W, C, d0, dp)
+    return (modes, m0, c0, mp, cp, Cq, *mode_pairs(src, col, modes.size, w, d0, dp))
+
+
+def mode_groups(w: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray, Grouping]:
+    """The modes entered (K,) by candidates entering ``dst`` (C,) with weights w (C,), each
+    candidate's column in them (C,), and the candidates grouped by it."""
+    modes = np.unique(dst)
+    col = np.searchsorted(modes, dst)
+    return modes, col, Grouping.of(w, col, modes.size)
+
+
+def mode_pairs(src: np.ndarray, col: np.ndarray, K: int, w: np.ndarray, d0: np.ndarray, dp: np.ndarray):
+    """The pairs (mode j at k-1, column q of the modes entered) of candidates from ``src`` (C,)
+    into ``col`` (C,) with weights w, deviations d0, dp (C, n) from their mode's prior and
+    prediction: ``src``, ``dst``, ``weight``, ``eps``, ``delta`` of a :class:`Transition`."""
     pair, inverse = np.unique(src * K + col, return_inverse=True)  # pairs (j, q), sorted
     weight = np.bincount(inverse, weights=w, minlength=pair.size)
     Wp = group_weights(w, inverse, pair.size)  # the pair's share of q's mixture: its mean offsets
-    return modes, m0, c0, mp, cp, Cq, pair // K, pair % K, weight, Wp @ d0, Wp @ dp
+    return pair // K, pair % K, weight, Wp @ d0, Wp @ dp
 
 
 def gaussian_transition(layout: StateLayout, mix: np.ndarray, x_prev: np.ndarray, ia: np.ndarray,
