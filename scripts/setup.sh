@@ -8,6 +8,8 @@
 # system python), the venv sees it (--system-site-packages) and no second rclpy is installed;
 # otherwise the PyPI wheels ros-jazzy-rclpy / ros-jazzy-common-interfaces are installed
 # (the package's "ros" extra; they exist for Python 3.11).
+# The packages are installed by uv when it installs (SHEPF_INSTALLER=pip: by pip), with pip's
+# configuration (indexes, links, constraints, certificate), and by pip otherwise.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -46,13 +48,37 @@ fi
 if [ ! -x .venv/bin/python ]; then
   "$py" -m venv "${venv_args[@]}" .venv
 fi
-.venv/bin/python -m pip install -q --disable-pip-version-check --upgrade pip >/dev/null
 spec="."
 [ -n "$extras" ] && spec=".[$extras]"
-echo "setup: pip install -e '$spec' into .venv" >&2
-if ! .venv/bin/python -m pip install --disable-pip-version-check -e "$spec" >.venv/pip.log 2>&1; then
-  grep -v -e "is ignored: it is neither" .venv/pip.log | tail -20 >&2
-  echo "setup: pip install failed (full log: .venv/pip.log)" >&2
-  exit 1
+
+# uv (from the package index, into the venv) installs the same packages as pip, with pip's
+# configuration translated (scripts/uv_args.py), in a seventh of the time; pip when uv or the
+# translation is not there, or SHEPF_INSTALLER=pip.
+install_with_uv() {
+  [ "${SHEPF_INSTALLER:-uv}" = "uv" ] || return 1
+  .venv/bin/python -m pip install -q --disable-pip-version-check uv >/dev/null 2>&1 || return 1
+  local lines kind rest
+  lines=$(.venv/bin/python scripts/uv_args.py) || return 1
+  local args=() env=()
+  while read -r kind rest; do
+    if [ "$kind" = env ]; then env+=("$rest"); else args+=("$rest"); fi
+  done <<<"$lines"
+  echo "setup: uv pip install -e '$spec' into .venv" >&2
+  if ! env "${env[@]}" .venv/bin/uv pip install --python .venv/bin/python "${args[@]}" -e "$spec" \
+      >.venv/uv.log 2>&1; then
+    tail -5 .venv/uv.log >&2
+    echo "setup: uv pip install failed (full log: .venv/uv.log); trying pip" >&2
+    return 1
+  fi
+}
+
+if ! install_with_uv; then
+  .venv/bin/python -m pip install -q --disable-pip-version-check --upgrade pip >/dev/null
+  echo "setup: pip install -e '$spec' into .venv" >&2
+  if ! .venv/bin/python -m pip install --disable-pip-version-check -e "$spec" >.venv/pip.log 2>&1; then
+    grep -v -e "is ignored: it is neither" .venv/pip.log | tail -20 >&2
+    echo "setup: pip install failed (full log: .venv/pip.log)" >&2
+    exit 1
+  fi
 fi
 echo "setup: done (.venv)" >&2
