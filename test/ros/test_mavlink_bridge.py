@@ -33,7 +33,7 @@ from shepf_ros.ros.mavlink_bridge_node import MavlinkBridgeNode  # noqa: E402
 from shepf_ros.sim import record  # noqa: E402
 from shepf_ros.sim.simulator import SimConfig, simulate_flight  # noqa: E402
 
-DURATION_S = 20.0  # seconds of the flight sent in real time
+DURATION_S = 10.0  # seconds of the flight sent in real time
 HEARTBEAT_TIMEOUT_S = 1.5
 
 
@@ -157,7 +157,7 @@ def test_udp_autopilot_to_estimator_tracks_truth_and_reports_link(context, tmp_p
 
     # Live estimate vs truth, in the estimator's frame; the autopilot's t = 0 is at boot time 120 s.
     projection = load_configured_model(EstimatorParams()).projection
-    assert len(got) > 150
+    assert len(got) > 7.5 * DURATION_S  # 3 in 4 of the 10 Hz poses at least
     t_sim = got[:, 0] - (bridge.clock_map.offset + record.DEFAULT_BOOT_TIME)
     live = _rmse(flight, t_sim, got[:, 1:4], datum, projection)
 

@@ -82,7 +82,7 @@ def test_simulated_flight_live_equals_offline_and_tracks_truth(ros):
     stamps = np.array([m[2].header.stamp.sec + 1e-9 * m[2].header.stamp.nanosec for m in messages])
     assert np.any(np.diff(stamps) < 0)  # some stamps do arrive out of order
     offline = EstimationPipeline(node.params).run(samples_from_messages(messages))
-    play(peer, messages, speed=12.0, t_end=arrival[-1] + 4.0, received=lambda: sum(node.received.values()))
+    play(peer, messages, speed=40.0, t_end=arrival[-1] + 4.0, received=lambda: sum(node.received.values()))
     # the pose, probabilities and mode of an estimate are three messages: wait for all three
     wait_for(lambda: min(len(peer.poses), len(peer.probs), len(peer.modes)) >= len(offline), 60.0,
              f"{len(offline)} poses, mode probabilities and modes")
@@ -138,7 +138,7 @@ def test_fixed_lag_smoothed_pose(ros):
     peer.wait_for_estimator()
     messages = flight_messages(flight, T0, peer, seed=2)
     arrival = np.array([m[0] for m in messages])
-    play(peer, messages, speed=10.0, t_end=arrival[-1] + 4.0, received=lambda: sum(node.received.values()))
+    play(peer, messages, speed=40.0, t_end=arrival[-1] + 4.0, received=lambda: sum(node.received.values()))
     wait_for(lambda: len(peer.poses) > 100 and len(peer.smoothed_poses) > 0
              and _as_stamp_of(peer.smoothed_poses[-1]) >= _as_stamp_of(peer.poses[-1]) - lag - 0.25,
              30.0, "the smoothed poses")
