@@ -52,8 +52,10 @@ spec="."
 [ -n "$extras" ] && spec=".[$extras]"
 
 # uv (from the package index, into the venv) installs the same packages as pip, with pip's
-# configuration translated (scripts/uv_args.py), in a seventh of the time; pip when uv or the
-# translation is not there, or SHEPF_INSTALLER=pip.
+# configuration translated (scripts/uv_args.py), in about half the time; pip when uv or the
+# translation is not there, or SHEPF_INSTALLER=pip. Without the packages' bytecode: warm.py
+# below writes it for what shepf_ros and its tests import (uv's --compile-bytecode, all of
+# site-packages, takes 17 s here).
 install_with_uv() {
   [ "${SHEPF_INSTALLER:-uv}" = "uv" ] || return 1
   .venv/bin/python -m pip install -q --disable-pip-version-check uv >/dev/null 2>&1 || return 1
@@ -80,5 +82,18 @@ if ! install_with_uv; then
     echo "setup: pip install failed (full log: .venv/pip.log)" >&2
     exit 1
   fi
+fi
+
+# The caches every process would otherwise fill again (scripts/warm.py), side by side: the
+# compiled kernels, and the bytecode of the installed modules that the package (and its tests) import.
+echo "setup: compiling the kernels and the imported modules' bytecode (~20 s the first time)" >&2
+.venv/bin/python scripts/warm.py kernels &
+kernels_pid=$!
+warm_args=(modules)
+[ "${1:-}" = "--test" ] && warm_args+=(--test)
+.venv/bin/python scripts/warm.py "${warm_args[@]}" >/dev/null || echo "setup: warm.py modules failed (harmless: imports compile their bytecode each time)" >&2
+if ! wait "$kernels_pid"; then
+  echo "setup: the kernels did not compile (scripts/warm.py kernels)" >&2
+  exit 1
 fi
 echo "setup: done (.venv)" >&2
