@@ -13,8 +13,9 @@ the packaged parameter file and default model (what a user gets):
   for (:mod:`shepf_ros.evaluation`);
 * predictors of a held-out fix: the product's filter and smoother (the estimate at the fix's
   stamp, linear between estimates; where the filter has no track, before its first estimate,
-  after its last or in a hole longer than the input timeout where it restarted, the fix is
-  left out for every predictor and counted as "no track"), the straight line in time between
+  after its last, in a hole longer than the input timeout where it restarted, or where the
+  replay left out the estimates of a refuted start, the fix is left out for every predictor and
+  counted as "no track"), the straight line in time between
   the neighbouring kept fixes, and with ``--traffic`` the traffic library's KalmanFilter6D /
   KalmanSmoother6D on the kept rows resampled to 1 s (ADS-B only; its own venv:
   ``benchmarks/baselines/setup_traffic.sh``);

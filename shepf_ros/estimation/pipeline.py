@@ -98,6 +98,8 @@ class EstimationPipeline:
         self.stats: Counter = Counter()
         self.accepted: Counter = Counter()  # samples accepted, by kind
         self.restarts: Counter = Counter()  # filter restarts by reason
+        self.refuted_starts: set[float] = set()  # stamps [s] of the starts their first fix refuted
+        self._start_t = math.nan  # stamp [s] of the running filter's start
         self.last_restart: str | None = None  # the reason of the last restart, with its time
         self.last_error: str | None = None  # message of the last estimator exception
         self.fatal: str | None = None  # why nothing can be estimated (a datum for another place)
@@ -133,6 +135,12 @@ class EstimationPipeline:
     def initialized(self) -> bool:
         """True once the filter has started from a valid fix and a fresh velocity."""
         return self._estimator is not None
+
+    def start_pending(self, start_s: float) -> bool:
+        """Whether the start at ``start_s`` [s] (an estimate's ``diagnostics["start_s"]``) is the
+        running filter's and no fix has been fused since: its next fix may refute it
+        (:attr:`refuted_starts`, track.py)."""
+        return self._estimator is not None and start_s == self._start_t and not self._track.confirmed
 
     @property
     def buffered(self) -> int:
@@ -300,8 +308,11 @@ class EstimationPipeline:
             self.stats[f"{sensor}_gated"] += 1
         estimate.diagnostics["source"] = "+".join(kinds) if kinds else "predict"
         estimate.diagnostics["held_s"] = inputs.held_s  # read after its sample (core.hold_bridge)
+        estimate.diagnostics["start_s"] = self._start_t  # the stamp of this filter's start
         if "fix" in kinds and self._track.lost(t, bool(estimate.diagnostics.get("rejected"))):
             reason = "start_refuted" if self._track.refuted else "track_lost"
+            if self._track.refuted:
+                self.refuted_starts.add(self._start_t)
             self.stats[reason] += 1
             self._stop(reason, t)
             self._lost_at = t
@@ -381,6 +392,7 @@ class EstimationPipeline:
             return
         self._estimator = estimator
         self._t = fix.stamp
+        self._start_t = fix.stamp
         self._last_measurement = dict.fromkeys(MEASURED_KINDS, -math.inf)
         self._last_measurement["fix"] = fix.stamp
         self.stats["initializations"] += 1

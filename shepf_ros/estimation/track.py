@@ -30,6 +30,11 @@ class TrackLoss:
         self._confirmed = False  # a fix since the start was fused
         self.refuted = False  # the last loss was a start refuted by its first fix
 
+    @property
+    def confirmed(self) -> bool:
+        """A fix since the start was fused."""
+        return self._confirmed
+
     def lost(self, t: float, gated: bool) -> bool:
         """Record the fix of the step at ``t`` [s], refused by the gate or not; True when it
         shows that the track is lost (``refuted``: because the start was not confirmed)."""

@@ -49,20 +49,27 @@ def periodic_gaps(t: np.ndarray, t0: float, gap_s: float = 10.0, period_s: float
 
 
 def interpolate_track(track_t: np.ndarray, track_x: np.ndarray, t: np.ndarray,
-                      max_gap_s: float | None = None) -> np.ndarray:
+                      max_gap_s: float | None = None, withheld_t: np.ndarray | None = None) -> np.ndarray:
     """(Q, k) positions of the track (T,) stamps, (T, k) positions (n, e [, d] [m]) at the query
-    stamps ``t`` (Q,), linear in time between estimates; NaN outside the track's span, and where
-    the estimates around a stamp are more than ``max_gap_s`` [s] apart (a hole in the track)."""
+    stamps ``t`` (Q,), linear in time between estimates; NaN outside the track's span, where the
+    estimates around a stamp are more than ``max_gap_s`` [s] apart, and where the track left out
+    estimates between them (``withheld_t``, sorted stamps: a refuted start, ``FilterPass``):
+    holes in the track."""
     track_t, track_x, t = np.asarray(track_t, float), np.asarray(track_x, float), np.asarray(t, float)
     out = np.full((t.size, track_x.shape[1]), np.nan)
     if track_t.size < 2:
         return out
     inside = (t >= track_t[0]) & (t <= track_t[-1])
+    k = np.searchsorted(track_t, t, side="left")  # (Q,) the first estimate at or after t
+    on_estimate = track_t[np.clip(k, 0, track_t.size - 1)] == t
+    k = np.clip(k, 1, track_t.size - 1)
+    before, after = track_t[k - 1], track_t[k]  # (Q,) the estimates around t
     if max_gap_s is not None:
-        k = np.searchsorted(track_t, t, side="left")  # (Q,) the first estimate at or after t
-        on_estimate = track_t[np.clip(k, 0, track_t.size - 1)] == t
-        k = np.clip(k, 1, track_t.size - 1)
-        inside &= on_estimate | (track_t[k] - track_t[k - 1] <= max_gap_s)
+        inside &= on_estimate | (after - before <= max_gap_s)
+    if withheld_t is not None and len(withheld_t):
+        w = np.asarray(withheld_t, float)
+        left_out = np.searchsorted(w, after, side="left") - np.searchsorted(w, before, side="right")
+        inside &= on_estimate | (left_out == 0)
     for j in range(track_x.shape[1]):
         out[inside, j] = np.interp(t[inside], track_t, track_x[:, j])
     return out

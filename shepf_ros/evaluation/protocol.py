@@ -108,9 +108,9 @@ def run_holdout(samples: list, params, model, protocol: str = "every5", smooth: 
     the held-out fixes; ``params``: :class:`EstimatorParams`, ``model``: a ``HybridModel``. A
     fix measured the position ``params.fix_delay_s`` before its stamp, so the track predicts it
     from there (the straight line between fixes is the same either way). Held-out fixes where the
-    filter's track has no estimate (before its first, after its last, or in a hole longer than
-    ``params.input_timeout_s``, where it restarted) are left out for every predictor and counted
-    (``untracked``)."""
+    filter's track has no estimate (before its first, after its last, in a hole longer than
+    ``params.input_timeout_s``, where it restarted, or where the replay left out the estimates of
+    a refuted start) are left out for every predictor and counted (``untracked``)."""
     from shepf_ros.io.replay.outputs import estimate_horizontal_ne, horizontal_ne
     from shepf_ros.io.replay.run import FilterPass
 
@@ -137,10 +137,12 @@ def run_holdout(samples: list, params, model, protocol: str = "every5", smooth: 
     q = t_fix[is_held]
     q_track = q - params.fix_delay_s  # the time of the position a fix measured: the track's time
     hole = params.input_timeout_s  # estimates further apart: the filter restarted between them
-    predictions = {"filter": horizontal(interpolate_track(track_t, track_ned, q_track, hole))}
+    withheld = np.sort(replay.withheld_t)  # estimates of refuted starts: no track there either
+    predictions = {"filter": horizontal(interpolate_track(track_t, track_ned, q_track, hole, withheld))}
     smoothed = replay.smoothed()
     if smoothed is not None:
-        predictions["smoother"] = horizontal(interpolate_track(smoothed.t, smoothed.x[:, :3], q_track, hole))
+        predictions["smoother"] = horizontal(interpolate_track(smoothed.t, smoothed.x[:, :3], q_track, hole,
+                                                               withheld))
     predictions["line"] = straight_line(t_fix[~is_held], ne[~is_held], q)
     wall = time.perf_counter() - wall0
     far = excursions(track_t, horizontal(track_ned), t_fix - params.fix_delay_s, ne)

@@ -57,8 +57,15 @@ class FilterPass:
     smoothing: the part every replay shares (a bag, a ``.tlog``, each flight of a table).
 
     :meth:`estimates` streams the pipeline's estimates (:meth:`EstimationPipeline.iter_run`, the
-    samples in the order given); :meth:`smoothed` runs the backward pass after it;
-    :meth:`rejected` counts the refused samples by reason."""
+    samples in the order given), but those of a start that its first fix refutes; :meth:`smoothed`
+    runs the backward pass after it; :meth:`rejected` counts the refused samples by reason.
+
+    A start rests on one fix. When the next fix is refused (the pipeline restarts from it,
+    ``start_refuted``: the first row of a table is often a stale position), the estimates since
+    that start are dead reckoning from a position the data refuted; live they are published
+    before the next fix comes, offline they are held until it comes and then given on
+    (confirmed) or left out (refuted; their stamps in :attr:`withheld_t`). Held until then: one fix
+    interval of estimates."""
 
     def __init__(self, params: EstimatorParams, model, smooth: bool = False):
         from shepf_ros.estimation.pipeline import EstimationPipeline
@@ -66,12 +73,32 @@ class FilterPass:
         self.model = model
         self.pipeline = EstimationPipeline(params, model, make_recording_estimator if smooth else None)
         self.smoothing = ReplaySmoothing(model, params.frame_id) if smooth else None
+        self.withheld_t: list[float] = []  # stamps [s] of the estimates of refuted starts, left out
 
     def estimates(self, samples: Iterable[Sample]) -> Iterator[Estimate]:
+        held: list[Estimate] = []  # in step order, the first of a start no fix has confirmed yet
         for est in self.pipeline.iter_run(samples):
-            if self.smoothing is not None:
-                self.smoothing.add(est)
-            yield est
+            held.append(est)
+            yield from self._release(held)
+        yield from self._release(held, end=True)  # a start no fix came to refute
+
+    def _release(self, held: list[Estimate], end: bool = False) -> Iterator[Estimate]:
+        """Give on (or, of a refuted start, leave out) the estimates at the head of ``held``
+        whose start the data have judged; all of them at the ``end``."""
+        pipeline = self.pipeline
+        while held:
+            start = held[0].diagnostics["start_s"]
+            if start in pipeline.refuted_starts:
+                self.withheld_t.append(held.pop(0).t)
+            elif end or not pipeline.start_pending(start):
+                yield self._given(held.pop(0))
+            else:
+                return
+
+    def _given(self, est: Estimate) -> Estimate:
+        if self.smoothing is not None:
+            self.smoothing.add(est)
+        return est
 
     def smoothed(self) -> SmoothedTrack | None:
         """The smoothed track of the steps so far (None without smoothing or steps)."""
@@ -265,6 +292,7 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
         "corrupt_skipped": {k: int(v) for k, v in source.corrupt.items()},
         "initializations": int(pipeline.stats.get("initializations", 0)),
         "restarts": {k: int(v) for k, v in sorted(pipeline.restarts.items())},
+        "estimates_withheld_refuted_start": len(filter_pass.withheld_t),  # FilterPass
         "fatal": pipeline.fatal,
         "estimates": log.count,
         "method": params.method,

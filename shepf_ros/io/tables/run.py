@@ -113,6 +113,7 @@ def summary_row(flight: Flight, samples: list, row_counts: Counter, filter_pass:
         "coverage": _coverage(t_rows, t_est),
         "restarts": int(sum(restarts.values())),
         "restart_reasons": ", ".join(f"{k} {v}" for k, v in sorted(restarts.items())),
+        "estimates_withheld": len(filter_pass.withheld_t),  # of refuted starts (FilterPass)
         "datum": "" if pipeline.datum is None else
         f"{pipeline.datum.lat_deg:.7f} {pipeline.datum.lon_deg:.7f} {pipeline.datum.h_m:.2f}",
     }

@@ -100,3 +100,15 @@ def test_the_line_span_is_the_distance_between_the_fixes_it_runs_between():
     span = line_span(kept_t, kept_ne, np.array([5.0, 10.0, 29.0, 30.0, -1.0, 31.0]))
     np.testing.assert_allclose(span[:4], [50.0, 100.0, 100.0, 100.0])
     assert np.isnan(span[4:]).all()
+
+
+def test_estimates_left_out_between_two_make_a_hole_whatever_its_length():
+    """A refuted start's estimates, left out of the track (``FilterPass.withheld_t``): no
+    prediction between the estimates around them, the same prediction everywhere else."""
+    tt = np.array([0.0, 1.0, 2.0, 5.0, 6.0])  # 3 and 4 withheld
+    x = np.column_stack([tt, -tt])
+    q = np.array([0.5, 1.5, 2.5, 4.0, 5.0, 5.5])
+    p = interpolate_track(tt, x, q, max_gap_s=30.0, withheld_t=np.array([3.0, 4.0]))
+    np.testing.assert_array_equal(np.isnan(p[:, 0]), [False, False, True, True, False, False])
+    np.testing.assert_array_equal(p[~np.isnan(p[:, 0])], interpolate_track(tt, x, q[[0, 1, 4, 5]]))
+    assert np.isfinite(interpolate_track(tt, x, q, max_gap_s=30.0, withheld_t=np.array([7.0]))).all()
