@@ -141,7 +141,9 @@ def format_summary(path: Path, out: Path, summary: pd.DataFrame, rows: int, flig
     for _, r in summary[summary.get("status", pd.Series(dtype=object)) == "failed"].head(5).iterrows():
         lines.append(f"  failed {r['flight_id']}: {r['reason']}")
     if "estimates" in summary:
-        lines.append(f"  estimates: {int(summary['estimates'].sum())}")
+        withheld = int(summary["estimates_withheld"].sum()) if "estimates_withheld" in summary else 0
+        lines.append(f"  estimates: {int(summary['estimates'].sum())}"
+                     + (f" ({withheld} more of refuted starts left out)" if withheld else ""))
     lines.append(f"  outputs: {out / 'estimates'} (Parquet, by flight_id), {out / 'summary.parquet'}, "
                  f"{out / 'summary.csv'}")
     return "\n".join(lines)
