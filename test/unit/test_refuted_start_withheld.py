@@ -62,3 +62,12 @@ def test_the_smoothed_track_starts_at_the_restart():
     np.testing.assert_array_equal(track.t, [e.t for e in given])  # one smoothed step per estimate given
     east = _line_east(samples, pipeline.datum)
     assert track.t[0] >= 10.0 and np.all(np.abs(track.x[:, 1] - east) < 30.0)  # on the true line
+
+
+def test_a_start_that_no_fix_comes_to_judge_is_given_at_the_end():
+    """One fix and then only velocities: nothing refutes the start, so its estimates are given
+    once the samples end, as the pipeline made them."""
+    samples = [s for s in _straight_flight(0.0) if not (isinstance(s, FixSample) and s.stamp > 0.0)]
+    pipeline, live, replay, given = _both(samples)
+    assert len(live) >= 50 and replay.withheld_t == []
+    np.testing.assert_array_equal(_rows(given), _rows(live))
