@@ -60,9 +60,12 @@ def uv_arguments(settings: dict[str, str]) -> tuple[list[str], list[str]] | None
 
 
 def main() -> int:
-    listing = subprocess.run([sys.executable, "-m", "pip", "config", "list"], capture_output=True,
-                             text=True, check=True).stdout
-    translated = uv_arguments(pip_settings(listing))
+    try:
+        listing = subprocess.run([sys.executable, "-m", "pip", "config", "list"], capture_output=True,
+                                 text=True, check=True).stdout
+        translated = uv_arguments(pip_settings(listing))
+    except (subprocess.CalledProcessError, ValueError, SyntaxError):  # no listing, or one not read here
+        return 1  # setup.sh installs with pip
     if translated is None:
         return 1
     args, env = translated

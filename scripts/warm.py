@@ -25,8 +25,6 @@ from importlib.util import cache_from_source
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
 COMPILED = "shepf_ros.core.kernels."  # their modules compile at import: the kernels' process
 
 
@@ -92,12 +90,14 @@ def main(argv: list[str] | None = None) -> int:
             print("warm: no kernels to compile (numba missing, or SHEPF_KERNELS=numpy)", file=sys.stderr)
     else:
         os.environ["SHEPF_KERNELS"] = "numpy"  # the kernels are the other process's
-        failed = import_package()
-        for line in failed:
+        for line in import_package():
             print(f"warm: cannot import {line}", file=sys.stderr)
         if args.test:
             collect_tests()
-    write_bytecode(installed_sources())
+    failed = write_bytecode(installed_sources())
+    if failed:
+        print(f"warm: {failed} installed modules could not be compiled (they compile at each import)",
+              file=sys.stderr)
     return 0
 
 
