@@ -241,7 +241,7 @@ def format_summary(s: dict) -> str:
         corrupt = ", ".join(f"{k} {v}" for k, v in s["corrupt_skipped"].items())
         lines.append("  corrupt messages skipped: " + corrupt)
     restarts = ", ".join(f"{k} {v}" for k, v in s.get("restarts", {}).items())
-    withheld = s.get("estimates_withheld_refuted_start", 0)
+    withheld = s.get("estimates_withheld", 0)
     lines.append(f"  estimates: {s['estimates']} (filter started {s['initializations']} time(s)"
                  + (f"; restarts: {restarts}" if restarts else "")
                  + (f"; {withheld} more of refuted starts left out" if withheld else "")

@@ -292,7 +292,7 @@ def replay(source, params: EstimatorParams, out_dir: Path, storage: str = "sqlit
         "corrupt_skipped": {k: int(v) for k, v in source.corrupt.items()},
         "initializations": int(pipeline.stats.get("initializations", 0)),
         "restarts": {k: int(v) for k, v in sorted(pipeline.restarts.items())},
-        "estimates_withheld_refuted_start": len(filter_pass.withheld_t),  # FilterPass
+        "estimates_withheld": len(filter_pass.withheld_t),  # of refuted starts (FilterPass)
         "fatal": pipeline.fatal,
         "estimates": log.count,
         "method": params.method,
